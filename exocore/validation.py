@@ -1,0 +1,55 @@
+"""Input checks shared by every configuration dataclass.
+
+Bad input is refused with a message that names the field, the value and the allowed range;
+nothing is changed by a refused configuration (the dataclasses are frozen and validated in
+``__post_init__``, so an invalid object never exists).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its allowed range; ``field`` names the offending field."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def check_finite(field: str, value: float) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ConfigError(field, f"{field} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(field, f"{field} must be a finite number, got {value!r}")
+
+
+def check_range(field: str, value: float, lo: float, hi: float, unit: str = "") -> None:
+    """Refuse ``value`` unless ``lo <= value <= hi``."""
+    check_finite(field, value)
+    if not lo <= value <= hi:
+        u = f" {unit}" if unit else ""
+        raise ConfigError(
+            field, f"{field} = {_fmt(value)}{u} is outside the allowed range "
+            f"{_fmt(lo)} to {_fmt(hi)}{u}"
+        )
+
+
+def check_vector(field: str, values: Sequence[float], n: int, lo: float, hi: float,
+                 unit: str = "") -> None:
+    """Refuse a vector of the wrong length or with any element outside ``[lo, hi]``."""
+    if len(values) != n:
+        raise ConfigError(field, f"{field} must have {n} elements, got {len(values)}")
+    for i, v in enumerate(values):
+        check_range(f"{field}[{i}]", v, lo, hi, unit)
+
+
+def check_choice(field: str, value: str, choices: Sequence[str]) -> None:
+    if value not in choices:
+        raise ConfigError(field, f"{field} = {value!r} is not one of {', '.join(choices)}")

@@ -1,0 +1,245 @@
+"""The ``exoconsole`` command line.
+
+    exoconsole simulate --routine acl|gait --controller thosmc|antsmc|pd [...] [--json]
+    exoconsole bench [sim] [--json]
+    exoconsole controllers
+
+JSON output is SI (rad, rad/s, N·m, s) unless a field's name says otherwise (``*_deg``).
+Bad input exits with status 2 and one line naming the field and its allowed range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from exocore.session import (
+    CONTROLLERS,
+    DEFAULT_CONTROLLER,
+    ROUTINES,
+    SENSOR_PRESETS,
+    SessionConfig,
+    build_session,
+    controller_catalogue,
+    paper_config,
+    run_session,
+    simulate_plan,
+)
+from exocore.validation import ConfigError
+
+log = logging.getLogger("exoconsole")
+
+
+def _parse_gain(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise ConfigError("gain", f"--gain expects NAME=VALUE[,VALUE…], got {text!r}")
+    name, value = text.split("=", 1)
+    if value.lower() in ("true", "false"):
+        return name, value.lower() == "true"
+    parts = [p for p in value.split(",") if p]
+    try:
+        numbers = [float(p) for p in parts]
+    except ValueError as exc:
+        raise ConfigError(name, f"gain {name}: {value!r} is not a number list") from exc
+    return name, numbers[0] if len(numbers) == 1 else tuple(numbers)
+
+
+def _session_config(args: argparse.Namespace) -> SessionConfig:
+    gains = dict(_parse_gain(g) for g in args.gain)
+    common: dict[str, Any] = {"gains": gains, "seed": args.seed, "legs": args.legs}
+    if args.repetitions is not None:
+        common["repetitions"] = args.repetitions
+    if args.duration is not None:
+        common["duration"] = args.duration
+    if args.uncertainty is not None:
+        common["uncertainty"] = args.uncertainty
+    if args.disturbance is not None:
+        common["disturbance"] = args.disturbance
+    if args.cycle_duration is not None:
+        common["cycle_duration"] = args.cycle_duration
+    if args.amplitude is not None:
+        common["amplitude"] = args.amplitude
+    if args.window_start is not None:
+        common["window_start"] = args.window_start
+    if args.substeps is not None:
+        common["substeps"] = args.substeps
+    controller = args.controller or DEFAULT_CONTROLLER[args.routine]
+    if args.paper_conditions:
+        if args.sensors is not None:
+            common["sensor"] = SENSOR_PRESETS[args.sensors]
+        return paper_config(args.routine, controller, **common)
+    if args.sensors is not None:
+        common["sensor"] = SENSOR_PRESETS[args.sensors]
+    common.update(routine=args.routine, controller=controller)
+    return SessionConfig(**common)
+
+
+def _print_table(summary: dict[str, Any], out: Any) -> None:
+    m = summary["metrics"]
+    cfg = summary["config"]
+    w = m["window"]
+    out.write(f"exoconsole simulate: {cfg['routine']} routine, {cfg['controller']} controller, "
+              f"{summary['device']} device, {summary['duration']:.2f} s simulated\n")
+    out.write(f"metrics window: {w['name']}, {w['start']:.3f}–{w['end']:.3f} s\n\n")
+    head = (f"{'joint':<12}{'MAE °':>10}{'RMSE °':>10}{'std °':>10}{'max °':>10}"
+            f"{'τ peak N·m':>12}{'τ rms N·m':>11}{'sat %':>8}{'chatter N·m/s':>15}\n")
+    out.write(head)
+    for name, j in m["joints"].items():
+        out.write(f"{name:<12}{j['mae_deg']:>10.4f}{j['rmse_deg']:>10.4f}{j['std_deg']:>10.4f}"
+                  f"{j['max_abs_deg']:>10.4f}{j['torque_peak']:>12.3f}{j['torque_rms']:>11.3f}"
+                  f"{100 * j['saturation_fraction']:>8.2f}{j['chattering']:>15.1f}\n")
+    for leg, info in summary["legs"].items():
+        if info["diverged"]:
+            out.write(f"\nwarning: leg {leg} diverged after {info['completed']} samples\n")
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    config = _session_config(args)
+    result = run_session(config)
+    summary = result.summary()
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2, default=_json_default)
+        sys.stdout.write("\n")
+    else:
+        _print_table(summary, sys.stdout)
+    return 0
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+#: The session each controller is benchmarked on (the routine its paper uses).
+BENCH_CASES: tuple[tuple[str, str], ...] = (("thosmc", "acl"), ("antsmc", "gait"), ("pd", "gait"))
+
+
+def bench_sim(duration: float, runs: int) -> dict[str, Any]:
+    """Real-time factor of whole simulated sessions, per controller (median of ``runs``)."""
+    cases = []
+    for controller, routine in BENCH_CASES:
+        fields: dict[str, Any] = {"routine": routine, "controller": controller,
+                                  "duration": duration, "lead_in": 0.0, "lead_out": 0.0}
+        config = SessionConfig(**fields)
+        plan = build_session(config)
+        run_session(plan)  # warm-up: loads (or compiles) the kernels
+        times, metric_times = [], []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            simulate_plan(plan)
+            t1 = time.perf_counter()
+            run_session(plan)
+            t2 = time.perf_counter()
+            times.append(t1 - t0)
+            metric_times.append((t2 - t1) - (t1 - t0))
+        simulated = plan.duration
+        rtf = [simulated / t for t in times]
+        cases.append({
+            "controller": controller, "routine": routine, "rate_hz": 1.0 / config.dt,
+            "simulated_s": simulated, "runs": runs,
+            "wall_s_median": statistics.median(times),
+            "real_time_factor_median": statistics.median(rtf),
+            "real_time_factor_min": min(rtf), "real_time_factor_max": max(rtf),
+            "metrics_s_median": statistics.median(metric_times),
+        })
+    return {
+        "benchmark": "sim",
+        "what": "simulated seconds per wall second of whole simulated sessions: reference "
+                "generation, controller, sensor model, RK4 plant, saturation and the "
+                "recording of every sample, at 1 kHz on one core; metrics_s_median is the "
+                "extra time the metrics take afterwards",
+        "cases": cases,
+    }
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    report = bench_sim(args.duration, args.runs)
+    if args.json:
+        json.dump(report, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        for c in report["cases"]:
+            sys.stdout.write(f"{c['controller']:<8}{c['routine']:<6} real-time factor "
+                             f"{c['real_time_factor_median']:8.0f}× (median of {c['runs']})\n")
+    return 0
+
+
+def cmd_controllers(args: argparse.Namespace) -> int:
+    json.dump(controller_catalogue(), sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="exoconsole", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sim = sub.add_parser("simulate", help="run a simulated session and print its metrics")
+    sim.add_argument("--routine", choices=ROUTINES, default="acl")
+    sim.add_argument("--controller", choices=CONTROLLERS, default=None,
+                     help="default: thosmc for acl, antsmc for gait")
+    group = sim.add_mutually_exclusive_group()
+    group.add_argument("--duration", type=float, default=None, help="routine duration [s]")
+    group.add_argument("--repetitions", type=int, default=None, help="routine cycles")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--uncertainty", type=float, default=None,
+                     help="nominal-model error fraction (default 0.2; paper ACL 0)")
+    sim.add_argument("--disturbance", choices=("none", "paper", "spasm"), default=None)
+    sim.add_argument("--paper-conditions", action="store_true",
+                     help="the paper's own numerical experiment (plant, gains, q(0), protocol)")
+    sim.add_argument("--legs", choices=("left", "right", "both"), default="right")
+    sim.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE[,VALUE]",
+                     help="override a controller gain (see `exoconsole controllers`)")
+    sim.add_argument("--cycle-duration", type=float, default=None,
+                     help="ACL cycle / gait period [s]")
+    sim.add_argument("--amplitude", type=float, default=None, help="gait amplitude A")
+    sim.add_argument("--window-start", type=float, default=None,
+                     help="start the metrics window here [s]")
+    sim.add_argument("--substeps", type=int, default=None, help="RK4 steps per control period")
+    sim.add_argument("--sensors", choices=tuple(SENSOR_PRESETS), default=None,
+                     help="sensor model (default: quantised; paper conditions: ideal)")
+    sim.add_argument("--json", action="store_true", help="print the full JSON document")
+    sim.set_defaults(func=cmd_simulate)
+
+    bench = sub.add_parser("bench", help="benchmarks (figures explained in the README)")
+    bench.add_argument("which", nargs="?", choices=("sim",), default="sim")
+    bench.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
+    bench.add_argument("--runs", type=int, default=5)
+    bench.add_argument("--json", action="store_true")
+    bench.set_defaults(func=cmd_bench)
+
+    ctl = sub.add_parser("controllers", help="controllers, their gains, defaults and ranges")
+    ctl.set_defaults(func=cmd_controllers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except ConfigError as exc:
+        sys.stderr.write(f"exoconsole: invalid configuration: {exc}\n")
+        return 2
+    except ValueError as exc:
+        sys.stderr.write(f"exoconsole: invalid input: {exc}\n")
+        return 2
+    return code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
+__all__ = ["build_parser", "main"]
