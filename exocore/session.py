@@ -178,7 +178,11 @@ class SessionConfig:
         if self.window_start is not None:
             check_range("window_start", self.window_start, 0.0, 36000.0, "s")
         SimulationConfig(dt=self.dt, substeps=self.substeps, seed=self.seed, sensor=self.sensor)
-        # Gains are validated here so a bad gain is refused before anything runs.
+        # Gains are validated here so a bad gain is refused before anything runs; lists (from
+        # JSON) become tuples so a stored configuration equals the one it was made from.
+        normalised = {k: tuple(float(x) for x in v) if isinstance(v, (list, tuple)) else v
+                      for k, v in self.gains.items()}
+        object.__setattr__(self, "gains", normalised)
         gains_from_dict(_GAINS_CLASSES[self.controller], self.gains)
 
     def to_dict(self) -> dict[str, Any]:

@@ -150,10 +150,24 @@ class MappedRoutine:
 
 
 def routine_range(routine: Routine, step: float = 1e-2) -> tuple[np.ndarray, np.ndarray]:
-    """Sampled (min, max) of q_d per joint over the routine [rad]."""
+    """(min, max) of q_d per joint over the routine [rad].
+
+    Sampled every ``step``, then each extremum is refined with one Newton step on q̇ = 0
+    from the sample's q̇ and q̈, so an extremum between samples is not missed.
+    """
     n = max(2, math.ceil(routine.duration / step) + 1)
-    q = routine.evaluate(np.linspace(0.0, routine.duration, n))[:, 0:2]
-    return q.min(axis=0), q.max(axis=0)
+    t = np.linspace(0.0, routine.duration, n)
+    ref = routine.evaluate(t)
+    lo, hi = ref[:, 0:2].min(axis=0), ref[:, 0:2].max(axis=0)
+    for j in range(2):
+        for k in (int(np.argmin(ref[:, j])), int(np.argmax(ref[:, j]))):
+            qdd = ref[k, 4 + j]
+            if qdd == 0.0:
+                continue
+            tk = float(np.clip(t[k] - ref[k, 2 + j] / qdd, 0.0, routine.duration))
+            v = float(routine.evaluate(np.array([tk]))[0, j])
+            lo[j], hi[j] = min(lo[j], v), max(hi[j], v)
+    return lo, hi
 
 
 #: Below this the routine would no longer be the exercise it is meant to be.

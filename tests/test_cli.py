@@ -1,0 +1,94 @@
+"""The exoconsole command line, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from server.cli import main
+
+METRIC_FIELDS = {"mae", "rmse", "std", "max_abs", "torque_peak", "torque_rms",
+                 "saturation_fraction", "chattering"}
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    exe = shutil.which("exoconsole", path=str(Path(sys.executable).parent))
+    cmd = [exe] if exe else [sys.executable, "-m", "server.cli"]
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=300,
+                          check=False)
+
+
+def test_simulate_json_has_config_and_metrics_schema() -> None:
+    out = run_cli("simulate", "--routine", "gait", "--controller", "pd", "--duration", "4",
+                  "--seed", "3", "--json")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["config"]["controller"] == "pd" and doc["config"]["seed"] == 3
+    assert set(doc["metrics"]["joints"]) == {"hip", "knee"}
+    for joint in doc["metrics"]["joints"].values():
+        assert set(joint) >= METRIC_FIELDS
+    assert doc["metrics"]["units"]["mae"] == "rad"
+    assert doc["metrics"]["window"]["end"] > doc["metrics"]["window"]["start"]
+
+
+def test_simulate_both_legs_prefixes_joints(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--routine", "acl", "--legs", "both", "--duration", "5",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc["metrics"]["joints"]) == {"left_knee", "left_ankle", "right_knee",
+                                             "right_ankle"}
+
+
+def test_paper_conditions_flag(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--routine", "gait", "--paper-conditions", "--controller", "pd",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["config"]["paper_conditions"] is True
+    assert doc["protocol"]["cycles"] == 5 and doc["disturbance"]["kind"] == "paper"
+
+
+def test_gain_override_reaches_the_controller(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--routine", "gait", "--controller", "pd", "--duration", "2",
+                 "--gain", "kp=30,12", "--gain", "gravity_compensation=true", "--json"]) == 0
+    gains = json.loads(capsys.readouterr().out)["legs"]["right"]["controller"]["gains"]
+    assert gains["kp"] == [30.0, 12.0] and gains["gravity_compensation"] is True
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--amplitude", "3"], "amplitude = 3 is outside the allowed range 0 to 1"),
+    (["--controller", "pd", "--gain", "kp=-5,1"], "kp[0] = -5"),
+    (["--uncertainty", "2"], "uncertainty"),
+    (["--gain", "nonsense"], "NAME=VALUE"),
+])
+def test_bad_input_exits_2_naming_the_field(args: list[str], needle: str,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--routine", "gait", *args]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+def test_table_output_for_people() -> None:
+    out = run_cli("simulate", "--routine", "acl", "--duration", "3")
+    assert out.returncode == 0, out.stderr
+    assert "MAE °" in out.stdout and "knee" in out.stdout and "ankle" in out.stdout
+    assert "metrics window" in out.stdout
+
+
+def test_controllers_catalogue(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["controllers"]) == 0
+    cat = json.loads(capsys.readouterr().out)
+    assert {row["name"] for row in cat["antsmc"]} >= {"a", "b", "K", "eta", "mu1", "dead_zone"}
+
+
+def test_bench_reports_a_real_time_factor_per_controller(capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    """Shape only: speed targets are measured by `exoconsole bench`, never asserted here."""
+    assert main(["bench", "--json", "--duration", "1", "--runs", "1"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert {c["controller"] for c in report["cases"]} == {"thosmc", "antsmc", "pd"}
+    assert all(c["real_time_factor_median"] > 0 for c in report["cases"])
