@@ -26,7 +26,7 @@ import numpy as np
 from exocore.anthropometry import BodyMeasurements, segment
 from exocore.controllers import antsmc, pd, thosmc
 from exocore.controllers.base import CompiledController, gain_schema, gains_from_dict
-from exocore.disturbances import PaperDisturbance, SpasmPulses
+from exocore.disturbances import PaperDisturbance, SpasmPulses, TabulatedDisturbance
 from exocore.metrics import leg_metrics, metrics_document
 from exocore.models import gait_hip_knee, knee_ankle
 from exocore.models.device import DeviceSpec
@@ -47,7 +47,7 @@ from exocore.validation import ConfigError, check_choice, check_range
 ROUTINES = ("acl", "gait")
 CONTROLLERS = ("thosmc", "antsmc", "pd")
 LEGS = ("left", "right", "both")
-DISTURBANCES = ("none", "paper", "spasm")
+DISTURBANCES = ("none", "paper", "spasm", "table")
 
 _CONTROLLER_MODULES = {"thosmc": thosmc, "antsmc": antsmc, "pd": pd}
 _GAINS_CLASSES: dict[str, type] = {"thosmc": thosmc.ThosmcGains, "antsmc": antsmc.AntsmcGains,
@@ -155,7 +155,9 @@ class SessionConfig:
     lead_out: float | None = None  # [s]
     uncertainty: float = 0.2  # nominal-model error fraction
     seed: int = 0
-    disturbance: Literal["none", "paper", "spasm"] = "none"
+    disturbance: Literal["none", "paper", "spasm", "table"] = "none"
+    # User-defined d(t) for disturbance="table": rows (t [s], d1 [N·m], d2 [N·m]).
+    disturbance_table: tuple[tuple[float, float, float], ...] | None = None
     sensor: SensorConfig = field(default_factory=lambda: SENSOR_PRESETS["quantised"])
     dt: float = 1e-3  # [s]
     substeps: int = 1
@@ -167,6 +169,15 @@ class SessionConfig:
         check_choice("controller", self.controller, CONTROLLERS)
         check_choice("legs", self.legs, LEGS)
         check_choice("disturbance", self.disturbance, DISTURBANCES)
+        if (self.disturbance == "table") != (self.disturbance_table is not None):
+            raise ConfigError("disturbance_table", "disturbance_table is given exactly when "
+                                                   "disturbance = 'table'")
+        if self.disturbance_table is not None:
+            table = tuple(tuple(float(x) for x in row) for row in self.disturbance_table)
+            if any(len(row) != 3 for row in table):
+                raise ConfigError("disturbance_table", "each disturbance row is (t, d1, d2)")
+            object.__setattr__(self, "disturbance_table", table)
+            self.tabulated_disturbance()  # validates times and torques
         check_range("repetitions", self.repetitions, 1, 1000)
         if self.duration is not None:
             check_range("duration", self.duration, 0.1, 36000.0, "s")
@@ -185,9 +196,14 @@ class SessionConfig:
         object.__setattr__(self, "gains", normalised)
         gains_from_dict(_GAINS_CLASSES[self.controller], self.gains)
 
+    def tabulated_disturbance(self) -> TabulatedDisturbance | None:
+        if self.disturbance_table is None:
+            return None
+        return TabulatedDisturbance(times=tuple(r[0] for r in self.disturbance_table),
+                                    torques=tuple((r[1], r[2]) for r in self.disturbance_table))
+
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        return d
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SessionConfig:
@@ -207,6 +223,8 @@ class SessionConfig:
         for name in ("rom_scale", "start_pose"):
             if kw.get(name) is not None:
                 kw[name] = tuple(kw[name])
+        if kw.get("disturbance_table") is not None:
+            kw["disturbance_table"] = tuple(tuple(r) for r in kw["disturbance_table"])
         return cls(**kw)
 
 
@@ -422,6 +440,8 @@ def build_session(config: SessionConfig) -> SessionPlan:
         disturbance = PaperDisturbance()
     elif config.disturbance == "spasm":
         disturbance = SpasmPulses.random(total, config.seed)
+    elif config.disturbance == "table":
+        disturbance = config.tabulated_disturbance()
     if config.paper_conditions:
         window, name = (0.0, total), "whole run"
     else:

@@ -11,6 +11,7 @@ Bad input exits with status 2 and one line naming the field and its allowed rang
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import logging
 import statistics
@@ -27,6 +28,7 @@ from exocore.session import (
     ROUTINES,
     SENSOR_PRESETS,
     SessionConfig,
+    SessionResult,
     build_session,
     controller_catalogue,
     paper_config,
@@ -52,6 +54,36 @@ def _parse_gain(text: str) -> tuple[str, Any]:
     return name, numbers[0] if len(numbers) == 1 else tuple(numbers)
 
 
+def _read_disturbance_csv(path: str) -> tuple[tuple[float, float, float], ...]:
+    """Rows ``t_s, d1_Nm, d2_Nm`` (a header line is skipped if it is not numeric)."""
+    rows: list[tuple[float, float, float]] = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        for i, row in enumerate(csv.reader(fh)):
+            if not row or row[0].lstrip().startswith("#"):
+                continue
+            try:
+                t, d1, d2 = (float(x) for x in row[:3])
+            except ValueError as exc:
+                if i == 0:
+                    continue  # header
+                raise ConfigError("disturbance_csv",
+                                  f"{path}:{i + 1}: expected t_s, d1_Nm, d2_Nm numbers") from exc
+            rows.append((t, d1, d2))
+    return tuple(rows)
+
+
+def save_samples(result: SessionResult, path: str) -> None:
+    """Every recorded sample, per leg, in one .npz (SI; names say what each array is)."""
+    arrays: dict[str, np.ndarray] = {}
+    for leg, r in result.results.items():
+        for name in ("t", "x", "measured", "acceleration", "ref", "tau_cmd", "tau",
+                     "disturbance", "internals"):
+            arrays[f"{leg}/{name}"] = getattr(r, name)
+        arrays[f"{leg}/internal_names"] = np.array(r.internal_names)
+    arrays["summary_json"] = np.array(json.dumps(result.summary(), default=_json_default))
+    np.savez_compressed(path, **arrays)
+
+
 def _session_config(args: argparse.Namespace) -> SessionConfig:
     gains = dict(_parse_gain(g) for g in args.gain)
     common: dict[str, Any] = {"gains": gains, "seed": args.seed, "legs": args.legs}
@@ -63,6 +95,9 @@ def _session_config(args: argparse.Namespace) -> SessionConfig:
         common["uncertainty"] = args.uncertainty
     if args.disturbance is not None:
         common["disturbance"] = args.disturbance
+    if args.disturbance_csv is not None:
+        common["disturbance"] = "table"
+        common["disturbance_table"] = _read_disturbance_csv(args.disturbance_csv)
     if args.cycle_duration is not None:
         common["cycle_duration"] = args.cycle_duration
     if args.amplitude is not None:
@@ -105,6 +140,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     config = _session_config(args)
     result = run_session(config)
     summary = result.summary()
+    if args.save is not None:
+        save_samples(result, args.save)
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=_json_default)
         sys.stdout.write("\n")
@@ -196,6 +233,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--uncertainty", type=float, default=None,
                      help="nominal-model error fraction (default 0.2; paper ACL 0)")
     sim.add_argument("--disturbance", choices=("none", "paper", "spasm"), default=None)
+    sim.add_argument("--disturbance-csv", default=None, metavar="FILE",
+                     help="user-defined d(t): CSV rows t_s,d1_Nm,d2_Nm, t from the session start "
+                          "(linear in between, 0 outside)")
+    sim.add_argument("--save", default=None, metavar="FILE.npz",
+                     help="write every recorded sample (SI) and the summary to an .npz file")
     sim.add_argument("--paper-conditions", action="store_true",
                      help="the paper's own numerical experiment (plant, gains, q(0), protocol)")
     sim.add_argument("--legs", choices=("left", "right", "both"), default="right")
@@ -234,6 +276,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except ValueError as exc:
         sys.stderr.write(f"exoconsole: invalid input: {exc}\n")
+        return 2
+    except OSError as exc:
+        sys.stderr.write(f"exoconsole: {exc}\n")
         return 2
     return code
 
