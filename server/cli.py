@@ -81,7 +81,8 @@ def save_samples(result: SessionResult, path: str) -> None:
             arrays[f"{leg}/{name}"] = getattr(r, name)
         arrays[f"{leg}/internal_names"] = np.array(r.internal_names)
     arrays["summary_json"] = np.array(json.dumps(result.summary(), default=_json_default))
-    np.savez_compressed(path, **arrays)
+    savez: Any = np.savez_compressed  # numpy's stub types **arrays as its bool keyword
+    savez(path, **arrays)
 
 
 def _session_config(args: argparse.Namespace) -> SessionConfig:
