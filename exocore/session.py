@@ -361,13 +361,20 @@ def _effective_rom(device: DeviceSpec, patient: Patient, margin: float
                               f"{j.name}: the patient's ROM ({math.degrees(cmin):.1f}° to "
                               f"{math.degrees(cmax):.1f}°) does not overlap the device's "
                               f"({math.degrees(j.rom_min):.1f}° to {math.degrees(j.rom_max):.1f}°)")
+        if cmax - cmin <= 2.0 * margin:
+            raise ConfigError(f"patient.rom_min[{i}]",
+                              f"{j.name}: the range of motion {math.degrees(cmin):.1f}° to "
+                              f"{math.degrees(cmax):.1f}° leaves no room once the "
+                              f"{math.degrees(margin):.1f}° braking margin is kept free at "
+                              "each end")
         a, b = j.model_rom(cmin + margin, cmax - margin)
         lo.append(a)
         hi.append(b)
     return np.array(lo), np.array(hi)
 
 
-def _rest_and_start(config: SessionConfig, device: DeviceSpec, routine: Routine
+def _rest_and_start(config: SessionConfig, device: DeviceSpec, routine: Routine,
+                    rom_low: np.ndarray, rom_high: np.ndarray
                     ) -> tuple[tuple[float, float], tuple[float, float]]:
     """(start pose, rest pose) in model coordinates."""
     first = routine.evaluate(np.array([0.0]))[0, 0:2]
@@ -377,12 +384,12 @@ def _rest_and_start(config: SessionConfig, device: DeviceSpec, routine: Routine
             check_range(f"start_pose[{i}]", config.start_pose[i], j.rom_min, j.rom_max, "rad")
         s = device.to_model(np.array(config.start_pose))
         return (float(s[0]), float(s[1])), rest
-    # Default measured pose: a few degrees off the routine's first point, as after fitting.
+    # Default measured pose: a few degrees off the routine's first point, as after fitting,
+    # kept inside the effective ROM (a measured start_pose may lie in the braking zone; the
+    # lead-in then brings it out).
     offset = np.array([math.radians(5.0), math.radians(-5.0)])
-    clinical = device.to_clinical(first) + offset
-    clinical = np.array([min(max(clinical[i], j.rom_min + 1e-3), j.rom_max - 1e-3)
-                         for i, j in enumerate(device.joints)])
-    s = device.to_model(clinical)
+    s = device.to_model(device.to_clinical(first) + offset)
+    s = np.clip(s, rom_low, rom_high)
     return (float(s[0]), float(s[1])), rest
 
 
@@ -419,7 +426,7 @@ def build_session(config: SessionConfig) -> SessionPlan:
             start = (float(q0[0]), float(q0[1]))
             rest = start
         else:
-            start, rest = _rest_and_start(config, device, fitted)
+            start, rest = _rest_and_start(config, device, fitted, rom_low, rom_high)
         first = fitted.evaluate(np.array([0.0]))[0]
         last = fitted.evaluate(np.array([fitted.duration]))[0]
         s6 = np.zeros(6)
