@@ -60,15 +60,19 @@ _GAINS_CLASSES: dict[str, type] = {"thosmc": thosmc.ThosmcGains, "antsmc": antsm
 #: proof (27); we raise it to 5000 °/s³, see docs and `exoconsole simulate --gain`.
 THOSMC_K = (5000.0, 5000.0)
 
-#: Sensor models by name. ``quantised`` (clinical default): 12-bit position (AMT203 /
-#: MX-106 resolution) with the joint velocity and acceleration exact — a tachometer and
-#: accelerometer stand-in. ``encoder``: 12-bit position plus 0.2 mrad noise, velocity and
-#: acceleration from the tracking observer — what the AMT203 alone gives; THOSMC, whose
-#: surface needs ë, tracks far worse on it (see the README). ``ideal``: the papers' runs.
+#: Sensor models by name. ``encoder`` (clinical default): what the AMT203 gives — 12-bit
+#: position with 0.2 mrad noise — with velocity and acceleration from the extended-state
+#: observer (nominal model + applied torque, 50 rad/s). ``quantised``: 12-bit position with
+#: exact velocity and acceleration (a tachometer and accelerometer stand-in). ``observer``:
+#: the encoder with a model-free tracking observer, kept to show why the model matters
+#: (THOSMC's surface needs ë; lagging ë breaks its sliding). ``ideal``: the papers' runs.
 SENSOR_PRESETS: dict[str, SensorConfig] = {
     "ideal": SensorConfig(),
     "quantised": SensorConfig(encoder_bits=12),
-    "encoder": SensorConfig(position_noise=2e-4, encoder_bits=12, estimator="observer"),
+    "encoder": SensorConfig(position_noise=2e-4, encoder_bits=12, estimator="eso",
+                            observer_bandwidth=50.0),
+    "observer": SensorConfig(position_noise=2e-4, encoder_bits=12, estimator="observer",
+                             observer_bandwidth=50.0),
 }
 
 ROUTINE_DEVICES: dict[str, DeviceSpec] = {"acl": knee_ankle.DEVICE, "gait": gait_hip_knee.DEVICE}
@@ -158,7 +162,7 @@ class SessionConfig:
     disturbance: Literal["none", "paper", "spasm", "table"] = "none"
     # User-defined d(t) for disturbance="table": rows (t [s], d1 [N·m], d2 [N·m]).
     disturbance_table: tuple[tuple[float, float, float], ...] | None = None
-    sensor: SensorConfig = field(default_factory=lambda: SENSOR_PRESETS["quantised"])
+    sensor: SensorConfig = field(default_factory=lambda: SENSOR_PRESETS["encoder"])
     dt: float = 1e-3  # [s]
     substeps: int = 1
     paper_conditions: bool = False

@@ -13,8 +13,10 @@ Per control sample k (t = k·dt):
 1. measure: q_m = quantise(q + noise); q̇ and q̈ from the sensor model —
    ``ideal``: q̇ + noise and the plant's acceleration at the end of the previous period (a
    perfect tachometer and accelerometer, the papers' simulation conditions);
-   ``observer``: a third-order linear tracking observer on q_m (what a 12-bit encoder
-   gives on hardware), see :func:`observer_gains`;
+   ``observer``: a third-order linear tracking observer on q_m; ``eso``: the same observer
+   with the controller's nominal model and the applied torque in its prediction (an
+   extended-state observer) — both are what a 12-bit encoder alone gives on hardware, see
+   :func:`observer_update`;
 2. control: τ_cmd = controller(t, q_m, q̇, q̈, ref_k); τ = clip(τ_cmd, ±τ_max);
 3. record the sample (true state, measurement, reference, τ_cmd, τ, controller internals);
 4. integrate the plant over [t, t + dt] with τ held and the disturbance d(t) added, in
@@ -36,11 +38,17 @@ from numba import types
 
 from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import CONTROLLER_FN, Controller
-from exocore.models.two_link import N_STATE, PLANT_DERIV_SIG, TwoLinkParams, rigid_deriv
+from exocore.models.two_link import (
+    N_STATE,
+    PLANT_DERIV_SIG,
+    TwoLinkParams,
+    acceleration,
+    rigid_deriv,
+)
 from exocore.validation import ConfigError, check_choice, check_range
 
-ESTIMATOR_IDEAL, ESTIMATOR_OBSERVER = 0, 1
-ESTIMATORS = ("ideal", "observer")
+ESTIMATOR_IDEAL, ESTIMATOR_OBSERVER, ESTIMATOR_ESO = 0, 1, 2
+ESTIMATORS = ("ideal", "observer", "eso")
 ENCODER_COUNTS_12BIT = 4096
 
 
@@ -51,7 +59,7 @@ class SensorConfig:
     position_noise: float = 0.0  # [rad] standard deviation of additive position noise
     velocity_noise: float = 0.0  # [rad/s] standard deviation (``ideal`` estimator only)
     encoder_bits: int = 0  # 0: no quantisation; 12: AMT203 (2π/4096 rad per count)
-    estimator: Literal["ideal", "observer"] = "ideal"
+    estimator: Literal["ideal", "observer", "eso"] = "ideal"
     observer_bandwidth: float = 50.0  # [rad/s] triple pole of the tracking observer
 
     def __post_init__(self) -> None:
@@ -106,6 +114,50 @@ def observer_gains(bandwidth: float, dt: float) -> np.ndarray:
     return np.asarray(phi @ np.linalg.solve(obs, np.array([0.0, 0.0, 1.0])), dtype=np.float64)
 
 
+@nb.njit(types.void(types.int64, types.boolean, types.float64[::1], types.float64[::1],
+                    types.float64[::1], types.float64, types.float64[::1], types.float64[::1],
+                    types.float64[::1], types.float64[::1], types.float64[::1]),
+          **KERNEL_OPTIONS)
+def observer_update(mode: int, first: bool, y: np.ndarray, obs: np.ndarray, gain: np.ndarray,
+                    dt: float, tau_prev: np.ndarray, nominal: np.ndarray, q: np.ndarray,
+                    qd: np.ndarray, qdd: np.ndarray) -> None:
+    """One step of the position-only state observer, per joint; writes q̂, q̂̇, q̂̈.
+
+    ``obs`` = [q̂1, q̂2, v̂1, v̂2, ẑ1, ẑ2]. Mode 1 (``observer``): model-free, ẑ is the
+    acceleration itself (constant-acceleration model). Mode 2 (``eso``): an extended-state
+    observer whose prediction uses the nominal model with the torque applied over the last
+    period, q̈ = M0⁻¹(τ − C0 q̇ − g0) + ẑ, and ẑ is the lumped model error; the acceleration
+    it reports follows the torque at once instead of lagging by the observer's bandwidth.
+    Both have the same linear error dynamics, a triple pole at exp(−ω dt).
+    """
+    if first:
+        for j in range(2):
+            obs[j] = y[j]
+            obs[2 + j] = 0.0
+            obs[4 + j] = 0.0
+    else:
+        a1 = 0.0
+        a2 = 0.0
+        if mode == 2:
+            a1, a2 = acceleration(obs[0], obs[1], obs[2], obs[3], tau_prev[0], tau_prev[1],
+                                  nominal)
+        for j in range(2):
+            a = (a1 if j == 0 else a2) + obs[4 + j]
+            p_ = obs[j] + dt * obs[2 + j] + 0.5 * dt * dt * a
+            v_ = obs[2 + j] + dt * a
+            innov = y[j] - p_
+            obs[j] = p_ + gain[0] * innov
+            obs[2 + j] = v_ + gain[1] * innov
+            obs[4 + j] = obs[4 + j] + gain[2] * innov
+    m1 = 0.0
+    m2 = 0.0
+    if mode == 2:
+        m1, m2 = acceleration(obs[0], obs[1], obs[2], obs[3], tau_prev[0], tau_prev[1], nominal)
+    q[0], q[1] = obs[0], obs[1]
+    qd[0], qd[1] = obs[2], obs[3]
+    qdd[0], qdd[1] = m1 + obs[4], m2 + obs[5]
+
+
 _f8 = types.float64
 _a1 = types.float64[::1]
 _a2 = types.float64[:, ::1]
@@ -135,7 +187,9 @@ def _run_loop(controller, plant, gains, nominal, ctrl_state, plant_p, x0, ref, d
     qd = np.empty(2)
     qdd = np.zeros(2)
     tau = np.zeros(2)
-    obs = np.zeros(6)  # observer [q̂1, q̂2, q̂̇1, q̂̇2, q̂̈1, q̂̈2]
+    obs = np.zeros(6)  # observer state, see observer_update
+    ym = np.zeros(2)  # measured positions
+    tau_prev = np.zeros(2)  # torque applied over the last period
     h = dt / substeps
     # Acceleration of the resting initial state, for the ideal sensor's first sample.
     plant(0.0, x, u, plant_p, k1)
@@ -146,23 +200,17 @@ def _run_loop(controller, plant, gains, nominal, ctrl_state, plant_p, x0, ref, d
             y = x[j] + pos_noise[k, j]
             if quantum > 0.0:
                 y = quantum * math.floor(y / quantum + 0.5)
-            if estimator == 0:
-                q[j] = y
+            ym[j] = y
+        if estimator == 0:
+            for j in range(2):
+                q[j] = ym[j]
                 qd[j] = x[2 + j] + vel_noise[k, j]
-            else:
-                if k == 0:
-                    obs[j] = y
-                else:
-                    p_ = obs[j] + dt * obs[2 + j] + 0.5 * dt * dt * obs[4 + j]
-                    v_ = obs[2 + j] + dt * obs[4 + j]
-                    a_ = obs[4 + j]
-                    innov = y - p_
-                    obs[j] = p_ + obs_gain[0] * innov
-                    obs[2 + j] = v_ + obs_gain[1] * innov
-                    obs[4 + j] = a_ + obs_gain[2] * innov
-                q[j] = obs[j]
-                qd[j] = obs[2 + j]
-                qdd[j] = obs[4 + j]
+        else:
+            if k > 0:
+                for j in range(2):
+                    tau_prev[j] = out_tau[k - 1, j]
+            observer_update(estimator, k == 0, ym, obs, obs_gain, dt, tau_prev, nominal,
+                            q, qd, qdd)
         controller(t, dt, q, qd, qdd, ref[k], gains, nominal, ctrl_state, tau, out_int[k])
         for j in range(nx):
             out_x[k, j] = x[j]

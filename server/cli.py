@@ -251,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="start the metrics window here [s]")
     sim.add_argument("--substeps", type=int, default=None, help="RK4 steps per control period")
     sim.add_argument("--sensors", choices=tuple(SENSOR_PRESETS), default=None,
-                     help="sensor model (default: quantised; paper conditions: ideal)")
+                     help="sensor model (default: encoder; paper conditions: ideal)")
     sim.add_argument("--json", action="store_true", help="print the full JSON document")
     sim.set_defaults(func=cmd_simulate)
 

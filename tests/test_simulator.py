@@ -140,3 +140,42 @@ def test_reference_shape_is_checked() -> None:
     c = pd.make(pd.PdGains(), P)
     with pytest.raises(ConfigError, match="reference"):
         simulate(P, c, np.zeros((10, 4)), np.zeros(4), LIMIT, SimulationConfig())
+
+
+def _sine_ref(n: int, dt: float = 1e-3) -> np.ndarray:
+    t = np.arange(n) * dt
+    w = 2 * math.pi * 0.5
+    ref = np.zeros((n, 6))
+    ref[:, 0], ref[:, 2], ref[:, 4] = 0.4 * np.sin(w * t), 0.4 * w * np.cos(w * t), \
+        -0.4 * w * w * np.sin(w * t)
+    ref[:, 1], ref[:, 3], ref[:, 5] = -0.3 * np.sin(w * t), -0.3 * w * np.cos(w * t), \
+        0.3 * w * w * np.sin(w * t)
+    return ref
+
+
+def _estimates(estimator: str, nominal_error: float = 0.0):  # type: ignore[no-untyped-def]
+    from exocore.models.two_link import forward_dynamics
+
+    nominal = P.perturbed(nominal_error, seed=1)[0] if nominal_error else P
+    c = pd.make(pd.PdGains(kp=(60.0, 40.0), kd=(6.0, 3.0), gravity_compensation=True), nominal)
+    sensor = SensorConfig(encoder_bits=12, estimator=estimator,  # type: ignore[arg-type]
+                          observer_bandwidth=50.0)
+    res = simulate(P, c, _sine_ref(4000), np.zeros(4), LIMIT, SimulationConfig(sensor=sensor))
+    true_acc = np.array([forward_dynamics(0.0, x, u, P)[2:] for x, u in zip(res.x, res.tau,
+                                                                               strict=True)])
+    late = slice(1000, None)  # after the observers' transients
+    vel_err = np.sqrt(np.mean((res.measured[late, 2:4] - res.x[late, 2:4]) ** 2))
+    acc_err = np.sqrt(np.mean((res.acceleration[late] - true_acc[late]) ** 2))
+    return vel_err, acc_err, np.sqrt(np.mean(true_acc[late] ** 2))
+
+
+def test_extended_state_observer_estimates_velocity_and_acceleration_from_counts() -> None:
+    vel_err, acc_err, acc_rms = _estimates("eso", nominal_error=0.2)
+    assert vel_err < 0.02  # [rad/s] from 1.5 mrad counts
+    assert acc_err < 0.2 * acc_rms
+
+
+def test_model_in_the_observer_cuts_the_acceleration_lag() -> None:
+    _, eso, _ = _estimates("eso", nominal_error=0.2)
+    _, model_free, _ = _estimates("observer")
+    assert eso < 0.5 * model_free

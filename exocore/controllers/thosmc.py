@@ -22,13 +22,16 @@ in radians.
 (zero-order hold): τ_b ← e^{−c dt} τ_b + (1 − e^{−c dt})/c · (Λ1ᵀP + Λ2ᵀB2 + K) sign(s).
 
 Acceleration estimate. s uses ë = q̈_d − q̈, which no sensor of paper 000 measures (the
-AMT203 gives 12-bit position). The controller takes q̈ as an input: the simulator's ideal
-sensor passes the plant's acceleration of the previous sample; on quantised encoders the
-runtime passes the acceleration of a third-order linear tracking observer on position
-(:func:`exocore.simulator.observer_gains`). We chose the linear observer over Levant's
-robust exact differentiator because with 12-bit quantisation (1.5 mrad steps) the
-differentiator's relay terms chatter at the sample rate, while the observer's noise gain
-(∝ ω_o²) and its lag are fixed by one bandwidth that can be set against the encoder.
+AMT203 gives 12-bit position, 1.5 mrad per count). The controller takes q̈ as an input; on
+an encoder the runtime passes the estimate of an extended-state observer on position
+(:func:`exocore.simulator.observer_update`, ``eso``): its prediction uses the nominal model
+and the torque applied over the last period, and a third state absorbs the model error.
+Why this one: double differencing 1.5 mrad steps at 1 kHz gives ±3000 rad/s² of noise;
+Levant's robust exact differentiator chatters at the sample rate on quantised input; a
+model-free tracking observer is smooth but lags by its bandwidth, and a lagging ë gives
+sign(s) the wrong sign — with it the clinical ACL ankle error grows to tens of degrees
+(``--sensors observer``), while with the ESO the knee and ankle stay near 0.02° and 0.1°.
+The papers' simulations (``--sensors ideal``) pass the plant's own acceleration.
 
 Parameters (Table 4): α = 0.05, β = 20, Γ = diag(3, 3), v = 0.1, K = diag(10, 10), c = 0.5,
 P = [1, 1, 0.5]ᵀ, B2 = [1, 1, 5]ᵀ. M_e is the paper's only model term: gravity and Coriolis
