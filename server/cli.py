@@ -85,35 +85,24 @@ def save_samples(result: SessionResult, path: str) -> None:
     savez(path, **arrays)
 
 
+#: Optional CLI arguments that map one-to-one onto SessionConfig fields.
+_OPTIONAL_FIELDS = ("repetitions", "duration", "uncertainty", "disturbance", "cycle_duration",
+                    "amplitude", "window_start", "substeps")
+
+
 def _session_config(args: argparse.Namespace) -> SessionConfig:
-    gains = dict(_parse_gain(g) for g in args.gain)
-    common: dict[str, Any] = {"gains": gains, "seed": args.seed, "legs": args.legs}
-    if args.repetitions is not None:
-        common["repetitions"] = args.repetitions
-    if args.duration is not None:
-        common["duration"] = args.duration
-    if args.uncertainty is not None:
-        common["uncertainty"] = args.uncertainty
-    if args.disturbance is not None:
-        common["disturbance"] = args.disturbance
+    common: dict[str, Any] = {"gains": dict(_parse_gain(g) for g in args.gain),
+                              "seed": args.seed, "legs": args.legs}
+    common.update({name: getattr(args, name) for name in _OPTIONAL_FIELDS
+                   if getattr(args, name) is not None})
     if args.disturbance_csv is not None:
         common["disturbance"] = "table"
         common["disturbance_table"] = _read_disturbance_csv(args.disturbance_csv)
-    if args.cycle_duration is not None:
-        common["cycle_duration"] = args.cycle_duration
-    if args.amplitude is not None:
-        common["amplitude"] = args.amplitude
-    if args.window_start is not None:
-        common["window_start"] = args.window_start
-    if args.substeps is not None:
-        common["substeps"] = args.substeps
-    controller = args.controller or DEFAULT_CONTROLLER[args.routine]
-    if args.paper_conditions:
-        if args.sensors is not None:
-            common["sensor"] = SENSOR_PRESETS[args.sensors]
-        return paper_config(args.routine, controller, **common)
     if args.sensors is not None:
         common["sensor"] = SENSOR_PRESETS[args.sensors]
+    controller = args.controller or DEFAULT_CONTROLLER[args.routine]
+    if args.paper_conditions:
+        return paper_config(args.routine, controller, **common)
     common.update(routine=args.routine, controller=controller)
     return SessionConfig(**common)
 
