@@ -135,6 +135,7 @@ def observer_update(mode: int, first: bool, y: np.ndarray, obs: np.ndarray, gain
             obs[j] = y[j]
             obs[2 + j] = 0.0
             obs[4 + j] = 0.0
+        qdd[0], qdd[1] = 0.0, 0.0
     else:
         a1 = 0.0
         a2 = 0.0
@@ -149,13 +150,11 @@ def observer_update(mode: int, first: bool, y: np.ndarray, obs: np.ndarray, gain
             obs[j] = p_ + gain[0] * innov
             obs[2 + j] = v_ + gain[1] * innov
             obs[4 + j] = obs[4 + j] + gain[2] * innov
-    m1 = 0.0
-    m2 = 0.0
-    if mode == 2:
-        m1, m2 = acceleration(obs[0], obs[1], obs[2], obs[3], tau_prev[0], tau_prev[1], nominal)
+        # The reported acceleration: the model's over the last period (evaluated at the
+        # period's start, which saves a second model evaluation) + the corrected ẑ.
+        qdd[0], qdd[1] = a1 + obs[4], a2 + obs[5]
     q[0], q[1] = obs[0], obs[1]
     qd[0], qd[1] = obs[2], obs[3]
-    qdd[0], qdd[1] = m1 + obs[4], m2 + obs[5]
 
 
 _f8 = types.float64
