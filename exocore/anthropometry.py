@@ -37,6 +37,8 @@ from numbers import Real
 from types import MappingProxyType
 from typing import Literal, get_args
 
+from exocore.validation import ConfigError
+
 __all__ = [
     "DE_LEVA_1996",
     "DE_LEVA_1996_REFERENCE_STATURE",
@@ -105,16 +107,16 @@ _FOOT_LENGTH_RANGE = (0.12, 0.35)  # [m]
 
 
 def _check_range(field: str, value: object, bounds: tuple[float, float], unit: str) -> None:
-    """Raise ValueError naming ``field`` unless ``value`` is a finite number within ``bounds``."""
+    """Raise ConfigError (a ValueError) naming ``field`` unless ``value`` is a finite number within ``bounds``."""
     low, high = bounds
     allowed = f"the allowed range {low:g}–{high:g} {unit}"
     # bool is a Real subclass, but True/False as a mass or length is a caller bug.
     if not isinstance(value, Real) or isinstance(value, bool):
-        raise ValueError(f"{field} = {value!r} is not a number; it must lie in {allowed}")
+        raise ConfigError(field, f"{field} = {value!r} is not a number; it must lie in {allowed}")
     number = float(value)
     # NaN fails every comparison, so it is refused by the isfinite test explicitly.
     if not math.isfinite(number) or not low <= number <= high:
-        raise ValueError(f"{field} = {number!r} {unit} is outside {allowed}")
+        raise ConfigError(field, f"{field} = {number!r} {unit} is outside {allowed}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,7 +128,7 @@ class BodyMeasurements:
     scaled from de Leva's reference mean length by stature.
 
     Raises:
-        ValueError: if any field is non-numeric, non-finite or out of range
+        ConfigError (a ValueError): if any field is non-numeric, non-finite or out of range
             (the message names the field, the value and the allowed range), or
             if ``sex`` is neither ``"male"`` nor ``"female"``.
     """
@@ -142,7 +144,8 @@ class BodyMeasurements:
         _check_range("body_mass", self.body_mass, _BODY_MASS_RANGE, "kg")
         _check_range("height", self.height, _HEIGHT_RANGE, "m")
         if self.sex not in _SEXES:
-            raise ValueError(f"sex = {self.sex!r} is not allowed; it must be 'male' or 'female'")
+            raise ConfigError("sex", f"sex = {self.sex!r} is not allowed; it must be 'male' or "
+                              "'female'")
         optional_lengths = (
             ("thigh_length", self.thigh_length, _THIGH_LENGTH_RANGE),
             ("shank_length", self.shank_length, _SHANK_LENGTH_RANGE),

@@ -10,8 +10,8 @@ Two kinds of session:
 * clinical (default): the patient's model (exoskeleton links + de Leva segments), the
   seated (ACL) or standing (gait) posture, the routine fitted into the effective ROM (patient
   ∩ device, minus the braking margin), a minimum-jerk lead-in from the measured pose and a
-  lead-out to rest, a 12-bit encoder with a tracking observer, and a nominal model off by
-  ``uncertainty``;
+  lead-out to rest, a 12-bit encoder read through an extended-state observer, and a nominal
+  model off by ``uncertainty``;
 * ``paper_conditions``: the paper's own numerical experiment (see :data:`PAPER_PROTOCOLS`).
 """
 
@@ -414,8 +414,17 @@ def build_session(config: SessionConfig) -> SessionPlan:
             fitted: Routine = routine
         else:
             lengths = _default_lengths(config.routine, config.patient)
-            plant = (knee_ankle_model(config.patient.body, *lengths) if config.routine == "acl"
-                     else gait_model(config.patient.body, *lengths))
+            try:
+                plant = (knee_ankle_model(config.patient.body, *lengths)
+                         if config.routine == "acl"
+                         else gait_model(config.patient.body, *lengths))
+            except ConfigError as err:
+                if config.patient.link_lengths is not None:
+                    raise
+                raise ConfigError("patient.link_lengths",
+                                  f"{err} (estimated from the patient's height "
+                                  f"{config.patient.height:.2f} m; measure the limbs and set "
+                                  "patient.link_lengths)") from err
             rom_low, rom_high = _effective_rom(device, config.patient, config.rom_margin)
             fitted = fit_into_rom(routine, rom_low, rom_high, device.joint_names)
         if config.uncertainty > 0.0:
