@@ -107,7 +107,8 @@ _FOOT_LENGTH_RANGE = (0.12, 0.35)  # [m]
 
 
 def _check_range(field: str, value: object, bounds: tuple[float, float], unit: str) -> None:
-    """Raise ConfigError (a ValueError) naming ``field`` unless ``value`` is a finite number within ``bounds``."""
+    """Raise ConfigError (a ValueError) naming ``field`` unless ``value`` is a finite number
+    within ``bounds``."""
     low, high = bounds
     allowed = f"the allowed range {low:g}–{high:g} {unit}"
     # bool is a Real subclass, but True/False as a mass or length is a caller bug.

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from exocore.routines.base import REF_WIDTH, FourierSeries
+from exocore.routines.base import REF_WIDTH, FourierSeries, evaluate_series
 from exocore.validation import check_range
 
 PAPER_OMEGA = 0.35  # [rad/s]
@@ -88,9 +88,10 @@ class AclStraightLegExtension:
     def evaluate(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
         out = np.empty((t.size, REF_WIDTH))
+        values = evaluate_series((self._knee, self._ankle), t)
         for j, series in enumerate((self._knee, self._ankle)):
             scale = self.rom_scale[j]
-            f, f1, f2 = series.derivatives(t)
+            f, f1, f2 = values[j]
             if scale != 1.0:
                 rest = series.derivatives(np.zeros(1))[0][0]
                 f = rest + scale * (f - rest)

@@ -58,35 +58,58 @@ class FourierSeries:
 
     def derivatives(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f, f', f'') at x."""
-        x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
-        out = np.empty((3, x.size))
-        _fourier_eval(x, self.c0, np.asarray(self.a, dtype=np.float64),
-                      np.asarray(self.b, dtype=np.float64), self.omega, out)
-        return out[0], out[1], out[2]
+        out = evaluate_series((self,), x)
+        return out[0, 0], out[0, 1], out[0, 2]
 
 
-@nb.njit(types.void(types.float64[::1], types.float64, types.float64[::1], types.float64[::1],
-                    types.float64, types.float64[:, ::1]), **KERNEL_OPTIONS)
-def _fourier_eval(x: np.ndarray, c0: float, a: np.ndarray, b: np.ndarray, omega: float,
+def evaluate_series(series: tuple[FourierSeries, ...], x: np.ndarray) -> np.ndarray:
+    """(f, f', f'') of several series sharing ω at x, shape (len(series), 3, N).
+
+    Series of one routine share their frequency (the knee and ankle of one ACL cycle, the hip
+    and knee of one gait phase), so the trigonometry is done once for all of them.
+    """
+    omega = series[0].omega
+    if any(sr.omega != omega for sr in series):
+        raise ConfigError("omega", "series evaluated together must share ω")
+    k = max(len(sr.a) for sr in series)
+    a = np.zeros((len(series), k))
+    b = np.zeros((len(series), k))
+    for i, sr in enumerate(series):
+        a[i, : len(sr.a)] = sr.a
+        b[i, : len(sr.b)] = sr.b
+    c0 = np.array([sr.c0 for sr in series], dtype=np.float64)
+    xs = np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
+    out = np.empty((len(series), 3, xs.size))
+    _fourier_eval(xs, c0, a, b, omega, out)
+    return out
+
+
+@nb.njit(types.void(types.float64[::1], types.float64[::1], types.float64[:, ::1],
+                    types.float64[:, ::1], types.float64, types.float64[:, :, ::1]),
+         **KERNEL_OPTIONS)
+def _fourier_eval(x: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.ndarray, omega: float,
                   out: np.ndarray) -> None:
     """Series and derivatives by the angle-addition recurrence: two trig calls per sample
-    instead of two per harmonic (the reference of a 60 s session is 60 000 samples)."""
-    n = a.shape[0]
+    for all series instead of two per harmonic and series (a 60 s session's reference is
+    60 000 samples)."""
+    m, n = a.shape
     for i in range(x.shape[0]):
         c1 = math.cos(omega * x[i])
         s1 = math.sin(omega * x[i])
+        for j in range(m):
+            out[j, 0, i] = c0[j]
+            out[j, 1, i] = 0.0
+            out[j, 2, i] = 0.0
         ck, sk = c1, s1
-        f, f1, f2 = c0, 0.0, 0.0
         for k in range(1, n + 1):
             kw = k * omega
-            ak, bk = a[k - 1], b[k - 1]
-            f += ak * ck + bk * sk
-            f1 += kw * (bk * ck - ak * sk)
-            f2 -= kw * kw * (ak * ck + bk * sk)
+            for j in range(m):
+                ak, bk = a[j, k - 1], b[j, k - 1]
+                val = ak * ck + bk * sk
+                out[j, 0, i] += val
+                out[j, 1, i] += kw * (bk * ck - ak * sk)
+                out[j, 2, i] -= kw * kw * val
             ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
-        out[0, i] = f
-        out[1, i] = f1
-        out[2, i] = f2
 
 
 def quintic(t: np.ndarray, duration: float, start: np.ndarray, end: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from exocore.routines.base import REF_WIDTH, FourierSeries
+from exocore.routines.base import REF_WIDTH, FourierSeries, evaluate_series
 from exocore.validation import check_range
 
 HARMONICS = 12
@@ -135,8 +135,9 @@ class GaitTrajectory:
         p = self.phase + pdot * t
         A, A1, A2 = self.amplitude_at(t)
         out = np.empty((t.size, REF_WIDTH))
-        for j, (series, sign) in enumerate(zip(self._series, (1.0, -1.0), strict=True)):
-            f, f1, f2 = series.derivatives(p)
+        values = evaluate_series(self._series, p)
+        for j, sign in enumerate((1.0, -1.0)):
+            f, f1, f2 = values[j]
             out[:, j] = sign * A * f
             out[:, 2 + j] = sign * (A1 * f + A * f1 * pdot)
             out[:, 4 + j] = sign * (A2 * f + 2 * A1 * f1 * pdot + A * f2 * pdot * pdot)
