@@ -189,6 +189,9 @@ def _run_loop(controller, plant, gains, nominal, ctrl_state, plant_p, x0, ref, d
     obs = np.zeros(6)  # observer state, see observer_update
     ym = np.zeros(2)  # measured positions
     tau_prev = np.zeros(2)  # torque applied over the last period
+    ref_buf = np.zeros(6)
+    n_int = out_int.shape[1]
+    int_buf = np.zeros(n_int)
     h = dt / substeps
     # Acceleration of the resting initial state, for the ideal sensor's first sample.
     plant(0.0, x, u, plant_p, k1)
@@ -210,7 +213,13 @@ def _run_loop(controller, plant, gains, nominal, ctrl_state, plant_p, x0, ref, d
                     tau_prev[j] = out_tau[k - 1, j]
             observer_update(estimator, k == 0, ym, obs, obs_gain, dt, tau_prev, nominal,
                             q, qd, qdd)
-        controller(t, dt, q, qd, qdd, ref[k], gains, nominal, ctrl_state, tau, out_int[k])
+        # The controller reads and writes small reused buffers: passing row views (ref[k],
+        # out_int[k]) costs a reference-count round trip per view, per step.
+        for j in range(6):
+            ref_buf[j] = ref[k, j]
+        controller(t, dt, q, qd, qdd, ref_buf, gains, nominal, ctrl_state, tau, int_buf)
+        for j in range(n_int):
+            out_int[k, j] = int_buf[j]
         for j in range(nx):
             out_x[k, j] = x[j]
         for j in range(2):
@@ -325,12 +334,16 @@ def simulate(plant: TwoLinkParams, controller: Controller, reference: np.ndarray
     estimator = ESTIMATORS.index(sensor.estimator)
     obs_gain = observer_gains(sensor.observer_bandwidth, dt)
     n_int = len(controller.internals)
-    out_x = np.zeros((n, x0a.size))
-    out_meas = np.zeros((n, 4))
-    out_acc = np.zeros((n, 2))
-    out_tau_cmd = np.zeros((n, 2))
-    out_tau = np.zeros((n, 2))
-    out_int = np.zeros((n, max(n_int, 1)))
+    # The record: one allocation carved into C-contiguous blocks. A single large buffer gets
+    # transparent huge pages (numpy advises them from 4 MiB), so writing every sample costs a
+    # few page faults instead of one per 4 KiB.
+    widths = (x0a.size, 4, 2, 2, 2, max(n_int, 1))
+    record = np.zeros(n * sum(widths))
+    blocks, offset = [], 0
+    for w in widths:
+        blocks.append(record[offset:offset + n * w].reshape(n, w))
+        offset += n * w
+    out_x, out_meas, out_acc, out_tau_cmd, out_tau, out_int = blocks
     completed = _run_loop(
         controller.kernel, plant_deriv, controller.gains_array(), controller.nominal_array(),
         controller.initial_state(), p, x0a, ref, dist, pos_noise, vel_noise,

@@ -97,19 +97,20 @@ def _fourier_eval(x: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.ndarray, o
         c1 = math.cos(omega * x[i])
         s1 = math.sin(omega * x[i])
         for j in range(m):
-            out[j, 0, i] = c0[j]
-            out[j, 1, i] = 0.0
-            out[j, 2, i] = 0.0
-        ck, sk = c1, s1
-        for k in range(1, n + 1):
-            kw = k * omega
-            for j in range(m):
+            # Local accumulators (registers); the cheap recurrence is redone per series.
+            ck, sk = c1, s1
+            f, f1, f2 = c0[j], 0.0, 0.0
+            for k in range(1, n + 1):
+                kw = k * omega
                 ak, bk = a[j, k - 1], b[j, k - 1]
                 val = ak * ck + bk * sk
-                out[j, 0, i] += val
-                out[j, 1, i] += kw * (bk * ck - ak * sk)
-                out[j, 2, i] -= kw * kw * val
-            ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
+                f += val
+                f1 += kw * (bk * ck - ak * sk)
+                f2 -= kw * kw * val
+                ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
+            out[j, 0, i] = f
+            out[j, 1, i] = f1
+            out[j, 2, i] = f2
 
 
 def quintic(t: np.ndarray, duration: float, start: np.ndarray, end: np.ndarray) -> np.ndarray:
