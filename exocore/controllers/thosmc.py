@@ -56,12 +56,7 @@ from exocore.controllers.base import (
     signed_power,
     validate_gains,
 )
-from exocore.models.two_link import (
-    TwoLinkParams,
-    coriolis_entries,
-    gravity_entries,
-    mass_entries,
-)
+from exocore.models.two_link import TwoLinkParams, model_entries
 from exocore.validation import ConfigError
 
 NAME = "thosmc"
@@ -127,16 +122,16 @@ def thosmc_kernel(t, dt, q, qd, qdd, ref, gains, nominal, state, tau, internals)
     ta1 = kappa * ref[4] + beta * sigd1 + alpha * sig1
     ta2 = kappa * ref[5] + beta * sigd2 + alpha * sig2
 
-    m11, m12, m22 = mass_entries(q[1], nominal)
+    # One evaluation of the nominal model gives M_e and, for the compensation, C q̇ and g.
+    m11, m12, m22, h, g1, g2 = model_entries(q[0], q[1], nominal)
     u1 = (ta1 + state[2]) / kappa
     u2 = (ta2 + state[3]) / kappa
     tau[0] = m11 * u1 + m12 * u2
     tau[1] = m12 * u1 + m22 * u2
     if gains[15] != 0.0:
-        c11, c12, c21, c22 = coriolis_entries(q[1], qd[0], qd[1], nominal)
-        g1, g2 = gravity_entries(q[0], q[1], nominal)
-        tau[0] += c11 * qd[0] + c12 * qd[1] + g1
-        tau[1] += c21 * qd[0] + c22 * qd[1] + g2
+        # C q̇ with C = [[h q̇2, h (q̇1 + q̇2)], [−h q̇1, 0]].
+        tau[0] += h * qd[1] * qd[0] + h * (qd[0] + qd[1]) * qd[1] + g1
+        tau[1] += -h * qd[0] * qd[0] + g2
 
     # Low-pass filter (24), exact over one period with sign(s) held.
     nq = kappa * math.sqrt(q[0] * q[0] + q[1] * q[1])
