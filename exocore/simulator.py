@@ -47,9 +47,8 @@ from exocore.models.two_link import (
 )
 from exocore.validation import ConfigError, check_choice, check_range
 
-ESTIMATOR_IDEAL, ESTIMATOR_OBSERVER, ESTIMATOR_ESO = 0, 1, 2
+#: Estimator names; the compiled loop takes the index (0 ideal, 1 observer, 2 eso).
 ESTIMATORS = ("ideal", "observer", "eso")
-ENCODER_COUNTS_12BIT = 4096
 
 
 @dataclass(frozen=True, slots=True)

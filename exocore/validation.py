@@ -41,14 +41,6 @@ def check_range(field: str, value: float, lo: float, hi: float, unit: str = "") 
         )
 
 
-def check_vector(field: str, values: Sequence[float], n: int, lo: float, hi: float,
-                 unit: str = "") -> None:
-    """Refuse a vector of the wrong length or with any element outside ``[lo, hi]``."""
-    if len(values) != n:
-        raise ConfigError(field, f"{field} must have {n} elements, got {len(values)}")
-    for i, v in enumerate(values):
-        check_range(f"{field}[{i}]", v, lo, hi, unit)
-
 
 def check_choice(field: str, value: str, choices: Sequence[str]) -> None:
     if value not in choices:

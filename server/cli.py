@@ -14,6 +14,7 @@ import argparse
 import csv
 import json
 import logging
+import os
 import statistics
 import sys
 import time
@@ -128,6 +129,11 @@ def _print_table(summary: dict[str, Any], out: Any) -> None:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     config = _session_config(args)
+    if args.save is not None:
+        # Refuse an unwritable destination before simulating, not after.
+        folder = os.path.dirname(os.path.abspath(args.save))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+            raise ConfigError("save", f"--save: cannot write into {folder!r}")
     result = run_session(config)
     summary = result.summary()
     if args.save is not None:

@@ -92,3 +92,19 @@ def test_bench_reports_a_real_time_factor_per_controller(capsys: pytest.CaptureF
     report = json.loads(capsys.readouterr().out)
     assert {c["controller"] for c in report["cases"]} == {"thosmc", "antsmc", "pd"}
     assert all(c["real_time_factor_median"] > 0 for c in report["cases"])
+
+
+def test_unwritable_save_is_refused_before_running(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--routine", "acl", "--save", "/nonexistent-dir/x.npz"]) == 2
+    assert "--save" in capsys.readouterr().err
+
+
+def test_save_writes_every_sample(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import numpy as np
+
+    out = tmp_path / "run.npz"
+    assert main(["simulate", "--routine", "gait", "--duration", "2", "--save", str(out)]) == 0
+    data = np.load(out)
+    t = data["right/t"]
+    assert data["right/tau_cmd"].shape == (t.size, 2)
+    assert json.loads(str(data["summary_json"]))["duration"] == pytest.approx(t[-1], abs=1e-9)
