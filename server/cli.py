@@ -47,7 +47,7 @@ from exocore.session import (
 )
 from exocore.tables import load_force_table
 from exocore.validation import ConfigError, check_range
-from server import cli_sweep
+from server import cli_serve, cli_sweep
 from server.cli_reproduce import add_parser as add_reproduce_parser
 from server.options import parse_gain
 
@@ -570,6 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_reproduce_parser(sub)
     cli_sweep.add_parser(sub)
+    cli_serve.add_parser(sub)
     return parser
 
 

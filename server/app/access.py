@@ -1,0 +1,126 @@
+"""Who is asking, and may they: cookie or bearer authentication, CSRF, roles, per-object checks.
+
+Browser sessions are an opaque cookie (HttpOnly, SameSite=Strict) whose SHA-256 is stored;
+a state-changing request with that cookie must also carry the session's CSRF token in
+``X-CSRF-Token`` (SameSite already stops cross-site posts in current browsers; the token
+covers the rest). Scripts use ``Authorization: Bearer <API token>`` and need no CSRF token
+(a browser never attaches it on its own).
+
+A therapist reaches only the patients and sessions of their own clinic; another clinic's
+object answers 404, exactly like a missing one, so ids do not leak what exists.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request, WebSocket, status
+
+from server.app.console import Console
+from server.app.security import token_hash
+
+SESSION_COOKIE = "exo_session"
+CSRF_HEADER = "X-CSRF-Token"
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+@dataclass(frozen=True, slots=True)
+class Principal:
+    user_id: int
+    username: str
+    role: str
+    clinic_id: int
+    via: str  # "cookie" or "token"
+    csrf: str | None = None
+
+    @property
+    def is_admin(self) -> bool:
+        return self.role == "admin"
+
+
+def get_console(request: Request) -> Console:
+    console: Console = request.app.state.console
+    return console
+
+
+ConsoleDep = Annotated[Console, Depends(get_console)]
+
+
+def _principal(user: dict[str, Any], via: str, csrf: str | None = None) -> Principal:
+    return Principal(int(user["id"]), str(user["username"]), str(user["role"]),
+                     int(user["clinic_id"]), via, csrf)
+
+
+def authenticate(console: Console, headers: Any, cookies: Any) -> Principal | None:
+    """The principal behind a request's credentials (None: none or not valid)."""
+    auth = headers.get("authorization")
+    if auth:
+        scheme, _, token = auth.partition(" ")
+        if scheme.lower() != "bearer" or not token:
+            return None
+        user = console.store.user_by_api_token(token_hash(token.strip()))
+        if user is None or user["disabled"]:
+            return None
+        return _principal(user, "token")
+    cookie = cookies.get(SESSION_COOKIE)
+    if cookie:
+        row = console.store.web_session(token_hash(cookie))
+        if row is None or row["disabled"] or row["expires_at"] < time.time():
+            return None
+        return _principal(row, "cookie", str(row["csrf"]))
+    return None
+
+
+def current_user(request: Request, console: ConsoleDep) -> Principal:
+    who = authenticate(console, request.headers, request.cookies)
+    if who is None:
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not logged in (log in, or send "
+                            "'Authorization: Bearer <API token>')",
+                            headers={"WWW-Authenticate": "Bearer"})
+    if who.via == "cookie" and request.method not in SAFE_METHODS \
+            and request.headers.get(CSRF_HEADER) != who.csrf:
+        raise HTTPException(status.HTTP_403_FORBIDDEN,
+                            f"missing or wrong {CSRF_HEADER} header (the csrf_token given at "
+                            "login)")
+    return who
+
+
+UserDep = Annotated[Principal, Depends(current_user)]
+
+
+def require_admin(who: UserDep) -> Principal:
+    if not who.is_admin:
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "administrators only")
+    return who
+
+
+AdminDep = Annotated[Principal, Depends(require_admin)]
+
+
+def patient_for(console: Console, who: Principal, patient_id: int) -> dict[str, Any]:
+    row = console.store.get_patient(patient_id)
+    if row is None or row["clinic_id"] != who.clinic_id:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no patient {patient_id}")
+    return row
+
+
+def session_for(console: Console, who: Principal, session_id: int) -> dict[str, Any]:
+    row = console.store.get_session(session_id)
+    if row is None or row["clinic_id"] != who.clinic_id:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no session {session_id}")
+    return row
+
+
+def websocket_principal(console: Console, ws: WebSocket) -> Principal | None:
+    """The WebSocket's principal, or None when it must be refused (credentials or Origin).
+
+    Browsers send cookies on cross-site WebSocket handshakes and SameSite does not stop a
+    same-site attacker page, so the Origin must be one of ours; a client without an Origin
+    header (a script) is judged on its credentials alone.
+    """
+    origin = ws.headers.get("origin")
+    if origin is not None and origin not in console.allowed_origins(ws.headers.get("host")):
+        return None
+    return authenticate(console, ws.headers, ws.cookies)

@@ -1,0 +1,51 @@
+"""What the running server holds: settings, database, controller catalogue, running sessions.
+
+One :class:`Console` per app, built in the lifespan (nothing at import time) and reached by
+the routes through ``request.app.state.console``.
+"""
+
+from __future__ import annotations
+
+import secrets
+from dataclasses import dataclass, field
+from urllib.parse import urlsplit
+
+from exocore.catalogue import Catalogue
+from server.app.live_sessions import RunningSessions
+from server.app.security import LoginLimiter
+from server.app.settings import Settings
+from server.storage import Database, Store
+
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "[::1]", "::1"})
+
+
+@dataclass
+class Console:
+    settings: Settings
+    db: Database
+    store: Store
+    catalogue: Catalogue
+    sessions: RunningSessions
+    limiter: LoginLimiter
+    #: The one-time setup secret while no user exists (None afterwards).
+    setup_token: str | None = None
+    interrupted_at_start: list[int] = field(default_factory=list)
+
+    @property
+    def needs_setup(self) -> bool:
+        return self.setup_token is not None
+
+    def new_setup_token(self) -> str:
+        self.setup_token = secrets.token_urlsafe(24)
+        return self.setup_token
+
+    def allowed_origins(self, host_header: str | None) -> set[str]:
+        """Origins whose pages may use our cookies on a WebSocket: the public URL, the
+        configured extras, and the loopback address the request was sent to (a DNS-rebound
+        name is not loopback, so it is not allowed)."""
+        allowed = {self.settings.base_url.rstrip("/"), *self.settings.allowed_origins}
+        if host_header:
+            name = urlsplit(f"http://{host_header}").hostname or ""
+            if name in LOOPBACK_HOSTS or f"[{name}]" in LOOPBACK_HOSTS:
+                allowed.add(f"http://{host_header}")
+        return allowed

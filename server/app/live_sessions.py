@@ -1,0 +1,331 @@
+"""Sessions running through the real-time runtime, owned by the server while they run.
+
+Each :class:`LiveSession` holds the core's :class:`~exocore.runtime.process.SessionProcess`
+(the loop in its own process, with its watchdog) and one drain thread that
+
+* drains the lossless sample ring every few milliseconds,
+* writes the samples to SQLite in chunks of about one second (and at least every
+  ``flush_seconds`` of wall time, so a killed server loses at most that much),
+* sends decimated samples, state changes and faults to every WebSocket viewer,
+* records state changes and faults as events, and the outcome when the loop exits.
+
+Heartbeats: a real-time session needs the client's heartbeat (the browser page or the
+script sends it; the server forwards each one to the loop), so a closed tab or a dead
+script stops the leg. At the fast pace nothing is attached to a patient, the loop does not
+require one, and the drain thread sends them itself.
+
+If the server process dies, the loop sees its command pipe close and makes itself safe
+(the runtime's ``host_lost``); the next start marks the session ``interrupted``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from exocore.runtime.process import SessionProcess
+from exocore.runtime.samples import SAMPLE_DTYPE
+from exocore.runtime.session_runtime import RuntimeConfig
+from exocore.runtime.states import STATES, Command, Fault, SessionState
+from exocore.session import ROUTINE_DEVICES
+from server.app import recordings
+from server.storage import SAMPLE_CODEC, Store, encode_chunk
+
+logger = logging.getLogger(__name__)
+
+#: [s] how often the drain thread looks at the ring (sets the live view's latency floor).
+DRAIN_INTERVAL = 0.004
+#: [s] the drain thread's own heartbeat at the fast pace.
+FAST_HEARTBEAT = 0.2
+#: Queued messages per viewer; a viewer that falls this far behind loses samples, not us.
+VIEWER_QUEUE = 256
+LATCHED = frozenset({SessionState.FAULTED, SessionState.ESTOPPED})
+IDLE_OR_LATCHED = LATCHED | {SessionState.IDLE}
+
+
+@dataclass(eq=False)
+class Viewer:
+    loop: asyncio.AbstractEventLoop
+    queue: asyncio.Queue[dict[str, Any]] = field(
+        default_factory=lambda: asyncio.Queue(VIEWER_QUEUE))
+    dropped: int = 0
+
+    def offer(self, message: dict[str, Any]) -> None:
+        """Called on the viewer's event loop (scheduled from the drain thread)."""
+        try:
+            self.queue.put_nowait(message)
+        except asyncio.QueueFull:
+            self.dropped += 1
+
+
+class LiveSession:
+    def __init__(self, session_id: int, config: RuntimeConfig, leg: str, store: Store,
+                 flush_seconds: float, live_rate_hz: float,
+                 on_end: Callable[[LiveSession], None]) -> None:
+        self.session_id = session_id
+        self.config = config
+        self.leg = leg
+        self.store = store
+        self.flush_seconds = flush_seconds
+        self.process = SessionProcess(config)
+        rate = 1.0 / config.session.dt
+        self.chunk_samples = max(1, round(rate))  # about one second per chunk
+        self.live_every = max(1, round(rate / live_rate_hz))
+        self.device = ROUTINE_DEVICES[config.session.routine]
+        self._on_end = on_end
+        self._viewers: set[Viewer] = set()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._closing = threading.Event()
+        self.state: SessionState = SessionState.IDLE
+        self.fault: Fault = Fault.NONE
+        self.samples_recorded = 0
+        self.last_t = 0.0
+        self.ended = threading.Event()
+        self.final_status: str | None = None
+        self._seq = 0
+        self._started_sent = False
+
+    # -- life -------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Spawn the loop and wait until it runs (seconds: a fresh interpreter)."""
+        self.process.start()
+        self._thread = threading.Thread(target=self._drain, name=f"drain-{self.session_id}",
+                                        daemon=True)
+        self._thread.start()
+
+    def command(self, command: Command) -> None:
+        if command is Command.START and not self._started_sent:
+            self._started_sent = True
+            self.store.update_session(self.session_id, started_at=time.time())
+        self.process.send(command)
+
+    def heartbeat(self) -> None:
+        with contextlib.suppress(BrokenPipeError, OSError):
+            self.process.heartbeat()
+
+    def close(self, timeout: float = 10.0) -> None:
+        """End the session safely: stop it if it moves, else drop the loop's host (it makes
+        itself safe and exits), then wait for the recording to be complete."""
+        if not self.process.alive():
+            self.ended.wait(timeout)
+            return
+        if self.state not in IDLE_OR_LATCHED:
+            with contextlib.suppress(BrokenPipeError, OSError):
+                self.process.send(Command.STOP)
+            deadline = time.monotonic() + timeout / 2
+            while self.process.alive() and time.monotonic() < deadline:
+                self.heartbeat()
+                time.sleep(0.05)
+        self._closing.set()
+        self.ended.wait(timeout)
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"state": self.state.value, "fault": self.fault.name.lower(),
+                "t": self.last_t, "samples_recorded": self.samples_recorded,
+                "viewers": len(self._viewers), "rate_hz": self.process.rate_hz,
+                "loop_pid": self.process.pid, "heartbeat_required":
+                    self.config.pace == "realtime", "leg": self.leg}
+
+    # -- viewers ----------------------------------------------------------------------------
+    def add_viewer(self, loop: asyncio.AbstractEventLoop) -> Viewer:
+        viewer = Viewer(loop)
+        with self._lock:
+            self._viewers.add(viewer)
+        viewer.queue.put_nowait({"type": "state", **self.snapshot()})
+        return viewer
+
+    def remove_viewer(self, viewer: Viewer) -> None:
+        with self._lock:
+            self._viewers.discard(viewer)
+
+    def _broadcast(self, message: dict[str, Any]) -> None:
+        with self._lock:
+            viewers = list(self._viewers)
+        for v in viewers:
+            with contextlib.suppress(RuntimeError):  # its event loop has closed
+                v.loop.call_soon_threadsafe(v.offer, message)
+
+    # -- the drain thread -------------------------------------------------------------------
+    def _flush(self, parts: list[np.ndarray]) -> None:
+        if not parts:
+            return
+        arr = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        for start in range(0, arr.size, self.chunk_samples):
+            chunk = arr[start:start + self.chunk_samples]
+            self.store.add_chunk(self.session_id, self.leg, self._seq, float(chunk["t"][0]),
+                                 float(chunk["t"][-1]), int(chunk.size), SAMPLE_CODEC,
+                                 encode_chunk(chunk))
+            self._seq += 1
+
+    def _live(self, arr: np.ndarray) -> None:
+        picked = recordings.decimate(arr, self.live_every)
+        if not picked.size:
+            return
+        self._broadcast({
+            "type": "samples", "leg": self.leg, "t": picked["t"].tolist(),
+            "wall": picked["wall"].tolist(), "state": picked["state"].tolist(),
+            "q_deg": recordings.clinical_degrees(self.device, picked["q"]).tolist(),
+            "q_ref_deg": recordings.clinical_degrees(self.device, picked["q_ref"]).tolist(),
+            "tau": picked["tau"].tolist(), "lateness": picked["lateness"].tolist(),
+        })
+
+    def _watch_state(self, arr: np.ndarray) -> None:
+        # A change within one drain (a few ms) is reported as the state it ended in.
+        state = STATES[int(arr["state"][-1])]
+        fault = Fault(int(arr["fault"][-1]))
+        if fault is not Fault.NONE and fault is not self.fault:
+            self.store.add_event(self.session_id, "fault", {"fault": fault.name.lower()},
+                                 t=float(arr["t"][-1]), wait=False)
+            self._broadcast({"type": "alarm", "fault": fault.name.lower(),
+                             "t": float(arr["t"][-1])})
+        self.fault = fault
+        if state is not self.state:
+            self.state = state
+            self.store.update_session(self.session_id, wait=False, status=state.value)
+            self.store.add_event(self.session_id, "state", {"state": state.value},
+                                 t=float(arr["t"][-1]), wait=False)
+            self._broadcast({"type": "state", **self.snapshot()})
+
+    def _drain(self) -> None:
+        pending: list[np.ndarray] = []
+        n_pending = 0
+        last_flush = time.monotonic()
+        last_hb = 0.0
+        fast = self.config.pace == "fast"
+        try:
+            while True:
+                alive = self.process.alive()
+                if self._closing.is_set() and alive:
+                    self.process.close(timeout=10.0)  # host gone: the loop makes itself safe
+                    alive = False
+                arr = self.process.drain()
+                if arr.size:
+                    pending.append(arr)
+                    n_pending += arr.size
+                    self.samples_recorded += arr.size
+                    self.last_t = float(arr["t"][-1])
+                    self._watch_state(arr)
+                    self._live(arr)
+                now = time.monotonic()
+                due = n_pending and now - last_flush >= self.flush_seconds
+                if n_pending >= self.chunk_samples or due:
+                    joined = np.concatenate(pending) if len(pending) > 1 else pending[0]
+                    # Whole one-second chunks while they fill; everything once it is due.
+                    cut = joined.size if due else (
+                        n_pending // self.chunk_samples) * self.chunk_samples
+                    self._flush([joined[:cut]])
+                    rest = joined[cut:]
+                    pending = [rest] if rest.size else []
+                    n_pending = int(rest.size)
+                    last_flush = now
+                if not alive:
+                    break
+                if fast and now - last_hb > FAST_HEARTBEAT:
+                    self.heartbeat()
+                    last_hb = now
+                time.sleep(DRAIN_INTERVAL)
+            self._flush(pending)
+        except Exception:  # the recording must end cleanly whatever happened
+            logger.exception("session %d: the drain thread failed", self.session_id)
+        finally:
+            self._finish()
+
+    def _finish(self) -> None:
+        outcome = self.process.result(2.0)
+        with contextlib.suppress(Exception):
+            self.process.close(timeout=5.0)
+        try:
+            samples = recordings.read_samples(self.store, self.session_id)
+        except Exception:  # pragma: no cover - reported below as no samples
+            logger.exception("session %d: could not read the recording back", self.session_id)
+            samples = {}
+        arr = samples.get(self.leg, np.zeros(0, dtype=SAMPLE_DTYPE))
+        if outcome is None:
+            status = "failed"
+        elif outcome["state"] in ("idle", "lead_in", "running", "paused", "lead_out"):
+            status = "stopped"  # the host let go of a loop that was not done
+        else:
+            status = str(outcome["state"])
+        config = self.config.to_dict()
+        try:
+            metrics = recordings.session_metrics(config, samples)
+        except Exception:
+            logger.exception("session %d: metrics failed", self.session_id)
+            metrics = None
+        fault = None if outcome is None else outcome.get("fault")
+        self.final_status = status
+        self.store.update_session(
+            self.session_id, status=status, ended_at=time.time(),
+            fault=None if fault in (None, "none") else fault,
+            fault_message=None if outcome is None else (outcome.get("message") or None),
+            stop_category=recordings.stop_category(arr) if arr.size else None,
+            skipped_periods=recordings.skipped_periods(arr), outcome=outcome, metrics=metrics)
+        self.store.add_event(self.session_id, "ended", {"status": status,
+                                                        "outcome": outcome or {}},
+                             t=self.last_t)
+        self.state = STATES[0] if outcome is None else SessionState(outcome["state"])
+        self._broadcast({"type": "end", "status": status, "outcome": outcome})
+        self.ended.set()
+        self._on_end(self)
+
+
+class RunningSessions:
+    """The sessions this server runs now, by session id."""
+
+    def __init__(self, store: Store, max_running: int, flush_seconds: float,
+                 live_rate_hz: float) -> None:
+        self.store = store
+        self.max_running = max_running
+        self.flush_seconds = flush_seconds
+        self.live_rate_hz = live_rate_hz
+        self._live: dict[int, LiveSession] = {}
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._live)
+
+    def get(self, session_id: int) -> LiveSession | None:
+        with self._lock:
+            return self._live.get(session_id)
+
+    def launch(self, session_id: int, config: RuntimeConfig, leg: str) -> LiveSession:
+        """Spawn the session's loop (blocks until it is ready; raises if it cannot start)."""
+        live = LiveSession(session_id, config, leg, self.store, self.flush_seconds,
+                           self.live_rate_hz, self._ended)
+        with self._lock:
+            if len(self._live) >= self.max_running:
+                raise RuntimeError(f"{self.max_running} sessions are already running")
+            self._live[session_id] = live
+        try:
+            live.start()
+        except BaseException:
+            with self._lock:
+                self._live.pop(session_id, None)
+            with contextlib.suppress(Exception):
+                live.process.close(timeout=2.0)
+            raise
+        return live
+
+    def _ended(self, live: LiveSession) -> None:
+        with self._lock:
+            self._live.pop(live.session_id, None)
+
+    def shutdown(self, timeout: float = 15.0) -> None:
+        """Stop every running session safely and wait for its recording to be complete."""
+        with self._lock:
+            running = list(self._live.values())
+        threads = [threading.Thread(target=live.close, args=(timeout,)) for live in running]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(timeout + 5.0)

@@ -1,0 +1,125 @@
+"""``create_app(settings)``: the console's FastAPI application.
+
+The lifespan builds everything (nothing is built at import time): the database (migrated),
+the controller catalogue, the running-sessions registry; it marks sessions a previous
+server left running as ``interrupted``; on an empty database it makes the one-time setup
+link; with ``demo`` it adds synthetic patients and recorded sessions. On shutdown it stops
+every running session safely and waits for its recording before closing the database.
+
+Until the first administrator exists, only ``/api/v1/health`` and ``/api/v1/setup`` (and
+the static pages) answer; every other API path says setup is needed (503).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request, Response
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from exocore.catalogue import default_catalogue
+from exocore.validation import ConfigError
+from server.app.console import Console
+from server.app.errors import from_config_error
+from server.app.live_sessions import RunningSessions
+from server.app.routers import (
+    audit,
+    auth,
+    catalogue,
+    health,
+    live,
+    patients,
+    sessions,
+    setup,
+    users,
+)
+from server.app.security import LoginLimiter
+from server.app.settings import RESEARCH_NOTICE, Settings
+from server.storage import Database, Store
+
+logger = logging.getLogger(__name__)
+
+REPO_WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+NOTICE_HEADER = "X-Research-Use"
+#: Paths that answer before setup (everything else under /api and the docs waits).
+OPEN_BEFORE_SETUP = ("/api/v1/health", "/api/v1/setup")
+
+
+def setup_link(console: Console) -> str:
+    return f"{console.settings.base_url.rstrip('/')}/setup?token={console.setup_token}"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        db = Database(settings.database_path)
+        store = Store(db)
+        console = Console(
+            settings=settings, db=db, store=store, catalogue=default_catalogue(),
+            sessions=RunningSessions(store, settings.max_running_sessions,
+                                     settings.flush_seconds, settings.live_rate_hz),
+            limiter=LoginLimiter(settings.login_attempts, settings.login_window_s))
+        console.interrupted_at_start = store.mark_unfinished_interrupted()
+        if console.interrupted_at_start:
+            logger.warning("sessions interrupted by the previous server's end: %s",
+                           console.interrupted_at_start)
+        if settings.demo:
+            from server.app.demo import seed_demo
+            seed_demo(console)
+        if store.count_users() == 0:
+            console.new_setup_token()
+            logger.warning("no administrator yet: open %s to create one (one-time link)",
+                           setup_link(console))
+        app.state.console = console
+        try:
+            yield
+        finally:
+            console.sessions.shutdown()
+            db.close()
+
+    app = FastAPI(title="exoconsole", version="1", lifespan=lifespan,
+                  description=RESEARCH_NOTICE + " The REST API of the therapy console.")
+
+    @app.middleware("http")
+    async def gate_and_notice(request: Request,
+                              call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        console: Console | None = getattr(request.app.state, "console", None)
+        path = request.url.path
+        if console is not None and console.needs_setup and (
+                path.startswith("/api/") or path in ("/docs", "/openapi.json")) \
+                and not path.startswith(OPEN_BEFORE_SETUP):
+            response: Response = JSONResponse(
+                {"detail": "setup needed: open the one-time setup link `exoconsole serve` "
+                           "printed to create the first administrator"}, status_code=503)
+        else:
+            response = await call_next(request)
+        response.headers[NOTICE_HEADER] = RESEARCH_NOTICE
+        return response
+
+    @app.exception_handler(ConfigError)
+    async def config_error(request: Request, exc: ConfigError) -> Response:
+        err = from_config_error(exc)
+        return JSONResponse({"detail": err.detail}, status_code=err.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, exc: RequestValidationError) -> Response:
+        # FastAPI's default, minus the echoed input (it may hold a patient's data or NaN,
+        # which JSON cannot carry).
+        detail = [{"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")),
+                   "type": str(e.get("type", ""))} for e in exc.errors()]
+        return JSONResponse({"detail": detail}, status_code=422)
+
+    for module in (health, setup, auth, users, audit, patients, catalogue, sessions, live):
+        app.include_router(module.router)
+
+    web_dir = settings.web_dir or REPO_WEB_DIR
+    if (web_dir / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=web_dir, html=True), name="web")
+    return app

@@ -1,0 +1,127 @@
+"""Reading a session's recording back: whole, by time range, decimated, by channel.
+
+The stored chunks are the core's sample records (:mod:`exocore.runtime.samples`); joint
+columns are in the device's model coordinates. :func:`clinical_columns` maps them to the
+clinical angles in degrees that every export and the live view show.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from exocore.metrics import leg_metrics, metrics_document
+from exocore.models.device import DeviceSpec
+from exocore.runtime.loop import STOP_CUT, STOP_HOLD
+from exocore.runtime.samples import SAMPLE_DTYPE, SAMPLE_FIELDS
+from exocore.runtime.states import STATES, SessionState
+from exocore.session import ROUTINE_DEVICES
+from server.storage import Store, decode_chunk
+
+#: Channels a client may ask for (the sample record's fields); units as the core defines.
+CHANNELS: dict[str, str] = {name: doc.split(":")[0] if ":" in doc else ""
+                            for name, _, _, doc in SAMPLE_FIELDS}
+#: Angle channels also offered in clinical degrees (``q_deg`` …).
+ANGLE_CHANNELS = ("q", "q_ref")
+
+
+def read_samples(store: Store, session_id: int, leg: str | None = None,
+                 t0: float | None = None, t1: float | None = None) -> dict[str, np.ndarray]:
+    """Every stored sample of each leg (in ``[t0, t1]`` when given), by leg."""
+    by_leg: dict[str, list[np.ndarray]] = {}
+    for row in store.chunks(session_id, leg, t0, t1):
+        by_leg.setdefault(row["leg"], []).append(decode_chunk(row["codec"], row["data"]))
+    out: dict[str, np.ndarray] = {}
+    for name, parts in by_leg.items():
+        arr = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        if t0 is not None or t1 is not None:
+            lo = -math.inf if t0 is None else t0
+            hi = math.inf if t1 is None else t1
+            arr = arr[(arr["t"] >= lo) & (arr["t"] <= hi)]
+        out[name] = arr
+    return out
+
+
+def decimate(samples: np.ndarray, every: int) -> np.ndarray:
+    """Every ``every``-th control period (by period index, so the pick is the same however
+    the recording was chunked)."""
+    if every <= 1:
+        return samples
+    return samples[samples["period"] % every == 0]
+
+
+def device_for(config: dict[str, Any]) -> DeviceSpec:
+    return ROUTINE_DEVICES[config["session"]["routine"]]
+
+
+def clinical_degrees(device: DeviceSpec, q: np.ndarray) -> np.ndarray:
+    return np.degrees(device.to_clinical(q))
+
+
+def stop_category(samples: np.ndarray) -> str | None:
+    """The stop that followed the first latched fault (IEC 60204-1 categories), as the
+    fault campaign reports it; None when nothing latched."""
+    marked = np.flatnonzero(samples["fault"] != 0) if samples.size else np.empty(0, int)
+    states = samples["state"] if samples.size else np.empty(0)
+    estop = [i for i, s in enumerate(STATES) if s is SessionState.ESTOPPED]
+    if not marked.size and not np.isin(states, estop).any():
+        return None
+    first = int(marked[0]) if marked.size else int(np.flatnonzero(np.isin(states, estop))[0])
+    phases = set(samples["stop_phase"][first:].tolist())
+    if STOP_CUT in phases:
+        return "1 then 0" if STOP_HOLD in phases else "0"
+    return "1" if STOP_HOLD in phases else None
+
+
+def skipped_periods(samples: np.ndarray) -> int:
+    """Control periods the loop skipped (their deadline passed entirely)."""
+    if samples.size < 2:
+        return 0
+    gaps = np.diff(samples["period"]) - 1
+    return int(gaps[gaps > 0].sum())
+
+
+def session_metrics(config: dict[str, Any], samples: dict[str, np.ndarray]
+                    ) -> dict[str, Any] | None:
+    """The core's metrics document over what ran (from the first non-idle sample).
+
+    Decision: the runtime's session time counts from the loop's start, idle included; the
+    metrics window is the whole active part (lead-in, routine, lead-out), because the
+    offline plan's window is relative to a trajectory start the recording does not mark.
+    """
+    device = device_for(config)
+    margin = float(config["session"]["rom_margin"])
+    idle = [i for i, s in enumerate(STATES) if s is SessionState.IDLE]
+    joints: dict[str, dict[str, float]] = {}
+    window = (0.0, 0.0)
+    for leg, s in samples.items():
+        active = s[~np.isin(s["state"], idle)]
+        if active.size < 2:
+            continue
+        t = active["t"] - active["t"][0]
+        window = (0.0, float(t[-1]))
+        prefix = f"{leg}_" if len(samples) > 1 else ""
+        lo, hi = device.model_rom()
+        joints.update(leg_metrics(t, active["q_ref"] - active["q"], active["tau_cmd"],
+                                  active["q"], device.torque_limits, lo, hi, margin,
+                                  device.joint_names, window, prefix))
+    if not joints:
+        return None
+    return metrics_document(joints, window, "active part of the session", margin)
+
+
+def to_columns(samples: np.ndarray, device: DeviceSpec, channels: list[str] | None
+               ) -> dict[str, Any]:
+    """Selected channels as JSON-ready lists (angles also as clinical degrees)."""
+    names = channels or ["t", "state", "q", "q_ref", "tau", "q_deg", "q_ref_deg"]
+    out: dict[str, Any] = {}
+    for name in names:
+        if name.endswith("_deg") and name[:-4] in ANGLE_CHANNELS:
+            out[name] = clinical_degrees(device, samples[name[:-4]]).tolist()
+        elif name in SAMPLE_DTYPE.names:  # type: ignore[operator]
+            out[name] = samples[name].tolist()
+        else:
+            raise KeyError(name)
+    return out

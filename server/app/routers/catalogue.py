@@ -1,0 +1,104 @@
+"""The published declarations clients build forms from: schema, routines, controllers, devices.
+
+Every parameter comes with its default, unit and range. The controllers' gains are the
+catalogue's own declarations (``gain()`` fields: default, range, unit, doc); the request
+documents' JSON schemas are the API models' (pydantic), whose field descriptions carry the
+units. This module is where the core's configuration schema will be served once the core
+publishes one.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from fastapi import APIRouter
+
+from exocore.models.device import DeviceSpec
+from exocore.routines.acl import PAPER_CYCLE
+from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
+from server.app.access import ConsoleDep, UserDep
+from server.app.schemas import PatientIn, SessionIn
+from server.app.session_configs import ROUTINE_JOINTS, ROUTINE_LINKS
+
+router = APIRouter(prefix="/api/v1", tags=["catalogue"])
+
+_DEFAULTS = SessionConfig()
+
+
+def _param(name: str, default: Any, lo: float | None, hi: float | None, unit: str,
+           doc: str) -> dict[str, Any]:
+    return {"name": name, "default": default, "min": lo, "max": hi, "unit": unit, "doc": doc}
+
+
+ROUTINES: dict[str, dict[str, Any]] = {
+    "acl": {
+        "name": "acl", "title": "ACL seated straight-leg extension (paper 000)",
+        "device": ROUTINE_DEVICES["acl"].name, "joints": list(ROUTINE_JOINTS["acl"]),
+        "default_controller": DEFAULT_CONTROLLER["acl"],
+        "patient_links": list(ROUTINE_LINKS["acl"]),
+        "parameters": [
+            _param("repetitions", 3, 1, 1000, "", "ACL cycles (unless duration_s is given)"),
+            _param("cycle_duration", PAPER_CYCLE, 1.0, 120.0, "s",
+                   "one cycle (patient profile acl_cycle_s; default the paper's)"),
+            _param("rom_margin", math.degrees(_DEFAULTS.rom_margin), 0.0, 20.0, "°",
+                   "braking zone kept free at each end of the effective ROM"),
+        ],
+    },
+    "gait": {
+        "name": "gait", "title": "Gait cycles on the hip–knee device (paper 001)",
+        "device": ROUTINE_DEVICES["gait"].name, "joints": list(ROUTINE_JOINTS["gait"]),
+        "default_controller": DEFAULT_CONTROLLER["gait"],
+        "patient_links": list(ROUTINE_LINKS["gait"]),
+        "parameters": [
+            _param("repetitions", 3, 1, 1000, "", "gait cycles (unless duration_s is given)"),
+            _param("amplitude", _DEFAULTS.amplitude, 0.0, 1.0, "",
+                   "A: 1 is the recorded healthy gait (patient profile gait_amplitude)"),
+            _param("cycle_duration", 6.0, 0.5, 30.0, "s",
+                   "one gait cycle (patient profile gait_period_s)"),
+            _param("ramp_time", _DEFAULTS.ramp_time, 0.0, 120.0, "s",
+                   "the amplitude ramps from 0 over this time"),
+        ],
+    },
+}
+
+
+def describe_device(device: DeviceSpec) -> dict[str, Any]:
+    return {
+        "name": device.name,
+        "joints": [{"name": j.name, "rom_deg": [math.degrees(j.rom_min),
+                                                math.degrees(j.rom_max)],
+                    "torque_limit_nm": j.torque_limit, "actuator": j.actuator,
+                    "model_sign": j.sign, "model_offset_rad": j.offset}
+                   for j in device.joints],
+        "links": [{"name": link.name, "range_m": [link.minimum, link.maximum]}
+                  for link in device.links],
+    }
+
+
+@router.get("/routines")
+def routines(who: UserDep) -> dict[str, Any]:
+    return {"routines": list(ROUTINES.values()),
+            "custom": "not yet: an uploaded CSV or OpenSim .mot routine is refused"}
+
+
+@router.get("/controllers")
+def controllers(who: UserDep, console: ConsoleDep) -> dict[str, Any]:
+    cat = console.catalogue
+    return {"controllers": [{"name": name, "summary": spec.summary, "origin": spec.origin,
+                             "gains": spec.schema()} for name, spec in cat.specs.items()],
+            "rejected_plugins": cat.rejected}
+
+
+@router.get("/devices")
+def devices(who: UserDep) -> dict[str, Any]:
+    return {"devices": [describe_device(d) for d in ROUTINE_DEVICES.values()],
+            "bridges": [{"name": "sim", "kind": "simulator", "paces": ["realtime", "fast"]},
+                        {"name": "knee_ankle", "kind": "hardware", "paces": ["realtime"],
+                         "routines": ["acl"], "needs_passing_preview": True}]}
+
+
+@router.get("/schema")
+def schema(who: UserDep) -> dict[str, Any]:
+    return {"patient": PatientIn.model_json_schema(), "session": SessionIn.model_json_schema(),
+            "session_defaults": SessionConfig().to_dict()}

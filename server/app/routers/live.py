@@ -1,0 +1,83 @@
+"""``WS /api/v1/sessions/{id}/live``: state, decimated samples, alarms and events as they come.
+
+Messages (JSON text): ``{"type": "state", ...}`` on connect and on every change,
+``{"type": "samples", "leg", "t", "wall", "state", "q_deg", "q_ref_deg", "tau",
+"lateness"}`` about every 4 ms with the samples decimated to ``live_rate_hz``,
+``{"type": "alarm", "fault", "t"}``, ``{"type": "end", "status", "outcome"}``. The client
+may send ``{"type": "heartbeat"}``, forwarded to the loop like ``POST …/heartbeat``.
+
+Refusal: the socket is accepted and closed at once with 1008 (policy violation) when the
+credentials are missing or wrong, the Origin is not ours, or the session is another
+clinic's — so a client sees the code, not an opaque handshake failure.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+
+from server.app.access import websocket_principal
+from server.app.console import Console
+
+router = APIRouter(tags=["live"])
+POLICY_VIOLATION = 1008
+
+
+def _json(message: dict[str, object]) -> str:
+    """JSON has no NaN/inf (a missing torque reading is NaN): they go as null. The only
+    strings in these messages are state and fault names, which never spell NaN."""
+    text = json.dumps(message, default=str)
+    return text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")
+
+
+@router.websocket("/api/v1/sessions/{session_id}/live")
+async def live(ws: WebSocket, session_id: int) -> None:
+    console: Console = ws.app.state.console
+    who = await run_in_threadpool(websocket_principal, console, ws)
+    row = None if who is None else await run_in_threadpool(console.store.get_session,
+                                                           session_id)
+    await ws.accept()
+    if who is None or row is None or row["clinic_id"] != who.clinic_id:
+        await ws.close(POLICY_VIOLATION, "not allowed" if who is None else
+                       f"no session {session_id}")
+        return
+    console.store.audit(who.user_id, "watch", "session", session_id)
+    session = console.sessions.get(session_id)
+    if session is None:
+        await ws.send_text(json.dumps({"type": "end", "status": row["status"],
+                                       "outcome": row["outcome"]}))
+        await ws.close(1000)
+        return
+    viewer = session.add_viewer(asyncio.get_running_loop())
+
+    async def receive() -> None:
+        with contextlib.suppress(WebSocketDisconnect):
+            while True:
+                text = await ws.receive_text()
+                with contextlib.suppress(ValueError, TypeError, AttributeError):
+                    if json.loads(text).get("type") == "heartbeat":
+                        session.heartbeat()
+
+    receiver = asyncio.create_task(receive())
+    try:
+        while True:
+            getter = asyncio.create_task(viewer.queue.get())
+            done, _ = await asyncio.wait({getter, receiver},
+                                         return_when=asyncio.FIRST_COMPLETED)
+            if getter not in done:
+                getter.cancel()
+                break  # the client went away
+            message = getter.result()
+            await ws.send_text(_json(message))
+            if message.get("type") == "end":
+                await ws.close(1000)
+                break
+    except (WebSocketDisconnect, RuntimeError, ValueError):
+        pass
+    finally:
+        session.remove_viewer(viewer)
+        receiver.cancel()

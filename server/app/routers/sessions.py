@@ -1,0 +1,278 @@
+"""``/api/v1/sessions``: preview, create and start, control, notes, samples, events, export.
+
+A session is created from a patient and a request (:class:`SessionIn`); the exact runtime
+configuration is planned from both (:mod:`server.app.session_configs`) and stored with the
+session before its loop starts. A hardware start needs a passing preview of that exact
+configuration (same hash) for that patient; the simulator does not (it is the preview's own
+machine).
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import version
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi.concurrency import run_in_threadpool
+
+from exocore.runtime.states import Command
+from exocore.validation import ConfigError
+from server.app import exports, recordings
+from server.app.access import ConsoleDep, Principal, UserDep, patient_for, session_for
+from server.app.console import Console
+from server.app.errors import from_config_error, unprocessable
+from server.app.preview import preview
+from server.app.schemas import (
+    CommandOut,
+    EventOut,
+    MarkerIn,
+    PreviewOut,
+    SessionIn,
+    SessionOut,
+    SessionPage,
+    SessionPatch,
+)
+from server.app.session_configs import PlannedSession, plan_session
+
+router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
+
+#: Commands the API forwards to the loop, and who is audited for them.
+AUDITED_COMMANDS = frozenset({"start", "stop", "estop", "acknowledge"})
+
+
+def _plan(console: Console, who: Principal, body: SessionIn
+          ) -> tuple[dict[str, Any], PlannedSession]:
+    patient = patient_for(console, who, body.patient_id)
+    if patient["archived"]:
+        raise unprocessable(["body", "patient_id"], f"patient {body.patient_id} is archived")
+    if body.controller is not None and body.controller not in console.catalogue.specs:
+        raise unprocessable(["body", "controller"], "controller must be one of "
+                            f"{', '.join(console.catalogue.names)}; got {body.controller!r}")
+    request = body.model_dump(mode="json")
+    try:
+        return patient, plan_session(patient["profile"], request)
+    except ConfigError as err:
+        raise from_config_error(err, body.options) from None
+    except TypeError as err:  # a nested dict with a key the core's dataclass does not take
+        raise unprocessable(["body", "simulator" if "Injection" in str(err) else "options"],
+                            f"unknown field: {err}") from None
+
+
+def session_out(row: dict[str, Any], console: Console) -> SessionOut:
+    live = console.sessions.get(int(row["id"]))
+    note = None
+    if row["legs_requested"] != row["legs_run"]:
+        note = (f"bilateral sessions are not yet run by the real-time runtime; this session "
+                f"runs the {row['legs_run']} leg only")
+    return SessionOut(**{k: row[k] for k in SessionOut.model_fields
+                         if k in row and k not in ("live", "bilateral_note")},
+                      bilateral_note=note, live=live.snapshot() if live else None)
+
+
+@router.post("/preview")
+async def preview_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> PreviewOut:
+    """Simulate the exact configuration on the patient's model; the result (and whether it
+    passed) is stored: a hardware start needs a passing one."""
+    patient, planned = await run_in_threadpool(_plan, console, who, body)
+    try:
+        result = await run_in_threadpool(preview, planned.runtime)
+    except ConfigError as err:
+        raise from_config_error(err, body.options) from None
+    pid = console.store.add_preview(patient["id"], planned.config_hash, result["passed"],
+                                    result, who.user_id)
+    console.store.audit(who.user_id, "preview", "patient", patient["id"],
+                        {"preview_id": pid, "passed": result["passed"],
+                         "config_hash": planned.config_hash})
+    return PreviewOut(id=pid, config_hash=planned.config_hash,
+                      legs_run=[planned.legs_run], bilateral_note=planned.bilateral_note,
+                      **result)
+
+
+@router.post("", status_code=201,
+             responses={409: {"description": "too many sessions running"},
+                        503: {"description": "the loop could not start"}})
+def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> SessionOut:
+    patient, planned = _plan(console, who, body)
+    preview_id = console.store.passing_preview(patient["id"], planned.config_hash)
+    if planned.device != "sim" and preview_id is None:
+        raise unprocessable(["body", "device"], "a hardware start needs a passing preview of "
+                            "this exact configuration (POST /api/v1/sessions/preview)",
+                            "preview_required")
+    if len(console.sessions) >= console.sessions.max_running:
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            f"{console.sessions.max_running} sessions are already running")
+    cfg = planned.runtime
+    sid = console.store.create_session(
+        patient_id=patient["id"], clinic_id=who.clinic_id,
+        patient_version=patient["version"], created_by=who.user_id, status="starting",
+        routine=cfg.session.routine, device=planned.device, pace=cfg.pace,
+        legs_requested=planned.legs_requested, legs_run=planned.legs_run,
+        config=cfg.to_dict(), config_hash=planned.config_hash,
+        software_version=version("exoconsole"), preview_id=preview_id,
+        rate_hz=1.0 / cfg.session.dt)
+    console.store.audit(who.user_id, "create", "session", sid,
+                        {"patient_id": patient["id"], "device": planned.device,
+                         "pace": cfg.pace, "preview_id": preview_id})
+    try:
+        live = console.sessions.launch(sid, cfg, planned.legs_run)
+    except Exception as exc:
+        console.store.update_session(sid, status="failed", fault_message=str(exc))
+        console.store.add_event(sid, "failed", {"message": str(exc)}, user_id=who.user_id)
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE,
+                            f"the session's loop could not start: {exc}") from None
+    console.store.update_session(sid, status="idle", internal_names=list(
+        live.process.internal_names))
+    console.store.add_event(sid, "ready", {"note": planned.bilateral_note} if
+                            planned.bilateral_note else {}, user_id=who.user_id)
+    if body.start:
+        live.command(Command.START)
+        console.store.add_event(sid, "command", {"command": "start"}, user_id=who.user_id)
+        console.store.audit(who.user_id, "start", "session", sid)
+    row = session_for(console, who, sid)
+    return session_out(row, console)
+
+
+@router.get("")
+def list_sessions(who: UserDep, console: ConsoleDep,
+                  patient_id: Annotated[int | None, Query(ge=1, le=2**62)] = None,
+                  status_: Annotated[str | None, Query(alias="status", max_length=20)] = None,
+                  offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
+                  limit: Annotated[int, Query(ge=1, le=500)] = 50) -> SessionPage:
+    rows, total = console.store.list_sessions(who.clinic_id, patient_id, status_, offset,
+                                              limit)
+    console.store.audit(who.user_id, "list", "session", None,
+                        {"patient_id": patient_id, "ids": [r["id"] for r in rows]})
+    return SessionPage(items=[session_out(r, console) for r in rows], total=total,
+                       offset=offset, limit=limit)
+
+
+@router.get("/{session_id}")
+def read_session(session_id: int, who: UserDep, console: ConsoleDep) -> SessionOut:
+    row = session_for(console, who, session_id)
+    console.store.audit(who.user_id, "read", "session", session_id)
+    return session_out(row, console)
+
+
+@router.patch("/{session_id}")
+def update_session(session_id: int, body: SessionPatch, who: UserDep,
+                   console: ConsoleDep) -> SessionOut:
+    session_for(console, who, session_id)
+    values = body.model_dump(exclude_unset=True)
+    if values:
+        console.store.update_session(session_id, **values)
+    console.store.audit(who.user_id, "update", "session", session_id,
+                        {"fields": sorted(values)})
+    return session_out(session_for(console, who, session_id), console)
+
+
+def _command(session_id: int, command: Command, who: Principal, console: Console
+             ) -> CommandOut:
+    row = session_for(console, who, session_id)
+    live = console.sessions.get(session_id)
+    if live is None:
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            f"session {session_id} is not running (status {row['status']})")
+    try:
+        if command is Command.HEARTBEAT:
+            live.heartbeat()
+        elif command is Command.STOP and live.state.value in ("idle", "faulted", "estopped"):
+            live.close()  # nothing moves: end the session (the loop makes itself safe)
+        else:
+            live.command(command)
+    except (BrokenPipeError, OSError) as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"the loop has ended: {exc}") from None
+    if command is not Command.HEARTBEAT:
+        console.store.add_event(session_id, "command", {"command": command.value},
+                                t=live.last_t, user_id=who.user_id)
+        if command.value in AUDITED_COMMANDS:
+            console.store.audit(who.user_id, command.value, "session", session_id)
+    return CommandOut(id=session_id, command=command.value, state=live.state.value,
+                      status=live.final_status or live.state.value)
+
+
+def _command_route(command: Command) -> None:
+    def handler(session_id: int, who: UserDep, console: ConsoleDep) -> CommandOut:
+        return _command(session_id, command, who, console)
+    handler.__name__ = f"{command.value}_session"
+    handler.__doc__ = f"Send '{command.value}' to the session's control loop."
+    router.add_api_route(f"/{{session_id}}/{command.value}", handler, methods=["POST"],
+                         responses={409: {"description": "the session is not running"}})
+
+
+for _cmd in (Command.START, Command.PAUSE, Command.RESUME, Command.STOP, Command.ESTOP,
+             Command.ACKNOWLEDGE, Command.HEARTBEAT):
+    _command_route(_cmd)
+
+
+@router.post("/{session_id}/markers", status_code=201)
+def add_marker(session_id: int, body: MarkerIn, who: UserDep, console: ConsoleDep
+               ) -> EventOut:
+    session_for(console, who, session_id)
+    live = console.sessions.get(session_id)
+    t = body.t if body.t is not None else (live.last_t if live else None)
+    console.store.add_event(session_id, "marker", {"label": body.label}, t=t,
+                            user_id=who.user_id)
+    console.store.audit(who.user_id, "marker", "session", session_id)
+    return EventOut(**console.store.events(session_id)[-1])
+
+
+@router.get("/{session_id}/events")
+def events(session_id: int, who: UserDep, console: ConsoleDep,
+           after_id: Annotated[int, Query(ge=0, le=2**62)] = 0) -> list[EventOut]:
+    session_for(console, who, session_id)
+    console.store.audit(who.user_id, "read_events", "session", session_id)
+    return [EventOut(**e) for e in console.store.events(session_id, after_id)]
+
+
+@router.get("/{session_id}/samples",
+            responses={200: {"content": {"application/json": {},
+                                         "application/octet-stream": {}},
+                             "description": "JSON columns, or the raw sample records"}})
+def samples(session_id: int, who: UserDep, console: ConsoleDep,
+            t0: Annotated[float | None, Query(ge=0, le=1e6)] = None,
+            t1: Annotated[float | None, Query(ge=0, le=1e6)] = None,
+            every: Annotated[int, Query(ge=1, le=100000)] = 1,
+            channels: Annotated[str | None, Query(max_length=400)] = None,
+            format_: Annotated[Literal["json", "binary"], Query(alias="format")] = "json"
+            ) -> Response:
+    """Samples in ``[t0, t1]`` (session time, s), every ``every``-th period. JSON: the
+    chosen ``channels`` (comma-separated sample fields, plus ``q_deg``/``q_ref_deg``
+    clinical degrees) per leg. Binary: the core's sample records as stored (numpy dtype
+    in the ``X-Sample-Dtype`` header), legs one after another (``X-Leg-Counts``)."""
+    row = session_for(console, who, session_id)
+    if t0 is not None and t1 is not None and t1 < t0:
+        raise unprocessable(["query", "t1"], f"t1 ({t1:g} s) is before t0 ({t0:g} s)")
+    chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
+    console.store.audit(who.user_id, "read_samples", "session", session_id)
+    legs = {leg: recordings.decimate(arr, every) for leg, arr in
+            recordings.read_samples(console.store, session_id, None, t0, t1).items()}
+    if format_ == "binary":
+        body, headers = exports.binary_samples(legs)
+        return Response(body, media_type="application/octet-stream", headers=headers)
+    device = recordings.device_for(row["config"])
+    try:
+        doc = {leg: recordings.to_columns(arr, device, chosen) for leg, arr in legs.items()}
+    except KeyError as err:
+        raise unprocessable(["query", "channels"], f"unknown channel {err.args[0]!r}; "
+                            f"one of {', '.join(recordings.CHANNELS)}, q_deg, q_ref_deg"
+                            ) from None
+    return Response(exports.json_bytes({"session_id": session_id, "every": every,
+                                        "units": recordings.CHANNELS, "legs": doc}),
+                    media_type="application/json")
+
+
+@router.get("/{session_id}/export/{kind}",
+            responses={200: {"content": {"text/csv": {}, "application/octet-stream": {},
+                                         "application/zip": {}, "text/plain": {}},
+                             "description": "the export file"}})
+def export(session_id: int, kind: Literal["csv", "mcap", "mot", "bundle"], who: UserDep,
+           console: ConsoleDep) -> Response:
+    row = session_for(console, who, session_id)
+    patient = patient_for(console, who, int(row["patient_id"]))
+    legs = recordings.read_samples(console.store, session_id)
+    events_ = console.store.events(session_id)
+    console.store.audit(who.user_id, f"export_{kind}", "session", session_id)
+    body, media, suffix = exports.export(kind, row, patient, legs, events_)
+    name = f"session-{session_id}.{suffix}"
+    return Response(body, media_type=media,
+                    headers={"Content-Disposition": f'attachment; filename="{name}"'})

@@ -1,0 +1,171 @@
+"""From a stored patient profile and a session request to the runtime's exact configuration.
+
+The API takes the same documents the CLI takes: what this module builds is a
+:class:`~exocore.runtime.session_runtime.RuntimeConfig`, checked by the core's own
+``build_parts`` (the same checks the CLI's ``run`` gets). The core's :class:`ConfigError`
+names a dotted field; :func:`error_loc` turns it into the 422 ``loc``.
+
+Decisions (README "Server and REST API"):
+
+* The patient's lengths and ROM map onto the routine's device: ACL (knee–ankle device) takes
+  (shank, foot) as its (calf, foot) links and the knee and ankle ROM; gait takes (thigh,
+  shank) and the hip and knee ROM. A length or ROM the profile lacks falls back to the
+  core's default (lengths from height by de Leva, ROM the device's): the core needs both
+  joints of a pair, so a pair with one side missing is taken as missing.
+* A patient's torque cap above the actuator's is not an error of the profile (the profile
+  does not know the device); the stricter of the two applies.
+* Bilateral: when the runtime refuses ``legs = "both"`` (one loop drives one leg on one
+  bridge until bilateral runtime sessions land), the session runs the patient's affected
+  side — or the right leg when both are affected — and every response says so.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from dataclasses import dataclass
+from typing import Any
+
+from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
+from exocore.bridges.simulated import SimulatorBridgeConfig
+from exocore.runtime.loop import LoopConfig
+from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig, build_parts
+from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
+from exocore.validation import ConfigError
+
+#: The fields the request itself sets; ``options`` may not set them again.
+MANAGED_FIELDS = frozenset({"routine", "controller", "gains", "legs", "patient", "repetitions",
+                            "duration", "cycle_duration", "amplitude"})
+#: [s] of samples the ring holds at the fast pace, which outruns the drain thread's reads.
+FAST_RING_SECONDS = 120.0
+ROUTINE_JOINTS = {"acl": ("knee", "ankle"), "gait": ("hip", "knee")}
+ROUTINE_LINKS = {"acl": ("shank_m", "foot_m"), "gait": ("thigh_m", "shank_m")}
+
+
+@dataclass(frozen=True, slots=True)
+class PlannedSession:
+    runtime: RuntimeConfig
+    legs_requested: str
+    legs_run: str
+    bilateral_note: str | None
+    config_hash: str
+
+    @property
+    def device(self) -> str:
+        return "sim" if self.runtime.bridge == "simulator" else self.runtime.bridge
+
+
+def error_loc(field: str, options: dict[str, Any] | None = None) -> list[str | int]:
+    """``patient.rom_min[0]`` → ``["body", "patient", "rom_min", 0]`` (under ``options``
+    when the field came from there)."""
+    parts: list[str | int] = []
+    for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", field):
+        parts.append(int(index) if index else name)
+    if options and parts and parts[0] in options:
+        parts.insert(0, "options")
+    return ["body", *parts]
+
+
+def config_hash(runtime: RuntimeConfig) -> str:
+    """What a preview vouches for: the session (patient model, routine, controller, gains)
+    and the limits — not the bridge or the pace, which a preview on the simulator stands
+    in for."""
+    doc = {"session": runtime.session.to_dict(), "limits": runtime.limits.to_dict()}
+    text = json.dumps(doc, sort_keys=True, default=str, allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _pair(profile: dict[str, Any], names: tuple[str, str]) -> tuple[float, float] | None:
+    values = [profile.get(n) for n in names]
+    if any(v is None for v in values):
+        return None
+    return (float(values[0]), float(values[1]))  # type: ignore[arg-type]
+
+
+def _rom(profile: dict[str, Any], routine: str
+         ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+    rom = profile.get("rom") or {}
+    joints = ROUTINE_JOINTS[routine]
+    if any(rom.get(j) is None for j in joints):
+        return None, None
+    lo = tuple(math.radians(rom[j]["min_deg"]) for j in joints)
+    hi = tuple(math.radians(rom[j]["max_deg"]) for j in joints)
+    return (lo[0], lo[1]), (hi[0], hi[1])
+
+
+def _torque_cap(profile: dict[str, Any], routine: str) -> tuple[float, float] | None:
+    caps = profile.get("torque_caps") or {}
+    device = ROUTINE_DEVICES[routine]
+    joints = ROUTINE_JOINTS[routine]
+    if all(caps.get(j) is None for j in joints):
+        return None
+    act = device.torque_limits
+    out = [float(act[i]) if caps.get(j) is None else min(float(caps[j]), float(act[i]))
+           for i, j in enumerate(joints)]
+    return (out[0], out[1])
+
+
+def _one_leg(profile: dict[str, Any]) -> str:
+    side = profile.get("affected_side", "right")
+    return side if side in ("left", "right") else "right"
+
+
+def plan_session(profile: dict[str, Any], request: dict[str, Any]) -> PlannedSession:
+    """The exact runtime configuration (raises :class:`ConfigError` naming the field)."""
+    routine = request["routine"]
+    options = dict(request.get("options") or {})
+    for key in options:
+        if key in MANAGED_FIELDS:
+            raise ConfigError(f"options.{key}", f"options.{key}: {key} is set by the "
+                                                "request's own field or the patient profile")
+    rom_min, rom_max = _rom(profile, routine)
+    patient = {"body_mass": profile["mass_kg"], "height": profile["height_m"],
+               "sex": profile["sex"], "link_lengths": _pair(profile, ROUTINE_LINKS[routine]),
+               "rom_min": rom_min, "rom_max": rom_max}
+    legs_requested = request.get("legs") or profile.get("affected_side", "right")
+    session: dict[str, Any] = {
+        "routine": routine,
+        "controller": request.get("controller") or DEFAULT_CONTROLLER[routine],
+        "gains": request.get("gains") or {},
+        "legs": legs_requested,
+        "patient": patient,
+        "repetitions": request.get("repetitions") or (profile.get("acl_repetitions", 3)
+                                                      if routine == "acl" else 3),
+        "duration": request.get("duration_s"),
+        "cycle_duration": profile.get("acl_cycle_s" if routine == "acl" else "gait_period_s"),
+        **options,
+    }
+    if routine == "gait":
+        session["amplitude"] = profile.get("gait_amplitude", 0.6)
+    device = request.get("device", "sim")
+    pace = request.get("pace", "realtime")
+    if pace == "fast" and device != "sim":
+        raise ConfigError("pace", "pace 'fast' runs only on the simulator (device 'sim')")
+    sim = dict(request.get("simulator") or {})
+    runtime_doc: dict[str, Any] = {
+        "pace": pace,
+        "bridge": "simulator" if device == "sim" else device,
+        "limits": LimitOverrides(torque_cap=_torque_cap(profile, routine)),
+        "loop": LoopConfig(pace=pace, exit_when_latched=pace == "fast"),
+        "ring_seconds": FAST_RING_SECONDS if pace == "fast" else 10.0,
+        "simulator": SimulatorBridgeConfig.from_dict(sim) if sim else SimulatorBridgeConfig(),
+        "hardware": (KneeAnkleHardwareConfig.from_dict(request["hardware"])
+                     if request.get("hardware") else KneeAnkleHardwareConfig()),
+    }
+    note = None
+    cfg = RuntimeConfig(session=SessionConfig.from_dict(session), **runtime_doc)
+    legs_run = legs_requested
+    try:
+        build_parts(cfg)
+    except ConfigError as err:
+        if legs_requested != "both" or err.field != "session.legs":
+            raise
+        legs_run = _one_leg(profile)
+        note = (f"bilateral sessions are not yet run by the real-time runtime (one loop "
+                f"drives one leg); this session runs the {legs_run} leg only")
+        session["legs"] = legs_run
+        cfg = RuntimeConfig(session=SessionConfig.from_dict(session), **runtime_doc)
+        build_parts(cfg)
+    return PlannedSession(cfg, legs_requested, legs_run, note, config_hash(cfg))

@@ -1,0 +1,48 @@
+"""The server's settings: one pydantic-settings class, read from ``EXO_*`` variables."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+#: Shown in every API response (header) and on every page.
+RESEARCH_NOTICE = ("Research use only: exoconsole is not a certified medical device; a "
+                   "qualified person must supervise every session on a patient.")
+
+
+class Settings(BaseSettings):
+    """Everything ``exoconsole serve`` can be told (flags override the environment)."""
+
+    model_config = SettingsConfigDict(env_prefix="EXO_", extra="forbid")
+
+    data_dir: Path = Field(default=Path("exoconsole-data"),
+                           description="where the SQLite database lives")
+    host: str = Field(default="127.0.0.1", description="listen address (loopback unless told)")
+    port: int = Field(default=8000, ge=0, le=65535)
+    demo: bool = Field(default=False, description="add synthetic patients and a demo login")
+    public_url: str | None = Field(default=None, description="the URL users open (setup link, "
+                                                     "Origin check); default http://host:port")
+    allowed_origins: list[str] = Field(default_factory=list,
+                                       description="extra Origins allowed besides public_url")
+    session_hours: float = Field(default=12.0, gt=0, le=24 * 30,
+                                 description="browser login lifetime")
+    secure_cookies: bool = Field(default=False, description="mark cookies Secure (behind HTTPS)")
+    login_attempts: int = Field(default=5, ge=1, le=100, description="failed logins per window")
+    login_window_s: float = Field(default=300.0, gt=0, description="the login rate-limit window")
+    max_running_sessions: int = Field(default=4, ge=1, le=32)
+    flush_seconds: float = Field(default=1.0, gt=0, le=1.0,
+                                 description="samples reach the database at least this often")
+    live_rate_hz: float = Field(default=100.0, ge=30, le=1000,
+                                description="rate of the decimated samples sent to viewers")
+    web_dir: Path | None = Field(default=None,
+                                 description="static console (default: the repo's web/)")
+
+    @property
+    def database_path(self) -> Path:
+        return self.data_dir / "exoconsole.sqlite3"
+
+    @property
+    def base_url(self) -> str:
+        return self.public_url or f"http://{self.host}:{self.port}"

@@ -1,0 +1,44 @@
+"""``exoconsole serve``: the console's web server (FastAPI on uvicorn, SQLite in a folder)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from server.app.main import create_app
+    from server.app.settings import Settings
+
+    overrides: dict[str, Any] = {}
+    for name in ("host", "port", "data_dir"):
+        value = getattr(args, name)
+        if value is not None:
+            overrides[name] = value
+    if args.demo:
+        overrides["demo"] = True
+    settings = Settings(**overrides)
+    # The setup link and demo login are logged at WARNING by the app; make sure they show.
+    logging.getLogger("server").setLevel(logging.INFO)
+    sys.stderr.write(f"exoconsole: serving on {settings.base_url} (data in "
+                     f"{settings.data_dir.resolve()})\n")
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
+                log_level="warning", ws="websockets")
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("serve", help="start the console's web server and REST API",
+                              description=(__doc__ or "").split("\n")[0])
+    p.add_argument("--demo", action="store_true",
+                   help="add synthetic patients with recorded sessions and a demo login")
+    p.add_argument("--host", default=None, help="listen address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="port (default 8000)")
+    p.add_argument("--data-dir", type=Path, default=None,
+                   help="folder of the SQLite database (default ./exoconsole-data)")
+    p.set_defaults(func=cmd_serve)

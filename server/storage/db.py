@@ -1,0 +1,206 @@
+"""The console's SQLite database: migrations, one writer thread, per-thread readers.
+
+Why one writer thread: SQLite allows one writer at a time; funnelling every write through
+one connection on one thread makes writes strictly ordered (a session's sample chunks land
+in order) and keeps ``database is locked`` out of request handlers. Readers use their own
+connections (WAL lets them read while the writer writes).
+
+Migrations are ``migrations/NNNN_name.sql`` files applied in order at start, each in one
+transaction together with ``PRAGMA user_version = NNNN``, so a failed migration leaves the
+database at the previous version. A database whose ``user_version`` is newer than the
+newest migration this code knows is refused (:class:`DatabaseTooNewError`): an older console
+must not write a schema it does not understand.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import re
+import sqlite3
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any, TypeVar
+
+logger = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+#: The repository's migrations (the package is installed in place, see pyproject.toml).
+MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
+_MIGRATION_NAME = re.compile(r"^(\d{4})_[a-z0-9_]+\.sql$")
+#: [s] how long a connection waits for a lock before failing (readers during a checkpoint).
+BUSY_TIMEOUT_MS = 5000
+
+
+class DatabaseTooNewError(RuntimeError):
+    """The database was written by a newer console than this one."""
+
+
+def migrations(directory: Path = MIGRATIONS_DIR) -> list[tuple[int, Path]]:
+    found = []
+    for path in sorted(directory.glob("*.sql")):
+        m = _MIGRATION_NAME.match(path.name)
+        if m is None:
+            raise RuntimeError(f"migration file {path.name!r} is not named NNNN_name.sql")
+        found.append((int(m.group(1)), path))
+    numbers = [n for n, _ in found]
+    if numbers != list(range(1, len(numbers) + 1)):
+        raise RuntimeError(f"migrations must be numbered 0001, 0002, … without gaps: {numbers}")
+    return found
+
+
+def _connect(path: Path) -> sqlite3.Connection:
+    # isolation_level=None: we issue BEGIN/COMMIT ourselves (explicit transactions).
+    conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False,
+                           timeout=BUSY_TIMEOUT_MS / 1000)
+    conn.row_factory = sqlite3.Row
+    conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+    conn.execute("PRAGMA foreign_keys = ON")
+    conn.execute("PRAGMA synchronous = FULL")
+    return conn
+
+
+def apply_migrations(conn: sqlite3.Connection, directory: Path = MIGRATIONS_DIR) -> int:
+    """Bring the schema up to date; returns the resulting version."""
+    known = migrations(directory)
+    newest = known[-1][0] if known else 0
+    current = int(conn.execute("PRAGMA user_version").fetchone()[0])
+    if current > newest:
+        raise DatabaseTooNewError(
+            f"the database is at schema version {current}, newer than this console's "
+            f"{newest}: it was written by a newer exoconsole; upgrade exoconsole (the "
+            "database was not changed)")
+    for number, path in known:
+        if number <= current:
+            continue
+        script = path.read_text(encoding="utf-8")
+        logger.info("applying migration %s", path.name)
+        # executescript would COMMIT first; run the statements inside one transaction.
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            for statement in _statements(script):
+                conn.execute(statement)
+            conn.execute(f"PRAGMA user_version = {number}")
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+    return max(current, newest)
+
+
+def _statements(script: str) -> list[str]:
+    """Split a migration into statements (sqlite3.complete_statement finds the ends)."""
+    out, buf = [], ""
+    for line in script.splitlines(keepends=True):
+        if not buf and line.strip().startswith("--"):
+            continue
+        buf += line
+        if sqlite3.complete_statement(buf):
+            if buf.strip():
+                out.append(buf.strip())
+            buf = ""
+    if buf.strip():
+        raise RuntimeError(f"incomplete statement at the end of a migration: {buf[:60]!r}")
+    return out
+
+
+class Database:
+    """A SQLite file with one writer thread and a reader connection per thread."""
+
+    def __init__(self, path: Path, migrations_dir: Path = MIGRATIONS_DIR) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        conn = _connect(self.path)
+        try:
+            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+            if str(mode).lower() != "wal":
+                raise RuntimeError(f"could not put {self.path} in WAL mode (got {mode})")
+            self.version = apply_migrations(conn, migrations_dir)
+        except BaseException:
+            conn.close()
+            raise
+        self._writer_conn = conn
+        self._queue: queue.Queue[tuple[Callable[[sqlite3.Connection], Any], Future[Any]] | None]
+        self._queue = queue.Queue()
+        self._local = threading.local()
+        self._readers: list[sqlite3.Connection] = []
+        self._readers_lock = threading.Lock()
+        self._thread = threading.Thread(target=self._write_loop, name="db-writer", daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    # -- writes -----------------------------------------------------------------------------
+    def _write_loop(self) -> None:
+        conn = self._writer_conn
+        while True:
+            item = self._queue.get()
+            if item is None:
+                break
+            fn, fut = item
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+                try:
+                    result = fn(conn)
+                    conn.execute("COMMIT")
+                except BaseException:
+                    conn.execute("ROLLBACK")
+                    raise
+            except BaseException as exc:
+                fut.set_exception(exc)
+            else:
+                fut.set_result(result)
+        conn.close()
+
+    def submit(self, fn: Callable[[sqlite3.Connection], T]) -> Future[T]:
+        """Run ``fn(conn)`` in one transaction on the writer thread (does not wait)."""
+        if self._closed:
+            raise RuntimeError("the database is closed")
+        fut: Future[T] = Future()
+        self._queue.put((fn, fut))
+        return fut
+
+    def write(self, fn: Callable[[sqlite3.Connection], T], timeout: float = 30.0) -> T:
+        """Run ``fn(conn)`` in one transaction on the writer thread and wait for it."""
+        return self.submit(fn).result(timeout)
+
+    # -- reads ------------------------------------------------------------------------------
+    def reader(self) -> sqlite3.Connection:
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = _connect(self.path)
+            conn.execute("PRAGMA query_only = ON")
+            self._local.conn = conn
+            with self._readers_lock:
+                self._readers.append(conn)
+        return conn
+
+    def read(self, fn: Callable[[sqlite3.Connection], T]) -> T:
+        """Run ``fn(conn)`` on this thread's reader connection, in one read transaction."""
+        conn = self.reader()
+        conn.execute("BEGIN")
+        try:
+            return fn(conn)
+        finally:
+            conn.execute("COMMIT")
+
+    def integrity_check(self) -> str:
+        return str(self.read(lambda c: c.execute("PRAGMA integrity_check").fetchone()[0]))
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._queue.put(None)
+        self._thread.join(30.0)
+        with self._readers_lock:
+            for conn in self._readers:
+                # A connection made on a thread that has gone may refuse; it closes anyway.
+                with contextlib.suppress(sqlite3.ProgrammingError):
+                    conn.close()
+            self._readers.clear()
