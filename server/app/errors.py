@@ -16,7 +16,7 @@ def unprocessable(loc: list[str | int], message: str, kind: str = "value_error"
                          [{"loc": loc, "msg": message, "type": kind}])
 
 
-def from_config_error(err: ConfigError, options: dict[str, Any] | None = None
+def from_config_error(err: ConfigError, nested: dict[str, dict[str, Any]] | None = None
                       ) -> HTTPException:
     """The core's ConfigError as a 422 whose ``loc`` is its dotted field path."""
-    return unprocessable(error_loc(err.field, options), str(err), "config_error")
+    return unprocessable(error_loc(err.field, nested), str(err), "config_error")

@@ -57,14 +57,18 @@ class PlannedSession:
         return "sim" if self.runtime.bridge == "simulator" else self.runtime.bridge
 
 
-def error_loc(field: str, options: dict[str, Any] | None = None) -> list[str | int]:
-    """``patient.rom_min[0]`` → ``["body", "patient", "rom_min", 0]`` (under ``options``
-    when the field came from there)."""
+def error_loc(field: str, nested: dict[str, dict[str, Any]] | None = None
+              ) -> list[str | int]:
+    """``patient.rom_min[0]`` → ``["body", "patient", "rom_min", 0]``; a field the request
+    sent inside one of its ``nested`` dicts (``options``, ``gains``: the core names a gain
+    ``K[1]``) is put under that dict's name."""
     parts: list[str | int] = []
     for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", field):
         parts.append(int(index) if index else name)
-    if options and parts and parts[0] in options:
-        parts.insert(0, "options")
+    for prefix, sent in (nested or {}).items():
+        if parts and parts[0] in sent:
+            parts.insert(0, prefix)
+            break
     return ["body", *parts]
 
 

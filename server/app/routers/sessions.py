@@ -52,7 +52,7 @@ def _plan(console: Console, who: Principal, body: SessionIn
     try:
         return patient, plan_session(patient["profile"], request)
     except ConfigError as err:
-        raise from_config_error(err, body.options) from None
+        raise from_config_error(err, {"options": body.options, "gains": body.gains}) from None
     except TypeError as err:  # a nested dict with a key the core's dataclass does not take
         raise unprocessable(["body", "simulator" if "Injection" in str(err) else "options"],
                             f"unknown field: {err}") from None
@@ -77,7 +77,7 @@ async def preview_session(body: SessionIn, who: UserDep, console: ConsoleDep) ->
     try:
         result = await run_in_threadpool(preview, planned.runtime)
     except ConfigError as err:
-        raise from_config_error(err, body.options) from None
+        raise from_config_error(err, {"options": body.options, "gains": body.gains}) from None
     pid = console.store.add_preview(patient["id"], planned.config_hash, result["passed"],
                                     result, who.user_id)
     console.store.audit(who.user_id, "preview", "patient", patient["id"],
