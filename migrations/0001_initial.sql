@@ -91,7 +91,7 @@ CREATE TABLE sessions (
     ended_at REAL,
     fault TEXT,
     fault_message TEXT,
-    stop_category INTEGER,
+    stop_category TEXT,
     skipped_periods INTEGER,
     outcome TEXT,
     metrics TEXT,

@@ -14,7 +14,7 @@ import numpy as np
 
 from exocore.metrics import leg_metrics, metrics_document
 from exocore.models.device import DeviceSpec
-from exocore.runtime.loop import STOP_CUT, STOP_HOLD
+from exocore.runtime.loop import STOP_CUT, STOP_HOLD, STOP_OFF, STOP_RELEASE
 from exocore.runtime.samples import SAMPLE_DTYPE, SAMPLE_FIELDS
 from exocore.runtime.states import STATES, SessionState
 from exocore.session import ROUTINE_DEVICES
@@ -70,9 +70,11 @@ def stop_category(samples: np.ndarray) -> str | None:
         return None
     first = int(marked[0]) if marked.size else int(np.flatnonzero(np.isin(states, estop))[0])
     phases = set(samples["stop_phase"][first:].tolist())
+    controlled = {STOP_HOLD, STOP_RELEASE, STOP_OFF} & phases
     if STOP_CUT in phases:
-        return "1 then 0" if STOP_HOLD in phases else "0"
-    return "1" if STOP_HOLD in phases else None
+        return "1 then 0" if controlled else "0"
+    # A leg already still skips the hold and is released, then torque off: category 1.
+    return "1" if controlled else None
 
 
 def skipped_periods(samples: np.ndarray) -> int:
