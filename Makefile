@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/exoconsole simulate --routine acl --controller thosmc
+	$(BIN)/exoconsole serve --demo
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -329,6 +329,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         h = report["periods_to_hold"]
         text = (f"e-stop to hold torque: median {h['median']} periods, max {h['max']} "
                 f"({report['trials']} trials)\n")
+    elif args.which == "api":
+        from server.bench_api import bench_api
+
+        report = bench_api()
+        ws = report["live_websocket"]["sample_to_client_ms"]
+        text = "".join(f"{name:<12} p50 {v['p50_ms']:6.1f} ms  p99 {v['p99_ms']:6.1f} ms\n"
+                       for name, v in report["latency"].items())
+        text += (f"60 s readback {report['readback_60s']['binary_ms_median']:.0f} ms "
+                 f"(binary); live WebSocket p99 {ws['p99']:.1f} ms with 3 viewers\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
         report = bench_sim(duration, args.runs)
@@ -526,9 +535,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
 
     bench = sub.add_parser("bench", help="benchmarks (figures explained in the README)")
-    bench.add_argument("which", nargs="?", choices=("sim", "loop", "estop"), default="sim",
+    bench.add_argument("which", nargs="?", choices=("sim", "loop", "estop", "api"),
+                       default="sim",
                        help="sim: simulator speed; loop: real-time loop lateness under load; "
-                            "estop: periods from an e-stop to the hold torque")
+                            "estop: periods from an e-stop to the hold torque; api: the "
+                            "server's latency, readback and live WebSocket")
     bench.add_argument("--duration", type=float, default=None,
                        help="sim: simulated seconds per run; loop: seconds of real time "
                             "(default 60 for both)")

@@ -27,8 +27,14 @@ PATIENT: dict[str, Any] = {"code": "P-001", "sex": "female", "height_m": 1.68, "
                            "foot_m": 0.24}
 
 
+#: Argon2id still, at its smallest memory (1 MiB, one pass): the tests hash and verify
+#: dozens of passwords on a loaded 2-core machine. The default profile is tested in
+#: test_passwords_are_argon2id_at_the_default_profile.
+CHEAP_ARGON2 = {"argon2_time_cost": 1, "argon2_memory_kib": 1024}
+
+
 def build_app(data_dir: Path, **settings: Any) -> FastAPI:
-    return create_app(Settings(data_dir=data_dir, **settings))
+    return create_app(Settings(data_dir=data_dir, **{**CHEAP_ARGON2, **settings}))
 
 
 def do_setup(client: TestClient, app: FastAPI, clinic: str = "Clinic A") -> None:

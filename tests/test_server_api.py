@@ -15,6 +15,7 @@ import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
+from server.app.security import Passwords
 from server.storage import Database, DatabaseTooNewError
 from tests._server import PASSWORD, PATIENT, bearer, build_app, do_setup, login
 
@@ -129,6 +130,14 @@ def test_passwords_are_argon2id(world: dict[str, Any]) -> None:
     hashes = [r[0] for r in conn.execute("SELECT password_hash FROM users")]
     conn.close()
     assert hashes and all(h.startswith("$argon2id$") for h in hashes)
+
+
+def test_passwords_are_argon2id_at_the_default_profile() -> None:
+    passwords = Passwords()
+    h = passwords.hash(PASSWORD)
+    assert h.startswith("$argon2id$v=19$m=65536,t=3,")
+    assert passwords.verify(h, PASSWORD) and not passwords.verify(h, PASSWORD + "x")
+    assert not passwords.verify(None, PASSWORD)
 
 
 def test_patient_update_keeps_every_version_and_is_audited(world: dict[str, Any]) -> None:

@@ -12,7 +12,7 @@ from urllib.parse import urlsplit
 
 from exocore.catalogue import Catalogue
 from server.app.live_sessions import RunningSessions
-from server.app.security import LoginLimiter
+from server.app.security import LoginLimiter, Passwords
 from server.app.settings import Settings
 from server.storage import Database, Store
 
@@ -27,6 +27,7 @@ class Console:
     catalogue: Catalogue
     sessions: RunningSessions
     limiter: LoginLimiter
+    passwords: Passwords
     #: The one-time setup secret while no user exists (None afterwards).
     setup_token: str | None = None
     interrupted_at_start: list[int] = field(default_factory=list)

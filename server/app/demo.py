@@ -20,7 +20,6 @@ from exocore.runtime.states import STATES, SessionState
 from exocore.session import SessionResult, run_session
 from server.app.console import Console
 from server.app.schemas import PatientIn
-from server.app.security import hash_password
 from server.app.session_configs import plan_session
 from server.storage import SAMPLE_CODEC, encode_chunk
 
@@ -74,9 +73,10 @@ def seed_demo(console: Console) -> None:
         return
     admin = store.user_by_name("demo-admin")
     clinic_id = admin["clinic_id"] if admin else store.create_clinic(DEMO_CLINIC)
+    hashed = console.passwords.hash(DEMO_PASSWORD)
     if admin is None:
-        store.create_user(clinic_id, "demo-admin", hash_password(DEMO_PASSWORD), "admin")
-    uid = store.create_user(clinic_id, DEMO_USER, hash_password(DEMO_PASSWORD), "therapist")
+        store.create_user(clinic_id, "demo-admin", hashed, "admin")
+    uid = store.create_user(clinic_id, DEMO_USER, hashed, "therapist")
     for doc in PATIENTS:
         profile = PatientIn(**doc).model_dump(mode="json")
         pid = store.create_patient(clinic_id, doc["code"], None, profile, uid)

@@ -47,12 +47,17 @@ def json_bytes(doc: Any) -> bytes:
     return json.dumps(clean(doc), separators=(",", ":")).encode()
 
 
-def binary_samples(legs: dict[str, np.ndarray]) -> tuple[bytes, dict[str, str]]:
-    parts = [np.ascontiguousarray(a, dtype=SAMPLE_DTYPE.newbyteorder("<")).tobytes()
+def binary_samples(legs: dict[str, np.ndarray] | dict[str, bytes]
+                   ) -> tuple[bytes, dict[str, str]]:
+    """The sample records, legs one after another; the headers say how to read them."""
+    le = SAMPLE_DTYPE.newbyteorder("<")
+    parts = [a if isinstance(a, bytes) else np.ascontiguousarray(a, dtype=le).tobytes()
              for a in legs.values()]
-    headers = {"X-Sample-Dtype": json.dumps(SAMPLE_DTYPE.newbyteorder("<").descr),
-               "X-Leg-Counts": ",".join(f"{leg}:{a.size}" for leg, a in legs.items())}
-    return b"".join(parts), headers
+    counts = {leg: (len(a) // le.itemsize if isinstance(a, bytes) else a.size)
+              for leg, a in legs.items()}
+    headers = {"X-Sample-Dtype": json.dumps(le.descr),
+               "X-Leg-Counts": ",".join(f"{leg}:{n}" for leg, n in counts.items())}
+    return (parts[0] if len(parts) == 1 else b"".join(parts)), headers
 
 
 def _columns(row: dict[str, Any], legs: dict[str, np.ndarray]

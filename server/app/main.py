@@ -13,7 +13,7 @@ the static pages) answer; every other API path says setup is needed (503).
 from __future__ import annotations
 
 import logging
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -21,6 +21,8 @@ from fastapi import FastAPI, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.datastructures import MutableHeaders
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from exocore.catalogue import default_catalogue
 from exocore.validation import ConfigError
@@ -38,7 +40,7 @@ from server.app.routers import (
     setup,
     users,
 )
-from server.app.security import LoginLimiter
+from server.app.security import LoginLimiter, Passwords
 from server.app.settings import RESEARCH_NOTICE, Settings
 from server.storage import Database, Store
 
@@ -48,6 +50,39 @@ REPO_WEB_DIR = Path(__file__).resolve().parents[2] / "web"
 NOTICE_HEADER = "X-Research-Use"
 #: Paths that answer before setup (everything else under /api and the docs waits).
 OPEN_BEFORE_SETUP = ("/api/v1/health", "/api/v1/setup")
+
+
+class SetupGateAndNotice:
+    """Pure ASGI middleware (cheaper than ``@app.middleware``, and it leaves WebSockets and
+    streamed bodies alone): the research-use header on every response, and the setup gate
+    (503 on the API and the docs until the first administrator exists)."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        console: Console | None = getattr(scope["app"].state, "console", None)
+        path: str = scope["path"]
+        if console is not None and console.needs_setup and (
+                path.startswith("/api/") or path in ("/docs", "/openapi.json")) \
+                and not path.startswith(OPEN_BEFORE_SETUP):
+            response = JSONResponse(
+                {"detail": "setup needed: open the one-time setup link `exoconsole serve` "
+                           "printed to create the first administrator"}, status_code=503,
+                headers={NOTICE_HEADER: RESEARCH_NOTICE})
+            await response(scope, receive, send)
+            return
+
+        async def with_notice(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = MutableHeaders(scope=message)
+                headers[NOTICE_HEADER] = RESEARCH_NOTICE
+            await send(message)
+
+        await self.app(scope, receive, with_notice)
 
 
 def setup_link(console: Console) -> str:
@@ -65,7 +100,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings=settings, db=db, store=store, catalogue=default_catalogue(),
             sessions=RunningSessions(store, settings.max_running_sessions,
                                      settings.flush_seconds, settings.live_rate_hz),
-            limiter=LoginLimiter(settings.login_attempts, settings.login_window_s))
+            limiter=LoginLimiter(settings.login_attempts, settings.login_window_s),
+            passwords=Passwords(settings.argon2_time_cost, settings.argon2_memory_kib))
         console.interrupted_at_start = store.mark_unfinished_interrupted()
         if console.interrupted_at_start:
             logger.warning("sessions interrupted by the previous server's end: %s",
@@ -87,21 +123,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="exoconsole", version="1", lifespan=lifespan,
                   description=RESEARCH_NOTICE + " The REST API of the therapy console.")
 
-    @app.middleware("http")
-    async def gate_and_notice(request: Request,
-                              call_next: Callable[[Request], Awaitable[Response]]) -> Response:
-        console: Console | None = getattr(request.app.state, "console", None)
-        path = request.url.path
-        if console is not None and console.needs_setup and (
-                path.startswith("/api/") or path in ("/docs", "/openapi.json")) \
-                and not path.startswith(OPEN_BEFORE_SETUP):
-            response: Response = JSONResponse(
-                {"detail": "setup needed: open the one-time setup link `exoconsole serve` "
-                           "printed to create the first administrator"}, status_code=503)
-        else:
-            response = await call_next(request)
-        response.headers[NOTICE_HEADER] = RESEARCH_NOTICE
-        return response
+    app.add_middleware(SetupGateAndNotice)
 
     @app.exception_handler(ConfigError)
     async def config_error(request: Request, exc: ConfigError) -> Response:

@@ -18,7 +18,7 @@ from exocore.runtime.loop import STOP_CUT, STOP_HOLD, STOP_OFF, STOP_RELEASE
 from exocore.runtime.samples import SAMPLE_DTYPE, SAMPLE_FIELDS
 from exocore.runtime.states import STATES, SessionState
 from exocore.session import ROUTINE_DEVICES
-from server.storage import Store, decode_chunk
+from server.storage import Store, decode_chunk, decode_chunk_bytes
 
 #: Channels a client may ask for (the sample record's fields); units as the core defines.
 CHANNELS: dict[str, str] = {name: doc.split(":")[0] if ":" in doc else ""
@@ -42,6 +42,15 @@ def read_samples(store: Store, session_id: int, leg: str | None = None,
             arr = arr[(arr["t"] >= lo) & (arr["t"] <= hi)]
         out[name] = arr
     return out
+
+
+def read_raw(store: Store, session_id: int) -> dict[str, bytes]:
+    """Every stored sample record of each leg as the raw little-endian bytes (no array is
+    built: the fastest way to hand a whole recording to a client)."""
+    parts: dict[str, list[bytes]] = {}
+    for row in store.chunks(session_id, None, None, None):
+        parts.setdefault(row["leg"], []).append(decode_chunk_bytes(row["codec"], row["data"]))
+    return {leg: b"".join(p) for leg, p in parts.items()}
 
 
 def decimate(samples: np.ndarray, every: int) -> np.ndarray:

@@ -8,26 +8,29 @@ import threading
 import time
 from collections import deque
 
-from argon2 import PasswordHasher
+from argon2 import PasswordHasher, Type
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
 
-# argon2-cffi's PasswordHasher is Argon2id with RFC 9106's low-memory profile by default.
-_HASHER = PasswordHasher()
-#: A hash to verify against when the user does not exist, so timing does not tell.
-_DUMMY_HASH = _HASHER.hash("not a password")
 
-MIN_PASSWORD = 10
+class Passwords:
+    """Argon2id hashing (argon2-cffi). The defaults are argon2-cffi's, RFC 9106's
+    low-memory profile (t = 3, 64 MiB); a deployment may raise them, tests lower them."""
 
+    def __init__(self, time_cost: int = 3, memory_kib: int = 65536) -> None:
+        self._hasher = PasswordHasher(time_cost=time_cost, memory_cost=memory_kib,
+                                      type=Type.ID)
+        # Verified against when the user does not exist, so timing does not tell.
+        self._dummy = self._hasher.hash("not a password")
 
-def hash_password(password: str) -> str:
-    return _HASHER.hash(password)
+    def hash(self, password: str) -> str:
+        return self._hasher.hash(password)
 
-
-def verify_password(password_hash: str | None, password: str) -> bool:
-    try:
-        return _HASHER.verify(password_hash or _DUMMY_HASH, password) and password_hash is not None
-    except (VerifyMismatchError, VerificationError, InvalidHashError):
-        return False
+    def verify(self, password_hash: str | None, password: str) -> bool:
+        try:
+            ok = self._hasher.verify(password_hash or self._dummy, password)
+        except (VerifyMismatchError, VerificationError, InvalidHashError):
+            return False
+        return ok and password_hash is not None
 
 
 def new_token() -> str:

@@ -31,6 +31,9 @@ class Settings(BaseSettings):
     secure_cookies: bool = Field(default=False, description="mark cookies Secure (behind HTTPS)")
     login_attempts: int = Field(default=5, ge=1, le=100, description="failed logins per window")
     login_window_s: float = Field(default=300.0, gt=0, description="the login rate-limit window")
+    argon2_time_cost: int = Field(default=3, ge=1, le=20, description="Argon2id passes")
+    argon2_memory_kib: int = Field(default=65536, ge=1024, le=4 * 1024 * 1024,
+                                   description="Argon2id memory [KiB]")
     max_running_sessions: int = Field(default=4, ge=1, le=32)
     flush_seconds: float = Field(default=1.0, gt=0, le=1.0,
                                  description="samples reach the database at least this often")

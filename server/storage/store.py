@@ -332,8 +332,9 @@ class Store:
 
     def audit(self, user_id: int | None, action: str, object_type: str,
               object_id: int | None, detail: dict[str, Any] | None = None) -> None:
-        """Queued on the writer (ordered with the change it records; not awaited)."""
-        self.db.submit(lambda c: c.execute(
+        """Written before the request answers: an audit trail must hold every read whose
+        data went out (so the reader waits for the commit, a few ms)."""
+        self.db.write(lambda c: c.execute(
             "INSERT INTO audit (at, user_id, action, object_type, object_id, detail) VALUES "
             "(?, ?, ?, ?, ?, ?)",
             (time.time(), user_id, action, object_type, object_id, _dump(detail or {}))))

@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 
 from server.app.access import SESSION_COOKIE, ConsoleDep, Principal, UserDep
 from server.app.schemas import LoginIn, Me, TokenIn, TokenOut
-from server.app.security import new_token, token_hash, verify_password
+from server.app.security import new_token, token_hash
 from server.app.settings import RESEARCH_NOTICE
 
 router = APIRouter(prefix="/api/v1/auth", tags=["auth"])
@@ -32,7 +32,8 @@ def login(body: LoginIn, request: Request, response: Response, console: ConsoleD
                             f"too many failed logins; try again in {wait:.0f} s",
                             headers={"Retry-After": str(max(1, round(wait)))})
     user = console.store.user_by_name(body.username)
-    ok = verify_password(user["password_hash"] if user else None, body.password)
+    ok = console.passwords.verify(user["password_hash"] if user else None,
+                                 body.password)
     if not ok or user is None or user["disabled"]:
         console.limiter.failed(*keys)
         console.store.audit(user["id"] if user else None, "login_failed", "user",

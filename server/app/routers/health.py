@@ -23,7 +23,7 @@ class Health(BaseModel):
 
 
 @router.get("/health")
-def health(console: ConsoleDep) -> Health:
+async def health(console: ConsoleDep) -> Health:
     return Health(status="ok", version=version("exoconsole"),
                   schema_version=console.db.version, setup_needed=console.needs_setup,
                   running_sessions=len(console.sessions), notice=RESEARCH_NOTICE)

@@ -244,6 +244,9 @@ def samples(session_id: int, who: UserDep, console: ConsoleDep,
         raise unprocessable(["query", "t1"], f"t1 ({t1:g} s) is before t0 ({t0:g} s)")
     chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
     console.store.audit(who.user_id, "read_samples", "session", session_id)
+    if format_ == "binary" and t0 is None and t1 is None and every == 1:
+        body, headers = exports.binary_samples(recordings.read_raw(console.store, session_id))
+        return Response(body, media_type="application/octet-stream", headers=headers)
     legs = {leg: recordings.decimate(arr, every) for leg, arr in
             recordings.read_samples(console.store, session_id, None, t0, t1).items()}
     if format_ == "binary":

@@ -8,7 +8,6 @@ from fastapi import APIRouter, HTTPException, status
 
 from server.app.access import ConsoleDep
 from server.app.schemas import Me, SetupIn, SetupStatus
-from server.app.security import hash_password
 from server.app.settings import RESEARCH_NOTICE
 
 router = APIRouter(prefix="/api/v1/setup", tags=["setup"])
@@ -29,7 +28,7 @@ def setup(body: SetupIn, console: ConsoleDep) -> Me:
                             "wrong setup token (use the link `exoconsole serve` printed)")
     try:
         uid = console.store.create_admin_with_clinic(body.clinic, body.username,
-                                                     hash_password(body.password))
+                                                     console.passwords.hash(body.password))
     except PermissionError as err:
         raise HTTPException(status.HTTP_409_CONFLICT, str(err)) from None
     console.setup_token = None

@@ -8,7 +8,6 @@ from fastapi import APIRouter, HTTPException, status
 
 from server.app.access import AdminDep, ConsoleDep
 from server.app.schemas import ClinicIn, ClinicOut, UserIn, UserOut, UserPatch
-from server.app.security import hash_password
 
 router = APIRouter(prefix="/api/v1", tags=["users"])
 
@@ -30,7 +29,7 @@ def create_user(body: UserIn, who: AdminDep, console: ConsoleDep) -> UserOut:
         raise HTTPException(status.HTTP_409_CONFLICT, f"username {body.username!r} is taken")
     try:
         uid = console.store.create_user(body.clinic_id, body.username,
-                                        hash_password(body.password), body.role)
+                                        console.passwords.hash(body.password), body.role)
     except sqlite3.IntegrityError:
         raise HTTPException(status.HTTP_409_CONFLICT,
                             f"username {body.username!r} is taken") from None
@@ -48,7 +47,7 @@ def update_user(user_id: int, body: UserPatch, who: AdminDep, console: ConsoleDe
     if user is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no user {user_id}")
     if body.password is not None:
-        console.store.set_password_hash(user_id, hash_password(body.password))
+        console.store.set_password_hash(user_id, console.passwords.hash(body.password))
     if body.disabled is not None:
         if user_id == who.user_id and body.disabled:
             raise HTTPException(status.HTTP_409_CONFLICT, "you cannot disable yourself")

@@ -1,0 +1,220 @@
+"""``exoconsole bench api``: the console's server under load, measured from outside.
+
+Starts ``exoconsole serve`` in its own process on a loopback port with a fresh data folder,
+then measures
+
+* p50/p99 latency of the main read endpoints under 20 concurrent clients (API token);
+* the time to read back a whole recorded 60 s session at full rate (1 kHz), as the
+  compact binary form and as JSON columns (the runtime runs one leg today, so the session
+  is one leg: a bilateral one holds twice the samples);
+* while a 1 kHz real-time session runs: sample-to-client latency over the live WebSocket
+  with 3 viewers (client receive time minus the sample's loop timestamp, both on this
+  machine's monotonic clock, every sample), with the loop's lateness in that window beside
+  its lateness in the same session's window without viewers.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+CLIENTS = 20
+REQUESTS_PER_CLIENT = 25
+PASSWORD = "bench-password-1"
+
+
+def _pct(values: list[float] | np.ndarray, q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else 0.0
+
+
+class _Server:
+    def __init__(self, data: Path, port: int) -> None:
+        self.url = f"http://127.0.0.1:{port}"
+        self.port = port
+        self.log = data / "server.log"
+        data.mkdir(parents=True, exist_ok=True)
+        self._out = open(self.log, "w")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port",
+                                      str(port), "--data-dir", str(data)], stdout=self._out,
+                                     stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{self.url}/api/v1/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the server did not start: {self.log.read_text()}")
+            time.sleep(0.1)
+
+    def token(self) -> str:
+        m = re.search(r"setup\?token=([A-Za-z0-9_-]+)", self.log.read_text())
+        if m is None:
+            raise RuntimeError("no setup link in the server's output")
+        with httpx.Client(base_url=self.url) as c:
+            c.post("/api/v1/setup", json={"token": m.group(1), "clinic": "Bench",
+                                          "username": "bench", "password": PASSWORD}
+                   ).raise_for_status()
+            r = c.post("/api/v1/auth/login", json={"username": "bench", "password": PASSWORD})
+            r.raise_for_status()
+            t = c.post("/api/v1/auth/tokens", json={"name": "bench"},
+                       headers={"X-CSRF-Token": r.json()["csrf_token"]})
+            return str(t.raise_for_status().json()["token"])
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        self._out.close()
+
+
+async def _latency(url: str, headers: dict[str, str], paths: dict[str, str]
+                   ) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=60,
+                                 limits=httpx.Limits(max_connections=CLIENTS)) as client:
+        for name, path in paths.items():
+            times: list[float] = []
+
+            async def one_client(p: str = path, sink: list[float] = times) -> None:
+                for _ in range(REQUESTS_PER_CLIENT):
+                    t0 = time.perf_counter()
+                    r = await client.get(p)
+                    sink.append(time.perf_counter() - t0)
+                    r.raise_for_status()
+            await asyncio.gather(*(one_client() for _ in range(CLIENTS)))
+            out[name] = {"p50_ms": _pct(times, 50) * 1e3, "p99_ms": _pct(times, 99) * 1e3,
+                         "requests": len(times)}
+    return out
+
+
+def _wait_end(api: httpx.Client, sid: int, timeout: float = 300) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout
+    while True:
+        s = api.get(f"/api/v1/sessions/{sid}").raise_for_status().json()
+        if s["ended_at"] is not None or time.monotonic() > deadline:
+            return dict(s)
+        time.sleep(0.3)
+
+
+def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
+                  quiet: float, watched: float) -> dict[str, Any]:
+    from websockets.sync.client import connect
+
+    s = api.post("/api/v1/sessions", json={"patient_id": pid, "routine": "acl",
+                                           "pace": "realtime",
+                                           "duration_s": quiet + watched + 20}
+                 ).raise_for_status().json()
+    sid = s["id"]
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.is_set():
+            api.post(f"/api/v1/sessions/{sid}/heartbeat")
+            time.sleep(0.2)
+    hb = threading.Thread(target=beat, daemon=True)
+    hb.start()
+    time.sleep(quiet)
+    latencies: list[list[float]] = [[], [], []]
+    window: list[float] = []
+
+    def watch(k: int) -> None:
+        url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/live"
+        with connect(url, additional_headers={"Authorization": f"Bearer {token}"}) as ws:
+            end = time.monotonic() + watched
+            while time.monotonic() < end:
+                msg = json.loads(ws.recv(timeout=5))
+                now = time.monotonic()
+                if msg["type"] == "samples":
+                    latencies[k].extend(now - w for w in msg["wall"])
+    w0 = time.monotonic()
+    viewers = [threading.Thread(target=watch, args=(k,)) for k in range(3)]
+    for v in viewers:
+        v.start()
+    for v in viewers:
+        v.join(watched + 30)
+    window = [w0 + 1.0, time.monotonic()]  # from 1 s in: all three connected
+    api.post(f"/api/v1/sessions/{sid}/stop")
+    _wait_end(api, sid)
+    stop.set()
+    got = api.get(f"/api/v1/sessions/{sid}/samples", params={
+        "channels": "wall,lateness,state"}).raise_for_status().json()["legs"]
+    leg = next(iter(got.values()))
+    wall, late = np.asarray(leg["wall"]), np.asarray(leg["lateness"]) * 1e6
+    with_viewers = late[(wall >= window[0]) & (wall <= window[1])]
+    without = late[(wall >= w0 - quiet + 1.0) & (wall < w0)]
+    every = [x for v in latencies for x in v]
+    return {
+        "viewers": 3, "samples_received": len(every),
+        "sample_to_client_ms": {"p50": _pct(every, 50) * 1e3, "p99": _pct(every, 99) * 1e3,
+                                "max": max(every, default=0.0) * 1e3},
+        "loop_lateness_us_with_viewers": {"p50": _pct(with_viewers, 50),
+                                          "p99": _pct(with_viewers, 99),
+                                          "max": float(with_viewers.max(initial=0.0))},
+        "loop_lateness_us_without_viewers": {"p50": _pct(without, 50),
+                                             "p99": _pct(without, 99),
+                                             "max": float(without.max(initial=0.0))},
+    }
+
+
+def bench_api(port: int | None = None) -> dict[str, Any]:
+    import socket
+
+    if port is None:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = int(sock.getsockname()[1])
+    with tempfile.TemporaryDirectory() as tmp:
+        server = _Server(Path(tmp) / "data", port)
+        try:
+            token = server.token()
+            headers = {"Authorization": f"Bearer {token}"}
+            with httpx.Client(base_url=server.url, headers=headers, timeout=300) as api:
+                pid = api.post("/api/v1/patients", json={
+                    "code": "BENCH-1", "height_m": 1.75, "mass_kg": 75.0}
+                               ).raise_for_status().json()["id"]
+                s = api.post("/api/v1/sessions", json={"patient_id": pid, "routine": "acl",
+                                                       "pace": "fast", "duration_s": 60.0}
+                             ).raise_for_status().json()
+                session = _wait_end(api, s["id"])
+                sid = session["id"]
+                paths = {"health": "/api/v1/health", "patients": "/api/v1/patients",
+                         "patient": f"/api/v1/patients/{pid}", "sessions": "/api/v1/sessions",
+                         "session": f"/api/v1/sessions/{sid}",
+                         "events": f"/api/v1/sessions/{sid}/events",
+                         "controllers": "/api/v1/controllers"}
+                latency = asyncio.run(_latency(server.url, headers, paths))
+                binary, js = [], []
+                for _ in range(5):
+                    t0 = time.perf_counter()
+                    r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "binary"})
+                    binary.append(time.perf_counter() - t0)
+                    n = int(r.headers["X-Leg-Counts"].split(":")[1])
+                    t0 = time.perf_counter()
+                    api.get(f"/api/v1/sessions/{sid}/samples",
+                            params={"channels": "t,q_deg,q_ref_deg,tau"}).raise_for_status()
+                    js.append(time.perf_counter() - t0)
+                readback = {"samples": n, "seconds_recorded": n / 1000.0, "legs": 1,
+                            "binary_ms_median": statistics.median(binary) * 1e3,
+                            "json_4_channels_ms_median": statistics.median(js) * 1e3,
+                            "target_ms": 100.0}
+                live = _live_latency(server, api, token, pid, quiet=8.0, watched=8.0)
+        finally:
+            server.stop()
+    return {"clients": CLIENTS, "requests_per_client": REQUESTS_PER_CLIENT,
+            "latency": latency, "readback_60s": readback, "live_websocket": live}
