@@ -30,6 +30,8 @@ from typing import Any
 import httpx
 import numpy as np
 
+from server.app.exports import read_lz4_stream
+
 CLIENTS = 20
 REQUESTS_PER_CLIENT = 25
 PASSWORD = "bench-password-1"
@@ -149,8 +151,12 @@ def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
     for v in viewers:
         v.join(watched + 30)
     window = [w0 + 1.0, time.monotonic()]  # from 1 s in: all three connected
-    api.post(f"/api/v1/sessions/{sid}/stop")
-    _wait_end(api, sid)
+    # Stop; a session that latched a fault meanwhile (a loaded machine can stall the loop)
+    # waits for an acknowledgement, and a second stop ends it.
+    for _ in range(3):
+        api.post(f"/api/v1/sessions/{sid}/stop")
+        if _wait_end(api, sid, timeout=30.0)["ended_at"] is not None:
+            break
     stop.set()
     got = api.get(f"/api/v1/sessions/{sid}/samples", params={
         "channels": "wall,lateness,state"}).raise_for_status().json()["legs"]
@@ -159,7 +165,9 @@ def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
     with_viewers = late[(wall >= window[0]) & (wall <= window[1])]
     without = late[(wall >= w0 - quiet + 1.0) & (wall < w0)]
     every = [x for v in latencies for x in v]
+    final = api.get(f"/api/v1/sessions/{sid}").json()
     return {
+        "session_status": final["status"], "session_fault": final["fault"],
         "viewers": 3, "samples_received": len(every),
         "sample_to_client_ms": {"p50": _pct(every, 50) * 1e3, "p99": _pct(every, 99) * 1e3,
                                 "max": max(every, default=0.0) * 1e3},
@@ -199,17 +207,22 @@ def bench_api(port: int | None = None) -> dict[str, Any]:
                          "events": f"/api/v1/sessions/{sid}/events",
                          "controllers": "/api/v1/controllers"}
                 latency = asyncio.run(_latency(server.url, headers, paths))
-                binary, js = [], []
+                binary, compact, js = [], [], []
                 for _ in range(5):
+                    t0 = time.perf_counter()
+                    r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "lz4"})
+                    n = sum(a.size for a in read_lz4_stream(r.content).values())
+                    compact.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
                     r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "binary"})
                     binary.append(time.perf_counter() - t0)
-                    n = int(r.headers["X-Leg-Counts"].split(":")[1])
                     t0 = time.perf_counter()
                     api.get(f"/api/v1/sessions/{sid}/samples",
                             params={"channels": "t,q_deg,q_ref_deg,tau"}).raise_for_status()
                     js.append(time.perf_counter() - t0)
                 readback = {"samples": n, "seconds_recorded": n / 1000.0, "legs": 1,
+                            "lz4_ms_median": statistics.median(compact) * 1e3,
+                            "lz4_what": "request, transfer and client decode to records",
                             "binary_ms_median": statistics.median(binary) * 1e3,
                             "json_4_channels_ms_median": statistics.median(js) * 1e3,
                             "target_ms": 100.0}

@@ -336,8 +336,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         ws = report["live_websocket"]["sample_to_client_ms"]
         text = "".join(f"{name:<12} p50 {v['p50_ms']:6.1f} ms  p99 {v['p99_ms']:6.1f} ms\n"
                        for name, v in report["latency"].items())
-        text += (f"60 s readback {report['readback_60s']['binary_ms_median']:.0f} ms "
-                 f"(binary); live WebSocket p99 {ws['p99']:.1f} ms with 3 viewers\n")
+        text += (f"60 s readback {report['readback_60s']['lz4_ms_median']:.0f} ms "
+                 f"(lz4); live WebSocket p99 {ws['p99']:.1f} ms with 3 viewers\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
         report = bench_sim(duration, args.runs)

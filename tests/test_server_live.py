@@ -14,10 +14,12 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from server.app.exports import read_lz4_stream
 from tests._server import LiveServer, live_server
 
 REPO = Path(__file__).resolve().parents[1]
@@ -73,6 +75,11 @@ def test_scripted_session_example_runs_against_a_live_server(tmp_path: Path) -> 
                              params={"format": "binary"})
             counts = dict(x.split(":") for x in binary.headers["X-Leg-Counts"].split(","))
             assert int(counts["right"]) == len(csv) - 1
+            dtype = np.dtype([tuple(f) for f in json.loads(binary.headers["X-Sample-Dtype"])])
+            records = np.frombuffer(binary.content, dtype=dtype)
+            compact = api.get(f"/api/v1/sessions/{s['id']}/samples", params={"format": "lz4"})
+            assert len(compact.content) < 0.75 * len(binary.content)  # ≈ 1.6× on this data
+            assert read_lz4_stream(compact.content)["right"].tobytes() == records.tobytes()
 
 
 def test_live_websocket_viewers_estop_and_refusals(tmp_path: Path) -> None:

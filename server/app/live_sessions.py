@@ -73,6 +73,7 @@ class LiveSession:
         self.session_id = session_id
         self.config = config
         self.leg = leg
+        self.legs: tuple[str, ...] = ("left", "right") if leg == "both" else (leg,)
         self.store = store
         self.flush_seconds = flush_seconds
         self.process = SessionProcess(config)
@@ -91,7 +92,7 @@ class LiveSession:
         self.last_t = 0.0
         self.ended = threading.Event()
         self.final_status: str | None = None
-        self._seq = 0
+        self._seq: dict[str, int] = {}
         self._started_sent = False
 
     # -- life -------------------------------------------------------------------------------
@@ -155,23 +156,31 @@ class LiveSession:
                 v.loop.call_soon_threadsafe(v.offer, message)
 
     # -- the drain thread -------------------------------------------------------------------
-    def _flush(self, parts: list[np.ndarray]) -> None:
-        if not parts:
-            return
-        arr = np.concatenate(parts) if len(parts) > 1 else parts[0]
+    def split_legs(self, arr: np.ndarray) -> dict[str, np.ndarray]:
+        """A drained batch by leg: a bilateral loop records both legs per period, told
+        apart by the records' ``leg`` column (the core's ``LEG_CODES``)."""
+        if len(self.legs) == 1 or "leg" not in (arr.dtype.names or ()):
+            return {self.legs[0]: arr}
+        from exocore.runtime import samples as core_samples
+
+        codes: dict[str, int] = getattr(core_samples, "LEG_CODES", {"left": 0, "right": 1})
+        return {leg: arr[arr["leg"] == codes[leg]] for leg in self.legs}
+
+    def _flush(self, leg: str, arr: np.ndarray) -> None:
         for start in range(0, arr.size, self.chunk_samples):
             chunk = arr[start:start + self.chunk_samples]
-            self.store.add_chunk(self.session_id, self.leg, self._seq, float(chunk["t"][0]),
+            seq = self._seq.get(leg, 0)
+            self.store.add_chunk(self.session_id, leg, seq, float(chunk["t"][0]),
                                  float(chunk["t"][-1]), int(chunk.size), SAMPLE_CODEC,
                                  encode_chunk(chunk))
-            self._seq += 1
+            self._seq[leg] = seq + 1
 
-    def _live(self, arr: np.ndarray) -> None:
+    def _live(self, leg: str, arr: np.ndarray) -> None:
         picked = recordings.decimate(arr, self.live_every)
         if not picked.size:
             return
         self._broadcast({
-            "type": "samples", "leg": self.leg, "t": picked["t"].tolist(),
+            "type": "samples", "leg": leg, "t": picked["t"].tolist(),
             "wall": picked["wall"].tolist(), "state": picked["state"].tolist(),
             "q_deg": recordings.clinical_degrees(self.device, picked["q"]).tolist(),
             "q_ref_deg": recordings.clinical_degrees(self.device, picked["q_ref"]).tolist(),
@@ -196,8 +205,7 @@ class LiveSession:
             self._broadcast({"type": "state", **self.snapshot()})
 
     def _drain(self) -> None:
-        pending: list[np.ndarray] = []
-        n_pending = 0
+        pending: dict[str, list[np.ndarray]] = {leg: [] for leg in self.legs}
         last_flush = time.monotonic()
         last_hb = 0.0
         fast = self.config.pace == "fast"
@@ -209,23 +217,26 @@ class LiveSession:
                     alive = False
                 arr = self.process.drain()
                 if arr.size:
-                    pending.append(arr)
-                    n_pending += arr.size
-                    self.samples_recorded += arr.size
                     self.last_t = float(arr["t"][-1])
                     self._watch_state(arr)
-                    self._live(arr)
+                    for leg, part in self.split_legs(arr).items():
+                        if part.size:
+                            pending[leg].append(part)
+                            self._live(leg, part)
+                    self.samples_recorded += arr.size // len(self.legs)
                 now = time.monotonic()
-                due = n_pending and now - last_flush >= self.flush_seconds
-                if n_pending >= self.chunk_samples or due:
-                    joined = np.concatenate(pending) if len(pending) > 1 else pending[0]
+                due = now - last_flush >= self.flush_seconds
+                for leg, parts in pending.items():
+                    n = sum(p.size for p in parts)
+                    if not n or (n < self.chunk_samples and not due):
+                        continue
+                    joined = np.concatenate(parts) if len(parts) > 1 else parts[0]
                     # Whole one-second chunks while they fill; everything once it is due.
-                    cut = joined.size if due else (
-                        n_pending // self.chunk_samples) * self.chunk_samples
-                    self._flush([joined[:cut]])
+                    cut = joined.size if due else (n // self.chunk_samples) * self.chunk_samples
+                    self._flush(leg, joined[:cut])
                     rest = joined[cut:]
-                    pending = [rest] if rest.size else []
-                    n_pending = int(rest.size)
+                    pending[leg] = [rest] if rest.size else []
+                if due:
                     last_flush = now
                 if not alive:
                     break
@@ -233,7 +244,9 @@ class LiveSession:
                     self.heartbeat()
                     last_hb = now
                 time.sleep(DRAIN_INTERVAL)
-            self._flush(pending)
+            for leg, parts in pending.items():
+                if parts:
+                    self._flush(leg, np.concatenate(parts))
         except Exception:  # the recording must end cleanly whatever happened
             logger.exception("session %d: the drain thread failed", self.session_id)
         finally:
@@ -248,7 +261,7 @@ class LiveSession:
         except Exception:  # pragma: no cover - reported below as no samples
             logger.exception("session %d: could not read the recording back", self.session_id)
             samples = {}
-        arr = samples.get(self.leg, np.zeros(0, dtype=SAMPLE_DTYPE))
+        arr = samples.get(self.legs[0], np.zeros(0, dtype=SAMPLE_DTYPE))
         if outcome is None:
             status = "failed"
         elif outcome["state"] in ("idle", "lead_in", "running", "paused", "lead_out"):

@@ -6,9 +6,9 @@ reads it. The codec names the layout; a layout change gets a new codec name.
 
 Why LZ4 (frame format): a minute at 1 kHz is 14.7 MB of records; LZ4 decompresses it in a
 few milliseconds where zlib took 70–250 ms on this machine, and reading a whole session back
-in under 100 ms is a target. It still shrinks the records about 3× (the angles and
-torques change little from one period to the next). Chunks written with zlib (the first
-codec) stay readable.
+in under 100 ms is a target. It shrinks a real session's records about 1.6× (noisy encoder
+readings and estimates leave little to find; zlib managed more at many times the cost).
+Chunks written with zlib (the first codec) stay readable.
 """
 
 from __future__ import annotations

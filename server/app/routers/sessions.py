@@ -9,12 +9,14 @@ machine).
 
 from __future__ import annotations
 
+import json
 from importlib.metadata import version
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 
+from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.states import Command
 from exocore.validation import ConfigError
 from server.app import exports, recordings
@@ -33,6 +35,7 @@ from server.app.schemas import (
     SessionPatch,
 )
 from server.app.session_configs import PlannedSession, plan_session
+from server.storage import SAMPLE_CODEC
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
 
@@ -233,17 +236,29 @@ def samples(session_id: int, who: UserDep, console: ConsoleDep,
             t1: Annotated[float | None, Query(ge=0, le=1e6)] = None,
             every: Annotated[int, Query(ge=1, le=100000)] = 1,
             channels: Annotated[str | None, Query(max_length=400)] = None,
-            format_: Annotated[Literal["json", "binary"], Query(alias="format")] = "json"
+            format_: Annotated[Literal["json", "binary", "lz4"], Query(alias="format")] = "json"
             ) -> Response:
     """Samples in ``[t0, t1]`` (session time, s), every ``every``-th period. JSON: the
     chosen ``channels`` (comma-separated sample fields, plus ``q_deg``/``q_ref_deg``
-    clinical degrees) per leg. Binary: the core's sample records as stored (numpy dtype
-    in the ``X-Sample-Dtype`` header), legs one after another (``X-Leg-Counts``)."""
+    clinical degrees) per leg. Binary: the core's sample records (numpy dtype in the
+    ``X-Sample-Dtype`` header), legs one after another (``X-Leg-Counts``). LZ4: the whole
+    recording's stored chunks, framed (see :func:`server.app.exports.lz4_stream`)."""
     row = session_for(console, who, session_id)
     if t0 is not None and t1 is not None and t1 < t0:
         raise unprocessable(["query", "t1"], f"t1 ({t1:g} s) is before t0 ({t0:g} s)")
     chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
     console.store.audit(who.user_id, "read_samples", "session", session_id)
+    if format_ == "lz4":
+        if t0 is not None or t1 is not None or every != 1:
+            raise unprocessable(["query", "format"], "format=lz4 is the whole recording as "
+                                "stored: no t0, t1 or every")
+        rows = console.store.chunks(session_id, None, None, None)
+        if any(r["codec"] != SAMPLE_CODEC for r in rows):
+            raise HTTPException(status.HTTP_409_CONFLICT, "this recording has chunks in an "
+                                "older codec: use format=binary")
+        return Response(exports.lz4_stream(rows), media_type="application/octet-stream",
+                        headers={"X-Sample-Dtype": json.dumps(
+                            SAMPLE_DTYPE.newbyteorder("<").descr)})
     if format_ == "binary" and t0 is None and t1 is None and every == 1:
         body, headers = exports.binary_samples(recordings.read_raw(console.store, session_id))
         return Response(body, media_type="application/octet-stream", headers=headers)
