@@ -41,7 +41,7 @@ from exocore.validation import ConfigError
 logger = logging.getLogger(__name__)
 
 ENTRY_POINT_GROUP = "exoconsole.controllers"
-_NAME = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
+CONTROLLER_NAME = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
 
 #: Our THOSMC switching gain. Table 4's K = diag(10, 10) cannot hold the leg: in the
 #: degrees its Γ and v were tuned in, the bound (Λ1ᵀP + Λ2ᵀB2 + K)/c stays below the ~560 °/s²
@@ -65,7 +65,7 @@ class ControllerSpec:
     origin: str = "builtin"  # "builtin" or "plugin:<distribution>"
 
     def __post_init__(self) -> None:
-        if not _NAME.match(self.name):
+        if not CONTROLLER_NAME.match(self.name):
             raise ConfigError("name", f"controller name {self.name!r} must be 1–32 lower-case "
                                       "letters, digits or '_', starting with a letter")
         if not (is_dataclass(self.gains_class) and isinstance(self.gains_class, type)):
@@ -165,6 +165,13 @@ def build_catalogue(extra: Iterable[importlib.metadata.EntryPoint] | None = None
             continue
         specs[spec.name] = spec
     return Catalogue(specs, rejected)
+
+
+@lru_cache(maxsize=1)
+def builtin_catalogue() -> Catalogue:
+    """The built-in controllers only (no plug-in scan): what a configuration is validated
+    against when no catalogue is passed in."""
+    return build_catalogue(discover=False)
 
 
 @lru_cache(maxsize=1)

@@ -69,13 +69,21 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
 import numpy as np
 
 from exocore.anthropometry import BodyMeasurements, segment
-from exocore.catalogue import default_catalogue
+from exocore.catalogue import CONTROLLER_NAME, Catalogue, builtin_catalogue, default_catalogue
+from exocore.config import (
+    Document,
+    check_fields,
+    from_dict,
+    param,
+    prefixed,
+    to_dict,
+)
 from exocore.controllers import hybrid
 from exocore.controllers.base import CompiledController
 from exocore.disturbances import PaperDisturbance, SpasmPulses, TabulatedDisturbance
@@ -83,10 +91,8 @@ from exocore.metrics import leg_metrics, metrics_document, window_mask
 from exocore.models import gait_hip_knee, knee_ankle
 from exocore.models.device import DeviceSpec
 from exocore.models.joint_effects import (
-    BacklashParams,
     CompiledPlant,
     Delays,
-    FrictionParams,
     JointEffects,
     rigid_plant,
 )
@@ -132,9 +138,6 @@ from exocore.simulator import (
 from exocore.tables import MAX_TORQUE as MAX_FORCE_TABLE_TORQUE
 from exocore.validation import (
     ConfigError,
-    check_choice,
-    check_known_fields,
-    check_pair,
     check_range,
 )
 
@@ -174,6 +177,8 @@ SENSOR_PRESETS: dict[str, SensorConfig] = {
 }
 
 ROUTINE_DEVICES: dict[str, DeviceSpec] = {"acl": knee_ankle.DEVICE, "gait": gait_hip_knee.DEVICE}
+#: [s] the gait period when the configuration gives none.
+GAIT_PERIOD = 6.0
 DEFAULT_CONTROLLER = {"acl": "thosmc", "gait": "antsmc"}
 
 #: The conditions each paper leaves open, fixed once (the "paper protocol").
@@ -212,22 +217,22 @@ PAPER_PROTOCOLS: dict[str, dict[str, Any]] = {
 class Patient:
     """The patient profile a session needs (SI; angles are clinical, in radians)."""
 
-    body_mass: float = 75.0  # [kg]
-    height: float = 1.75  # [m]
-    sex: Literal["male", "female"] = "male"
-    # Device adjustments set to the patient's limbs [m]: (calf, foot) for the knee–ankle
-    # device, (thigh, shank) for the gait device. None: estimated from height (de Leva).
-    link_lengths: tuple[float, float] | None = None
-    # Measured ROM per joint [rad], clinical convention; None: the device's.
-    rom_min: tuple[float, float] | None = None
-    rom_max: tuple[float, float] | None = None
+    body_mass: float = param(75.0, 20.0, 250.0, "kg", "body mass")
+    height: float = param(1.75, 1.0, 2.3, "m", "stature")
+    sex: Literal["male", "female"] = param("male", doc="sex (selects de Leva's segment table)")
+    link_lengths: tuple[float, float] | None = param(
+        None, 0.1, 0.7, "m", "device adjustments set to the patient's limbs: (calf, foot) on "
+        "the knee–ankle device, (thigh, shank) on the gait device; null: from the height")
+    rom_min: tuple[float, float] | None = param(
+        None, -math.pi, math.pi, "rad", "measured ROM lower end per joint, clinical; null: the "
+        "device's")
+    rom_max: tuple[float, float] | None = param(
+        None, -math.pi, math.pi, "rad", "measured ROM upper end per joint, clinical; null: the "
+        "device's")
 
     def __post_init__(self) -> None:
+        check_fields(self)
         BodyMeasurements(self.body_mass, self.height, self.sex)  # validates the three
-        for name in ("rom_min", "rom_max"):
-            v = getattr(self, name)
-            if v is not None and len(v) != 2:
-                raise ConfigError(name, f"{name} needs one value per joint (2), got {len(v)}")
         if self.rom_min is not None and self.rom_max is not None:
             for i in range(2):
                 if not self.rom_min[i] < self.rom_max[i]:
@@ -238,113 +243,149 @@ class Patient:
         return BodyMeasurements(self.body_mass, self.height, self.sex)
 
 
+_PAIR = tuple[float, float]
+_TABLE = tuple[tuple[float, float, float], ...]
+#: [s] the routine's cycle (ACL cycle, gait period) each routine accepts.
+CYCLE_RANGE = {"acl": (8.0, 120.0), "gait": (1.0, 60.0)}
+
+
 @dataclass(frozen=True, slots=True)
-class SessionConfig:
-    routine: Literal["acl", "gait"] = "acl"
-    controller: str = "thosmc"  # a name in the controller catalogue (built-in or plug-in)
-    gains: dict[str, Any] = field(default_factory=dict)  # overrides of the defaults
-    legs: Literal["left", "right", "both"] = "right"  # the affected leg, or both
-    patient: Patient = field(default_factory=Patient)
-    repetitions: int = 3  # ACL cycles / gait cycles, unless ``duration`` is given
-    duration: float | None = None  # [s] routine duration (overrides repetitions)
-    cycle_duration: float | None = None  # [s] ACL cycle / gait period; None: routine default
-    amplitude: float = 0.6  # gait A
-    ramp_time: float = 9.0  # [s] gait amplitude ramp
-    rom_scale: tuple[float, float] = (1.0, 1.0)  # ACL excursion scale per joint
-    rom_margin: float = math.radians(5.0)  # [rad] braking zone kept free at each ROM end
-    start_pose: tuple[float, float] | None = None  # [rad] measured pose, clinical; None: default
-    lead_in: float | None = None  # [s] None: from distance (≤ 30 °/s peak, ≥ 2 s)
-    lead_out: float | None = None  # [s]
-    uncertainty: float = 0.2  # nominal-model error fraction
-    seed: int = 0
-    disturbance: Literal["none", "paper", "spasm", "table"] = "none"
-    # User-defined d(t) for disturbance="table": rows (t [s], d1 [N·m], d2 [N·m]).
-    disturbance_table: tuple[tuple[float, float, float], ...] | None = None
-    sensor: SensorConfig = field(default_factory=lambda: SENSOR_PRESETS["encoder"])
-    dt: float = 1e-3  # [s]
-    substeps: int = 1
-    paper_conditions: bool = False
-    window_start: float | None = None  # [s] override the metrics window's start
+class SessionConfig(Document):
+    """A simulated (or runtime) therapy session: routine, controller, patient, plant."""
+
+    routine: Literal["acl", "gait"] = param(
+        "acl", doc="the routine: seated ACL leg extension (knee–ankle device) or gait")
+    controller: str = param("thosmc", doc="a name in the controller catalogue (built-in or "
+                                          "plug-in)")
+    gains: dict[str, Any] = param(
+        factory=dict, doc="overrides of the controller's default gains: name → number, "
+                          "true/false, or a list (one value per joint)")
+    legs: Literal["left", "right", "both"] = param("right", doc="the affected leg, or both")
+    patient: Patient = param(factory=Patient, doc="the patient profile")
+    repetitions: int = param(3, 1, 1000, "", "ACL cycles / gait cycles, unless duration is "
+                                             "given")
+    duration: float | None = param(None, 0.1, 36000.0, "s", "routine duration (overrides "
+                                                             "repetitions); null: repetitions")
+    cycle_duration: float | None = param(
+        None, 1.0, 120.0, "s", "ACL cycle (8–120 s) or gait period (1–60 s); null: the "
+                                "routine's default")
+    amplitude: float = param(0.6, 0.0, 1.0, "", "gait amplitude A")
+    ramp_time: float = param(9.0, 0.0, 120.0, "s", "gait amplitude ramp")
+    rom_scale: _PAIR = param((1.0, 1.0), 0.0, 1.0, "", "ACL excursion scale per joint")
+    rom_margin: float = param(math.radians(5.0), 0.0, math.radians(20.0), "rad",
+                              "braking zone kept free at each ROM end")
+    start_pose: _PAIR | None = param(None, -math.pi, math.pi, "rad",
+                                     "measured start pose, clinical; null: near the routine's "
+                                     "first point")
+    lead_in: float | None = param(None, 0.0, 600.0, "s", "lead-in duration; null: from the "
+                                                          "distance (≤ 30 °/s peak, ≥ 2 s)")
+    lead_out: float | None = param(None, 0.0, 600.0, "s", "lead-out duration; null: from the "
+                                                            "distance")
+    uncertainty: float = param(0.2, 0.0, 0.5, "", "nominal-model error fraction")
+    seed: int = param(0, 0, 2**63 - 1, "", "seed of every random number of the session")
+    disturbance: Literal["none", "paper", "spasm", "table"] = param(
+        "none", doc="external torque d(t): none, the paper's, seeded spasms, or a table")
+    disturbance_table: _TABLE | None = param(
+        None, doc="rows (t [s], d1 [N·m], d2 [N·m]) for disturbance = 'table'")
+    sensor: SensorConfig = param(factory=lambda: SENSOR_PRESETS["encoder"],
+                                 doc="how the controller sees the plant")
+    dt: float = param(1e-3, 1e-5, 0.02, "s", "control period")
+    substeps: int = param(1, 1, 100, "", "RK4 steps per control period")
+    paper_conditions: bool = param(False, doc="run the paper's own numerical experiment")
+    window_start: float | None = param(None, 0.0, 36000.0, "s",
+                                       "start of the metrics window; null: the routine's")
     # --- the plant (module docstring); every default is the rigid lumped model ------------
-    plant: Literal["rigid", "sea"] = "rigid"
-    sea: SeaParams | None = None  # plant = "sea" only; None: SeaParams() (paper 001 §6.2)
-    effects: JointEffects = field(default_factory=JointEffects)  # friction, backlash (off)
-    delays: Delays = field(default_factory=Delays)  # [periods] sensing, actuation
-    user: Literal["none", "follow", "resist", "intention", "spasm"] = "none"
-    # [N·m/rad] K_h, [N·m·s/rad] D_h of a resisting / intending user; None: the behaviour's
-    # defaults (Resist: (40, 20), (2, 1); Intention: (80, 40), (8, 4)).
-    user_stiffness: tuple[float, float] | None = None
-    user_damping: tuple[float, float] | None = None
-    user_gravity_support: float = 1.0  # [-] share of its own limb weight the user carries
-    intention_amplitude: float = 1.0  # [-] intended excursion / the routine's
-    intention_phase: float = 0.0  # [rad] lead of the intended motion, in cycle phase
-    spasm_rate: float = 0.1  # [1/s] mean rate of the user's spasms (Poisson, seeded)
-    spasm_amplitude: tuple[float, float] = (4.0, 1.5)  # [N·m] peak of each spasm pulse
-    cuffs: CuffParams | None = None  # None: at CUFF_FRACTION of each link, default k and c
-    force_reference: Literal["none", "gait", "table"] = "none"
-    # Interaction-torque reference for force_reference = "table": rows (t [s] from the
-    # session start, F1 [N·m], F2 [N·m]), human on exoskeleton, model coordinates.
-    force_table: tuple[tuple[float, float, float], ...] | None = None
-    force_participation: float = 0.08  # [-] κ of the gait profile (GaitInteractionProfile)
-    # The controller's nominal model: "lumped" (exoskeleton + patient, what the console
-    # assumes with the leg strapped rigidly), "exoskeleton" (its own links; needs a user), or
-    # "auto": the exoskeleton's links for a controller that compensates the measured
-    # interaction torque (INTERACTION_COMPENSATING) when there is a user, else lumped.
-    nominal_model: Literal["auto", "lumped", "exoskeleton"] = "auto"
+    plant: Literal["rigid", "sea"] = param("rigid", doc="rigid links or series elastic joints")
+    sea: SeaParams | None = param(None, doc="plant = 'sea' only; null: paper 001 §6.2's")
+    effects: JointEffects = param(factory=JointEffects, doc="joint friction and backlash")
+    delays: Delays = param(factory=Delays, doc="sensing and actuation delays")
+    user: Literal["none", "follow", "resist", "intention", "spasm"] = param(
+        "none", doc="the virtual user's behaviour (none: the leg is lumped into the links)")
+    user_stiffness: _PAIR | None = param(
+        None, 0.0, 2000.0, "N·m/rad", "K_h of a resisting / intending user; null: the "
+        "behaviour's default (resist (40, 20), intention (80, 40))")
+    user_damping: _PAIR | None = param(
+        None, 0.0, 200.0, "N·m·s/rad", "D_h of a resisting / intending user; null: the "
+        "behaviour's default (resist (2, 1), intention (8, 4))")
+    user_gravity_support: float = param(1.0, 0.0, 1.0, "",
+                                        "share of its own limb weight the user carries")
+    intention_amplitude: float = param(1.0, 0.0, 1.5, "", "intended excursion / the routine's")
+    intention_phase: float = param(0.0, -math.pi, math.pi, "rad",
+                                   "lead of the intended motion, in cycle phase")
+    spasm_rate: float = param(0.1, 0.0, 10.0, "1/s", "mean rate of the user's spasms "
+                                                      "(Poisson, seeded)")
+    spasm_amplitude: _PAIR = param((4.0, 1.5), -100.0, 100.0, "N·m",
+                                   "peak of each spasm pulse per joint")
+    cuffs: CuffParams | None = param(None, doc="null: at CUFF_FRACTION of each link, default "
+                                               "stiffness and damping")
+    force_reference: Literal["none", "gait", "table"] = param(
+        "none", doc="interaction-torque reference F* for the controller's aux slots")
+    force_table: _TABLE | None = param(
+        None, doc="rows (t [s] from the session start, F1 [N·m], F2 [N·m]) for "
+                  "force_reference = 'table', human on exoskeleton, model coordinates")
+    force_participation: float = param(0.08, 0.0, 1.0, "", "κ of the gait interaction profile")
+    nominal_model: Literal["auto", "lumped", "exoskeleton"] = param(
+        "auto", doc="the controller's nominal model: lumped (exoskeleton + patient), "
+                    "exoskeleton (its own links; needs a user), or auto (the exoskeleton's "
+                    "for a controller compensating the measured interaction torque)")
 
     def __post_init__(self) -> None:
-        check_choice("routine", self.routine, ROUTINES)
-        spec = default_catalogue().get(self.controller)
-        check_choice("legs", self.legs, LEGS)
-        check_choice("disturbance", self.disturbance, DISTURBANCES)
+        check_fields(self)
+        if self.cycle_duration is not None:
+            lo, hi = CYCLE_RANGE[self.routine]
+            check_range("cycle_duration", self.cycle_duration, lo, hi, "s")
         if (self.disturbance == "table") != (self.disturbance_table is not None):
             raise ConfigError("disturbance_table", "disturbance_table is given exactly when "
                                                    "disturbance = 'table'")
         if self.disturbance_table is not None:
-            table = tuple(tuple(float(x) for x in row) for row in self.disturbance_table)
-            if any(len(row) != 3 for row in table):
-                raise ConfigError("disturbance_table", "each disturbance row is (t, d1, d2)")
-            object.__setattr__(self, "disturbance_table", table)
             self.tabulated_disturbance()  # validates times and torques
-        check_range("repetitions", self.repetitions, 1, 1000)
-        if self.duration is not None:
-            check_range("duration", self.duration, 0.1, 36000.0, "s")
-        check_range("amplitude", self.amplitude, 0.0, 1.0)
-        check_range("ramp_time", self.ramp_time, 0.0, 120.0, "s")
-        check_range("rom_margin", self.rom_margin, 0.0, math.radians(20.0), "rad")
-        check_range("uncertainty", self.uncertainty, 0.0, 0.5)
-        check_range("seed", self.seed, 0, 2**63 - 1)
-        if self.window_start is not None:
-            check_range("window_start", self.window_start, 0.0, 36000.0, "s")
-        SimulationConfig(dt=self.dt, substeps=self.substeps, seed=self.seed, sensor=self.sensor)
         self._check_plant()
-        # Gains are validated here so a bad gain is refused before anything runs; lists (from
-        # JSON) become tuples so a stored configuration equals the one it was made from.
-        normalised = {k: tuple(float(x) for x in v) if isinstance(v, (list, tuple)) else v
-                      for k, v in self.gains.items()}
-        object.__setattr__(self, "gains", normalised)
-        spec.gains(self.gains, self.paper_conditions)
+        self._check_gains()
+
+    def _check_gains(self) -> None:
+        """Each gain override is a number, a bool or a list of numbers; a built-in controller's
+        are checked against its gains now (a plug-in's against the catalogue it is resolved
+        in: :meth:`check_catalogue`, called by :func:`exocore.config.from_dict`, and by
+        :func:`build_session`). The name is looked up among the built-ins only, so
+        validating a configuration never scans the installed plug-ins."""
+        if not CONTROLLER_NAME.match(self.controller):
+            raise ConfigError("controller", f"controller = {self.controller!r} is not a "
+                                            "controller name (lower-case letters, digits, '_')")
+        # Lists (from JSON) become tuples so a stored configuration equals the one it was
+        # made from; the gains class then checks each one's type and range.
+        gains: dict[str, Any] = {}
+        for k, v in self.gains.items():
+            if isinstance(v, (list, tuple)):
+                v = tuple(v)
+            elif not isinstance(v, (bool, int, float)):
+                raise ConfigError(f"gains.{k}", f"gains.{k} must be a number, true/false or a "
+                                                f"list of numbers, got {v!r}")
+            gains[k] = v
+        object.__setattr__(self, "gains", gains)
+        builtin = builtin_catalogue()
+        if self.controller in builtin.specs:
+            self.check_catalogue(builtin)
+
+    def check_catalogue(self, catalogue: Catalogue | None) -> None:
+        """Resolve the controller against ``catalogue`` (None: the built-ins) and check the
+        gain overrides against its gains; errors name ``controller`` or ``gains.<name>``."""
+        spec = (catalogue or builtin_catalogue()).get(self.controller)
+        try:
+            spec.gains(self.gains, self.paper_conditions)
+        except ConfigError as err:
+            raise prefixed(err, "gains") from err
 
     def _check_plant(self) -> None:
         """The plant, user and force-reference options (refused naming the field)."""
-        check_choice("plant", self.plant, PLANTS)
-        if self.sea is not None:
-            if not isinstance(self.sea, SeaParams):
-                raise ConfigError("sea", "sea must be a SeaParams (or None for the defaults)")
-            if self.plant != "sea":
-                raise ConfigError("sea", "sea parameters are given only with plant = 'sea'")
-        if not isinstance(self.effects, JointEffects):
-            raise ConfigError("effects", "effects must be a JointEffects(friction, backlash)")
+        if self.sea is not None and self.plant != "sea":
+            raise ConfigError("sea", "sea parameters are given only with plant = 'sea'")
         if self.effects.backlash.enabled and self.plant != "sea":
             raise ConfigError("effects.backlash", "backlash needs the motor as its own body: "
                                                   "it is modelled with plant = 'sea' only")
-        if not isinstance(self.delays, Delays):
-            raise ConfigError("delays", "delays must be a Delays(sensing, actuation)")
         if self.sensor.measure == "motor" and self.plant != "sea":
             raise ConfigError("sensor.measure", "measure = 'motor' reads the motor encoders "
                                                 "of series elastic joints: it needs "
                                                 "plant = 'sea'")
-        check_choice("user", self.user, USERS)
         if self.user != "none" and self.paper_conditions:
             raise ConfigError("user", "a virtual user is the patient's own leg, split out of "
                                       "the session's patient model; the paper's conditions "
@@ -356,22 +397,8 @@ class SessionConfig:
             if self.user not in ("resist", "intention"):
                 raise ConfigError(name, f"{name} applies to user = 'resist' or 'intention' "
                                         f"(user = {self.user!r})")
-            hi, unit = (2000.0, "N·m/rad") if name == "user_stiffness" else (200.0,
-                                                                             "N·m·s/rad")
-            object.__setattr__(self, name, check_pair(name, value, 0.0, hi, unit))
-        check_range("user_gravity_support", self.user_gravity_support, 0.0, 1.0)
-        check_range("intention_amplitude", self.intention_amplitude, 0.0, 1.5)
-        check_range("intention_phase", self.intention_phase, -math.pi, math.pi, "rad")
-        check_range("spasm_rate", self.spasm_rate, 0.0, 10.0, "1/s")
-        object.__setattr__(self, "spasm_amplitude",
-                           check_pair("spasm_amplitude", self.spasm_amplitude, -100.0, 100.0,
-                                       "N·m"))
-        if self.cuffs is not None:
-            if not isinstance(self.cuffs, CuffParams):
-                raise ConfigError("cuffs", "cuffs must be a CuffParams (or None)")
-            if self.user == "none":
-                raise ConfigError("cuffs", "cuffs are given only with a user")
-        check_choice("force_reference", self.force_reference, FORCE_REFERENCES)
+        if self.cuffs is not None and self.user == "none":
+            raise ConfigError("cuffs", "cuffs are given only with a user")
         if self.force_reference == "gait" and self.routine != "gait":
             raise ConfigError("force_reference", "force_reference = 'gait' is the gait "
                                                  "cycle's interaction profile: it needs "
@@ -380,17 +407,11 @@ class SessionConfig:
             raise ConfigError("force_table", "force_table is given exactly when "
                                              "force_reference = 'table'")
         if self.force_table is not None:
-            table = tuple(tuple(float(x) for x in row) for row in self.force_table)
-            if any(len(row) != 3 for row in table):
-                raise ConfigError("force_table", "each force_table row is (t, F1, F2)")
-            object.__setattr__(self, "force_table", table)
-            for i, row in enumerate(table):
+            for i, row in enumerate(self.force_table):
                 for j in (1, 2):
                     check_range(f"force_table[{i}][{j}]", row[j], -MAX_FORCE_TABLE_TORQUE,
                                 MAX_FORCE_TABLE_TORQUE, "N·m")
             self.tabulated_force()  # validates the times
-        check_range("force_participation", self.force_participation, 0.0, 1.0)
-        check_choice("nominal_model", self.nominal_model, NOMINAL_MODELS)
         if self.nominal_model == "exoskeleton" and self.user == "none":
             raise ConfigError("nominal_model", "nominal_model = 'exoskeleton' leaves the "
                                                "patient's leg out of the model: it needs a "
@@ -413,58 +434,22 @@ class SessionConfig:
                                     torques=tuple((r[1], r[2]) for r in self.disturbance_table))
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The JSON document (:func:`exocore.config.to_dict`)."""
+        out: dict[str, Any] = to_dict(self)
+        return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SessionConfig:
-        check_known_fields((f.name for f in fields(cls)), data, "session")
-        kw = dict(data)
-        if isinstance(kw.get("patient"), dict):
-            p = dict(kw["patient"])
-            for name in ("link_lengths", "rom_min", "rom_max"):
-                if p.get(name) is not None:
-                    p[name] = tuple(p[name])
-            kw["patient"] = Patient(**p)
-        if isinstance(kw.get("sensor"), dict):
-            kw["sensor"] = SensorConfig(**kw["sensor"])
-        for name in ("rom_scale", "start_pose"):
-            if kw.get(name) is not None:
-                kw[name] = tuple(kw[name])
-        if kw.get("disturbance_table") is not None:
-            kw["disturbance_table"] = tuple(tuple(r) for r in kw["disturbance_table"])
-        if kw.get("force_table") is not None:
-            kw["force_table"] = tuple(tuple(r) for r in kw["force_table"])
-        for name in ("user_stiffness", "user_damping", "spasm_amplitude"):
-            if kw.get(name) is not None:
-                kw[name] = tuple(kw[name])
-        if isinstance(kw.get("sea"), dict):
-            kw["sea"] = _nested(SeaParams, kw["sea"], "sea")
-        if isinstance(kw.get("cuffs"), dict):
-            kw["cuffs"] = _nested(CuffParams, kw["cuffs"], "cuffs")
-        if isinstance(kw.get("delays"), dict):
-            kw["delays"] = _nested(Delays, kw["delays"], "delays")
-        if isinstance(kw.get("effects"), dict):
-            eff = dict(kw["effects"])
-            check_known_fields(("friction", "backlash"), eff, "effects", "effects")
-            parts: dict[str, Any] = {}
-            for name, part in (("friction", FrictionParams), ("backlash", BacklashParams)):
-                if isinstance(eff.get(name), dict):
-                    parts[name] = _nested(part, eff[name], f"effects.{name}")
-                elif name in eff:
-                    parts[name] = eff[name]
-            kw["effects"] = JointEffects(**parts)
-        return cls(**kw)
+    def from_dict(cls, data: Any, catalogue: Catalogue | None = None) -> SessionConfig:
+        """From a JSON document (:func:`exocore.config.from_dict`), the controller resolved
+        against ``catalogue`` (None: the built-in controllers)."""
+        out: SessionConfig = from_dict(cls, data, "", catalogue)
+        return out
 
-
-def _nested(cls: Any, data: dict[str, Any], prefix: str) -> Any:
-    """A nested parameter dataclass from its stored dict (JSON lists back to tuples); its
-    errors name the field with the ``prefix`` path (``sea.stiffness[0]``)."""
-    check_known_fields((f.name for f in fields(cls)), data, prefix, prefix)
-    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-    try:
-        return cls(**kw)
-    except ConfigError as err:
-        raise ConfigError(f"{prefix}.{err.field}", f"{prefix}: {err}") from err
+    @classmethod
+    def schema_extra(cls, catalogue: Catalogue | None) -> dict[str, Any]:
+        """What :func:`exocore.config.json_schema` adds: each controller's gains (name,
+        default, range, unit, doc) under ``x-controllers``, for the gains form."""
+        return {"x-controllers": (catalogue or builtin_catalogue()).describe()}
 
 
 def paper_config(routine: Literal["acl", "gait"], controller: str | None = None,
@@ -560,14 +545,14 @@ def _default_lengths(routine: str, patient: Patient) -> tuple[float, float]:
 
 def _routine(config: SessionConfig, phase: float) -> Routine:
     if config.routine == "acl":
-        cycle = config.cycle_duration or PAPER_CYCLE
+        cycle = _cycle(config)
         reps = config.repetitions
         if config.duration is not None:
             reps = max(1, math.ceil(config.duration / cycle - 1e-9))
         acl = AclStraightLegExtension(repetitions=reps, cycle_duration=cycle,
                                       rom_scale=config.rom_scale)
         return acl if config.duration is None else _Truncated(acl, config.duration)
-    period = config.cycle_duration or 6.0
+    period = _cycle(config)
     cycles = config.repetitions
     if config.duration is not None:
         cycles = max(1, math.ceil(config.duration / period - 1e-9))
@@ -677,9 +662,9 @@ class DelayedForceReference:
 
 def _cycle(config: SessionConfig) -> float:
     """[s] one cycle of the session's routine."""
-    if config.routine == "acl":
-        return config.cycle_duration or PAPER_CYCLE
-    return config.cycle_duration or 6.0
+    if config.cycle_duration is not None:
+        return config.cycle_duration
+    return PAPER_CYCLE if config.routine == "acl" else GAIT_PERIOD
 
 
 def _behaviour(config: SessionConfig, trajectory: SessionTrajectory, total: float,

@@ -63,6 +63,7 @@ import numpy as np
 from numba import types
 
 from exocore.compiled import KERNEL_OPTIONS
+from exocore.config import check_fields, param
 from exocore.controllers.base import AUX_FORCE, CONTROLLER_FN, N_AUX, Controller
 from exocore.models.joint_effects import (
     PLANT_OUTPUT_SIG,
@@ -82,7 +83,7 @@ from exocore.models.two_link import (
     acceleration,
     rigid_deriv,
 )
-from exocore.validation import ConfigError, check_choice, check_range
+from exocore.validation import ConfigError, check_range
 
 #: Estimator names; the compiled loop takes the index (0 ideal, 1 observer, 2 eso).
 ESTIMATORS = ("ideal", "observer", "eso")
@@ -94,26 +95,26 @@ MEASURES = ("link", "motor")
 class SensorConfig:
     """How the controller sees the plant."""
 
-    position_noise: float = 0.0  # [rad] standard deviation of additive position noise
-    velocity_noise: float = 0.0  # [rad/s] standard deviation (``ideal`` estimator only)
-    encoder_bits: int = 0  # 0: no quantisation; 12: AMT203 (2π/4096 rad per count)
-    estimator: Literal["ideal", "observer", "eso"] = "ideal"
-    observer_bandwidth: float = 50.0  # [rad/s] triple pole of the tracking observer
+    position_noise: float = param(0.0, 0.0, 0.1, "rad",
+                                  "standard deviation of additive position noise")
+    velocity_noise: float = param(0.0, 0.0, 10.0, "rad/s",
+                                  "standard deviation of velocity noise (ideal estimator)")
+    encoder_bits: int = param(0, 0, 24, "", "encoder resolution; 0: no quantisation, 12: AMT203 "
+                                            "(2π/4096 rad per count)")
+    estimator: Literal["ideal", "observer", "eso"] = param(
+        "ideal", doc="velocity/acceleration estimate: exact, model-free tracking observer, or "
+                     "extended-state observer (nominal model + applied torque)")
+    observer_bandwidth: float = param(50.0, 1.0, 2000.0, "rad/s",
+                                      "triple pole of the observer")
     # "link": the controller reads x[0:2], x[2:4] (the link encoders; every plant has them);
     # "motor": the motor encoders of a flexible-joint plant (θ, θ̇ at its motor_offset).
-    measure: Literal["link", "motor"] = "link"
-    force_noise: float = 0.0  # [N·m] std of the measured interaction torque (aux force slots)
+    measure: Literal["link", "motor"] = param(
+        "link", doc="encoders read: the links', or the motors' of series elastic joints")
+    force_noise: float = param(0.0, 0.0, 100.0, "N·m",
+                               "standard deviation of the measured interaction torque")
 
     def __post_init__(self) -> None:
-        check_range("position_noise", self.position_noise, 0.0, 0.1, "rad")
-        check_range("velocity_noise", self.velocity_noise, 0.0, 10.0, "rad/s")
-        check_range("encoder_bits", self.encoder_bits, 0, 24)
-        if self.encoder_bits != int(self.encoder_bits):
-            raise ConfigError("encoder_bits", "encoder_bits must be a whole number")
-        check_choice("estimator", self.estimator, ESTIMATORS)
-        check_range("observer_bandwidth", self.observer_bandwidth, 1.0, 2000.0, "rad/s")
-        check_choice("measure", self.measure, MEASURES)
-        check_range("force_noise", self.force_noise, 0.0, 100.0, "N·m")
+        check_fields(self)
 
     @property
     def quantum(self) -> float:

@@ -5,6 +5,7 @@
     exoconsole faults [--fault KIND@T[:MAG]] [--json]
     exoconsole bench [sim|loop|estop] [--json]
     exoconsole controllers
+    exoconsole schema [--json]
     exoconsole reproduce [--out DIR] [--quick] [--json]
     exoconsole sweep --routine gait --controller NAME --patients N [--out DIR] [--json]
 
@@ -15,11 +16,9 @@ Bad input exits with status 2 and one line naming the field and its allowed rang
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import logging
 import math
-import os
 import statistics
 import sys
 import time
@@ -30,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from exocore.catalogue import default_catalogue
+from exocore.config import prefixed, to_dict
 from exocore.models.joint_effects import BacklashParams, Delays, FrictionParams, JointEffects
 from exocore.session import (
     DEFAULT_CONTROLLER,
@@ -45,35 +45,18 @@ from exocore.session import (
     run_session,
     simulate_plan,
 )
-from exocore.tables import load_force_table
+from exocore.tables import load_disturbance_table, load_force_table
 from exocore.validation import ConfigError, check_range
 from server import cli_sweep
 from server.cli_reproduce import add_parser as add_reproduce_parser
-from server.options import parse_gain
+from server.options import check_output_file, join_negative_values, parse_gain, write_file
 
 log = logging.getLogger("exoconsole")
 
 
-def _read_disturbance_csv(path: str) -> tuple[tuple[float, float, float], ...]:
-    """Rows ``t_s, d1_Nm, d2_Nm`` (a header line is skipped if it is not numeric)."""
-    rows: list[tuple[float, float, float]] = []
-    with open(path, newline="", encoding="utf-8") as fh:
-        for i, row in enumerate(csv.reader(fh)):
-            if not row or row[0].lstrip().startswith("#"):
-                continue
-            try:
-                t, d1, d2 = (float(x) for x in row[:3])
-            except ValueError as exc:
-                if i == 0:
-                    continue  # header
-                raise ConfigError("disturbance_csv",
-                                  f"{path}:{i + 1}: expected t_s, d1_Nm, d2_Nm numbers") from exc
-            rows.append((t, d1, d2))
-    return tuple(rows)
-
-
 def save_samples(result: SessionResult, path: str) -> None:
-    """Every recorded sample, per leg, in one .npz (SI; names say what each array is)."""
+    """Every recorded sample, per leg, in one .npz (SI; names say what each array is),
+    written to exactly ``path`` (atomically)."""
     arrays: dict[str, np.ndarray] = {}
     for leg, r in result.results.items():
         for name in ("t", "x", "measured", "acceleration", "ref", "tau_cmd", "tau",
@@ -86,7 +69,7 @@ def save_samples(result: SessionResult, path: str) -> None:
             arrays[f"{leg}/interaction_measured"] = r.interaction_measured
     arrays["summary_json"] = np.array(json.dumps(result.summary(), default=_json_default))
     savez: Any = np.savez_compressed  # numpy's stub types **arrays as its bool keyword
-    savez(path, **arrays)
+    write_file(path, lambda fh: savez(fh, **arrays))
 
 
 #: Optional CLI arguments that map one-to-one onto SessionConfig fields.
@@ -95,20 +78,25 @@ _OPTIONAL_FIELDS = ("repetitions", "duration", "uncertainty", "disturbance", "cy
 
 
 def _session_config(args: argparse.Namespace) -> SessionConfig:
+    """The session of ``simulate``'s flags, read as a document (:meth:`SessionConfig.from_dict`,
+    against the catalogue with the plug-ins): errors name the dotted field."""
     common: dict[str, Any] = {"gains": dict(parse_gain(g) for g in args.gain),
                               "seed": args.seed, "legs": args.legs}
     common.update({name: getattr(args, name) for name in _OPTIONAL_FIELDS
                    if getattr(args, name) is not None})
     if args.disturbance_csv is not None:
         common["disturbance"] = "table"
-        common["disturbance_table"] = _read_disturbance_csv(args.disturbance_csv)
+        common["disturbance_table"] = load_disturbance_table(args.disturbance_csv)
     if args.sensors is not None:
-        common["sensor"] = SENSOR_PRESETS[args.sensors]
+        common["sensor"] = to_dict(SENSOR_PRESETS[args.sensors])
     controller = args.controller or DEFAULT_CONTROLLER[args.routine]
     if args.paper_conditions:
-        return paper_config(args.routine, controller, **common)
-    common.update(routine=args.routine, controller=controller)
-    return SessionConfig(**common)
+        config = paper_config(args.routine, controller, **common)
+    else:
+        common.update(routine=args.routine, controller=controller)
+        config = SessionConfig.from_dict(common, default_catalogue())
+    config.check_catalogue(default_catalogue())
+    return config
 
 
 def _print_table(summary: dict[str, Any], out: Any) -> None:
@@ -145,11 +133,11 @@ def _numbers(text: str, flag: str, field: str, counts: tuple[int, ...],
 
 
 def _prefixed(prefix: str, build: Any) -> Any:
-    """``build()``, its ConfigError renamed ``prefix.field`` (the message names the flag)."""
+    """``build()``, its ConfigError renamed ``prefix.field`` (:func:`exocore.config.prefixed`)."""
     try:
         return build()
     except ConfigError as err:
-        raise ConfigError(f"{prefix}.{err.field}", f"{prefix}: {err}") from err
+        raise prefixed(err, prefix) from err
 
 
 def _plant_options(args: argparse.Namespace, config: SessionConfig) -> SessionConfig:
@@ -229,17 +217,10 @@ def _print_plant(summary: dict[str, Any], out: Any) -> None:
         out.write(f"{name:<12}{j['peak']:>14.3f}{j['rms']:>12.3f}\n")
 
 
-def _check_writable(path: str) -> None:
-    """Refuse an unwritable destination before running, not after."""
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-        raise ConfigError("save", f"--save: cannot write into {folder!r}")
-
-
 def cmd_simulate(args: argparse.Namespace) -> int:
     config = _plant_options(args, _session_config(args))
     if args.save is not None:
-        _check_writable(args.save)
+        check_output_file(args.save, "--save")
     result = run_session(config)
     summary = result.summary()
     if args.save is not None:
@@ -331,6 +312,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 f"({report['trials']} trials)\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
+        check_range("--duration", duration, 0.5, 3600.0, "s")
+        check_range("--runs", args.runs, 1, 1000)
         report = bench_sim(duration, args.runs)
         text = "".join(f"{c['controller']:<8}{c['routine']:<6} real-time factor "
                        f"{c['real_time_factor_median']:8.0f}× (median of {c['runs']})\n"
@@ -343,53 +326,61 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fault_option(text: str) -> Any:
-    from exocore.bridges.simulated import FaultInjection
+def _fault_document(text: str) -> dict[str, Any]:
+    """``KIND@T[:MAG[:JOINT]]`` as a fault document (checked where it is read: the errors
+    name ``simulator.faults[i].<field>``); a magnitude not given is the kind's default."""
+    from exocore.bridges.simulated import DEFAULT_MAGNITUDE, default_duration
 
     kind, _, rest = text.partition("@")
     if not rest:
         raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT]]")
     parts = rest.split(":")
+    if len(parts) > 3:
+        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT]]")
     try:
         values = [float(x) for x in parts]
     except ValueError:
         raise ConfigError("--fault", f"--fault {text!r}: T, MAG and JOINT are numbers") from None
-    start = values[0]
-    magnitude = values[1] if len(values) > 1 else {"slow_replies": 0.002,
-                                                    "stalled_loop": 0.2,
-                                                    "spasm": 25.0}.get(kind, 0.0)
-    joint = int(values[2]) if len(values) > 2 else 0
-    duration = 1.0 if kind == "spasm" else math.inf
-    return FaultInjection(kind, start, duration, magnitude, joint)
+    doc: dict[str, Any] = {"kind": kind, "start": values[0],
+                           "magnitude": values[1] if len(values) > 1
+                           else DEFAULT_MAGNITUDE.get(kind, 0.0),
+                           "duration": default_duration(kind)}
+    if len(values) > 2:
+        doc["joint"] = values[2]  # a whole number 0 or 1, refused otherwise (not truncated)
+    return doc
+
+
+def _faults(texts: Sequence[str]) -> Any:
+    """The ``--fault`` flags as fault injections; errors name ``simulator.faults[i]``."""
+    from exocore.bridges.simulated import SimulatorBridgeConfig
+
+    sim = SimulatorBridgeConfig.from_dict({"faults": [_fault_document(t) for t in texts]},
+                                          "simulator")
+    return sim.faults
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from exocore.bridges.simulated import SimulatorBridgeConfig
-    from exocore.runtime.loop import LoopConfig
     from exocore.runtime.process import SessionProcess
-    from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
+    from exocore.runtime.session_runtime import RuntimeConfig, build_parts
     from exocore.runtime.states import STATES
 
     check_range("--duration", args.duration, 0.5, 3600.0, "s")
     controller = args.controller or DEFAULT_CONTROLLER[args.routine]
-    session = SessionConfig(routine=args.routine, controller=controller,
-                            duration=args.duration)
-    faults = tuple(_fault_option(f) for f in args.fault)
-    cap = None
+    doc: dict[str, Any] = {
+        "session": {"routine": args.routine, "controller": controller,
+                    "duration": args.duration},
+        "pace": args.pace, "simulator": {"faults": [_fault_document(f) for f in args.fault]},
+        "loop": {"exit_when_latched": True}}
     if args.torque_cap is not None:
-        try:
-            values = tuple(float(x) for x in args.torque_cap.split(","))
-        except ValueError:
-            raise ConfigError("--torque-cap", "--torque-cap takes two numbers [N·m]") from None
-        if len(values) != 2:
-            raise ConfigError("--torque-cap", "--torque-cap takes one value per joint (2)")
-        cap = (values[0], values[1])
-    cfg = RuntimeConfig(session=session, pace=args.pace,
-                        simulator=SimulatorBridgeConfig(faults=faults),
-                        limits=LimitOverrides(torque_cap=cap),
-                        loop=LoopConfig(pace=args.pace, exit_when_latched=True))
+        doc["limits"] = {"torque_cap": list(_numbers(args.torque_cap, "--torque-cap",
+                                                     "limits.torque_cap", (2,),
+                                                     "two values T1,T2 [N·m]"))}
+    cfg = RuntimeConfig.from_dict(doc, default_catalogue())
+    _, plan = build_parts(cfg)  # refuses what cannot run, before the process starts
+    if args.estop_at is not None:
+        check_range("--estop-at", args.estop_at, 0.0, plan.duration, "s")
     if args.save is not None:
-        _check_writable(args.save)
+        check_output_file(args.save, "--save")
     chunks: list[np.ndarray] = []
     with SessionProcess(cfg) as sp:
         sp.start()
@@ -415,8 +406,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                         "p99_9": p99_9, "max": float(lat.max())},
     }
     if args.save is not None:
-        np.savez_compressed(args.save, samples=samples, flight=flight,
-                            report=np.array(json.dumps(report)))
+        report_text = np.array(json.dumps(report))
+        write_file(args.save, lambda fh: np.savez_compressed(fh, samples=samples, flight=flight,
+                                                             report=report_text))
     if args.json:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -434,7 +426,7 @@ def cmd_faults(args: argparse.Namespace) -> int:
     from exocore.runtime.campaign import DEFAULT_FAULTS, run_campaign
 
     check_range("--duration", args.duration, 2.0, 600.0, "s")
-    faults = tuple(_fault_option(f) for f in args.fault) or DEFAULT_FAULTS
+    faults = _faults(args.fault) or DEFAULT_FAULTS
     session = SessionConfig(duration=args.duration, lead_in=2.0, lead_out=2.0)
     rows = run_campaign(faults, session)
     if args.json:
@@ -455,6 +447,50 @@ def cmd_faults(args: argparse.Namespace) -> int:
                          f"{seconds(r['detected_after_s']):>10}  {r['stop_category']:<10}"
                          f"{seconds(r['torque_off_after_s']):>11}  "
                          f"{'all' if r['samples_before_onset_complete'] else 'GAPS'}\n")
+    return 0
+
+
+def configuration_schemas() -> dict[str, Any]:
+    """The JSON schemas of the two documents the CLI and the API take."""
+    from exocore.config import json_schema
+    from exocore.runtime.session_runtime import RuntimeConfig
+
+    catalogue = default_catalogue()
+    return {"session": json_schema(SessionConfig, catalogue),
+            "runtime": json_schema(RuntimeConfig, catalogue)}
+
+
+def _schema_rows(schema: dict[str, Any], prefix: str = "") -> list[str]:
+    rows = []
+    for name, prop in schema.get("properties", {}).items():
+        path = f"{prefix}{name}"
+        if prop.get("type") == "object" and "properties" in prop:
+            rows.extend(_schema_rows(prop, f"{path}."))
+            continue
+        options = prop.get("anyOf", [prop])
+        kinds = "|".join(str(o.get("type", "enum" if "enum" in o else "any")) for o in options)
+        lo = next((o.get("minimum", o.get("prefixItems", [{}])[0].get("minimum"))
+                   for o in options if "minimum" in o or "prefixItems" in o), None)
+        hi = next((o.get("maximum", o.get("prefixItems", [{}])[0].get("maximum"))
+                   for o in options if "maximum" in o or "prefixItems" in o), None)
+        enum = next((o["enum"] for o in options if "enum" in o), None)
+        allowed = (", ".join(map(str, enum)) if enum is not None
+                   else f"{lo:g} to {hi:g}" if lo is not None and hi is not None else "")
+        rows.append(f"{path:<34}{kinds:<14}{json.dumps(prop.get('default')):<22}"
+                    f"{allowed:<26}{prop.get('x-unit', '')}")
+    return rows
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    schemas = configuration_schemas()
+    if args.json:
+        json.dump(schemas, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    for name, schema in schemas.items():
+        sys.stdout.write(f"{name} configuration ({schema['title']})\n")
+        sys.stdout.write(f"{'field':<34}{'type':<14}{'default':<22}{'allowed':<26}unit\n")
+        sys.stdout.write("".join(f"{row}\n" for row in _schema_rows(schema)) + "\n")
     return 0
 
 
@@ -542,6 +578,11 @@ def build_parser() -> argparse.ArgumentParser:
     ctl = sub.add_parser("controllers", help="controllers, their gains, defaults and ranges")
     ctl.set_defaults(func=cmd_controllers)
 
+    schema = sub.add_parser("schema", help="the session and runtime configuration documents: "
+                                           "every field's type, default, range and unit")
+    schema.add_argument("--json", action="store_true", help="JSON Schema (2020-12)")
+    schema.set_defaults(func=cmd_schema)
+
     run = sub.add_parser("run", help="run a session through the real-time runtime (its own "
                                      "process, supervisor, simulator bridge) and report it")
     run.add_argument("--routine", choices=ROUTINES, default="acl")
@@ -573,13 +614,43 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The flag that sets each configuration field (the first match of the dotted path's
+#: prefixes), so a refusal read back from a document still names what the user typed.
+FLAG_OF_FIELD = {
+    "gains": "--gain", "cycle_duration": "--cycle-duration", "duration": "--duration",
+    "repetitions": "--repetitions", "seed": "--seed", "uncertainty": "--uncertainty",
+    "amplitude": "--amplitude", "window_start": "--window-start", "substeps": "--substeps",
+    "disturbance_table": "--disturbance-csv", "force_table": "--force-reference",
+    "delays": "--delay", "effects.friction": "--friction", "effects.backlash": "--backlash",
+    "user_stiffness": "--user-stiffness", "user_damping": "--user-damping",
+    "user_gravity_support": "--user-support", "intention_phase": "--intention-phase",
+    "intention_amplitude": "--intention-amplitude", "sensor.measure": "--measure",
+    "simulator.faults": "--fault", "limits.torque_cap": "--torque-cap",
+    "session.duration": "--duration",
+}
+
+
+def flag_of(field: str) -> str | None:
+    """The command-line flag that sets ``field`` (None when no flag does)."""
+    parts = field.replace("[", ".[").split(".")
+    for n in range(len(parts), 0, -1):
+        flag = FLAG_OF_FIELD.get(".".join(parts[:n]).replace(".[", "["))
+        if flag is not None:
+            return flag
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    argv = join_negative_values(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
     except ConfigError as exc:
-        sys.stderr.write(f"exoconsole: invalid configuration: {exc}\n")
+        flag = flag_of(exc.field)
+        named = f" ({flag})" if flag is not None and flag not in str(exc) else ""
+        field = f"{exc.field}: " if exc.field and exc.field not in str(exc) else ""
+        sys.stderr.write(f"exoconsole: invalid configuration{named}: {field}{exc}\n")
         return 2
     except ValueError as exc:
         sys.stderr.write(f"exoconsole: invalid input: {exc}\n")

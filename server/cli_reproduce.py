@@ -20,6 +20,7 @@ import sys
 from typing import Any
 
 from exocore.lab.reproduce import ReproduceOptions, reproduce
+from server.options import check_output_dir
 
 DEFAULT_OUT = "reproduce-out"
 
@@ -34,6 +35,7 @@ def _command(args: argparse.Namespace) -> str:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Run every experiment into ``args.out``; 0 on success (bad --out raises ConfigError)."""
+    check_output_dir(args.out, "--out")
     options = ReproduceOptions(quick=args.quick, command=_command(args))
     result = reproduce(args.out, options)
     if args.json:

@@ -12,7 +12,12 @@ ROOT = Path(__file__).resolve().parents[1]
 EXOCORE = ROOT / "exocore"
 
 FORBIDDEN_IN_EXOCORE = {"fastapi", "uvicorn", "starlette", "viser", "sqlite3", "pydantic",
-                        "server", "sqlalchemy", "httpx", "requests", "websockets"}
+                        "pydantic_core", "server", "sqlalchemy", "httpx", "requests",
+                        "websockets"}
+# The one exception: exocore/config.py's pydantic hook imports pydantic-core lazily, inside
+# the function pydantic itself calls (a class's __get_pydantic_core_schema__), so exocore
+# runs without pydantic installed and only an API that uses pydantic touches it.
+ALLOWED_LAZY = {("config.py", "pydantic_core"), ("config.py", "pydantic_core.core_schema")}
 # The maths: no clock, environment or file access (time and configuration are passed in).
 MATHS = ["models", "routines", "controllers", "simulator.py", "metrics.py", "disturbances.py",
          "anthropometry.py", "session.py", "validation.py", "compiled.py", "supervisor.py",
@@ -43,7 +48,8 @@ def _imports(path: Path) -> set[str]:
 
 @pytest.mark.parametrize("path", sorted(EXOCORE.rglob("*.py")), ids=lambda p: p.name)
 def test_exocore_imports_no_web_database_or_viewer_code(path: Path) -> None:
-    bad = {n for n in _imports(path) if n.split(".")[0] in FORBIDDEN_IN_EXOCORE}
+    bad = {n for n in _imports(path) if n.split(".")[0] in FORBIDDEN_IN_EXOCORE
+           and (path.name, n) not in ALLOWED_LAZY}
     assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
 
 

@@ -178,7 +178,7 @@ def test_a_gain_outside_its_range_is_refused_from_a_stored_configuration() -> No
     doc["session"]["gains"] = {"K": [-1.0, 5000.0]}
     with pytest.raises(ConfigError) as err:
         RuntimeConfig.from_dict(doc)
-    assert err.value.field == "K[0]"
+    assert err.value.field == "session.gains.K[0]"
 
 
 def test_a_routine_that_cannot_fit_the_patients_rom_is_refused() -> None:

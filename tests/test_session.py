@@ -28,18 +28,18 @@ def test_config_round_trips_through_json() -> None:
     ({"amplitude": 1.5}, "amplitude"),
     ({"duration": -3.0}, "duration"),
     ({"uncertainty": 0.9}, "uncertainty"),
-    ({"controller": "pd", "gains": {"kp": (1e6, 1.0)}}, "kp[0]"),
+    ({"controller": "pd", "gains": {"kp": (1e6, 1.0)}}, "gains.kp[0]"),
 ])
 def test_bad_configuration_is_refused_naming_the_field(kwargs: dict, field: str) -> None:
     with pytest.raises(ConfigError) as err:
-        SessionConfig(**kwargs)
+        SessionConfig.from_dict(kwargs)
     assert err.value.field == field
     assert "allowed range" in str(err.value) or "not one of" in str(err.value) \
         or "must" in str(err.value)
 
 
 def test_unknown_field_in_a_stored_config_is_refused() -> None:
-    with pytest.raises(ConfigError, match="unknown session field"):
+    with pytest.raises(ConfigError, match="unknown field 'speed'"):
         SessionConfig.from_dict({"routine": "acl", "speed": 3})
 
 

@@ -104,7 +104,7 @@ def test_spec_round_trips_through_json() -> None:
     ({"controller": "nope"}, "controller", "antsmc"),
     ({"disturbance": "table"}, "disturbance", "spasm"),
     ({"duration": 0.01}, "duration", "0.1 to 36000 s"),
-    ({"gains": {"no_such_gain": 1.0}}, "no_such_gain", "known"),
+    ({"gains": {"no_such_gain": 1.0}}, "gains.no_such_gain", "known"),
 ])
 def test_bad_spec_values_are_refused_naming_the_field(kw: dict[str, Any], field: str,
                                                       says: str) -> None:

@@ -125,8 +125,10 @@ import math
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 from exocore.bridges.base import ActuatorReading, BridgeError, JointActuator, SerialTransport
+from exocore.config import check_fields, param
 from exocore.runtime.clock import Clock, MonotonicClock
 from exocore.validation import ConfigError, check_choice, check_range
 
@@ -689,22 +691,32 @@ class Mx106Config:
     ``port`` is only used by the failsafe, which opens its own port in another process.
     """
 
-    name: str = "ankle"
-    port: str = "/dev/ttyUSB0"
-    baud: int = 1_000_000  # [bit/s]
-    servo_id: int = 1
-    protocol: int = 2  # 1 = MX-106T firmware 1.0, 2 = MX(2.0) firmware
-    sign: int = 1  # model = sign · raw
-    zero_offset: float | None = None  # [rad] raw angle at model zero
-    reply_timeout: float = 0.02  # [s] instruction written → status packet complete
-    return_delay: float = 0.0  # [s] Return Delay Time written at open (factory: 500 µs)
-    bus_watchdog: float = 0.1  # [s] Protocol 2.0 Bus Watchdog(98); 0 = off
-    torque_limit: float = PAPER_TORQUE_LIMIT  # [N·m] commands beyond are refused
-    torque_constant: float = TORQUE_CONSTANT  # [N·m/A] joint torque per motor current
-    safety_factor: float = 2.0  # [-] on the byte-time of one cycle, for rate_hz
-    p1_read: str = "bulk"  # Protocol 1.0 read instruction: "bulk" (0x92) or "read" (0x02)
+    # The ranges here are the outer bounds; the checks below narrow them by protocol.
+    name: str = param("ankle", doc="joint name")
+    port: str = param("/dev/ttyUSB0", doc="serial port (the failsafe opens its own)")
+    baud: int = param(1_000_000, 7_800, 4_500_000, "bit/s", "bus baud rate")
+    servo_id: int = param(1, 0, 253, "", "servo ID (protocol 2: at most 252)")
+    protocol: int = param(2, 1, 2, "", "1 = MX-106T firmware 1.0, 2 = MX(2.0) firmware")
+    sign: int = param(1, -1, 1, "", "model = sign · raw (1 or -1)")
+    zero_offset: float | None = param(None, -TAU, TAU, "rad", "raw angle at model zero; "
+                                                           "null: the joint must be homed")
+    reply_timeout: float = param(0.02, 1e-3, 1.0, "s", "instruction written → status packet "
+                                                       "complete")
+    return_delay: float = param(0.0, 0.0, 254 * RETURN_DELAY_UNIT, "s",
+                                "Return Delay Time written at open (factory: 500 µs)")
+    bus_watchdog: float = param(0.1, 0.0, 127 * P2_WATCHDOG_UNIT, "s",
+                                "Protocol 2.0 Bus Watchdog(98); 0 = off")
+    torque_limit: float = param(PAPER_TORQUE_LIMIT, 0.0, STALL_TORQUE_12V, "N·m",
+                                "commands beyond are refused")
+    torque_constant: float = param(TORQUE_CONSTANT, 0.5, 3.0, "N·m/A",
+                                   "joint torque per motor current")
+    safety_factor: float = param(2.0, 1.0, 10.0, "", "on the byte-time of one cycle, for "
+                                                    "rate_hz")
+    p1_read: Literal["bulk", "read"] = param(
+        "bulk", doc="Protocol 1.0 read instruction: bulk (0x92) or read (0x02)")
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if not self.name:
             raise ConfigError("name", "name must not be empty")
         if self.protocol not in (1, 2):

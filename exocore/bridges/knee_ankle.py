@@ -20,40 +20,48 @@ What is real and what still needs hardware:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 from exocore.bridges.base import ActuatorBridge, CombinedFailsafe
 from exocore.bridges.dynamixel import Mx106Config, Mx106Failsafe, mx106_on_port
 from exocore.bridges.harmonic_drive import HarmonicJointConfig
+from exocore.config import check_fields, from_dict, param, to_dict
 from exocore.runtime.clock import Clock
-from exocore.validation import ConfigError, check_choice
+from exocore.validation import ConfigError
 
 KNEE_SPI = ("emulated", "spidev")
 
 
 @dataclass(frozen=True, slots=True)
 class KneeConfig:
-    spi: str = "emulated"  # "emulated" (in-process encoder + amplifier + link) or "spidev"
-    spi_bus: int = 0
-    spi_device: int = 0
-    assume_homed: bool = True  # the encoder zero comes from an earlier calibration
+    spi: Literal["emulated", "spidev"] = param(
+        "emulated", doc="emulated (in-process encoder + amplifier + link) or spidev")
+    spi_bus: int = param(0, 0, 255, "", "Linux spidev bus")
+    spi_device: int = param(0, 0, 255, "", "Linux spidev chip select")
+    assume_homed: bool = param(True, doc="the encoder zero comes from an earlier calibration")
 
     def __post_init__(self) -> None:
-        check_choice("knee.spi", self.spi, KNEE_SPI)
+        check_fields(self)
 
 
 @dataclass(frozen=True, slots=True)
 class KneeAnkleHardwareConfig:
-    knee: KneeConfig = field(default_factory=KneeConfig)
-    ankle: Mx106Config = field(default_factory=lambda: Mx106Config(zero_offset=0.0))
+    knee: KneeConfig = param(factory=KneeConfig, doc="the FHA-14C knee and its AMT203")
+    ankle: Mx106Config = param(factory=lambda: Mx106Config(zero_offset=0.0),
+                               doc="the MX-106T ankle")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"knee": asdict(self.knee), "ankle": asdict(self.ankle)}
+        out: dict[str, Any] = to_dict(self)
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> KneeAnkleHardwareConfig:
-        return cls(knee=KneeConfig(**d.get("knee", {})), ankle=Mx106Config(**d.get("ankle", {})))
+        out: KneeAnkleHardwareConfig = from_dict(cls, d)
+        return out
 
     def failsafe(self) -> CombinedFailsafe:
         """What the watchdog runs from outside the loop process: the MX-106's torque off over

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numba as nb
 import numpy as np
@@ -38,32 +38,42 @@ from numba import types
 
 from exocore.bridges.base import BridgeCapabilities, BridgeError, BridgeReading
 from exocore.compiled import KERNEL_OPTIONS
+from exocore.config import check_fields, from_dict, param, to_dict
 from exocore.models.two_link import rigid_deriv
 from exocore.runtime.clock import Clock
 from exocore.simulator import Disturbance
-from exocore.validation import ConfigError, check_choice, check_range
+from exocore.validation import check_range
 
 STOP_STIFFNESS = 300.0  # [N·m/rad] simulated hard stop
 STOP_DAMPING = 3.0  # [N·m·s/rad]
 
 FAULT_KINDS = ("encoder_freeze", "nan", "dropped_link", "slow_replies", "spasm",
                "stalled_loop", "estop_button")
+#: The magnitude of a fault when none is given (the fault campaign's): a 2 ms slow reply,
+#: a 0.2 s stall, a 25 N·m spasm; the other kinds have none.
+DEFAULT_MAGNITUDE = {"slow_replies": 0.002, "stalled_loop": 0.2, "spasm": 25.0}
+#: [s] A spasm is a pulse (1 s); every other fault lasts to the end of the session.
+SPASM_DURATION = 1.0
+
+
+def default_duration(kind: str) -> float:
+    """[s] How long a fault of ``kind`` lasts when no duration is given."""
+    return SPASM_DURATION if kind == "spasm" else math.inf
 
 
 @dataclass(frozen=True, slots=True)
 class FaultInjection:
-    kind: str
-    start: float  # [s] plant time
-    duration: float = math.inf  # [s]
-    magnitude: float = 0.0  # [s] for slow_replies/stalled_loop, [N·m] for spasm
-    joint: int = 0  # for spasm
+    kind: Literal["encoder_freeze", "nan", "dropped_link", "slow_replies", "spasm",
+                  "stalled_loop", "estop_button"] = param(doc="the fault injected")
+    start: float = param(lo=0.0, hi=1e6, unit="s", doc="plant time it starts at")
+    duration: float = param(math.inf, 1e-6, math.inf, "s", "how long it lasts; null: to the "
+                                                         "end", infinite=True)
+    magnitude: float = param(0.0, -100.0, 100.0, "s or N·m",
+                             "[s] for slow_replies/stalled_loop (0–10), [N·m] for spasm")
+    joint: int = param(0, 0, 1, "", "the joint (spasm)")
 
     def __post_init__(self) -> None:
-        check_choice("kind", self.kind, FAULT_KINDS)
-        check_range("start", self.start, 0.0, 1e6, "s")
-        if not self.duration > 0.0:
-            raise ConfigError("duration", "duration must be > 0 s")
-        check_range("joint", self.joint, 0, 1)
+        check_fields(self)
         if self.kind in ("slow_replies", "stalled_loop"):
             check_range("magnitude", self.magnitude, 0.0, 10.0, "s")
         elif self.kind == "spasm":
@@ -73,50 +83,43 @@ class FaultInjection:
         return self.start <= t < self.start + self.duration
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "start": self.start,
-                "duration": None if math.isinf(self.duration) else self.duration,
-                "magnitude": self.magnitude, "joint": self.joint}
+        out: dict[str, Any] = to_dict(self)
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> FaultInjection:
-        d = dict(d)
-        if d.get("duration") is None:
-            d["duration"] = math.inf
-        return cls(**d)
+        out: FaultInjection = from_dict(cls, d)
+        return out
 
 
 @dataclass(frozen=True, slots=True)
 class SimulatorBridgeConfig:
     """How the simulated device behaves (serialisable; the plant comes from the session)."""
 
-    faults: tuple[FaultInjection, ...] = ()
-    position_noise: float = 2e-4  # [rad] std of the encoder reading
-    encoder_bits: int = 12  # AMT203
-    seed: int = 0
-    homed: bool = True  # False: a device that still needs zeroing (the session must refuse)
-    estop_input: bool = True  # a (simulated) e-stop button is wired
-    rate_hz: float = 1000.0
+    faults: tuple[FaultInjection, ...] = param((), doc="faults injected (the campaign's)")
+    position_noise: float = param(2e-4, 0.0, 0.1, "rad", "std of the encoder reading")
+    encoder_bits: int = param(12, 0, 24, "", "encoder resolution (AMT203: 12)")
+    seed: int = param(0, 0, 2**63 - 1, "", "seed of the encoder noise")
+    homed: bool = param(True, doc="false: a device that still needs zeroing (the session "
+                                  "must refuse)")
+    estop_input: bool = param(True, doc="a (simulated) e-stop button is wired")
+    rate_hz: float = param(1000.0, 10.0, 10000.0, "Hz", "bridge rate (= 1/dt of the session)")
     # Start with the leg at rest as an unpowered leg would lie (settled under gravity on its
     # hard stops), as a therapist leaves it before pressing start; False: start at x0.
-    settle: bool = True
+    settle: bool = param(True, doc="start with the leg settled on its hard stops, as an "
+                                   "unpowered leg lies; false: at the session's start pose")
 
     def __post_init__(self) -> None:
-        check_range("position_noise", self.position_noise, 0.0, 0.1, "rad")
-        check_range("encoder_bits", self.encoder_bits, 0, 24)
-        check_range("seed", self.seed, 0, 2**63 - 1)
-        check_range("rate_hz", self.rate_hz, 10.0, 10000.0, "Hz")
+        check_fields(self)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"faults": [f.to_dict() for f in self.faults],
-                "position_noise": self.position_noise, "encoder_bits": self.encoder_bits,
-                "seed": self.seed, "homed": self.homed, "estop_input": self.estop_input,
-                "rate_hz": self.rate_hz, "settle": self.settle}
+        out: dict[str, Any] = to_dict(self)
+        return out
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> SimulatorBridgeConfig:
-        d = dict(d)
-        d["faults"] = tuple(FaultInjection.from_dict(f) for f in d.get("faults", ()))
-        return cls(**d)
+    def from_dict(cls, d: dict[str, Any], path: str = "") -> SimulatorBridgeConfig:
+        out: SimulatorBridgeConfig = from_dict(cls, d, path)
+        return out
 
 
 _f8 = types.float64

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import MISSING, Field, dataclass, field, fields
+from dataclasses import MISSING, dataclass, fields
 from typing import Any, Protocol
 
 import numba as nb
@@ -38,8 +38,9 @@ import numpy as np
 from numba import types
 
 from exocore.compiled import KERNEL_OPTIONS
+from exocore.config import check_fields, from_dict, param
 from exocore.models.two_link import TwoLinkParams
-from exocore.validation import ConfigError, check_range
+from exocore.validation import ConfigError
 
 _arr = types.float64[::1]
 CONTROLLER_SIG = types.void(types.float64, types.float64, _arr, _arr, _arr, _arr, _arr, _arr,
@@ -54,28 +55,15 @@ CONTROLLER_FN = types.FunctionType(CONTROLLER_SIG)
 
 
 def gain(default: Any, lo: float, hi: float, unit: str, doc: str) -> Any:
-    """A gain field with its valid range [lo, hi] (per element for tuples)."""
-    return field(default=default, metadata={"min": lo, "max": hi, "unit": unit, "doc": doc})
+    """A gain field with its valid range [lo, hi] (per element for tuples): a
+    :func:`exocore.config.param` that the gain schema lists."""
+    return param(default, lo, hi, unit, doc)
 
 
 def validate_gains(obj: Any) -> None:
-    """Check every ranged field of a gains dataclass; raise naming the field and its range."""
-    for f in fields(obj):
-        if "min" not in f.metadata:
-            continue
-        value = getattr(obj, f.name)
-        lo, hi, unit = f.metadata["min"], f.metadata["max"], f.metadata["unit"]
-        if isinstance(value, bool):
-            continue
-        if isinstance(value, tuple):
-            expected = len(f.default) if isinstance(f.default, tuple) else len(value)
-            if len(value) != expected:
-                raise ConfigError(f.name, f"{f.name} must have {expected} elements, "
-                                          f"got {len(value)}")
-            for i, v in enumerate(value):
-                check_range(f"{f.name}[{i}]", v, lo, hi, unit)
-        else:
-            check_range(f.name, value, lo, hi, unit)
+    """Check every field of a gains dataclass (type, element count, range; a bool where a
+    number is declared and a number where a bool is are refused), naming the field."""
+    check_fields(obj)
 
 
 def gain_schema(cls: type) -> list[dict[str, Any]]:
@@ -92,14 +80,13 @@ def gain_schema(cls: type) -> list[dict[str, Any]]:
 
 
 def gains_from_dict(cls: type, data: dict[str, Any]) -> Any:
-    """Build a gains dataclass from JSON-like data; unknown names are refused."""
-    known: dict[str, Field[Any]] = {f.name: f for f in fields(cls)}
+    """Build a gains dataclass from JSON-like data; unknown names and wrong types are
+    refused (:func:`exocore.config.from_dict`)."""
+    known = [f.name for f in fields(cls)]
     for k in data:
         if k not in known:
             raise ConfigError(k, f"unknown gain {k!r}; known: {', '.join(known)}")
-    kwargs = {k: tuple(float(x) for x in v) if isinstance(v, (list, tuple)) else v
-              for k, v in data.items()}
-    return cls(**kwargs)
+    return from_dict(cls, data)
 
 
 def gains_to_dict(obj: Any) -> dict[str, Any]:

@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numba as nb
@@ -56,6 +56,7 @@ import numpy as np
 from numba import types
 
 from exocore.compiled import KERNEL_OPTIONS
+from exocore.config import check_fields, param
 from exocore.models.two_link import (
     N_PARAMS,
     N_STATE,
@@ -64,7 +65,7 @@ from exocore.models.two_link import (
     acceleration,
 )
 from exocore.models.two_link import energy as link_energy
-from exocore.validation import ConfigError, check_pair, check_range
+from exocore.validation import ConfigError
 
 # --- plant input layout -----------------------------------------------------------------------
 U_JOINT = 0  # [N·m] τ + d per joint
@@ -96,14 +97,15 @@ def plant_input(tau: np.ndarray, disturbance: np.ndarray | None = None,
 class FrictionParams:
     """Coulomb + viscous joint friction, τ_f = F_c tanh(v / v_s) + F_v v (per joint)."""
 
-    coulomb: tuple[float, float] = (0.0, 0.0)  # [N·m] F_c
-    viscous: tuple[float, float] = (0.0, 0.0)  # [N·m·s/rad] F_v
-    velocity_scale: float = 0.02  # [rad/s] v_s of the tanh (≈1.1 °/s)
+    coulomb: tuple[float, float] = param((0.0, 0.0), 0.0, 100.0, "N·m",
+                                         "Coulomb friction F_c per joint")
+    viscous: tuple[float, float] = param((0.0, 0.0), 0.0, 100.0, "N·m·s/rad",
+                                         "viscous friction F_v per joint")
+    velocity_scale: float = param(0.02, 1e-4, 10.0, "rad/s",
+                                  "v_s of the tanh (0.02 rad/s ≈ 1.1 °/s)")
 
     def __post_init__(self) -> None:
-        check_pair("coulomb", self.coulomb, 0.0, 100.0, "N·m")
-        check_pair("viscous", self.viscous, 0.0, 100.0, "N·m·s/rad")
-        check_range("velocity_scale", self.velocity_scale, 1e-4, 10.0, "rad/s")
+        check_fields(self)
 
     @property
     def enabled(self) -> bool:
@@ -114,10 +116,12 @@ class FrictionParams:
 class BacklashParams:
     """Gear play: full width of the transmission's dead band per joint."""
 
-    width: tuple[float, float] = (0.0, 0.0)  # [rad] b (MX-106: MX106_BACKLASH)
+    width: tuple[float, float] = param((0.0, 0.0), 0.0, math.radians(10.0), "rad",
+                                       "full width b of the dead band per joint (MX-106: "
+                                       "MX106_BACKLASH)")
 
     def __post_init__(self) -> None:
-        check_pair("width", self.width, 0.0, math.radians(10.0), "rad")
+        check_fields(self)
 
     @property
     def enabled(self) -> bool:
@@ -137,14 +141,11 @@ class JointEffects:
     flexible (SEA or geared) one. Backlash needs the flexible model (see module docstring).
     """
 
-    friction: FrictionParams = field(default_factory=FrictionParams)
-    backlash: BacklashParams = field(default_factory=BacklashParams)
+    friction: FrictionParams = param(factory=FrictionParams, doc="joint friction (off)")
+    backlash: BacklashParams = param(factory=BacklashParams, doc="gear backlash (off)")
 
     def __post_init__(self) -> None:
-        if not isinstance(self.friction, FrictionParams):
-            raise ConfigError("friction", "friction must be a FrictionParams")
-        if not isinstance(self.backlash, BacklashParams):
-            raise ConfigError("backlash", "backlash must be a BacklashParams")
+        check_fields(self)
 
     def to_array(self) -> np.ndarray:
         f = self.friction
@@ -157,16 +158,13 @@ class JointEffects:
 class Delays:
     """Loop delays in whole control periods (see module docstring)."""
 
-    sensing: int = 0  # [periods] the controller sees the measurement of k − sensing
-    actuation: int = 0  # [periods] the command of k is applied over period k + actuation
+    sensing: int = param(0, 0, 1000, "periods",
+                         "the controller sees the measurement of k − sensing")
+    actuation: int = param(0, 0, 1000, "periods",
+                           "the command of k is applied over period k + actuation")
 
     def __post_init__(self) -> None:
-        for name in ("sensing", "actuation"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v):
-                raise ConfigError(name, f"{name} must be a whole number of control periods, "
-                                        f"got {v!r}")
-            check_range(name, v, 0, 1000, "periods")
+        check_fields(self)
 
 
 # --- the compiled plant bundle ----------------------------------------------------------------

@@ -77,6 +77,7 @@ import numba as nb
 import numpy as np
 
 from exocore.compiled import KERNEL_OPTIONS
+from exocore.config import check_fields, param
 from exocore.models.joint_effects import (
     E_BL,
     E_FC,
@@ -100,7 +101,6 @@ from exocore.models.two_link import (
     gravity_vector,
 )
 from exocore.models.two_link import energy as link_energy
-from exocore.validation import check_pair
 
 #: Paper 001 §6.2, in its own unit (N·m per degree, see the module docstring).
 PAPER_STIFFNESS_PER_DEGREE = (10.0, 30.0)  # [N·m/°] hip, knee
@@ -125,16 +125,17 @@ STATE_NAMES = ("q1", "q2", "qd1", "qd2", "theta1", "theta2", "thetad1", "thetad2
 class SeaParams:
     """Spring and motor of each joint's series elastic actuator (joint side of the gear)."""
 
-    stiffness: tuple[float, float] = PAPER_STIFFNESS  # [N·m/rad] K (paper 001 §6.2)
-    motor_inertia: tuple[float, float] = (0.1, 0.1)  # [kg·m²] B, reflected (assumed)
-    motor_damping: tuple[float, float] = (3.0, 3.0)  # [N·m·s/rad] D_m (assumed, see above)
-    spring_damping: tuple[float, float] = (0.0, 0.0)  # [N·m·s/rad] D_s, parallel to K
+    stiffness: tuple[float, float] = param(PAPER_STIFFNESS, 1.0, 1e6, "N·m/rad",
+                                           "spring stiffness K per joint (paper 001 §6.2)")
+    motor_inertia: tuple[float, float] = param((0.1, 0.1), 1e-4, 10.0, "kg·m²",
+                                               "reflected motor inertia B (assumed)")
+    motor_damping: tuple[float, float] = param((3.0, 3.0), 0.0, 100.0, "N·m·s/rad",
+                                               "motor damping D_m (assumed)")
+    spring_damping: tuple[float, float] = param((0.0, 0.0), 0.0, 100.0, "N·m·s/rad",
+                                                "damping D_s parallel to the spring")
 
     def __post_init__(self) -> None:
-        check_pair("stiffness", self.stiffness, 1.0, 1e6, "N·m/rad")
-        check_pair("motor_inertia", self.motor_inertia, 1e-4, 10.0, "kg·m²")
-        check_pair("motor_damping", self.motor_damping, 0.0, 100.0, "N·m·s/rad")
-        check_pair("spring_damping", self.spring_damping, 0.0, 100.0, "N·m·s/rad")
+        check_fields(self)
 
     @classmethod
     def from_paper_units(cls, stiffness_per_degree: tuple[float, float],

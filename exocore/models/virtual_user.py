@@ -76,6 +76,7 @@ from numba import types
 
 from exocore.anthropometry import BodyMeasurements, lower_limb
 from exocore.compiled import KERNEL_OPTIONS
+from exocore.config import check_fields, param
 from exocore.models import gait_hip_knee, knee_ankle
 from exocore.models.joint_effects import (
     E_FC,
@@ -139,16 +140,17 @@ SEA_STATE_NAMES = ("q1", "q2", "qd1", "qd2", "theta1", "theta2", "thetad1", "the
 class CuffParams:
     """The two cuffs: proximal (thigh / calf) and distal (shank / foot), see module doc."""
 
-    proximal_position: float = 0.20  # [m] from joint 1 along link 1
-    distal_position: float = 0.20  # [m] from joint 2 along link 2
-    stiffness: tuple[float, float] = (5000.0, 5000.0)  # [N/m] (proximal, distal)
-    damping: tuple[float, float] = (100.0, 100.0)  # [N·s/m] (proximal, distal)
+    proximal_position: float = param(0.20, 0.0, 1.5, "m", "proximal cuff, from joint 1 "
+                                                          "along link 1")
+    distal_position: float = param(0.20, 0.0, 1.5, "m", "distal cuff, from joint 2 along "
+                                                      "link 2")
+    stiffness: tuple[float, float] = param((5000.0, 5000.0), 0.0, 1e6, "N/m",
+                                           "cuff stiffness (proximal, distal)")
+    damping: tuple[float, float] = param((100.0, 100.0), 0.0, 1e4, "N·s/m",
+                                         "cuff damping (proximal, distal)")
 
     def __post_init__(self) -> None:
-        check_range("proximal_position", self.proximal_position, 0.0, 1.5, "m")
-        check_range("distal_position", self.distal_position, 0.0, 1.5, "m")
-        check_pair("stiffness", self.stiffness, 0.0, 1e6, "N/m")
-        check_pair("damping", self.damping, 0.0, 1e4, "N·s/m")
+        check_fields(self)
 
     def to_array(self) -> np.ndarray:
         return np.array([self.proximal_position, self.distal_position, *self.stiffness,

@@ -14,7 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from exocore.bridges.simulated import FaultInjection, SimulatorBridge, SimulatorBridgeConfig
+from exocore.bridges.simulated import (
+    DEFAULT_MAGNITUDE,
+    SPASM_DURATION,
+    FaultInjection,
+    SimulatorBridge,
+    SimulatorBridgeConfig,
+)
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import (
@@ -34,9 +40,10 @@ DEFAULT_FAULTS: tuple[FaultInjection, ...] = (
     FaultInjection("encoder_freeze", 8.0),
     FaultInjection("nan", 8.0),
     FaultInjection("dropped_link", 8.0),
-    FaultInjection("slow_replies", 8.0, magnitude=0.002),
-    FaultInjection("stalled_loop", 8.0, magnitude=0.2),
-    FaultInjection("spasm", 8.0, duration=1.0, magnitude=25.0, joint=0),
+    FaultInjection("slow_replies", 8.0, magnitude=DEFAULT_MAGNITUDE["slow_replies"]),
+    FaultInjection("stalled_loop", 8.0, magnitude=DEFAULT_MAGNITUDE["stalled_loop"]),
+    FaultInjection("spasm", 8.0, duration=SPASM_DURATION, magnitude=DEFAULT_MAGNITUDE["spasm"],
+                   joint=0),
     FaultInjection("spasm", 8.0, duration=0.3, magnitude=12.0, joint=0),
     FaultInjection("estop_button", 8.0),
 )

@@ -35,6 +35,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from exocore.bridges.base import Bridge, BridgeError
+from exocore.config import check_fields, param
 from exocore.controllers.base import N_AUX, CompiledController
 from exocore.models.two_link import gravity_entries
 from exocore.routines.base import SessionTrajectory, quintic, transition_duration
@@ -77,7 +78,7 @@ from exocore.supervisor import (
     acknowledge,
     supervise,
 )
-from exocore.validation import ConfigError, check_choice, check_range
+from exocore.validation import ConfigError, check_range
 
 logger = logging.getLogger(__name__)
 
@@ -103,47 +104,50 @@ STOP_NONE, STOP_HOLD, STOP_RELEASE, STOP_OFF, STOP_CUT = 0, 1, 2, 3, 4
 class StopConfig:
     """The category-1 stop: brake and hold, then release slowly, then torque off."""
 
-    hold_stiffness: tuple[float, float] = (20.0, 5.0)  # [N·m/rad] toward the pose at the stop
-    hold_damping: tuple[float, float] = (4.0, 0.5)  # [N·m·s/rad]
-    still_band: float = 0.01  # [rad] every joint within this of where it was…
-    still_time: float = 0.2  # [s] …this long ago counts as still: the release starts
-    brake_time: float = 1.5  # [s] still faster than brake_speed by then: category 0 (cut)
-    brake_speed: float = 0.5  # [rad/s]
-    hold_timeout: float = 5.0  # [s] braked but never still: release after this anyway
-    release_time: float = 1.5  # [s] hold torque ramps to zero (damping stays) over this
+    hold_stiffness: tuple[float, float] = param((20.0, 5.0), 0.0, 1000.0, "N·m/rad",
+                                                "hold stiffness toward the pose at the stop")
+    hold_damping: tuple[float, float] = param((4.0, 0.5), 0.0, 100.0, "N·m·s/rad",
+                                              "hold damping")
+    still_band: float = param(0.01, 1e-4, 0.5, "rad",
+                              "every joint within this of where it was…")
+    still_time: float = param(0.2, 0.0, 10.0, "s",
+                              "…this long ago counts as still: the release starts")
+    brake_time: float = param(1.5, 0.05, 30.0, "s", "still faster than brake_speed by then: "
+                                                   "category 0 (torque cut)")
+    brake_speed: float = param(0.5, 0.01, 20.0, "rad/s", "speed that counts as still braking")
+    hold_timeout: float = param(5.0, 0.05, 120.0, "s", "braked but never still: release after "
+                                                      "this anyway (≥ brake_time)")
+    release_time: float = param(1.5, 0.0, 30.0, "s", "hold torque ramps to zero (damping "
+                                                    "stays) over this")
 
     def __post_init__(self) -> None:
-        for i in range(2):
-            check_range(f"hold_stiffness[{i}]", self.hold_stiffness[i], 0.0, 1000.0, "N·m/rad")
-            check_range(f"hold_damping[{i}]", self.hold_damping[i], 0.0, 100.0, "N·m·s/rad")
-        check_range("still_band", self.still_band, 1e-4, 0.5, "rad")
-        check_range("still_time", self.still_time, 0.0, 10.0, "s")
-        check_range("brake_time", self.brake_time, 0.05, 30.0, "s")
-        check_range("brake_speed", self.brake_speed, 0.01, 20.0, "rad/s")
+        check_fields(self)
         check_range("hold_timeout", self.hold_timeout, self.brake_time, 120.0, "s")
-        check_range("release_time", self.release_time, 0.0, 30.0, "s")
 
 
 @dataclass(frozen=True, slots=True)
 class LoopConfig:
-    pace: Pace = "realtime"
-    spin: float = 3e-4  # [s] busy-wait this long before each deadline (after sleeping)
-    pause_ramp: float = 0.5  # [s] the reference eases to a stop (and back) over this
-    flight_seconds: float = 5.0  # [s] of samples frozen with a fault
-    stop: StopConfig = StopConfig()
-    observer_bandwidth: float = 50.0  # [rad/s]
-    max_lead_speed: float = math.radians(30.0)  # [rad/s] lead-in / stop ramps
-    exit_when_done: bool = True  # leave the loop once finished/stopped and torque is off
+    # The pace is the runtime configuration's (RuntimeConfig.pace, stored once there).
+    pace: Pace = param("realtime", doc="realtime (the wall clock) or fast (simulator only)",
+                       derived=True)
+    spin: float = param(3e-4, 0.0, 0.01, "s", "busy-wait this long before each deadline "
+                                              "(after sleeping)")
+    pause_ramp: float = param(0.5, 0.01, 10.0, "s", "the reference eases to a stop (and back) "
+                                                   "over this")
+    flight_seconds: float = param(5.0, 0.0, 60.0, "s", "of samples frozen with a fault")
+    stop: StopConfig = param(factory=StopConfig, doc="the category-1 stop")
+    observer_bandwidth: float = param(50.0, 1.0, 2000.0, "rad/s", "velocity observer poles")
+    max_lead_speed: float = param(math.radians(30.0), 0.01, 10.0, "rad/s",
+                                  "peak speed of the lead-in and stop ramps")
+    exit_when_done: bool = param(True, doc="leave the loop once finished/stopped and torque "
+                                           "is off")
     # Also leave once faulted/e-stopped and torque is off (a scripted run that nobody will
     # acknowledge); otherwise the loop waits, reading the sensors, for an acknowledgement.
-    exit_when_latched: bool = False
+    exit_when_latched: bool = param(False, doc="also leave once faulted/e-stopped and torque "
+                                               "is off (nobody will acknowledge)")
 
     def __post_init__(self) -> None:
-        check_choice("pace", self.pace, PACES)
-        check_range("spin", self.spin, 0.0, 0.01, "s")
-        check_range("pause_ramp", self.pause_ramp, 0.01, 10.0, "s")
-        check_range("flight_seconds", self.flight_seconds, 0.0, 60.0, "s")
-        check_range("observer_bandwidth", self.observer_bandwidth, 1.0, 2000.0, "rad/s")
+        check_fields(self)
 
 
 class CommandSource(Protocol):

@@ -12,19 +12,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Literal
 
 import numpy as np
 
 from exocore.bridges.base import Bridge
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig, build_knee_ankle_bridge
 from exocore.bridges.simulated import SimulatorBridge, SimulatorBridgeConfig
+from exocore.catalogue import Catalogue
+from exocore.config import (
+    Document,
+    check_fields,
+    from_dict,
+    param,
+    to_dict,
+)
 from exocore.runtime.clock import Clock
-from exocore.runtime.loop import LoopConfig, LoopParts, Pace, StopConfig
+from exocore.runtime.loop import LoopConfig, LoopParts, Pace
 from exocore.session import SessionConfig, SessionPlan, build_session
 from exocore.supervisor import SafetyLimits
-from exocore.validation import ConfigError, check_choice, check_range
+from exocore.validation import ConfigError, check_range
 
 BRIDGE_KINDS = ("simulator", "knee_ankle")
 
@@ -33,91 +41,71 @@ BRIDGE_KINDS = ("simulator", "knee_ankle")
 class LimitOverrides:
     """Per-patient limits on top of the device's (None: the device's / the default)."""
 
-    torque_cap: tuple[float, float] | None = None  # [N·m] must not exceed the actuator's
-    max_speed: tuple[float, float] = (math.pi, math.pi)  # [rad/s]
-    torque_rate: tuple[float, float] = (2000.0, 2000.0)  # [N·m/s]
-    tracking_error: float = math.radians(10.0)  # [rad]
-    tracking_time: float = 0.5  # [s]
-    heartbeat_timeout: float = 1.0  # [s]
-    overrun_budget: int = 5
-    stall_time: float = 0.05  # [s]
+    # A cap of 0 is refused: the joint could not be driven at all, and the supervisor would
+    # then read the unmoving joint as a stuck sensor (a misattributed fault).
+    torque_cap: tuple[float, float] | None = param(
+        None, 0.1, 200.0, "N·m", "per-joint torque cap, at most the actuator's; null: the "
+                                 "actuator's")
+    max_speed: tuple[float, float] = param((math.pi, math.pi), 0.01, 20.0, "rad/s",
+                                           "joint speed limit")
+    torque_rate: tuple[float, float] = param((2000.0, 2000.0), 1.0, 1e5, "N·m/s",
+                                             "torque slew-rate limit")
+    tracking_error: float = param(math.radians(10.0), 1e-3, math.pi, "rad",
+                                  "protective stop when the error stays above this…")
+    tracking_time: float = param(0.5, 0.0, 10.0, "s", "…this long")
+    heartbeat_timeout: float = param(1.0, 0.05, 600.0, "s",
+                                     "protective stop when the console is silent this long")
+    overrun_budget: int = param(5, 0, 100000, "", "missed deadlines in a row before a fault")
+    stall_time: float = param(0.05, 1e-4, 10.0, "s", "a period this late is a stalled loop")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"torque_cap": None if self.torque_cap is None else list(self.torque_cap),
-                "max_speed": list(self.max_speed), "torque_rate": list(self.torque_rate),
-                "tracking_error": self.tracking_error, "tracking_time": self.tracking_time,
-                "heartbeat_timeout": self.heartbeat_timeout,
-                "overrun_budget": self.overrun_budget, "stall_time": self.stall_time}
+        out: dict[str, Any] = to_dict(self)
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> LimitOverrides:
-        kw = dict(d)
-        for name in ("torque_cap", "max_speed", "torque_rate"):
-            if kw.get(name) is not None:
-                kw[name] = tuple(float(x) for x in kw[name])
-        return cls(**kw)
+        out: LimitOverrides = from_dict(cls, d, "limits")
+        return out
 
 
 @dataclass(frozen=True, slots=True)
-class RuntimeConfig:
-    session: SessionConfig = field(default_factory=SessionConfig)
-    pace: Pace = "realtime"
-    bridge: str = "simulator"
-    simulator: SimulatorBridgeConfig = field(default_factory=SimulatorBridgeConfig)
-    hardware: KneeAnkleHardwareConfig = field(default_factory=KneeAnkleHardwareConfig)
-    limits: LimitOverrides = field(default_factory=LimitOverrides)
-    loop: LoopConfig = field(default_factory=LoopConfig)
-    ring_seconds: float = 10.0  # [s] of samples the lossless channel holds unread
+class RuntimeConfig(Document):
+    """A session put on a device: the session, the bridge, the limits, the loop, the pace."""
+
+    session: SessionConfig = param(factory=SessionConfig, doc="the session (as simulated)")
+    # The pace is stored here only; the loop's own copy (LoopConfig.pace) is set from it.
+    pace: Pace = param("realtime", doc="realtime (the wall clock) or fast (as fast as it "
+                                       "computes; simulator only)")
+    bridge: Literal["simulator", "knee_ankle"] = param(
+        "simulator", doc="the device: the simulated leg, or the knee–ankle hardware")
+    simulator: SimulatorBridgeConfig = param(factory=SimulatorBridgeConfig,
+                                             doc="the simulated device (bridge = simulator)")
+    hardware: KneeAnkleHardwareConfig = param(factory=KneeAnkleHardwareConfig,
+                                              doc="the hardware (bridge = knee_ankle)")
+    limits: LimitOverrides = param(factory=LimitOverrides, doc="per-patient safety limits")
+    loop: LoopConfig = param(factory=LoopConfig, doc="the control loop")
+    ring_seconds: float = param(10.0, 0.01, 600.0, "s",
+                                "of samples the lossless channel holds unread")
 
     def __post_init__(self) -> None:
-        check_choice("bridge", self.bridge, BRIDGE_KINDS)
-        check_range("ring_seconds", self.ring_seconds, 0.01, 600.0, "s")
+        check_fields(self)
         if self.pace != self.loop.pace:
-            object.__setattr__(self, "loop", _with_pace(self.loop, self.pace))
+            object.__setattr__(self, "loop", replace(self.loop, pace=self.pace))
 
     def to_dict(self) -> dict[str, Any]:
-        lp = self.loop
-        return {"session": self.session.to_dict(), "pace": self.pace, "bridge": self.bridge,
-                "simulator": self.simulator.to_dict(), "hardware": self.hardware.to_dict(),
-                "limits": self.limits.to_dict(),
-                "loop": {"spin": lp.spin, "pause_ramp": lp.pause_ramp,
-                         "flight_seconds": lp.flight_seconds,
-                         "observer_bandwidth": lp.observer_bandwidth,
-                         "max_lead_speed": lp.max_lead_speed,
-                         "exit_when_done": lp.exit_when_done,
-                         "exit_when_latched": lp.exit_when_latched,
-                         "stop": {k: (list(v) if isinstance(v, tuple) else v) for k, v in (
-                             (f, getattr(lp.stop, f)) for f in StopConfig.__slots__)}},
-                "ring_seconds": self.ring_seconds}
+        """The JSON document (:func:`exocore.config.to_dict`; the pace once, at the top)."""
+        out: dict[str, Any] = to_dict(self)
+        return out
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> RuntimeConfig:
-        kw = dict(d)
-        if isinstance(kw.get("session"), dict):
-            kw["session"] = SessionConfig.from_dict(kw["session"])
-        if isinstance(kw.get("simulator"), dict):
-            kw["simulator"] = SimulatorBridgeConfig.from_dict(kw["simulator"])
-        if isinstance(kw.get("hardware"), dict):
-            kw["hardware"] = KneeAnkleHardwareConfig.from_dict(kw["hardware"])
-        if isinstance(kw.get("limits"), dict):
-            kw["limits"] = LimitOverrides.from_dict(kw["limits"])
-        if isinstance(kw.get("loop"), dict):
-            lk = dict(kw["loop"])
-            if isinstance(lk.get("stop"), dict):
-                stop_kw: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
-                                           for k, v in lk["stop"].items()}
-                lk["stop"] = StopConfig(**stop_kw)
-            lk["pace"] = kw.get("pace", "realtime")
-            kw["loop"] = LoopConfig(**lk)
-        return cls(**kw)
-
-
-def _with_pace(loop: LoopConfig, pace: Pace) -> LoopConfig:
-    return LoopConfig(pace=pace, spin=loop.spin, pause_ramp=loop.pause_ramp,
-                      flight_seconds=loop.flight_seconds, stop=loop.stop,
-                      observer_bandwidth=loop.observer_bandwidth,
-                      max_lead_speed=loop.max_lead_speed, exit_when_done=loop.exit_when_done,
-                      exit_when_latched=loop.exit_when_latched)
+    def from_dict(cls, d: Any, catalogue: Catalogue | None = None) -> RuntimeConfig:
+        """From a JSON document, the session's controller resolved against ``catalogue``
+        (None: the built-in controllers)."""
+        out: RuntimeConfig = from_dict(cls, d, "", catalogue)
+        return out
 
 
 def safety_limits(plan: SessionPlan, overrides: LimitOverrides) -> SafetyLimits:
@@ -128,8 +116,6 @@ def safety_limits(plan: SessionPlan, overrides: LimitOverrides) -> SafetyLimits:
     act = device.torque_limits
     cap = overrides.torque_cap
     if cap is not None:
-        if len(cap) != 2:
-            raise ConfigError("limits.torque_cap", "torque_cap needs one value per joint (2)")
         for i in range(2):
             check_range(f"limits.torque_cap[{i}]", cap[i], 0.0, float(act[i]), "N·m")
     torque = tuple(float(min(act[i], cap[i])) if cap is not None else float(act[i])
