@@ -27,6 +27,7 @@ import numpy as np
 from exocore.runtime.channels import ESTOP_HELD, ESTOP_OFF, ESTOP_SEEN
 from exocore.runtime.loop import LoopConfig, StopConfig
 from exocore.runtime.process import SessionProcess
+from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
@@ -170,18 +171,8 @@ def bench_estop(trials: int = 100) -> dict[str, Any]:
 
 def _spin(sp: SessionProcess, done: Any, timeout: float) -> np.ndarray:
     """Drain and heartbeat until ``done()`` or ``timeout``; the samples drained."""
-    out = []
-    deadline = time.monotonic() + timeout
-    last_hb = 0.0
-    while time.monotonic() < deadline:
-        out.append(sp.drain())
-        if done():
-            break
-        if time.monotonic() - last_hb > 0.2:
-            sp.heartbeat()
-            last_hb = time.monotonic()
-        time.sleep(0.002)
-    out.append(sp.drain())
+    out = [np.empty(0, dtype=SAMPLE_DTYPE)]
+    sp.pump(until=done, timeout=timeout, on_samples=out.append, period=0.002)
     return np.concatenate(out)
 
 

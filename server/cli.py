@@ -19,7 +19,6 @@ import argparse
 import json
 import logging
 import math
-import statistics
 import sys
 import time
 from collections.abc import Sequence
@@ -31,6 +30,7 @@ import numpy as np
 from exocore.catalogue import default_catalogue
 from exocore.config import prefixed, to_dict
 from exocore.models.joint_effects import BacklashParams, Delays, FrictionParams, JointEffects
+from exocore.service import bench_sim, json_default, sample_arrays, simulate
 from exocore.session import (
     DEFAULT_CONTROLLER,
     PLANTS,
@@ -38,12 +38,8 @@ from exocore.session import (
     SENSOR_PRESETS,
     USERS,
     SessionConfig,
-    SessionResult,
-    build_session,
     controller_catalogue,
     paper_config,
-    run_session,
-    simulate_plan,
 )
 from exocore.tables import load_disturbance_table, load_force_table
 from exocore.validation import ConfigError, check_range
@@ -52,24 +48,6 @@ from server.cli_reproduce import add_parser as add_reproduce_parser
 from server.options import check_output_file, join_negative_values, parse_gain, write_file
 
 log = logging.getLogger("exoconsole")
-
-
-def save_samples(result: SessionResult, path: str) -> None:
-    """Every recorded sample, per leg, in one .npz (SI; names say what each array is),
-    written to exactly ``path`` (atomically)."""
-    arrays: dict[str, np.ndarray] = {}
-    for leg, r in result.results.items():
-        for name in ("t", "x", "measured", "acceleration", "ref", "tau_cmd", "tau",
-                     "disturbance", "internals"):
-            arrays[f"{leg}/{name}"] = getattr(r, name)
-        arrays[f"{leg}/internal_names"] = np.array(r.internal_names)
-        arrays[f"{leg}/state_names"] = np.array(r.state_names)
-        if r.interaction.size:  # only with a virtual user
-            arrays[f"{leg}/interaction"] = r.interaction
-            arrays[f"{leg}/interaction_measured"] = r.interaction_measured
-    arrays["summary_json"] = np.array(json.dumps(result.summary(), default=_json_default))
-    savez: Any = np.savez_compressed  # numpy's stub types **arrays as its bool keyword
-    write_file(path, lambda fh: savez(fh, **arrays))
 
 
 #: Optional CLI arguments that map one-to-one onto SessionConfig fields.
@@ -221,73 +199,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     config = _plant_options(args, _session_config(args))
     if args.save is not None:
         check_output_file(args.save, "--save")
-    result = run_session(config)
-    summary = result.summary()
+    simulation = simulate(config, default_catalogue())
     if args.save is not None:
-        save_samples(result, args.save)
+        arrays = sample_arrays(simulation)
+        savez: Any = np.savez_compressed  # numpy's stub types **arrays as its bool keyword
+        write_file(args.save, lambda fh: savez(fh, **arrays))
     if args.json:
-        json.dump(summary, sys.stdout, indent=2, default=_json_default)
+        json.dump(simulation.summary, sys.stdout, indent=2, default=json_default)
         sys.stdout.write("\n")
     else:
-        _print_table(summary, sys.stdout)
-        _print_plant(summary, sys.stdout)
+        _print_table(simulation.summary, sys.stdout)
+        _print_plant(simulation.summary, sys.stdout)
     return 0
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-#: The session each controller is benchmarked on (the routine its paper uses).
-#: The routine each controller is benchmarked on: THOSMC on paper 000's knee–ankle routine,
-#: every other catalogue controller (built-in or plug-in) on paper 001's gait.
-BENCH_ROUTINE = {"thosmc": "acl"}
-
-
-def bench_cases() -> tuple[tuple[str, str], ...]:
-    return tuple((name, BENCH_ROUTINE.get(name, "gait")) for name in default_catalogue().names)
-
-
-def bench_sim(duration: float, runs: int) -> dict[str, Any]:
-    """Real-time factor of whole simulated sessions, per controller (median of ``runs``)."""
-    cases = []
-    for controller, routine in bench_cases():
-        fields: dict[str, Any] = {"routine": routine, "controller": controller,
-                                  "duration": duration, "lead_in": 0.0, "lead_out": 0.0}
-        config = SessionConfig(**fields)
-        plan = build_session(config)
-        run_session(plan)  # warm-up: loads (or compiles) the kernels
-        times, metric_times = [], []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            simulate_plan(plan)
-            t1 = time.perf_counter()
-            run_session(plan)
-            t2 = time.perf_counter()
-            times.append(t1 - t0)
-            metric_times.append((t2 - t1) - (t1 - t0))
-        simulated = plan.duration
-        rtf = [simulated / t for t in times]
-        cases.append({
-            "controller": controller, "routine": routine, "rate_hz": 1.0 / config.dt,
-            "simulated_s": simulated, "runs": runs,
-            "wall_s_median": statistics.median(times),
-            "real_time_factor_median": statistics.median(rtf),
-            "real_time_factor_min": min(rtf), "real_time_factor_max": max(rtf),
-            "metrics_s_median": statistics.median(metric_times),
-        })
-    return {
-        "benchmark": "sim",
-        "what": "simulated seconds per wall second of whole simulated sessions: reference "
-                "generation, controller, sensor model, RK4 plant, saturation and the "
-                "recording of every sample, at 1 kHz on one core; metrics_s_median is the "
-                "extra time the metrics take afterwards",
-        "cases": cases,
-    }
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -314,7 +237,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 0.5, 3600.0, "s")
         check_range("--runs", args.runs, 1, 1000)
-        report = bench_sim(duration, args.runs)
+        report = bench_sim(duration, args.runs, default_catalogue())
         text = "".join(f"{c['controller']:<8}{c['routine']:<6} real-time factor "
                        f"{c['real_time_factor_median']:8.0f}× (median of {c['runs']})\n"
                        for c in report["cases"])
@@ -360,9 +283,8 @@ def _faults(texts: Sequence[str]) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from exocore.runtime.process import SessionProcess
-    from exocore.runtime.session_runtime import RuntimeConfig, build_parts
-    from exocore.runtime.states import STATES
+    from exocore.runtime.session_runtime import build_parts
+    from exocore.service import RuntimeSession
 
     check_range("--duration", args.duration, 0.5, 3600.0, "s")
     controller = args.controller or DEFAULT_CONTROLLER[args.routine]
@@ -375,36 +297,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         doc["limits"] = {"torque_cap": list(_numbers(args.torque_cap, "--torque-cap",
                                                      "limits.torque_cap", (2,),
                                                      "two values T1,T2 [N·m]"))}
-    cfg = RuntimeConfig.from_dict(doc, default_catalogue())
-    _, plan = build_parts(cfg)  # refuses what cannot run, before the process starts
+    session = RuntimeSession.from_document(doc, default_catalogue())
     if args.estop_at is not None:
+        _, plan = build_parts(session.config)
         check_range("--estop-at", args.estop_at, 0.0, plan.duration, "s")
     if args.save is not None:
         check_output_file(args.save, "--save")
-    chunks: list[np.ndarray] = []
-    with SessionProcess(cfg) as sp:
-        sp.start()
-        sp.send("start")
+    with session:
+        session.start()
+        session.send("start")
         if args.estop_at is not None:
             t_end = time.monotonic() + args.estop_at
-            while time.monotonic() < t_end and sp.alive():
-                sp.heartbeat()
-                chunks.append(sp.drain())
-                time.sleep(0.01)
-            sp.send("estop")
-        result = sp.wait(timeout=args.duration * 3 + 120.0, on_samples=chunks.append)
-        code, flight = sp.flight.read()
-    samples: Any = np.concatenate(chunks) if chunks else np.empty(0)
-    states = [STATES[int(c)].value for c in samples["state"]] if samples.size else []
-    sequence = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
-    lat = samples["lateness"] * 1e6 if samples.size else np.zeros(1)
-    p99_9 = float(np.percentile(lat, 99.9))
-    report: dict[str, Any] = {
-        "config": cfg.to_dict(), "outcome": result, "states": sequence,
-        "samples": int(samples.size), "flight_recorder": {"fault": code, "samples": flight.size},
-        "lateness_us": {"p50": float(np.percentile(lat, 50)),
-                        "p99_9": p99_9, "max": float(lat.max())},
-    }
+            session.pump(until=lambda: time.monotonic() >= t_end)
+            session.send("estop")
+        session.pump(timeout=args.duration * 3 + 120.0)
+        report = session.summary()
+        _, flight = session.process.flight.read()
+        samples = session.recorded()
     if args.save is not None:
         report_text = np.array(json.dumps(report))
         write_file(args.save, lambda fh: np.savez_compressed(fh, samples=samples, flight=flight,
@@ -413,12 +322,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        out = result or {}
-        sys.stdout.write(f"states: {' → '.join(sequence)}\n"
+        out = report["outcome"] or {}
+        sys.stdout.write(f"states: {' → '.join(report['states'])}\n"
                          f"ended {out.get('state')} (fault: {out.get('fault')}"
                          f"{'; ' + out['message'] if out.get('message') else ''}), "
-                         f"{samples.size} samples recorded, lateness p99.9 "
-                         f"{p99_9:.0f} µs\n")
+                         f"{report['samples']} samples recorded, lateness p99.9 "
+                         f"{report['lateness_us']['p99_9']:.0f} µs\n")
     return 0
 
 

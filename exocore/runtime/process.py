@@ -250,23 +250,33 @@ class SessionProcess:
     def alive(self) -> bool:
         return self._proc is not None and self._proc.is_alive()
 
-    def wait(self, timeout: float | None = None, heartbeat: float | None = 0.2,
-             on_samples: Callable[[np.ndarray], None] | None = None) -> dict[str, Any] | None:
-        """Until the loop exits: drain samples (to ``on_samples``), send heartbeats."""
+    def pump(self, until: Callable[[], bool] | None = None, timeout: float | None = None,
+             on_samples: Callable[[np.ndarray], None] | None = None,
+             heartbeat: float | None = 0.2, period: float = 0.01) -> None:
+        """The one drain-and-heartbeat loop: drain the samples (to ``on_samples``) and send a
+        heartbeat every ``heartbeat`` seconds, until ``until()`` is true, the loop process has
+        exited, or ``timeout`` has passed; the samples left are drained at the end."""
         deadline = math.inf if timeout is None else time.monotonic() + timeout
-        last_hb = 0.0
-        while self._proc.is_alive() and time.monotonic() < deadline:
+        last_hb = -math.inf
+        while self.alive() and time.monotonic() < deadline:
+            chunk = self.drain()
+            if on_samples is not None and chunk.size:
+                on_samples(chunk)
+            if until is not None and until():
+                break
             if heartbeat is not None and time.monotonic() - last_hb > heartbeat:
                 with contextlib.suppress(BrokenPipeError, OSError):
                     self.heartbeat()
                 last_hb = time.monotonic()
-            chunk = self.drain()
-            if on_samples is not None and chunk.size:
-                on_samples(chunk)
-            time.sleep(0.01)
+            time.sleep(period)
         chunk = self.drain()
         if on_samples is not None and chunk.size:
             on_samples(chunk)
+
+    def wait(self, timeout: float | None = None, heartbeat: float | None = 0.2,
+             on_samples: Callable[[np.ndarray], None] | None = None) -> dict[str, Any] | None:
+        """Until the loop exits: drain samples (to ``on_samples``), send heartbeats."""
+        self.pump(timeout=timeout, on_samples=on_samples, heartbeat=heartbeat)
         return self.result(0.5)
 
     def result(self, timeout: float = 0.0) -> dict[str, Any] | None:
