@@ -356,6 +356,8 @@ def test_catalogue_publishes_defaults_units_and_ranges(world: dict[str, Any]) ->
     assert {r["name"] for r in routines} == {"acl", "gait"}
     schema = alice.get("/api/v1/schema").json()
     assert schema["patient"]["properties"]["height_m"]["maximum"] == 2.3
+    session = schema["session_config"]["properties"]
+    assert session["uncertainty"]["maximum"] == 0.5 and "default" in session["uncertainty"]
 
 
 def test_migrations_apply_once_and_a_newer_database_is_refused(tmp_path: Path) -> None:

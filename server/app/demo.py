@@ -84,7 +84,7 @@ def seed_demo(console: Console) -> None:
         for k in range(2):
             request = {"routine": routine, "pace": "fast", "device": "sim",
                        "duration_s": 20.0, "options": {"seed": k}}
-            planned = plan_session(profile, request)
+            planned = plan_session(profile, request, console.catalogue)
             result = run_session(planned.runtime.session)
             now = time.time() - (2 - k) * 86400.0
             sid = store.create_session(

@@ -30,6 +30,7 @@ from typing import Any
 
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
 from exocore.bridges.simulated import SimulatorBridgeConfig
+from exocore.catalogue import Catalogue
 from exocore.runtime.loop import LoopConfig
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig, build_parts
 from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
@@ -116,8 +117,10 @@ def _one_leg(profile: dict[str, Any]) -> str:
     return side if side in ("left", "right") else "right"
 
 
-def plan_session(profile: dict[str, Any], request: dict[str, Any]) -> PlannedSession:
-    """The exact runtime configuration (raises :class:`ConfigError` naming the field)."""
+def plan_session(profile: dict[str, Any], request: dict[str, Any],
+                 catalogue: Catalogue | None = None) -> PlannedSession:
+    """The exact runtime configuration (raises :class:`ConfigError` naming the field); the
+    controller is resolved against ``catalogue`` (the server's, plug-ins included)."""
     routine = request["routine"]
     options = dict(request.get("options") or {})
     for key in options:
@@ -159,7 +162,7 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any]) -> PlannedSes
                      if request.get("hardware") else KneeAnkleHardwareConfig()),
     }
     note = None
-    cfg = RuntimeConfig(session=SessionConfig.from_dict(session), **runtime_doc)
+    cfg = RuntimeConfig(session=SessionConfig.from_dict(session, catalogue), **runtime_doc)
     legs_run = legs_requested
     try:
         build_parts(cfg)
@@ -170,6 +173,6 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any]) -> PlannedSes
         note = (f"bilateral sessions are not yet run by the real-time runtime (one loop "
                 f"drives one leg); this session runs the {legs_run} leg only")
         session["legs"] = legs_run
-        cfg = RuntimeConfig(session=SessionConfig.from_dict(session), **runtime_doc)
+        cfg = RuntimeConfig(session=SessionConfig.from_dict(session, catalogue), **runtime_doc)
         build_parts(cfg)
     return PlannedSession(cfg, legs_requested, legs_run, note, config_hash(cfg))

@@ -3,8 +3,7 @@
 Every parameter comes with its default, unit and range. The controllers' gains are the
 catalogue's own declarations (``gain()`` fields: default, range, unit, doc); the request
 documents' JSON schemas are the API models' (pydantic), whose field descriptions carry the
-units. This module is where the core's configuration schema will be served once the core
-publishes one.
+units; the core's configuration schemas are :func:`exocore.config.json_schema`'s.
 """
 
 from __future__ import annotations
@@ -14,8 +13,10 @@ from typing import Any
 
 from fastapi import APIRouter
 
+from exocore.config import json_schema
 from exocore.models.device import DeviceSpec
 from exocore.routines.acl import PAPER_CYCLE
+from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
 from server.app.access import ConsoleDep, UserDep
 from server.app.schemas import PatientIn, SessionIn
@@ -99,6 +100,11 @@ def devices(who: UserDep) -> dict[str, Any]:
 
 
 @router.get("/schema")
-def schema(who: UserDep) -> dict[str, Any]:
+def schema(who: UserDep, console: ConsoleDep) -> dict[str, Any]:
+    """The API's request documents (``patient``, ``session``) and the core's own
+    configuration schemas (``session_config``: what ``options`` may set, with each
+    controller's gains; ``runtime_config``), all with defaults, units and ranges."""
+    cat = console.catalogue
     return {"patient": PatientIn.model_json_schema(), "session": SessionIn.model_json_schema(),
-            "session_defaults": SessionConfig().to_dict()}
+            "session_config": json_schema(SessionConfig, cat),
+            "runtime_config": json_schema(RuntimeConfig, cat)}

@@ -53,7 +53,7 @@ def _plan(console: Console, who: Principal, body: SessionIn
                             f"{', '.join(console.catalogue.names)}; got {body.controller!r}")
     request = body.model_dump(mode="json")
     try:
-        return patient, plan_session(patient["profile"], request)
+        return patient, plan_session(patient["profile"], request, console.catalogue)
     except ConfigError as err:
         raise from_config_error(err, {"options": body.options, "gains": body.gains}) from None
     except TypeError as err:  # a nested dict with a key the core's dataclass does not take
