@@ -75,7 +75,7 @@ from typing import Any, Literal
 import numpy as np
 
 from exocore.anthropometry import BodyMeasurements, segment
-from exocore.catalogue import CONTROLLER_NAME, Catalogue, builtin_catalogue, default_catalogue
+from exocore.catalogue import Catalogue, builtin_catalogue, default_catalogue
 from exocore.config import (
     Document,
     check_fields,
@@ -86,6 +86,7 @@ from exocore.config import (
 )
 from exocore.controllers import hybrid
 from exocore.controllers.base import CompiledController
+from exocore.controllers.spec import CONTROLLER_NAME
 from exocore.disturbances import PaperDisturbance, SpasmPulses, TabulatedDisturbance
 from exocore.metrics import leg_metrics, metrics_document, window_mask
 from exocore.models import gait_hip_knee, knee_ankle

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 
 from exocore.bridges.simulated import FaultInjection, SimulatorBridge, SimulatorBridgeConfig
+from exocore.clock import ManualClock
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
-from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import ControlLoop, LoopConfig, LoopOutcome, run_loop
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts, make_bridge
 from exocore.runtime.states import STATES, Command

@@ -34,13 +34,13 @@ from exocore.bridges.harmonic_drive import (
     HarmonicDriveParams,
     HarmonicJointConfig,
 )
+from exocore.clock import ManualClock
 from exocore.emulators.amt203 import (
     Amt203Emulator,
     EmulatedTorquePath,
     JointPhysicsParams,
     emulated_harmonic_joint,
 )
-from exocore.runtime.clock import ManualClock
 from exocore.validation import ConfigError
 
 

@@ -68,3 +68,129 @@ def test_the_check_itself_catches_a_violation(tmp_path: Path) -> None:
     bad = tmp_path / "bad.py"
     bad.write_text("import time\nfrom fastapi import FastAPI\nprint(time.time())\n")
     assert {"time", "fastapi"} <= _imports(bad)
+
+
+# --- layers: no module imports from a layer above its own, and there is no import cycle -------
+
+#: exocore's layers, lowest first; a module belongs to the first entry whose prefix names it
+#: (``pkg`` = the package and everything in it). A module may import its own layer and those
+#: below, never one above. The fault and state names (runtime/states.py) and the sample record
+#: (runtime/samples.py) import nothing, so they are base-layer names the supervisor may use,
+#: although they still sit in runtime/.
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("foundation", ("validation", "config", "compiled", "clock", "spawn", "runtime.states",
+                    "runtime.samples")),
+    ("body and signals", ("anthropometry", "models", "disturbances", "metrics")),
+    ("controller interface", ("controllers.base", "controllers.spec")),
+    ("control laws and routines", ("controllers", "routines", "tables")),
+    ("catalogue", ("catalogue",)),
+    ("simulator", ("simulator",)),
+    ("session", ("session",)),
+    ("lab", ("lab",)),
+    ("devices (bridges)", ("bridges",)),
+    ("emulators", ("emulators",)),
+    ("supervisor", ("supervisor",)),
+    ("runtime", ("runtime",)),
+    ("service", ("service",)),
+)
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(EXOCORE).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def _layer(module: str) -> int:
+    for rank, (_, prefixes) in enumerate(LAYERS):
+        if any(module == p or module.startswith(p + ".") for p in prefixes):
+            return rank
+    raise AssertionError(f"exocore.{module} is in no layer: add it to LAYERS")
+
+
+def _internal_imports(path: Path) -> set[str]:
+    """The exocore modules ``path`` imports (``from exocore.x import y`` counts ``x``, and
+    ``x.y`` when that is a module), lazy imports included."""
+    out = set()
+    for name in _imports(path):
+        if name == "exocore" or not name.startswith("exocore."):
+            continue
+        out.add(name.removeprefix("exocore."))
+    return {m for m in out if m}
+
+
+def _graph() -> dict[str, set[str]]:
+    modules = {_module_name(p): p for p in EXOCORE.rglob("*.py")}
+    modules.pop("", None)
+    return {m: {d for d in _internal_imports(p) if d in modules} for m, p in modules.items()}
+
+
+def _violations(graph: dict[str, set[str]]) -> list[str]:
+    return [f"exocore.{m} ({LAYERS[_layer(m)][0]}) imports exocore.{d} "
+            f"({LAYERS[_layer(d)][0]})"
+            for m, deps in sorted(graph.items()) for d in sorted(deps) if _layer(d) > _layer(m)]
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` (module names, first repeated last), or None."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph.get(m, ())):
+            if state.get(d) == 1:
+                return [*stack[stack.index(d):], d]
+            if d not in state and (found := visit(d)) is not None:
+                return found
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (found := visit(m)) is not None:
+            return found
+    return None
+
+
+def test_no_module_imports_from_a_layer_above_its_own() -> None:
+    graph = _graph()
+    assert graph, "no modules found"
+    assert not _violations(graph), "\n".join(_violations(graph))
+
+
+def test_there_is_no_import_cycle() -> None:
+    cycle = _cycle(_graph())
+    assert cycle is None, " → ".join(cycle or [])
+
+
+def test_the_layer_checks_catch_an_upward_import_and_a_cycle() -> None:
+    graph = {"validation": {"session"}, "session": {"validation"}, "models.sea": set()}
+    assert _violations(graph) == ["exocore.validation (foundation) imports exocore.session "
+                                  "(session)"]
+    assert _cycle(graph) == ["session", "validation", "session"]
+
+
+def test_a_hardware_bridge_imports_no_emulator() -> None:
+    for path in sorted((EXOCORE / "bridges").glob("*.py")):
+        assert not any(m.startswith("emulators") for m in _internal_imports(path)), path.name
+
+
+def test_pydantic_core_is_imported_only_inside_the_pydantic_hook() -> None:
+    tree = ast.parse((EXOCORE / "config.py").read_text(encoding="utf-8"))
+    top = {n.module for n in tree.body if isinstance(n, ast.ImportFrom)}
+    assert not any(m and m.startswith("pydantic") for m in top)
+
+
+def test_importing_the_server_changes_no_environment_variable() -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    code = ("import os; before = dict(os.environ); import server, server.cli, exocore.service;"
+            " print(dict(os.environ) == before)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True, timeout=120)
+    assert out.stdout.strip() == "True"

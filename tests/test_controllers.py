@@ -177,3 +177,20 @@ def test_every_gain_has_a_documented_range_and_default_inside_it() -> None:
             values = row["default"] if isinstance(row["default"], list) else [row["default"]]
             assert all(row["min"] <= v <= row["max"] for v in values), row
     assert {r["name"] for r in gain_schema(antsmc.AntsmcGains)} >= {"K", "eta", "mu1"}
+
+
+def test_thosmc_packed_gains_sit_at_their_named_offsets() -> None:
+    from exocore.controllers import thosmc
+
+    g = thosmc.ThosmcGains(alpha=0.01, beta=0.02, Gamma=(0.03, 0.04), v=0.05, K=(0.06, 0.07),
+                           c=0.08, P=(0.09, 0.10, 0.11), B2=(0.12, 0.13, 0.14),
+                           angle_scale=1.5, model_compensation=True)
+    a = thosmc.pack_gains(g)
+    assert a.size == thosmc.N_GAINS
+    assert (a[thosmc.G_ALPHA], a[thosmc.G_BETA], a[thosmc.G_V], a[thosmc.G_C]) == (
+        0.01, 0.02, 0.05, 0.08)
+    assert tuple(a[thosmc.G_GAMMA:thosmc.G_GAMMA + 2]) == g.Gamma
+    assert tuple(a[thosmc.G_K:thosmc.G_K + 2]) == g.K
+    assert tuple(a[thosmc.G_P:thosmc.G_P + 3]) == g.P
+    assert tuple(a[thosmc.G_B2:thosmc.G_B2 + 3]) == g.B2
+    assert a[thosmc.G_ANGLE_SCALE] == 1.5 and a[thosmc.G_MODEL_COMPENSATION] == 1.0

@@ -63,8 +63,8 @@ from exocore.bridges.dynamixel import (
     write_params,
 )
 from exocore.bridges.serial_port import PySerialTransport
+from exocore.clock import ManualClock, MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator
-from exocore.runtime.clock import ManualClock, MonotonicClock
 from exocore.validation import ConfigError
 
 # [s] reply timeouts on the pty. A reply normally takes well under a millisecond; the happy

@@ -12,8 +12,8 @@ from _runtime import run, session
 
 from exocore.bridges.base import BridgeCapabilities
 from exocore.bridges.simulated import SimulatorBridge
+from exocore.clock import ManualClock
 from exocore.runtime.channels import ESTOP_HELD, ESTOP_OFF, ESTOP_SEEN
-from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import STOP_HOLD, STOP_OFF, STOP_RELEASE, ControlLoop, LoopConfig
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig, build_parts
 from exocore.runtime.states import STATES, Fault, SessionState

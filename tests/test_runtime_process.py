@@ -12,8 +12,8 @@ import pytest
 
 from exocore.bridges.dynamixel import Mx106Config
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
+from exocore.clock import MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator
-from exocore.runtime.clock import MonotonicClock
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.runtime.states import Fault, SessionState

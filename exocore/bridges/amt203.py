@@ -14,7 +14,7 @@ What is real here, and what is not
   - every transfer is **one byte**, with chip select released between bytes (CUI's AMT20 sample
     code: "the AMT20 requires the release of the CS line after each byte"), and a gap of at
     least **20 µs** between bytes (datasheet: "It is recommended that the host leave a 20 us gap
-    between reads"); the gap is timed on the :class:`~exocore.runtime.clock.Clock` handed in;
+    between reads"); the gap is timed on the :class:`~exocore.clock.Clock` handed in;
   - ``nop_a5`` (0x00): "the encoder responds with 0xA5 if there is nothing else to send";
   - ``rd_pos`` (0x10): send 0x10 (the reply is the idle character), then send NOPs: each reply
     is 0xA5 while the encoder is busy, until it echoes 0x10; the next two NOPs clock out the
@@ -68,7 +68,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from exocore.bridges.base import BridgeError, SpiTransport
-from exocore.runtime.clock import Clock
+from exocore.clock import Clock
 from exocore.validation import ConfigError, check_range
 
 log = logging.getLogger(__name__)

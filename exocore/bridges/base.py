@@ -9,7 +9,7 @@ A hardware bridge is made of one :class:`JointActuator` per joint (a Dynamixel M
 harmonic-drive joint with an AMT203 encoder, …) and optionally an :class:`EstopInput`; see
 :class:`ActuatorBridge`. Each actuator talks over a transport handed to it (a
 :class:`SerialTransport` or an :class:`SpiTransport`) and times out on a clock handed to it
-(:class:`exocore.runtime.clock.Clock`), so tests drive real protocol code against emulated devices.
+(:class:`exocore.clock.Clock`), so tests drive real protocol code against emulated devices.
 
 Units: SI, in the *model* coordinates of :mod:`exocore.models.device` (the controller's
 angles); each actuator maps its raw counts to them with its own sign and zero offset.

@@ -19,7 +19,7 @@ half-duplex UART. This module is that actuator as a :class:`~exocore.bridges.bas
     fail, 2 instruction, 3 CRC, 4 data range, 5 data length, 6 data limit, 7 access).
 
 * :class:`DynamixelLink`: one instruction → one status packet over a ``SerialTransport``,
-  timing out on a :class:`~exocore.runtime.clock.Clock` (the driver never reads the time
+  timing out on a :class:`~exocore.clock.Clock` (the driver never reads the time
   itself) and turning every failure into a :class:`BridgeError` with a stable code.
 
 * :class:`Mx106`: the joint. Raw counts ↔ model coordinates are
@@ -128,8 +128,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from exocore.bridges.base import ActuatorReading, BridgeError, JointActuator, SerialTransport
+from exocore.clock import Clock, MonotonicClock
 from exocore.config import check_fields, param
-from exocore.runtime.clock import Clock, MonotonicClock
 from exocore.validation import ConfigError, check_choice, check_range
 
 log = logging.getLogger(__name__)

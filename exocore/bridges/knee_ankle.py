@@ -23,11 +23,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from exocore.bridges.base import ActuatorBridge, CombinedFailsafe
+from exocore.bridges.base import ActuatorBridge, CombinedFailsafe, JointActuator
 from exocore.bridges.dynamixel import Mx106Config, Mx106Failsafe, mx106_on_port
-from exocore.bridges.harmonic_drive import HarmonicJointConfig
+from exocore.clock import Clock
 from exocore.config import check_fields, from_dict, param, to_dict
-from exocore.runtime.clock import Clock
 from exocore.validation import ConfigError
 
 KNEE_SPI = ("emulated", "spidev")
@@ -71,15 +70,20 @@ class KneeAnkleHardwareConfig:
                                                a.reply_timeout),))
 
 
-def build_knee_ankle_bridge(config: KneeAnkleHardwareConfig, clock: Clock) -> ActuatorBridge:
-    """Open nothing yet: the loop opens the bridge (and so each transport) itself."""
+def build_knee_ankle_bridge(config: KneeAnkleHardwareConfig, clock: Clock,
+                            knee: JointActuator | None = None) -> ActuatorBridge:
+    """Open nothing yet: the loop opens the bridge (and so each transport) itself.
+
+    ``knee``: the knee joint when it is not this hardware's own — the emulated rig
+    (``knee.spi = "emulated"``), which the runtime builds from :mod:`exocore.emulators` and
+    passes in: a hardware bridge imports no emulator.
+    """
     if config.knee.spi == "spidev":
         raise ConfigError("knee.spi", "no motor-amplifier integration exists yet for the "
                                       "FHA-14C knee; run the knee emulated (knee.spi = "
                                       "'emulated') until one is written")
-    from exocore.emulators.amt203 import emulated_harmonic_joint
-
-    rig = emulated_harmonic_joint(
-        clock, "knee", joint_config=HarmonicJointConfig(assume_homed=config.knee.assume_homed))
+    if knee is None:
+        raise ConfigError("knee.spi", "knee.spi = 'emulated' needs the emulated knee rig "
+                                      "(exocore.emulators.amt203.emulated_knee)")
     ankle = mx106_on_port(config.ankle, clock)
-    return ActuatorBridge((rig.joint, ankle))
+    return ActuatorBridge((knee, ankle))

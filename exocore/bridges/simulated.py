@@ -7,7 +7,7 @@ command. The plant advances on the bridge's clock: each read integrates the exoc
 (RK4) over every whole control period elapsed since the last one, with the torque last
 written held — so a late or stalled loop leaves the last torque acting for as long as it
 stalls, as a Dynamixel in Protocol 1.0 would. In the ``fast`` pace the clock is a
-:class:`~exocore.runtime.clock.ManualClock` the loop advances one period per step.
+:class:`~exocore.clock.ManualClock` the loop advances one period per step.
 
 Fault injection (:class:`FaultInjection`), on the plant's time:
 
@@ -37,10 +37,10 @@ import numpy as np
 from numba import types
 
 from exocore.bridges.base import BridgeCapabilities, BridgeError, BridgeReading
+from exocore.clock import Clock
 from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import check_fields, from_dict, param, to_dict
 from exocore.models.two_link import rigid_deriv
-from exocore.runtime.clock import Clock
 from exocore.simulator import Disturbance
 from exocore.validation import check_range
 

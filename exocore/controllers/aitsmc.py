@@ -79,7 +79,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -92,11 +91,9 @@ from exocore.controllers.base import (
     signed_power,
     validate_gains,
 )
+from exocore.controllers.spec import ControllerSpec
 from exocore.models.two_link import TwoLinkParams, model_entries
 from exocore.validation import ConfigError
-
-if TYPE_CHECKING:  # the catalogue imports this module; import it lazily (see spec())
-    from exocore.catalogue import ControllerSpec
 
 NAME = "aitsmc"
 INTERNALS = ("s1", "s2", "sigma1", "sigma2", "beta_hat0", "beta_hat1", "beta_hat2",
@@ -238,7 +235,5 @@ def make(gains: AitsmcGains, nominal: TwoLinkParams) -> CompiledController:
 
 
 def spec() -> ControllerSpec:
-    """The catalogue entry (imported here, not at module level: the catalogue imports us)."""
-    from exocore.catalogue import ControllerSpec
-
+    """The catalogue entry."""
     return ControllerSpec(NAME, AitsmcGains, make, SUMMARY)

@@ -151,7 +151,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numba as nb
 import numpy as np
@@ -167,11 +167,9 @@ from exocore.controllers.base import (
     gain,
     validate_gains,
 )
+from exocore.controllers.spec import ControllerSpec
 from exocore.models.two_link import P_B1, P_B2, TwoLinkParams, model_entries
 from exocore.validation import ConfigError
-
-if TYPE_CHECKING:
-    from exocore.catalogue import ControllerSpec
 
 NAME = "hybrid"
 INTERNALS = ("mode1", "mode2", "delta1", "delta2", "sigma1", "sigma2", "F_ref1", "F_ref2",
@@ -560,9 +558,7 @@ def make(gains: HybridGains, nominal: TwoLinkParams) -> CompiledController:
 
 
 def spec() -> ControllerSpec:
-    """The catalogue entry (imported here: the catalogue imports the controllers)."""
-    from exocore.catalogue import ControllerSpec
-
+    """The catalogue entry."""
     return ControllerSpec(NAME, HybridGains, make,
                           "hybrid position–force: PID (11) handing over to constrained "
                           "adaptive force control (14)–(18) (paper 002)")

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -57,10 +56,8 @@ from exocore.controllers.base import (
     gain,
     validate_gains,
 )
+from exocore.controllers.spec import ControllerSpec
 from exocore.models.two_link import TwoLinkParams, model_entries
-
-if TYPE_CHECKING:  # the catalogue imports this module; import it lazily (see spec())
-    from exocore.catalogue import ControllerSpec
 
 NAME = "smc"
 INTERNALS = ("s1", "s2", "k", "tau_sw1", "tau_sw2")
@@ -126,7 +123,5 @@ def make(gains: SmcGains, nominal: TwoLinkParams) -> CompiledController:
 
 
 def spec() -> ControllerSpec:
-    """The catalogue entry (imported here, not at module level: the catalogue imports us)."""
-    from exocore.catalogue import ControllerSpec
-
+    """The catalogue entry."""
     return ControllerSpec(NAME, SmcGains, make, SUMMARY)

@@ -90,7 +90,14 @@ class ThosmcGains:
             raise ConfigError("v", f"v = {self.v:g} must lie strictly between 0 and 1")
 
 
+# Packed layout of pack_gains (offsets of each gain; a pair or triple takes 2 or 3 slots).
+G_ALPHA, G_BETA, G_GAMMA, G_V, G_K, G_C = 0, 1, 2, 4, 5, 7
+G_P, G_B2, G_ANGLE_SCALE, G_MODEL_COMPENSATION = 8, 11, 14, 15
+N_GAINS = 16
+
+
 def pack_gains(g: ThosmcGains) -> np.ndarray:
+    """The gains as the kernel reads them (the ``G_*`` offsets)."""
     return np.array([g.alpha, g.beta, *g.Gamma, g.v, *g.K, g.c, *g.P, *g.B2, g.angle_scale,
                      1.0 if g.model_compensation else 0.0])
 
@@ -102,12 +109,12 @@ def make_state(g: ThosmcGains) -> np.ndarray:
 
 @nb.njit(CONTROLLER_SIG, **KERNEL_OPTIONS)
 def thosmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, internals):  # type: ignore[no-untyped-def]
-    alpha, beta = gains[0], gains[1]
-    G1, G2 = gains[2], gains[3]
-    v = gains[4]
-    K1, K2 = gains[5], gains[6]
-    c = gains[7]
-    kappa = gains[14]
+    alpha, beta = gains[G_ALPHA], gains[G_BETA]
+    G1, G2 = gains[G_GAMMA], gains[G_GAMMA + 1]
+    v = gains[G_V]
+    K1, K2 = gains[G_K], gains[G_K + 1]
+    c = gains[G_C]
+    kappa = gains[G_ANGLE_SCALE]
 
     e1, e2 = kappa * (ref[0] - q[0]), kappa * (ref[1] - q[1])
     ed1, ed2 = kappa * (ref[2] - qd[0]), kappa * (ref[3] - qd[1])
@@ -128,7 +135,7 @@ def thosmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
     u2 = (ta2 + state[3]) / kappa
     tau[0] = m11 * u1 + m12 * u2
     tau[1] = m12 * u1 + m22 * u2
-    if gains[15] != 0.0:
+    if gains[G_MODEL_COMPENSATION] != 0.0:
         # C q̇ with C = [[h q̇2, h (q̇1 + q̇2)], [−h q̇1, 0]].
         tau[0] += h * qd[1] * qd[0] + h * (qd[0] + qd[1]) * qd[1] + g1
         tau[1] += -h * qd[0] * qd[0] + g2
@@ -136,8 +143,8 @@ def thosmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
     # Low-pass filter (24), exact over one period with sign(s) held.
     nq = kappa * math.sqrt(q[0] * q[0] + q[1] * q[1])
     nqd = kappa * math.sqrt(qd[0] * qd[0] + qd[1] * qd[1])
-    bound = (gains[8] + gains[9] * nq + gains[10] * nqd * nqd
-             + gains[11] + gains[12] * nqd + gains[13] * math.cos(nqd))
+    bound = (gains[G_P] + gains[G_P + 1] * nq + gains[G_P + 2] * nqd * nqd
+             + gains[G_B2] + gains[G_B2 + 1] * nqd + gains[G_B2 + 2] * math.cos(nqd))
     decay = math.exp(-c * dt)
     gain_in = (1.0 - decay) / c
     sg1 = 0.0 if s1 == 0.0 else math.copysign(1.0, s1)

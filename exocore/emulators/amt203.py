@@ -61,7 +61,7 @@ from exocore.bridges.harmonic_drive import (
     HarmonicDriveParams,
     HarmonicJointConfig,
 )
-from exocore.runtime.clock import Clock
+from exocore.clock import Clock
 from exocore.validation import ConfigError, check_choice, check_range
 
 FAULTS = ("busy_forever", "miso_high", "miso_low", "garbage", "raise")
@@ -413,3 +413,12 @@ def emulated_harmonic_joint(clock: Clock, name: str = "knee", *,
     emu = Amt203Emulator(clock, phys.angle, busy_polls=busy_polls, spi_hz=enc_cfg.spi_hz)
     joint = HarmonicDriveJoint(name, Amt203(emu, clock, enc_cfg), amp, drive, joint_config)
     return EmulatedHarmonicRig(joint, emu, amp, phys)
+
+
+def emulated_knee(clock: Clock, assume_homed: bool = True) -> HarmonicDriveJoint:
+    """The knee–ankle device's emulated knee (``knee.spi = "emulated"``): the FHA-14C
+    joint on an emulated AMT203, amplifier and 1-DOF link, for the runtime to hand to
+    :func:`exocore.bridges.knee_ankle.build_knee_ankle_bridge`."""
+    rig = emulated_harmonic_joint(clock, "knee",
+                                  joint_config=HarmonicJointConfig(assume_homed=assume_homed))
+    return rig.joint

@@ -19,9 +19,9 @@ exactly:
     θ(t+Δ) = θ + ω∞ Δ + (ω − ω∞) τ (1 − e^(−Δ/τ)),    ω∞ = K_t i / b,  τ = J / b,
 
 which makes the motion independent of how often the model is updated. Time comes from the
-clock passed in: a :class:`~exocore.runtime.clock.ManualClock` makes motion and the bus
+clock passed in: a :class:`~exocore.clock.ManualClock` makes motion and the bus
 watchdog deterministic (they advance only when the test advances the clock), a
-:class:`~exocore.runtime.clock.MonotonicClock` makes a real-time servo. :meth:`step` brings
+:class:`~exocore.clock.MonotonicClock` makes a real-time servo. :meth:`step` brings
 the model to ``clock.now()``; the thread calls it on every packet and every poll interval.
 
 Protocol behaviour emulated: Ping, Read, Write, Sync Write, Bulk Read (P1 and P2) and Sync
@@ -83,7 +83,7 @@ from exocore.bridges.dynamixel import (
     p1_packet,
     p2_status_packet,
 )
-from exocore.runtime.clock import Clock
+from exocore.clock import Clock
 from exocore.validation import ConfigError, check_range
 
 log = logging.getLogger(__name__)

@@ -60,7 +60,6 @@ Markdown tables are in degrees, N·m and percent, the unit in every column name.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import itertools
@@ -88,6 +87,7 @@ from exocore.session import (
     build_session,
     run_session,
 )
+from exocore.spawn import single_threaded_blas
 from exocore.validation import ConfigError, check_choice, check_known_fields, check_range
 
 log = logging.getLogger(__name__)
@@ -387,19 +387,6 @@ def _run_patient(config: SessionConfig) -> tuple[Status, str, dict[str, dict[str
     return "ok", "", metrics
 
 
-@contextlib.contextmanager
-def _single_threaded_blas() -> Iterator[None]:
-    """``OPENBLAS_NUM_THREADS`` = 1 (unless set) for the workers spawned inside, then restored."""
-    key = "OPENBLAS_NUM_THREADS"
-    before = os.environ.get(key)
-    os.environ.setdefault(key, "1")
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop(key, None)
-
-
 def run_sweep(spec: SweepSpec, workers: int | None = None,
               progress: Callable[[int, int], None] | None = None) -> SweepResult:
     """Run every patient of ``spec``; rows come back in input order.
@@ -427,7 +414,7 @@ def run_sweep(spec: SweepSpec, workers: int | None = None,
                 progress(i + 1, total)
     else:
         ctx = multiprocessing.get_context("spawn")
-        with _single_threaded_blas(), ProcessPoolExecutor(max_workers=n, mp_context=ctx) as ex:
+        with single_threaded_blas(), ProcessPoolExecutor(max_workers=n, mp_context=ctx) as ex:
             futures: dict[Future[tuple[Status, str, dict[str, dict[str, float]]]], int] = {
                 ex.submit(_run_patient, cfg): i for i, cfg in enumerate(configs)}
             try:

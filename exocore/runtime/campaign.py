@@ -21,8 +21,8 @@ from exocore.bridges.simulated import (
     SimulatorBridge,
     SimulatorBridgeConfig,
 )
+from exocore.clock import ManualClock
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
-from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import (
     STOP_CUT,
     STOP_HOLD,

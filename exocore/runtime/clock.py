@@ -1,47 +1,6 @@
-"""Clocks passed into the runtime and the bridges (nothing below reads the time itself).
+"""The clocks now live in :mod:`exocore.clock` (the base layer: bridges and emulators take a
+clock without importing the runtime); this name is kept for existing imports."""
 
-:class:`MonotonicClock` is the real one; :class:`ManualClock` advances only when told to,
-for tests and for the ``fast`` pace, where the loop runs as fast as the computer allows and
-simulated time advances by exactly one period per step.
-"""
+from exocore.clock import Clock, ManualClock, MonotonicClock
 
-from __future__ import annotations
-
-import time
-from typing import Protocol
-
-
-class Clock(Protocol):
-    """Monotonic time in seconds, and a way to wait."""
-
-    def now(self) -> float: ...  # [s] monotonic, arbitrary origin
-
-    def sleep(self, seconds: float) -> None: ...  # [s] at least this long (may overshoot)
-
-
-class MonotonicClock:
-    """The machine's monotonic clock (``time.perf_counter``: highest resolution, monotonic)."""
-
-    def now(self) -> float:
-        return time.perf_counter()
-
-    def sleep(self, seconds: float) -> None:
-        if seconds > 0.0:
-            time.sleep(seconds)
-
-
-class ManualClock:
-    """Time that moves only by :meth:`advance` or :meth:`sleep` (which returns at once)."""
-
-    def __init__(self, start: float = 0.0) -> None:
-        self._t = float(start)
-
-    def now(self) -> float:
-        return self._t
-
-    def sleep(self, seconds: float) -> None:
-        if seconds > 0.0:
-            self._t += seconds
-
-    def advance(self, seconds: float) -> None:
-        self._t += seconds
+__all__ = ["Clock", "ManualClock", "MonotonicClock"]

@@ -35,6 +35,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from exocore.bridges.base import Bridge, BridgeError
+from exocore.clock import Clock, ManualClock
 from exocore.config import check_fields, param
 from exocore.controllers.base import N_AUX, CompiledController
 from exocore.models.two_link import gravity_entries
@@ -57,7 +58,6 @@ from exocore.runtime.channels import (
     SampleRing,
     StatusBlock,
 )
-from exocore.runtime.clock import Clock, ManualClock
 from exocore.runtime.samples import N_INTERNALS, SAMPLE_DTYPE
 from exocore.runtime.states import (
     ACTIVE,
@@ -201,10 +201,7 @@ class LoopParts:
     controller: CompiledController
     trajectory: SessionTrajectory
     limits: SafetyLimits
-    nominal: np.ndarray  # the controller's nominal model (hold law, observer)
     rest_pose: tuple[float, float]  # [rad]
-    effective_low: np.ndarray  # [rad] the routine's ROM (ends minus the braking zone)
-    effective_high: np.ndarray
 
 
 class ControlLoop:

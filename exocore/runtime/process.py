@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from exocore.clock import ManualClock, MonotonicClock
 from exocore.runtime.channels import (
     ALIVE,
     EXITED,
@@ -42,8 +43,7 @@ from exocore.runtime.channels import (
     SampleRing,
     StatusBlock,
 )
-from exocore.runtime.clock import ManualClock, MonotonicClock
-from exocore.runtime.loop import ControlLoop, LoopOutcome, run_loop
+from exocore.runtime.loop import ControlLoop, run_loop
 from exocore.runtime.session_runtime import (
     RuntimeConfig,
     build_parts,
@@ -51,6 +51,7 @@ from exocore.runtime.session_runtime import (
     make_bridge,
 )
 from exocore.runtime.states import STATES, Command, Fault, SessionState
+from exocore.spawn import single_threaded_blas
 
 logger = logging.getLogger(__name__)
 
@@ -197,7 +198,8 @@ class SessionProcess:
             target=_loop_main, name="exocore-loop",
             args=(self.config.to_dict(), self.ring, self.latest_slot, self.status, self.flight,
                   recv_cmd, send_res, self._cpu, self._rt), daemon=True)
-        self._proc.start()
+        with single_threaded_blas():  # the loop's core is its own (exocore.spawn)
+            self._proc.start()
         recv_cmd.close()  # the child holds the only read end: its EOF means we are gone
         send_res.close()
         self._watchdog = _CTX.Process(
@@ -313,9 +315,3 @@ class SessionProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def loop_outcome_from_dict(d: dict[str, Any]) -> LoopOutcome:
-    return LoopOutcome(SessionState(d["state"]), Fault[d["fault"].upper()], d["message"],
-                       d["periods"], d["missed_deadlines"],
-                       tuple((a, b) for a, b in d["refusals"]))

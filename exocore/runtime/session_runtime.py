@@ -21,6 +21,7 @@ from exocore.bridges.base import Bridge
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig, build_knee_ankle_bridge
 from exocore.bridges.simulated import SimulatorBridge, SimulatorBridgeConfig
 from exocore.catalogue import Catalogue
+from exocore.clock import Clock
 from exocore.config import (
     Document,
     check_fields,
@@ -28,7 +29,6 @@ from exocore.config import (
     param,
     to_dict,
 )
-from exocore.runtime.clock import Clock
 from exocore.runtime.loop import LoopConfig, LoopParts, Pace
 from exocore.session import SessionConfig, SessionPlan, build_session
 from exocore.supervisor import SafetyLimits
@@ -161,9 +161,7 @@ def build_parts(config: RuntimeConfig) -> tuple[LoopParts, SessionPlan]:
     lp = plan.legs[0]
     limits = safety_limits(plan, config.limits)
     parts = LoopParts(controller=lp.controller, trajectory=lp.trajectory, limits=limits,
-                      nominal=lp.controller.nominal_array(),
-                      rest_pose=lp.trajectory.rest_pose,
-                      effective_low=lp.rom_low.copy(), effective_high=lp.rom_high.copy())
+                      rest_pose=lp.trajectory.rest_pose)
     return parts, plan
 
 
@@ -184,7 +182,12 @@ def make_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock) -> Bridg
                                (float(limits[0]), float(limits[1])), clock, config.simulator,
                                plan.disturbance, stops=stops)
     if config.bridge == "knee_ankle":
-        return build_knee_ankle_bridge(config.hardware, clock)
+        knee = None
+        if config.hardware.knee.spi == "emulated":  # the rig is chosen here, explicitly
+            from exocore.emulators.amt203 import emulated_knee
+
+            knee = emulated_knee(clock, config.hardware.knee.assume_homed)
+        return build_knee_ankle_bridge(config.hardware, clock, knee)
     raise ConfigError("bridge", f"unknown bridge {config.bridge!r}")  # pragma: no cover
 
 

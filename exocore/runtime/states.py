@@ -6,7 +6,8 @@ The control loop, the server, the recorder and the console all name states with
 * commands from outside (:class:`Command`), checked by :func:`apply_command`, which refuses an
   illegal one with a reason and changes nothing;
 * events inside the loop (the lead-in or the routine ends, the lead-out reaches rest, the
-  supervisor latches a fault): :func:`advance` and the ``FAULTED``/``ESTOPPED`` entries.
+  supervisor latches a fault), which the control loop applies itself, entering ``FAULTED``
+  or ``ESTOPPED`` on a latched fault.
 
 ::
 
