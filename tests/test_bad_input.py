@@ -364,3 +364,17 @@ def test_representative_valid_inputs_still_run(tmp_path: Path,
                  "--save", str(out)])
     assert code == 0, capsys.readouterr().err
     assert out.is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["d.csv", "run.npz"]
+
+
+def test_every_flag_named_for_a_field_exists() -> None:
+    import argparse
+
+    from server.cli import FLAG_OF_FIELD, build_parser
+
+    parser = build_parser()
+    flags: set[str] = set()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                flags.update(s for a in sub._actions for s in a.option_strings)
+    assert set(FLAG_OF_FIELD.values()) <= flags
