@@ -35,7 +35,7 @@ import math
 import types
 import typing
 from collections.abc import Callable, Mapping
-from typing import Any, Literal, Protocol, Union, get_args, get_origin
+from typing import Any, Literal, Protocol, Self, Union, get_args, get_origin
 
 from exocore.validation import ConfigError
 
@@ -443,7 +443,25 @@ def pydantic_core_schema(cls: type) -> Any:
         validate, serialization=cs.plain_serializer_function_ser_schema(to_dict))
 
 
-class Document:
+class Section:
+    """Base of a configuration dataclass read from and written to JSON: ``to_dict()`` and
+    ``from_dict(doc)`` are :func:`to_dict` and :func:`from_dict`."""
+
+    __slots__ = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = to_dict(self)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, catalogue: Any = None, path: str = "") -> Self:
+        """From a JSON document; a session's controller is resolved against ``catalogue``
+        (None: the built-in controllers); errors are named under ``path``."""
+        out: Self = from_dict(cls, data, path, catalogue)
+        return out
+
+
+class Document(Section):
     """Base of a top-level configuration document (a session, a runtime configuration):
     pydantic validates it through :func:`from_dict` and publishes :func:`json_schema`."""
 

@@ -79,10 +79,8 @@ from exocore.catalogue import Catalogue, builtin_catalogue, default_catalogue
 from exocore.config import (
     Document,
     check_fields,
-    from_dict,
     param,
     prefixed,
-    to_dict,
 )
 from exocore.controllers import hybrid
 from exocore.controllers.base import CompiledController
@@ -434,17 +432,7 @@ class SessionConfig(Document):
         return TabulatedDisturbance(times=tuple(r[0] for r in self.disturbance_table),
                                     torques=tuple((r[1], r[2]) for r in self.disturbance_table))
 
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON document (:func:`exocore.config.to_dict`)."""
-        out: dict[str, Any] = to_dict(self)
-        return out
 
-    @classmethod
-    def from_dict(cls, data: Any, catalogue: Catalogue | None = None) -> SessionConfig:
-        """From a JSON document (:func:`exocore.config.from_dict`), the controller resolved
-        against ``catalogue`` (None: the built-in controllers)."""
-        out: SessionConfig = from_dict(cls, data, "", catalogue)
-        return out
 
     @classmethod
     def schema_extra(cls, catalogue: Catalogue | None) -> dict[str, Any]:

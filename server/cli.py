@@ -278,7 +278,7 @@ def _faults(texts: Sequence[str]) -> Any:
     from exocore.bridges.simulated import SimulatorBridgeConfig
 
     sim = SimulatorBridgeConfig.from_dict({"faults": [_fault_document(t) for t in texts]},
-                                          "simulator")
+                                          path="simulator")
     return sim.faults
 
 

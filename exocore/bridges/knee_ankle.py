@@ -21,12 +21,12 @@ What is real and what still needs hardware:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 from exocore.bridges.base import ActuatorBridge, CombinedFailsafe, JointActuator
 from exocore.bridges.dynamixel import Mx106Config, Mx106Failsafe, mx106_on_port
 from exocore.clock import Clock
-from exocore.config import check_fields, from_dict, param, to_dict
+from exocore.config import Section, check_fields, param
 from exocore.validation import ConfigError
 
 KNEE_SPI = ("emulated", "spidev")
@@ -45,7 +45,7 @@ class KneeConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class KneeAnkleHardwareConfig:
+class KneeAnkleHardwareConfig(Section):
     knee: KneeConfig = param(factory=KneeConfig, doc="the FHA-14C knee and its AMT203")
     ankle: Mx106Config = param(factory=lambda: Mx106Config(zero_offset=0.0),
                                doc="the MX-106T ankle")
@@ -53,14 +53,7 @@ class KneeAnkleHardwareConfig:
     def __post_init__(self) -> None:
         check_fields(self)
 
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = to_dict(self)
-        return out
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> KneeAnkleHardwareConfig:
-        out: KneeAnkleHardwareConfig = from_dict(cls, d)
-        return out
 
     def failsafe(self) -> CombinedFailsafe:
         """What the watchdog runs from outside the loop process: the MX-106's torque off over

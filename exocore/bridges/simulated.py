@@ -39,7 +39,7 @@ from numba import types
 from exocore.bridges.base import BridgeCapabilities, BridgeError, BridgeReading
 from exocore.clock import Clock
 from exocore.compiled import KERNEL_OPTIONS
-from exocore.config import check_fields, from_dict, param, to_dict
+from exocore.config import Section, check_fields, param
 from exocore.models.two_link import rigid_deriv
 from exocore.simulator import Disturbance
 from exocore.validation import check_range
@@ -62,7 +62,7 @@ def default_duration(kind: str) -> float:
 
 
 @dataclass(frozen=True, slots=True)
-class FaultInjection:
+class FaultInjection(Section):
     kind: Literal["encoder_freeze", "nan", "dropped_link", "slow_replies", "spasm",
                   "stalled_loop", "estop_button"] = param(doc="the fault injected")
     start: float = param(lo=0.0, hi=1e6, unit="s", doc="plant time it starts at")
@@ -82,18 +82,11 @@ class FaultInjection:
     def active(self, t: float) -> bool:
         return self.start <= t < self.start + self.duration
 
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = to_dict(self)
-        return out
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> FaultInjection:
-        out: FaultInjection = from_dict(cls, d)
-        return out
 
 
 @dataclass(frozen=True, slots=True)
-class SimulatorBridgeConfig:
+class SimulatorBridgeConfig(Section):
     """How the simulated device behaves (serialisable; the plant comes from the session)."""
 
     faults: tuple[FaultInjection, ...] = param((), doc="faults injected (the campaign's)")
@@ -112,14 +105,7 @@ class SimulatorBridgeConfig:
     def __post_init__(self) -> None:
         check_fields(self)
 
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = to_dict(self)
-        return out
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], path: str = "") -> SimulatorBridgeConfig:
-        out: SimulatorBridgeConfig = from_dict(cls, d, path)
-        return out
 
 
 _f8 = types.float64

@@ -13,21 +13,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
 from exocore.bridges.base import Bridge
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig, build_knee_ankle_bridge
 from exocore.bridges.simulated import SimulatorBridge, SimulatorBridgeConfig
-from exocore.catalogue import Catalogue
 from exocore.clock import Clock
 from exocore.config import (
     Document,
+    Section,
     check_fields,
-    from_dict,
     param,
-    to_dict,
 )
 from exocore.runtime.loop import LoopConfig, LoopParts, Pace
 from exocore.session import SessionConfig, SessionPlan, build_session
@@ -38,7 +36,7 @@ BRIDGE_KINDS = ("simulator", "knee_ankle")
 
 
 @dataclass(frozen=True, slots=True)
-class LimitOverrides:
+class LimitOverrides(Section):
     """Per-patient limits on top of the device's (None: the device's / the default)."""
 
     # A cap of 0 is refused: the joint could not be driven at all, and the supervisor would
@@ -61,14 +59,7 @@ class LimitOverrides:
     def __post_init__(self) -> None:
         check_fields(self)
 
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = to_dict(self)
-        return out
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> LimitOverrides:
-        out: LimitOverrides = from_dict(cls, d, "limits")
-        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,17 +86,7 @@ class RuntimeConfig(Document):
         if self.pace != self.loop.pace:
             object.__setattr__(self, "loop", replace(self.loop, pace=self.pace))
 
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON document (:func:`exocore.config.to_dict`; the pace once, at the top)."""
-        out: dict[str, Any] = to_dict(self)
-        return out
 
-    @classmethod
-    def from_dict(cls, d: Any, catalogue: Catalogue | None = None) -> RuntimeConfig:
-        """From a JSON document, the session's controller resolved against ``catalogue``
-        (None: the built-in controllers)."""
-        out: RuntimeConfig = from_dict(cls, d, "", catalogue)
-        return out
 
 
 def safety_limits(plan: SessionPlan, overrides: LimitOverrides) -> SafetyLimits:
