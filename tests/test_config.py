@@ -195,3 +195,12 @@ def test_validating_a_configuration_scans_no_plug_ins() -> None:
 def test_to_dict_is_plain_json() -> None:
     doc = to_dict(RICH_SESSION)
     assert json.loads(json.dumps(doc, allow_nan=False)) == doc
+
+
+def test_pydantic_publishes_the_declared_schema_for_a_request_body() -> None:
+    pydantic = pytest.importorskip("pydantic")
+    body = pydantic.create_model("Body", session=(SessionConfig, ...))
+    props = body.model_json_schema()["properties"]["session"]
+    assert props["properties"]["repetitions"]["maximum"] == 1000
+    assert body(session=SessionConfig()).model_dump(mode="json")["session"] == \
+        SessionConfig().to_dict()
