@@ -355,7 +355,9 @@ class SessionConfig(Document):
         gains: dict[str, Any] = {}
         for k, v in self.gains.items():
             if isinstance(v, (list, tuple)):
-                v = tuple(v)
+                # Numbers as floats (as they are stored); anything else is refused below.
+                v = tuple(float(x) if isinstance(x, (int, float)) and not isinstance(x, bool)
+                          else x for x in v)
             elif not isinstance(v, (bool, int, float)):
                 raise ConfigError(f"gains.{k}", f"gains.{k} must be a number, true/false or a "
                                                 f"list of numbers, got {v!r}")
