@@ -75,17 +75,16 @@ from typing import Any, Literal
 import numpy as np
 
 from exocore.anthropometry import BodyMeasurements, segment
-from exocore.catalogue import CONTROLLER_NAME, Catalogue, builtin_catalogue, default_catalogue
+from exocore.catalogue import Catalogue, builtin_catalogue, default_catalogue
 from exocore.config import (
     Document,
     check_fields,
-    from_dict,
     param,
     prefixed,
-    to_dict,
 )
 from exocore.controllers import hybrid
 from exocore.controllers.base import CompiledController
+from exocore.controllers.spec import CONTROLLER_NAME
 from exocore.disturbances import PaperDisturbance, SpasmPulses, TabulatedDisturbance
 from exocore.metrics import leg_metrics, metrics_document, window_mask
 from exocore.models import gait_hip_knee, knee_ankle
@@ -356,7 +355,9 @@ class SessionConfig(Document):
         gains: dict[str, Any] = {}
         for k, v in self.gains.items():
             if isinstance(v, (list, tuple)):
-                v = tuple(v)
+                # Numbers as floats (as they are stored); anything else is refused below.
+                v = tuple(float(x) if isinstance(x, (int, float)) and not isinstance(x, bool)
+                          else x for x in v)
             elif not isinstance(v, (bool, int, float)):
                 raise ConfigError(f"gains.{k}", f"gains.{k} must be a number, true/false or a "
                                                 f"list of numbers, got {v!r}")
@@ -433,17 +434,7 @@ class SessionConfig(Document):
         return TabulatedDisturbance(times=tuple(r[0] for r in self.disturbance_table),
                                     torques=tuple((r[1], r[2]) for r in self.disturbance_table))
 
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON document (:func:`exocore.config.to_dict`)."""
-        out: dict[str, Any] = to_dict(self)
-        return out
 
-    @classmethod
-    def from_dict(cls, data: Any, catalogue: Catalogue | None = None) -> SessionConfig:
-        """From a JSON document (:func:`exocore.config.from_dict`), the controller resolved
-        against ``catalogue`` (None: the built-in controllers)."""
-        out: SessionConfig = from_dict(cls, data, "", catalogue)
-        return out
 
     @classmethod
     def schema_extra(cls, catalogue: Catalogue | None) -> dict[str, Any]:
