@@ -348,19 +348,25 @@ def _fault_option(text: str) -> Any:
 
     kind, _, rest = text.partition("@")
     if not rest:
-        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT]]")
+        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT[:LEG]]]")
     parts = rest.split(":")
     try:
         values = [float(x) for x in parts]
     except ValueError:
-        raise ConfigError("--fault", f"--fault {text!r}: T, MAG and JOINT are numbers") from None
+        raise ConfigError("--fault", f"--fault {text!r}: T, MAG, JOINT and LEG are numbers"
+                          ) from None
     start = values[0]
     magnitude = values[1] if len(values) > 1 else {"slow_replies": 0.002,
                                                     "stalled_loop": 0.2,
                                                     "spasm": 25.0}.get(kind, 0.0)
-    joint = int(values[2]) if len(values) > 2 else 0
+    index = {"JOINT": values[2] if len(values) > 2 else 0.0,
+             "LEG": values[3] if len(values) > 3 else 0.0}
+    for name, v in index.items():
+        if v not in (0.0, 1.0):
+            raise ConfigError("--fault", f"--fault {text!r}: {name} is 0 or 1, not {v:g}")
     duration = 1.0 if kind == "spasm" else math.inf
-    return FaultInjection(kind, start, duration, magnitude, joint)
+    return FaultInjection(kind, start, duration, magnitude, int(index["JOINT"]),
+                          int(index["LEG"]))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -408,8 +414,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     sequence = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
     lat = samples["lateness"] * 1e6 if samples.size else np.zeros(1)
     p99_9 = float(np.percentile(lat, 99.9))
+    out = result or {}
+    skipped = {"count": out.get("skipped_periods"), "gaps": out.get("skips", [])}
     report: dict[str, Any] = {
         "config": cfg.to_dict(), "outcome": result, "states": sequence,
+        "skipped_periods": skipped,
         "samples": int(samples.size), "flight_recorder": {"fault": code, "samples": flight.size},
         "lateness_us": {"p50": float(np.percentile(lat, 50)),
                         "p99_9": p99_9, "max": float(lat.max())},
@@ -421,12 +430,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        out = result or {}
+        gaps = skipped["gaps"]
         sys.stdout.write(f"states: {' → '.join(sequence)}\n"
                          f"ended {out.get('state')} (fault: {out.get('fault')}"
                          f"{'; ' + out['message'] if out.get('message') else ''}), "
                          f"{samples.size} samples recorded, lateness p99.9 "
-                         f"{p99_9:.0f} µs\n")
+                         f"{p99_9:.0f} µs\n"
+                         f"skipped periods: {skipped['count']} in {len(gaps)} gaps"
+                         f"{' (longest ' + str(max(g[1] for g in gaps)) + ')' if gaps else ''}"
+                         "\n")
     return 0
 
 
@@ -548,7 +560,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", choices=default_catalogue().names, default=None)
     run.add_argument("--duration", type=float, default=10.0, help="routine duration [s]")
     run.add_argument("--pace", choices=("realtime", "fast"), default="realtime")
-    run.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT]]",
+    run.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT[:LEG]]]",
                      help="inject a simulator fault at session time T [s]: "
                           "encoder_freeze, nan, dropped_link, slow_replies, spasm, "
                           "stalled_loop, estop_button (MAG: s or N·m)")
@@ -562,7 +574,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     faults = sub.add_parser("faults", help="fault campaign: inject each simulator fault into a "
                                            "session and report how it ended")
-    faults.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT]]",
+    faults.add_argument("--fault", action="append", default=[],
+                        metavar="KIND@T[:MAG[:JOINT[:LEG]]]",
                         help="faults to inject, one session each (default: every kind at 8 s)")
     faults.add_argument("--duration", type=float, default=12.0, help="routine duration [s]")
     faults.add_argument("--json", action="store_true")

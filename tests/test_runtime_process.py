@@ -5,6 +5,8 @@ process itself is killed while driving an (emulated) MX-106 over a real serial p
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
 
 import numpy as np
@@ -14,12 +16,17 @@ from exocore.bridges.dynamixel import Mx106Config
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
 from exocore.emulators.mx106 import Mx106Emulator
 from exocore.runtime.clock import MonotonicClock
+from exocore.runtime.loop import LoopConfig, StopConfig
 from exocore.runtime.process import SessionProcess
-from exocore.runtime.session_runtime import RuntimeConfig
+from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
 from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
 
 SHORT = SessionConfig(duration=1.0, lead_in=0.5, lead_out=0.5)
+#: A long session at the fast pace (simulated time, no deadlines to miss on a shared
+#: machine): still in its lead-in or routine when a test signals it.
+FAST = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=60.0), pace="fast",
+                     loop=LoopConfig(pace="fast"))
 
 
 def _wait_for(predicate, timeout: float, sp: SessionProcess | None = None,  # type: ignore[no-untyped-def]
@@ -141,3 +148,80 @@ def test_an_unhomed_servo_refuses_to_start_on_the_hardware_path() -> None:
         result = sp.result(2.0)
         assert result is not None
         assert any("homed" in reason for _, reason in result["refusals"])
+
+
+def test_close_after_a_failed_start_lets_the_real_error_through() -> None:
+    """An unpicklable failsafe fails the watchdog's start; close() (here: the ``with``)
+    must neither raise AssertionError over it nor leave the loop running."""
+    sp = SessionProcess(RuntimeConfig(session=SHORT), failsafe=lambda: None)
+    with pytest.raises(Exception) as info, sp:
+        sp.start()
+    assert not isinstance(info.value, AssertionError)
+    assert "pickle" in f"{type(info.value).__name__} {info.value}".lower()
+    assert not sp.alive()
+    sp.close()  # twice is fine too
+
+
+def test_close_waits_for_a_category_1_stop_longer_than_five_seconds() -> None:
+    """A hold that never gets still (a band finer than one encoder count) releases only
+    after ``hold_timeout`` (5 s), then ramps over ``release_time``: 6.5 s. close() waits
+    for it (its bound comes from the stop configuration) instead of killing the loop."""
+    stop = StopConfig(still_band=1e-4)
+    # Real time on a shared test machine: the loop's own stall and overrun detection, not
+    # under test here, is given room so that only the closing ends this session.
+    cfg = RuntimeConfig(session=SessionConfig(duration=30.0), loop=LoopConfig(stop=stop),
+                        limits=LimitOverrides(stall_time=1.0, overrun_budget=1000))
+    sp = SessionProcess(cfg)
+    assert sp.stop_bound() == pytest.approx(stop.hold_timeout + stop.release_time + 2.0)
+    sp.start()
+    sp.send("start")
+    assert _wait_for(lambda: sp.state is SessionState.LEAD_IN, 20, sp)
+    _wait_for(lambda: False, 0.3, sp)
+    sp.close()  # the loop sees its host gone: a category-1 stop of 6.5 s
+    result = sp.result(1.0)
+    assert result is not None, "the loop was killed before it finished its stop"
+    assert result["fault"] == "host_lost"
+    assert result["stop_phases"] == ["hold", "release", "off"]
+    assert not sp.watchdog_fired
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
+def test_a_termination_signal_to_the_loop_is_a_controlled_stop_not_a_crash(sig: int) -> None:
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
+    with SessionProcess(FAST) as sp:
+        sp.start()
+        # The handlers live in the children; this process's are untouched.
+        assert {s: signal.getsignal(s) for s in before} == before
+        assert os.getsid(sp.pid) == sp.pid and os.getsid(sp.watchdog_pid) == sp.watchdog_pid
+        sp.send("start")
+        assert _wait_for(lambda: sp.state is SessionState.LEAD_IN, 20, sp)
+        os.kill(sp.pid, sig)
+        result = sp.wait(timeout=20)
+    assert result is not None
+    assert result["fault"] == "terminated"
+    assert signal.Signals(sig).name in result["message"]
+    assert result["stop_phases"] == ["hold", "release", "off"]  # category 1, completed
+    assert not sp.watchdog_fired
+
+
+def test_a_termination_signal_to_the_watchdog_stops_the_session_and_it_keeps_watching(
+) -> None:
+    with SessionProcess(FAST) as sp:
+        sp.start()
+        sp.send("start")
+        assert _wait_for(lambda: sp.state is SessionState.LEAD_IN, 20, sp)
+        os.kill(sp.watchdog_pid, signal.SIGTERM)
+        result = sp.wait(timeout=20)
+        assert result is not None and result["fault"] == "terminated"
+        assert result["stop_phases"] == ["hold", "release", "off"]
+
+
+def test_the_loop_stops_the_session_when_its_watchdog_is_killed() -> None:
+    with SessionProcess(FAST) as sp:
+        sp.start()
+        sp.send("start")
+        assert _wait_for(lambda: sp.state is SessionState.LEAD_IN, 20, sp)
+        os.kill(sp.watchdog_pid, signal.SIGKILL)
+        result = sp.wait(timeout=20)
+    assert result is not None and result["fault"] == "watchdog_lost"
+    assert result["stop_phases"] == ["hold", "release", "off"]

@@ -42,6 +42,17 @@ class BridgeError(Exception):
         self.joint = joint
 
 
+def exception_text(exc: BaseException) -> str:
+    """An exception in words for a log or a fault message: a :class:`BridgeError`'s own
+    message, any other with its type (``termios.error: (5, 'Input/output error')``)."""
+    if isinstance(exc, BridgeError):
+        return str(exc)
+    kind = type(exc)
+    name = kind.__qualname__ if kind.__module__ == "builtins" \
+        else f"{kind.__module__}.{kind.__qualname__}"
+    return f"{name}: {exc}"
+
+
 @dataclass(frozen=True, slots=True)
 class BridgeCapabilities:
     """What a bridge declares; the runtime and the supervisor plan with it."""

@@ -508,11 +508,11 @@ class DynamixelLink:
             self.transport.write(data)
         except BridgeError:
             raise
-        except OSError as exc:
-            raise self._error("link_lost", f"serial write failed: {exc}") from exc
+        except Exception as exc:  # a transport may raise anything (termios.error, …)
+            raise self._error("link_lost", f"serial write failed: {exc!r}") from exc
 
     def _drop_input(self) -> None:
-        with contextlib.suppress(BridgeError, OSError):  # the error being reported matters more
+        with contextlib.suppress(Exception):  # the error being reported matters more
             self.transport.reset_input()
 
     def receive(self, sent: bytes) -> Status:
@@ -552,8 +552,8 @@ class DynamixelLink:
                 chunk = self.transport.read(max(1, need), remaining)
             except BridgeError:
                 raise
-            except OSError as exc:
-                raise self._error("link_lost", f"serial read failed: {exc}") from exc
+            except Exception as exc:  # a transport may raise anything (termios.error, …)
+                raise self._error("link_lost", f"serial read failed: {exc!r}") from exc
             buf += chunk
 
     def _accept(self, frame: bytes, sent: bytes) -> Status | None:

@@ -11,8 +11,11 @@ cap a request–reply bus at a few tens of Hz; the port is switched to low-laten
 driver supports it (``ASYNC_LOW_LATENCY``, i.e. a 1 ms timer). A pseudo-terminal (the emulator)
 does not, and that is not an error.
 
-pyserial errors are turned into ``BridgeError('link_lost')``: to the control loop an unplugged
-adapter and a dead port are the same event.
+Every error of the port is turned into ``BridgeError('link_lost')``: to the control loop an
+unplugged adapter and a dead port are the same event. Not only pyserial's: an unplugged USB
+adapter (or a pseudo-terminal whose other side closed) makes ``reset_input_buffer`` raise
+``termios.error`` from ``tcflush``, which is neither an ``OSError`` nor a
+``SerialException``; so each method catches every ``Exception``.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import logging
 
 import serial
 
-from exocore.bridges.base import BridgeError
+from exocore.bridges.base import BridgeError, exception_text
 
 log = logging.getLogger(__name__)
 
@@ -56,8 +59,9 @@ class PySerialTransport:
     def write(self, data: bytes) -> None:
         try:
             written = self._ser.write(data)
-        except (serial.SerialException, OSError) as exc:
-            raise BridgeError("link_lost", f"{self.port}: write failed: {exc}") from exc
+        except Exception as exc:  # termios.error, SerialException, OSError, …
+            raise BridgeError("link_lost",
+                              f"{self.port}: write failed: {exception_text(exc)}") from exc
         if written is not None and written != len(data):
             raise BridgeError("link_lost",
                               f"{self.port}: wrote {written} of {len(data)} bytes")
@@ -70,17 +74,19 @@ class PySerialTransport:
                 self._ser.timeout = t
                 self._timeout = t
             return bytes(self._ser.read(n))
-        except (serial.SerialException, OSError) as exc:
-            raise BridgeError("link_lost", f"{self.port}: read failed: {exc}") from exc
+        except Exception as exc:  # termios.error, SerialException, OSError, …
+            raise BridgeError("link_lost",
+                              f"{self.port}: read failed: {exception_text(exc)}") from exc
 
     def reset_input(self) -> None:
         try:
             self._ser.reset_input_buffer()
-        except (serial.SerialException, OSError) as exc:
-            raise BridgeError("link_lost", f"{self.port}: flush failed: {exc}") from exc
+        except Exception as exc:  # termios.error from tcflush on an unplugged adapter
+            raise BridgeError("link_lost",
+                              f"{self.port}: flush failed: {exception_text(exc)}") from exc
 
     def close(self) -> None:
         try:
             self._ser.close()
-        except (serial.SerialException, OSError) as exc:  # closing a dead port: nothing to do
+        except Exception as exc:  # closing a dead port: nothing to do
             log.debug("%s: close failed: %s", self.port, exc)

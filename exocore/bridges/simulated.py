@@ -56,14 +56,25 @@ class FaultInjection:
     start: float  # [s] plant time
     duration: float = math.inf  # [s]
     magnitude: float = 0.0  # [s] for slow_replies/stalled_loop, [N·m] for spasm
-    joint: int = 0  # for spasm
+    joint: int = 0  # for spasm: 0 or 1, the leg's joint in model order
+    # Which of the session's legs: 0 its first (the left of a bilateral session, or its
+    # only leg), 1 the right of a bilateral session. estop_button is the device's one
+    # button and acts on every leg.
+    leg: int = 0
 
     def __post_init__(self) -> None:
         check_choice("kind", self.kind, FAULT_KINDS)
         check_range("start", self.start, 0.0, 1e6, "s")
         if not self.duration > 0.0:
             raise ConfigError("duration", "duration must be > 0 s")
-        check_range("joint", self.joint, 0, 1)
+        for name in ("joint", "leg"):
+            # An index, not a quantity: a fractional one would index nothing (and crashed
+            # the loop at the fault's onset); an integral float from a JSON document is fine.
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value != int(value) or not 0 <= value <= 1:
+                raise ConfigError(name, f"{name} = {value!r} must be the integer 0 or 1")
+            object.__setattr__(self, name, int(value))
         if self.kind in ("slow_replies", "stalled_loop"):
             check_range("magnitude", self.magnitude, 0.0, 10.0, "s")
         elif self.kind == "spasm":
@@ -75,7 +86,7 @@ class FaultInjection:
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "start": self.start,
                 "duration": None if math.isinf(self.duration) else self.duration,
-                "magnitude": self.magnitude, "joint": self.joint}
+                "magnitude": self.magnitude, "joint": self.joint, "leg": self.leg}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> FaultInjection:

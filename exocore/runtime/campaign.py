@@ -16,7 +16,7 @@ import numpy as np
 
 from exocore.bridges.simulated import FaultInjection, SimulatorBridge, SimulatorBridgeConfig
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
-from exocore.runtime.clock import ManualClock
+from exocore.runtime.clock import ManualClock, MonotonicClock
 from exocore.runtime.loop import (
     STOP_CUT,
     STOP_HOLD,
@@ -100,6 +100,63 @@ def run_fault(fault: FaultInjection, session: SessionConfig | None = None,
     code, frozen = flight.read()
     return FaultRun(fault, ring.drain(), frozen, code, outcome.state.value, outcome.fault.slug,
                     outcome.message, bridge)
+
+
+def run_unplugged_adapter(protocol: int, unplug_after: float = 0.2) -> dict[str, Any]:
+    """The knee–ankle bridge in real time (the loop in its own process) against the emulated
+    MX-106 whose adapter is pulled out — the pseudo-terminal's other side closes —
+    ``unplug_after`` [s] after the servo's torque came on: the loop must latch a ``bridge``
+    fault and cut torque (category 0: no command path), not die with a traceback."""
+    import time
+
+    from exocore.emulators.mx106 import Mx106Emulator
+    from exocore.runtime.channels import TORQUE_ON
+    from exocore.runtime.process import SessionProcess
+    from exocore.runtime.signal_drill import DRILL_WATCHDOG_TIMEOUT, drill_config
+
+    with Mx106Emulator(protocol, MonotonicClock()) as emu:
+        base = drill_config(emu.port, protocol, emu.params.initial_position)
+        cfg = RuntimeConfig(session=base.session, bridge=base.bridge, hardware=base.hardware,
+                            loop=LoopConfig(exit_when_latched=True))
+        chunks: list[np.ndarray] = []
+        with SessionProcess(cfg, watchdog_timeout=DRILL_WATCHDOG_TIMEOUT) as sp:
+            sp.start()
+            sp.send("start")
+            deadline = time.monotonic() + 20.0
+            while sp.status[TORQUE_ON] != 1 and time.monotonic() < deadline:
+                sp.heartbeat()
+                chunks.append(sp.drain())
+                time.sleep(0.01)
+            end = time.monotonic() + unplug_after
+            while time.monotonic() < end:
+                sp.heartbeat()
+                chunks.append(sp.drain())
+                time.sleep(0.01)
+            t_unplug = time.monotonic()
+            emu.stop()  # the adapter is gone
+            result = sp.wait(timeout=20.0, on_samples=chunks.append)
+            watchdog = sp.watchdog_fired
+    s = np.concatenate(chunks)
+    row: dict[str, Any] = {"fault": {"kind": "unplugged_adapter", "start": unplug_after,
+                                     "duration": None, "magnitude": 0.0, "joint": 1},
+                           "protocol": protocol, "crashed": None if result else "no outcome",
+                           "watchdog_fired": watchdog}
+    if result is None:
+        return row | {"state": "crashed", "latched": "none", "message": "the loop died"}
+    after = s["wall"] >= t_unplug
+    marked = np.flatnonzero((s["fault"] != 0) & after)
+    first = int(marked[0]) if marked.size else -1
+    on = np.flatnonzero(s["torque_on"] == 1)
+    return row | {
+        "state": result["state"], "latched": result["fault"], "message": result["message"],
+        "detected_after_s": float(s["wall"][first] - t_unplug) if first >= 0 else None,
+        "stop_category": "0" if first >= 0 and STOP_CUT in set(
+            s["stop_phase"][first:].tolist()) else "none",
+        "torque_off_after_s": (float(s["wall"][on[-1] + 1] - t_unplug)
+                               if on.size and on[-1] + 1 < s.size else None),
+        "torque_on_at_end": int(s["torque_on"][-1]) if s.size else None,
+        "samples": int(s.size),
+    }
 
 
 def run_campaign(faults: tuple[FaultInjection, ...] = DEFAULT_FAULTS,

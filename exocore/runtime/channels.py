@@ -132,9 +132,13 @@ class LatestSample:
 
 
 #: Slots of the status block.
+#: STOP_SIGNAL: the number of the first termination signal the loop or its watchdog received
+#: (0: none); the loop polls it every period and stops (see exocore.runtime.process).
+#: WATCHDOG_UP: 1 once the watchdog runs in its own session with its handlers installed.
 ALIVE, STATE, FAULT, FAULT_JOINT, EXITED, PERIOD, TORQUE_ON, ESTOP_SEEN, ESTOP_HELD, \
-    ESTOP_OFF, PID, READY, ESTOP_SENT, WATCHDOG_FIRED, RATE_MHZ = range(15)
-_STATUS_SLOTS = 16
+    ESTOP_OFF, PID, READY, ESTOP_SENT, WATCHDOG_FIRED, RATE_MHZ, STOP_SIGNAL, \
+    WATCHDOG_UP = range(17)
+_STATUS_SLOTS = 24
 
 
 class StatusBlock:

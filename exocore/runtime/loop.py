@@ -34,7 +34,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from exocore.bridges.base import Bridge, BridgeError
+from exocore.bridges.base import Bridge, exception_text
 from exocore.controllers.base import N_AUX, CompiledController
 from exocore.models.two_link import gravity_entries
 from exocore.routines.base import SessionTrajectory, quintic, transition_duration
@@ -95,6 +95,9 @@ START_MAX_SPEED = 0.5
 #: [rad] how far outside its ROM a joint may rest and still start (see _start_refusal).
 START_TOLERANCE = math.radians(5.0)
 
+#: Gaps of skipped periods listed in a :class:`LoopOutcome` (all are counted).
+MAX_SKIPS_LISTED = 100
+
 #: ``stop_phase`` values recorded per sample.
 STOP_NONE, STOP_HOLD, STOP_RELEASE, STOP_OFF, STOP_CUT = 0, 1, 2, 3, 4
 
@@ -153,6 +156,13 @@ class CommandSource(Protocol):
         ...
 
 
+class StopSource(Protocol):
+    def poll(self) -> tuple[Fault, str] | None:
+        """A request to stop the session and leave the loop (a termination signal, the
+        watchdog gone), or None; polled every period."""
+        ...
+
+
 class QueueCommands:
     """In-process command source (tests, and a loop run in its caller's process)."""
 
@@ -208,7 +218,8 @@ class ControlLoop:
 
     def __init__(self, parts: LoopParts, bridge: Bridge, clock: Clock, config: LoopConfig,
                  ring: SampleRing, latest: LatestSample, status: StatusBlock,
-                 flight: FlightRecorder, commands: CommandSource) -> None:
+                 flight: FlightRecorder, commands: CommandSource,
+                 stops: StopSource | None = None) -> None:
         caps = bridge.capabilities
         if config.pace == "fast" and not caps.simulated:
             raise ConfigError("pace", "the 'fast' pace runs only on the simulator; hardware "
@@ -216,6 +227,11 @@ class ControlLoop:
         self.parts, self.bridge, self.clock, self.cfg = parts, bridge, clock, config
         self.ring, self.latest, self.status, self.flight = ring, latest, status, flight
         self.commands = commands
+        self.stops = stops
+        # Set by a stop request from outside: leave the loop once torque is off, whether or
+        # not anyone could acknowledge.
+        self.must_exit = False
+        self.stop_phases_seen = 0  # bit i: stop_phase i occurred in some period
         self.period = caps.period  # [s]
         self.state = SessionState.IDLE
         self.resume_to = SessionState.RUNNING
@@ -315,7 +331,7 @@ class ControlLoop:
     def _cause_cleared(self) -> bool:
         try:
             reading = self.bridge.read()
-        except BridgeError:
+        except Exception:  # any failure to read: the cause may persist
             return False
         return not reading.estop_pressed
 
@@ -361,8 +377,8 @@ class ControlLoop:
         try:
             self.bridge.enable()
             self.torque_on = True
-        except BridgeError as exc:
-            self._fault(Fault.BRIDGE, str(exc))
+        except Exception as exc:  # whatever a transport raises is the bridge's fault
+            self._fault(Fault.BRIDGE, exception_text(exc))
 
     def _ramp_rate(self, target: float) -> None:
         self.rate_from, self.rate_to, self.rate_t0 = self.rate, target, self.k * self.period
@@ -481,14 +497,19 @@ class ControlLoop:
             self.host_lost = True
             self._fault(Fault.HOST_LOST, "the process that started the session is gone")
             self.commands = QueueCommands()  # nothing more will come
+        if self.stops is not None:
+            request = self.stops.poll()
+            if request is not None:
+                self.must_exit = True
+                self._fault(*request)
         bridge_ok = True
         reading = None
         if self.calibrated:
             try:
                 reading = self.bridge.read()
-            except BridgeError as exc:
+            except Exception as exc:  # whatever a transport raises latches a bridge fault
                 bridge_ok = False
-                self._bridge_error = str(exc)
+                self._bridge_error = exception_text(exc)
         else:
             # An unhomed device has no angles in model coordinates: nothing is read or
             # driven, and a start is refused until it is homed.
@@ -561,8 +582,8 @@ class ControlLoop:
                 if self.state is SessionState.ESTOPPED and self.status[ESTOP_HELD] < 0 \
                         and self.stop_phase in (STOP_HOLD, STOP_RELEASE):
                     self.status[ESTOP_HELD] = self.k
-            except BridgeError as exc:
-                self._bridge_error = str(exc)
+            except Exception as exc:  # whatever a transport raises counts as a bridge error
+                self._bridge_error = exception_text(exc)
                 self.sup = SupervisorState(self.sup.tau_prev, self.sup.tracking_since,
                                            self.sup.stuck_since, self.sup.q_prev,
                                            self.sup.bridge_errors + 1, self.sup.overruns,
@@ -575,7 +596,7 @@ class ControlLoop:
         self.k += 1
         # Over, or latched with nobody to acknowledge (a fast run, a lost host).
         over = self.state in TERMINAL or (self.state in LATCHED and (
-            self.cfg.exit_when_latched or self.host_lost))
+            self.cfg.exit_when_latched or self.host_lost or self.must_exit))
         if over and not self.torque_on and self.cfg.exit_when_done:
             self.done = True
 
@@ -634,6 +655,7 @@ class ControlLoop:
         c["state"][i] = self.state.code
         c["fault"][i] = int(self.sup.fault)
         c["stop_phase"][i] = self.stop_phase
+        self.stop_phases_seen |= 1 << self.stop_phase
         c["torque_on"][i] = 1 if self.torque_on else 0
         c["q"][i] = self.q
         c["qd"][i] = self.qd
@@ -669,6 +691,11 @@ class LoopOutcome:
     periods: int
     missed_deadlines: int
     refusals: tuple[tuple[str, str], ...]
+    # Real time only: periods whose deadline passed entirely while an earlier one ran late
+    # are skipped, not run in a burst (no sample has their index): how many, and where —
+    # (first skipped period index, periods skipped) per gap, the first MAX_SKIPS_LISTED.
+    skipped_periods: int = 0
+    skips: tuple[tuple[int, int], ...] = ()
 
 
 def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
@@ -683,6 +710,8 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
     gc.freeze()
     gc.disable()
     missed_total = 0
+    skipped_total = 0
+    skips: list[tuple[int, int]] = []
     try:
         loop.bridge.open()
         loop.calibrated = not loop.bridge.capabilities.needs_homing or loop.bridge.is_homed()
@@ -690,8 +719,8 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
             try:
                 first = loop.bridge.read()
                 loop.q[:] = first.q
-            except BridgeError as exc:
-                loop._fault(Fault.BRIDGE, f"no first reading: {exc}")
+            except Exception as exc:  # whatever a transport raises is the bridge's fault
+                loop._fault(Fault.BRIDGE, f"no first reading: {exception_text(exc)}")
         loop.status[RATE_MHZ] = round(1000.0 / period)
         loop.status[READY] = 1
         deadline = clock.now()
@@ -722,6 +751,9 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
                 behind = int((end - deadline) // period)
                 if behind > 0:
                     deadline += behind * period
+                    if len(skips) < MAX_SKIPS_LISTED:
+                        skips.append((loop.k, behind))
+                    skipped_total += behind
                     loop.k += behind
             if manual is not None:
                 # Fast pace: no waiting, time jumps to the deadline. Anything that took
@@ -744,4 +776,5 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
                 gc.enable()
             gc.unfreeze()
     return LoopOutcome(loop.state, loop.sup.fault, loop.fault_message, loop.k, missed_total,
-                       tuple((c.value, r) for c, r in loop.refusals))
+                       tuple((c.value, r) for c, r in loop.refusals), skipped_total,
+                       tuple(skips))

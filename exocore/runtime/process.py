@@ -14,15 +14,38 @@ and records that it fired.
 
 The loop, in turn, goes to its safe state when its parent vanishes (the command pipe reaches
 end-of-file: ``host_lost``) or stops reading samples (the ring fills: ``recorder_overflow``).
+
+Signals from outside. A console is stopped by signals to its whole process group: a service
+manager's SIGTERM, a closed terminal's SIGHUP, Ctrl-C's SIGINT. Left in that group with the
+default actions, the loop and the watchdog would die with the console in the same instant and
+a Protocol 1.0 MX-106 would keep its last goal torque. So each of them, first thing in its
+process, starts its own session (``os.setsid``: out of the console's group and terminal) and
+turns SIGTERM, SIGHUP and SIGINT — which can still reach it directly, e.g. from a service
+manager that signals every process of its control group — into a stop request
+(:data:`~exocore.runtime.channels.STOP_SIGNAL`): the loop latches ``terminated`` and runs the
+category-1 stop, then leaves (never a ``KeyboardInterrupt`` in the middle of a period, which
+would cut torque at once). The handlers are installed only in these child processes, never in
+the process that imports this module. Each death is covered by another process:
+
+* the console dies (any signal): the command pipe's end-of-file — ``host_lost``, category 1;
+* the loop dies (SIGKILL, a crash): the watchdog runs the bridge's failsafe;
+* the watchdog dies: the loop holds the read end of a pipe whose only write end the watchdog
+  holds (the *lifeline*); its end-of-file latches ``watchdog_lost`` and the loop stops the
+  session (category 1) while it still can, and leaves.
+
+A signal that arrives while a child is still starting (before its handlers are installed)
+ends it with the default action; nothing has been switched on by then.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import math
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable
 from typing import Any
@@ -36,7 +59,9 @@ from exocore.runtime.channels import (
     RATE_MHZ,
     READY,
     STATE,
+    STOP_SIGNAL,
     WATCHDOG_FIRED,
+    WATCHDOG_UP,
     FlightRecorder,
     LatestSample,
     SampleRing,
@@ -50,13 +75,59 @@ from exocore.runtime.session_runtime import (
     failsafe_for,
     make_bridge,
 )
-from exocore.runtime.states import STATES, Command, Fault, SessionState
+from exocore.runtime.states import FAULT_MESSAGES, STATES, Command, Fault, SessionState
 
 logger = logging.getLogger(__name__)
 
 _CTX = multiprocessing.get_context("spawn")
 #: The watchdog arms, and start() returns, once the loop has run this many periods.
 ARM_AFTER_PERIODS = 50
+#: Signals a console's processes receive when it is stopped; the loop and the watchdog turn
+#: each into a stop request.
+TERMINATION_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+#: Prefix of the log line with the loop's outcome, written when its parent cannot receive it
+#: (the parent is gone, or the loop was asked to terminate): its last words, for the journal.
+LAST_WORDS = "exocore-loop outcome: "
+#: [s] close() waits this much longer than the longest category-1 stop.
+CLOSE_MARGIN = 2.0
+STOP_PHASE_NAMES = ("none", "hold", "release", "off", "cut")  # by loop.STOP_* value
+
+
+def _own_session_and_stop_handlers(status: StatusBlock) -> None:
+    """In a child process (the loop or the watchdog): leave the console's session and
+    process group, and turn every termination signal into a stop request."""
+    with contextlib.suppress(OSError):  # already a session leader
+        os.setsid()
+
+    def request_stop(signum: int, _frame: object) -> None:
+        if status[STOP_SIGNAL] == 0:
+            status[STOP_SIGNAL] = signum
+
+    for sig in TERMINATION_SIGNALS:
+        signal.signal(sig, request_stop)
+
+
+class StopRequests:
+    """The loop's :class:`~exocore.runtime.loop.StopSource`: a termination signal received by
+    the loop or its watchdog, or the watchdog gone (its lifeline pipe at end-of-file)."""
+
+    def __init__(self, status: StatusBlock, lifeline: Any | None) -> None:
+        self._status = status
+        self._lifeline = lifeline
+
+    def poll(self) -> tuple[Fault, str] | None:
+        sig = self._status[STOP_SIGNAL]
+        if sig:
+            return Fault.TERMINATED, (f"{FAULT_MESSAGES[Fault.TERMINATED]} "
+                                      f"({signal.Signals(sig).name})")
+        if self._lifeline is not None:
+            try:
+                gone = self._lifeline.poll(0)  # nothing is ever sent: readable means EOF
+            except OSError:
+                gone = True
+            if gone:
+                return Fault.WATCHDOG_LOST, FAULT_MESSAGES[Fault.WATCHDOG_LOST]
+        return None
 
 
 class PipeCommands:
@@ -107,7 +178,8 @@ def _try_realtime_priority() -> bool:
 
 def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
                status: StatusBlock, flight: FlightRecorder, commands: Any, results: Any,
-               cpu: int | None, realtime_priority: bool) -> None:
+               cpu: int | None, realtime_priority: bool, lifeline: Any) -> None:
+    _own_session_and_stop_handlers(status)
     logging.basicConfig(level=logging.WARNING)
     _pin(cpu)
     rt = _try_realtime_priority() if realtime_priority else False
@@ -116,22 +188,35 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     clock = ManualClock() if cfg.pace == "fast" else MonotonicClock()
     bridge = make_bridge(cfg, plan, clock)
     loop = ControlLoop(parts, bridge, clock, cfg.loop, ring, latest, status, flight,
-                       PipeCommands(commands))
+                       PipeCommands(commands), StopRequests(status, lifeline))
     ring.touch()
     # Warm the compiled kernels before the first deadline (numba loads from its cache).
     parts.controller.step(parts.controller.initial_state(), 0.0, loop.period, np.zeros(2),
                           np.zeros(2), np.zeros(2), np.zeros(6))
     outcome = run_loop(loop)
+    report = {"state": outcome.state.value, "fault": outcome.fault.slug,
+              "message": outcome.message, "periods": outcome.periods,
+              "missed_deadlines": outcome.missed_deadlines,
+              "refusals": [list(r) for r in outcome.refusals],
+              "skipped_periods": outcome.skipped_periods,
+              "skips": [list(g) for g in outcome.skips],
+              "stop_phases": [name for i, name in enumerate(STOP_PHASE_NAMES)
+                              if loop.stop_phases_seen >> i & 1 and i > 0],
+              "realtime_priority": rt}
+    delivered = False
     with contextlib.suppress(BrokenPipeError, OSError):
-        results.send({"state": outcome.state.value, "fault": outcome.fault.slug,
-                      "message": outcome.message, "periods": outcome.periods,
-                      "missed_deadlines": outcome.missed_deadlines,
-                      "refusals": [list(r) for r in outcome.refusals],
-                      "realtime_priority": rt})
+        results.send(report)
+        delivered = True
+    if not delivered or loop.host_lost or loop.must_exit:
+        logger.warning("%s%s", LAST_WORDS, json.dumps(report))
 
 
 def _watchdog_main(status: StatusBlock, pid: int, failsafe: Callable[[], None] | None,
-                   timeout: float, interval: float) -> None:
+                   timeout: float, interval: float, lifeline: Any) -> None:
+    # ``lifeline``: the write end of the loop's lifeline, held (never written) until this
+    # process ends, however it ends.
+    _own_session_and_stop_handlers(status)
+    status[WATCHDOG_UP] = 1
     last, since = status[ALIVE], time.monotonic()
     while True:
         time.sleep(interval)
@@ -193,23 +278,36 @@ class SessionProcess:
     def start(self, timeout: float = 120.0) -> None:
         recv_cmd, self._cmd = _CTX.Pipe(duplex=False)
         self._results, send_res = _CTX.Pipe(duplex=False)
-        self._proc = _CTX.Process(
-            target=_loop_main, name="exocore-loop",
-            args=(self.config.to_dict(), self.ring, self.latest_slot, self.status, self.flight,
-                  recv_cmd, send_res, self._cpu, self._rt), daemon=True)
-        self._proc.start()
-        recv_cmd.close()  # the child holds the only read end: its EOF means we are gone
-        send_res.close()
-        self._watchdog = _CTX.Process(
-            target=_watchdog_main, name="exocore-watchdog",
-            args=(self.status, self._proc.pid, self._failsafe, self._watchdog_timeout, 0.005),
-            daemon=True)
-        self._watchdog.start()
+        life_read, life_write = _CTX.Pipe(duplex=False)
+        try:
+            proc = _CTX.Process(
+                target=_loop_main, name="exocore-loop",
+                args=(self.config.to_dict(), self.ring, self.latest_slot, self.status,
+                      self.flight, recv_cmd, send_res, self._cpu, self._rt, life_read),
+                daemon=True)
+            proc.start()
+            self._proc = proc  # only a started process: close() joins it
+            watchdog = _CTX.Process(
+                target=_watchdog_main, name="exocore-watchdog",
+                args=(self.status, proc.pid, self._failsafe, self._watchdog_timeout, 0.005,
+                      life_write),
+                daemon=True)
+            watchdog.start()
+            self._watchdog = watchdog
+        finally:
+            # The children hold the only other ends: the loop's command-pipe EOF means we
+            # are gone, its lifeline's EOF that the watchdog is.
+            for end in (recv_cmd, send_res, life_read, life_write):
+                end.close()
         deadline = time.monotonic() + timeout
-        while not (self.status[READY] and self.status[ALIVE] >= ARM_AFTER_PERIODS):
+        while not (self.status[READY] and self.status[ALIVE] >= ARM_AFTER_PERIODS
+                   and self.status[WATCHDOG_UP]):
             if not self._proc.is_alive():
                 raise RuntimeError(f"the loop process exited during start-up "
                                    f"(exit code {self._proc.exitcode})")
+            if not watchdog.is_alive():
+                raise RuntimeError(f"the watchdog process exited during start-up "
+                                   f"(exit code {watchdog.exitcode})")
             if time.monotonic() > deadline:
                 raise TimeoutError("the loop process did not become ready")
             time.sleep(0.01)
@@ -242,6 +340,10 @@ class SessionProcess:
     @property
     def pid(self) -> int | None:
         return None if self._proc is None else int(self._proc.pid)
+
+    @property
+    def watchdog_pid(self) -> int | None:
+        return None if self._watchdog is None else int(self._watchdog.pid)
 
     @property
     def watchdog_fired(self) -> bool:
@@ -283,20 +385,33 @@ class SessionProcess:
         if self._proc is not None and self._proc.is_alive():
             self._proc.kill()
 
-    def close(self, timeout: float = 5.0) -> None:
-        """Stop talking (the loop sees its host gone and makes itself safe), then reap."""
+    def stop_bound(self) -> float:
+        """[s] how long close() waits for the loop: its longest category-1 stop (braked but
+        never still: ``hold_timeout``, then ``release_time``) and a margin."""
+        st = self.config.loop.stop
+        return st.hold_timeout + st.release_time + CLOSE_MARGIN
+
+    def close(self, timeout: float | None = None) -> None:
+        """Stop talking (the loop sees its host gone and makes itself safe), wait for its stop
+        (``timeout``, default :meth:`stop_bound`), then reap. Safe after a failed or no
+        start, and twice; it raises nothing, so it never masks the error that led here."""
         if self._cmd is not None:
-            self._cmd.close()
+            with contextlib.suppress(OSError):
+                self._cmd.close()
             self._cmd = None
+        wait = self.stop_bound() if timeout is None else timeout
         if self._proc is not None:
-            self._proc.join(timeout)
+            self._proc.join(wait)
             if self._proc.is_alive():
+                # Past any stop sequence: the watchdog sees the loop die and runs the failsafe.
+                logger.error("the loop did not stop within %.1f s; killing it", wait)
                 self._proc.kill()
                 self._proc.join(1.0)
         if self._watchdog is not None:
             self._watchdog.join(1.0)
             if self._watchdog.is_alive():
                 self._watchdog.kill()
+                self._watchdog.join(1.0)
 
     def __enter__(self) -> SessionProcess:
         return self
@@ -308,4 +423,6 @@ class SessionProcess:
 def loop_outcome_from_dict(d: dict[str, Any]) -> LoopOutcome:
     return LoopOutcome(SessionState(d["state"]), Fault[d["fault"].upper()], d["message"],
                        d["periods"], d["missed_deadlines"],
-                       tuple((a, b) for a, b in d["refusals"]))
+                       tuple((a, b) for a, b in d["refusals"]),
+                       int(d.get("skipped_periods", 0)),
+                       tuple((int(a), int(b)) for a, b in d.get("skips", ())))

@@ -102,6 +102,8 @@ class Fault(IntEnum):
     STOP_FAILED = 12  # a category-1 stop did not brake in time (category 0 followed)
     ESTOP_INPUT = 13  # the hardware e-stop input (recorded as the e-stop's cause)
     ESTOP_COMMAND = 14  # the e-stop command (recorded as the e-stop's cause)
+    TERMINATED = 15  # the loop or its watchdog was asked to terminate (SIGTERM/SIGHUP/SIGINT)
+    WATCHDOG_LOST = 16  # the watchdog process is gone: nothing could stop a dead loop
 
     @property
     def slug(self) -> str:
@@ -124,6 +126,8 @@ FAULT_MESSAGES: dict[Fault, str] = {
     Fault.STOP_FAILED: "the controlled stop did not brake in time; torque was cut",
     Fault.ESTOP_INPUT: "the hardware emergency stop was pressed",
     Fault.ESTOP_COMMAND: "emergency stop commanded",
+    Fault.TERMINATED: "the control loop was asked to terminate (a signal): controlled stop",
+    Fault.WATCHDOG_LOST: "the watchdog process is gone: the session stops while it can",
 }
 
 #: Faults after which a category-1 (hold) stop cannot be trusted: torque is cut at once.

@@ -1,0 +1,187 @@
+"""Signal drill: end a running hardware session the ways an operating system does, and watch
+the servo.
+
+A console's processes are stopped from outside: a service manager sends SIGTERM to the
+process group, a closed terminal SIGHUP, Ctrl-C SIGINT; an out-of-memory killer or an
+impatient operator SIGKILLs one process. :func:`run_signal_drill` starts a *parent* program
+(:func:`drill_parent`, its own process group, as a console would be) which starts a
+:class:`~exocore.runtime.process.SessionProcess` on the knee–ankle bridge against an emulated
+MX-106 (Protocol 1.0, which has no bus watchdog, or 2.0 with its bus watchdog off, so only our
+processes can stop it), starts the session, and — once the servo's Torque Enable reads 1 —
+signals the group or kills one of the three processes. It then watches the emulated servo's
+Torque Enable register until it reads 0, and reads the loop's last words (its outcome, logged
+when nobody is left to receive it) to tell how it got there: through the category-1 sequence
+(hold, release, torque off) where the loop lived, or the watchdog's failsafe where it did not.
+
+The drill is slow (a spawned loop, a real-time category-1 stop of up to
+``hold_timeout + release_time``): it is ``exoconsole faults --signals`` and its own test.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+from exocore.bridges.dynamixel import Mx106Config, P1Table, P2Table
+from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
+from exocore.emulators.mx106 import Mx106Emulator
+from exocore.runtime.channels import TORQUE_ON
+from exocore.runtime.clock import MonotonicClock
+from exocore.runtime.process import LAST_WORDS, SessionProcess
+from exocore.runtime.session_runtime import RuntimeConfig
+from exocore.session import SessionConfig
+
+logger = logging.getLogger(__name__)
+
+#: What the drill does to the running session.
+SIGNAL_ACTIONS = ("group_sigterm", "group_sighup", "group_sigint", "kill_loop",
+                  "kill_watchdog", "kill_parent")
+
+
+#: A Python emulator behind a pseudo-terminal answers in milliseconds, not the microseconds
+#: of a real bus: the watchdog allows this long before it calls a stall.
+DRILL_WATCHDOG_TIMEOUT = 0.5  # [s]
+
+
+def drill_config(port: str, protocol: int, initial_position: float) -> RuntimeConfig:
+    """The knee–ankle ACL session against the emulated servo on ``port`` (ankle at 35°)."""
+    ankle = Mx106Config(port=port, protocol=protocol, bus_watchdog=0.0,
+                        zero_offset=initial_position - math.radians(35.0), safety_factor=5.0)
+    return RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
+                         hardware=KneeAnkleHardwareConfig(ankle=ankle))
+
+
+def drill_parent(config_json: str, lifetime: float) -> int:
+    """The console stand-in: start the session, announce the three pids once torque is on,
+    then heartbeat and read samples until the loop ends or ``lifetime`` [s] passes."""
+    logging.basicConfig(level=logging.WARNING)
+    cfg = RuntimeConfig.from_dict(json.loads(config_json))
+    end = time.monotonic() + lifetime
+    with SessionProcess(cfg, watchdog_timeout=DRILL_WATCHDOG_TIMEOUT) as sp:
+        sp.start()
+        sp.send("start")
+        announced = False
+        while sp.alive() and time.monotonic() < end:
+            sp.heartbeat()
+            sp.drain()
+            if not announced and sp.status[TORQUE_ON] == 1:
+                sys.stdout.write(json.dumps({"parent": os.getpid(), "loop": sp.pid,
+                                             "watchdog": sp.watchdog_pid}) + "\n")
+                sys.stdout.flush()
+                announced = True
+            time.sleep(0.02)
+    return 0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    try:  # a zombie answers signal 0: reap it if it is ours, or ask /proc
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
+def _last_words(log: str) -> dict[str, Any] | None:
+    for line in reversed(log.splitlines()):
+        i = line.find(LAST_WORDS)
+        if i >= 0:
+            try:
+                out: dict[str, Any] = json.loads(line[i + len(LAST_WORDS):])
+            except ValueError:
+                return None
+            return out
+    return None
+
+
+def run_signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
+                     off_timeout: float = 15.0) -> dict[str, Any]:
+    """One drill (see the module docstring); a campaign row."""
+    if action not in SIGNAL_ACTIONS:
+        raise ValueError(f"action {action!r}: one of {', '.join(SIGNAL_ACTIONS)}")
+    if protocol not in (1, 2):
+        raise ValueError(f"protocol {protocol!r}: 1 or 2")
+    torque_enable = P1Table.TORQUE_ENABLE if protocol == 1 else P2Table.TORQUE_ENABLE
+    row: dict[str, Any] = {"action": action, "protocol": protocol}
+    with Mx106Emulator(protocol, MonotonicClock()) as emu, \
+            tempfile.TemporaryFile("w+") as err:
+        cfg = drill_config(emu.port, protocol, emu.params.initial_position)
+        lifetime = start_timeout + off_timeout + 30.0
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "exocore.runtime.signal_drill",
+             json.dumps(cfg.to_dict()), str(lifetime)],
+            stdout=subprocess.PIPE, stderr=err, text=True,
+            start_new_session=True)  # the console's own group: the drill signals only it
+        pids: dict[str, int] = {}
+        try:
+            assert proc.stdout is not None
+            ready, _, _ = select.select([proc.stdout], [], [], start_timeout)
+            line = proc.stdout.readline() if ready else ""
+            if not line:
+                err.seek(0)
+                raise RuntimeError("the drill's session did not start: "
+                                   + err.read()[-2000:])
+            pids = {k: int(v) for k, v in json.loads(line).items()}
+            deadline = time.monotonic() + 5.0
+            while not emu.torque_enabled and time.monotonic() < deadline:
+                time.sleep(0.002)
+            row["torque_enable_before"] = emu.register(torque_enable)
+            t0 = time.monotonic()
+            if action.startswith("group_"):
+                sig = {"group_sigterm": signal.SIGTERM, "group_sighup": signal.SIGHUP,
+                       "group_sigint": signal.SIGINT}[action]
+                os.killpg(pids["parent"], sig)
+            else:
+                os.kill(pids[action.removeprefix("kill_")], signal.SIGKILL)
+            off_at = math.nan
+            while time.monotonic() - t0 < off_timeout:
+                if not emu.torque_enabled:
+                    off_at = time.monotonic() - t0
+                    break
+                time.sleep(0.001)
+            row["torque_off_after_s"] = None if math.isnan(off_at) else off_at
+            # The loop exits after its stop; give it (and the others) time to finish.
+            deadline = time.monotonic() + off_timeout
+            while time.monotonic() < deadline and any(_alive(p) for p in pids.values()):
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    proc.wait(0.05)
+            row["torque_enable_at_end"] = emu.register(torque_enable)
+            row["processes_left"] = sorted(k for k, p in pids.items() if _alive(p))
+        finally:
+            for pid in (*pids.values(), proc.pid):  # only what this drill started
+                if _alive(pid):
+                    with contextlib.suppress(OSError):
+                        os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(5.0)
+            if proc.stdout is not None:
+                proc.stdout.close()
+        err.seek(0)
+        log = err.read()
+    words = _last_words(log)
+    row["loop_outcome"] = words
+    row["watchdog_fired"] = "watchdog: the control loop" in log
+    phases = set(words.get("stop_phases", ())) if words else set()
+    row["stop"] = ("category 1 (hold, release, torque off)"
+                   if {"hold", "release", "off"} <= phases and "cut" not in phases
+                   else "category 0 (torque cut)" if "cut" in phases
+                   else "watchdog failsafe" if row["watchdog_fired"]
+                   else "none")
+    return row
+
+
+if __name__ == "__main__":  # the drill's parent program (see drill_parent)
+    raise SystemExit(drill_parent(sys.argv[1], float(sys.argv[2])))

@@ -1,0 +1,28 @@
+"""Signals from outside against a session on the emulated MX-106: a service manager's
+SIGTERM to the console's process group, a closed terminal's SIGHUP, Ctrl-C's SIGINT, and a
+SIGKILL of each of the three processes (parent, loop, watchdog). Whatever happens, the
+servo's own Torque Enable register ends at 0; where the loop lived, it got there through the
+category-1 sequence (hold, release, torque off), not by cutting torque."""
+
+from __future__ import annotations
+
+import pytest
+
+from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_signal_drill
+
+
+@pytest.mark.parametrize("protocol", [1, 2])
+@pytest.mark.parametrize("action", SIGNAL_ACTIONS)
+def test_the_servo_ends_with_torque_off_whatever_signal_ends_the_session(action: str,
+                                                                         protocol: int) -> None:
+    row = run_signal_drill(action, protocol)
+    assert row["torque_enable_before"] == 1
+    assert row["torque_enable_at_end"] == 0, row
+    assert row["torque_off_after_s"] is not None, row
+    assert row["processes_left"] == [], row
+    if action == "kill_loop":
+        assert row["watchdog_fired"], row
+    else:
+        # The loop lived: it stopped the leg itself, with the designed controlled stop.
+        assert row["stop"].startswith("category 1"), row
+        assert not row["watchdog_fired"], row
