@@ -11,7 +11,12 @@ from exocore.bridges.simulated import FaultInjection, SimulatorBridge, Simulator
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import ControlLoop, LoopConfig, LoopOutcome, run_loop
-from exocore.runtime.session_runtime import RuntimeConfig, build_parts, make_bridge
+from exocore.runtime.session_runtime import (
+    RuntimeConfig,
+    build_leg_parts,
+    make_bridges,
+    make_loop,
+)
 from exocore.runtime.states import STATES, Command
 from exocore.session import SessionConfig
 
@@ -50,6 +55,7 @@ class Run:
     status: StatusBlock
     flight: FlightRecorder
     states: list[str] = field(default_factory=list)
+    bridges: tuple[SimulatorBridge, ...] = ()  # one per leg
 
     def state_at(self, t: float) -> str:
         i = int(np.searchsorted(self.samples["t"], t))
@@ -71,15 +77,15 @@ def run(schedule: list[tuple[float, str]] | None = None, *, faults: tuple[FaultI
     runtime.setdefault("loop", LoopConfig(pace=pace, exit_when_latched=exit_when_latched))  # type: ignore[arg-type]
     cfg = RuntimeConfig(session=sess, pace=pace,  # type: ignore[arg-type]
                         simulator=SimulatorBridgeConfig(faults=faults, **(sim or {})), **runtime)
-    parts, plan = build_parts(cfg)
+    parts, plan = build_leg_parts(cfg)
     clock = ManualClock()
-    bridge = make_bridge(cfg, plan, clock)
-    assert isinstance(bridge, SimulatorBridge)
-    ring = SampleRing(ring_capacity)
-    status, flight = StatusBlock(), FlightRecorder(5000)
+    bridges = make_bridges(cfg, plan, clock)
+    assert all(isinstance(b, SimulatorBridge) for b in bridges)
+    ring = SampleRing(ring_capacity * len(parts))
+    status, flight = StatusBlock(), FlightRecorder(5000, sections=len(parts))
     cmds = TimedCommands(clock, schedule if schedule is not None else [(0.0, "start")],
                          heartbeat_every, closed_at)
-    loop = ControlLoop(parts, bridge, clock, cfg.loop, ring, LatestSample(), status, flight,
-                       cmds)
+    loop = make_loop(cfg, parts, bridges, clock, ring, LatestSample(), status, flight, cmds)
     outcome = run_loop(loop, max_periods=max_periods)
-    return Run(outcome, ring.drain(), loop, bridge, status, flight)
+    return Run(outcome, ring.drain(), loop, bridges[0], status, flight,  # type: ignore[arg-type]
+               bridges=bridges)  # type: ignore[arg-type]

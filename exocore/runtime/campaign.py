@@ -20,13 +20,18 @@ from exocore.runtime.clock import ManualClock, MonotonicClock
 from exocore.runtime.loop import (
     STOP_CUT,
     STOP_HOLD,
-    ControlLoop,
     LoopConfig,
     QueueCommands,
     run_loop,
 )
-from exocore.runtime.session_runtime import RuntimeConfig, build_parts, make_bridge
-from exocore.runtime.states import Command
+from exocore.runtime.samples import LEG_CODES
+from exocore.runtime.session_runtime import (
+    RuntimeConfig,
+    build_leg_parts,
+    make_bridges,
+    make_loop,
+)
+from exocore.runtime.states import Command, Fault
 from exocore.session import SessionConfig
 
 #: The default campaign: every fault kind, at 8 s into the session (mid-routine).
@@ -42,6 +47,25 @@ DEFAULT_FAULTS: tuple[FaultInjection, ...] = (
 )
 
 
+def _leg_row(s: np.ndarray, onset: float) -> dict[str, Any]:
+    """How one leg's samples ended: first marked period, stop category, torque off."""
+    marked = np.flatnonzero(s["fault"] != 0)
+    first = int(marked[0]) if marked.size else -1
+    phases = set(s["stop_phase"][first:].tolist()) if first >= 0 else set()
+    category = ("0" if STOP_CUT in phases and STOP_HOLD not in phases
+                else "1 then 0" if STOP_CUT in phases
+                else "1" if STOP_HOLD in phases else "none")
+    on = np.flatnonzero(s["torque_on"] == 1)
+    off_at = float(s["t"][on[-1] + 1]) if on.size and on[-1] + 1 < s.size else math.nan
+    return {
+        "latched": Fault(int(s["fault"][first])).slug if first >= 0 else "none",
+        "stop_period": int(s["period"][first]) if first >= 0 else None,
+        "detected_after_s": float(s["t"][first] - onset) if first >= 0 else None,
+        "stop_category": category,
+        "torque_off_after_s": off_at - onset if math.isfinite(off_at) else None,
+    }
+
+
 @dataclass(frozen=True, slots=True)
 class FaultRun:
     fault: FaultInjection
@@ -51,33 +75,43 @@ class FaultRun:
     state: str
     latched: str
     message: str
-    bridge: SimulatorBridge
+    bridges: tuple[SimulatorBridge, ...]  # one per leg
+
+    @property
+    def bridge(self) -> SimulatorBridge:
+        return self.bridges[0]
 
     def row(self) -> dict[str, Any]:
         s = self.samples
-        marked = np.flatnonzero(s["fault"] != 0)
-        first = int(marked[0]) if marked.size else -1
         onset = self.fault.start
-        phases = set(s["stop_phase"][first:].tolist()) if first >= 0 else set()
-        category = ("0" if STOP_CUT in phases and STOP_HOLD not in phases
-                    else "1 then 0" if STOP_CUT in phases
-                    else "1" if STOP_HOLD in phases else "none")
-        on = np.flatnonzero(s["torque_on"] == 1)
-        off_at = float(s["t"][on[-1] + 1]) if on.size and on[-1] + 1 < s.size else math.nan
-        n_before = round(onset / (s["t"][1] - s["t"][0])) if s.size > 1 else 0
-        return {
+        codes = sorted(set(s["leg"].tolist())) if s.size else [0]
+        names = {v: k for k, v in LEG_CODES.items()}
+        legs = {names[c]: _leg_row(s[s["leg"] == c], onset) for c in codes}
+        # The row's headline is the leg whose stop came first (the fault's own leg).
+        lead = min(legs.values(), key=lambda r: (r["stop_period"] is None,
+                                                 r["stop_period"] or 0))
+        one = s[s["leg"] == codes[0]]
+        n_before = round(onset / (one["t"][1] - one["t"][0])) if one.size > 1 else 0
+        row = {
             "fault": self.fault.to_dict(),
             "state": self.state,
             "latched": self.latched,
-            "detected_after_s": float(s["t"][first] - onset) if first >= 0 else None,
-            "stop_category": category,
-            "torque_off_after_s": off_at - onset if math.isfinite(off_at) else None,
-            "samples_before_onset_complete": bool(
-                np.array_equal(s["period"][:n_before], np.arange(n_before))),
+            "detected_after_s": lead["detected_after_s"],
+            "stop_category": lead["stop_category"],
+            "torque_off_after_s": max((r["torque_off_after_s"] for r in legs.values()
+                                       if r["torque_off_after_s"] is not None),
+                                      default=None),
+            "samples_before_onset_complete": all(
+                np.array_equal(s[s["leg"] == c]["period"][:n_before], np.arange(n_before))
+                for c in codes),
             "flight_recorder_samples": int(self.flight.size),
-            "torque_applied_at_end": self.bridge.applied_torque.tolist(),
+            "torque_applied_at_end": [b.applied_torque.tolist() for b in self.bridges]
+            if len(self.bridges) > 1 else self.bridge.applied_torque.tolist(),
             "message": self.message,
         }
+        if len(codes) > 1:
+            row["legs"] = legs
+        return row
 
 
 def run_fault(fault: FaultInjection, session: SessionConfig | None = None,
@@ -86,20 +120,20 @@ def run_fault(fault: FaultInjection, session: SessionConfig | None = None,
     cfg = RuntimeConfig(session=sess, pace="fast",
                         simulator=SimulatorBridgeConfig(faults=(fault,)),
                         loop=LoopConfig(pace="fast", exit_when_latched=True))
-    parts, plan = build_parts(cfg)
+    parts, plan = build_leg_parts(cfg)
     clock = ManualClock()
-    bridge = make_bridge(cfg, plan, clock)
-    assert isinstance(bridge, SimulatorBridge)
-    ring = SampleRing(max_periods + 16)
-    flight = FlightRecorder(round(cfg.loop.flight_seconds / sess.dt))
+    bridges = make_bridges(cfg, plan, clock)
+    ring = SampleRing((max_periods + 16) * len(parts))
+    flight = FlightRecorder(round(cfg.loop.flight_seconds / sess.dt), sections=len(parts))
     commands = QueueCommands()
     commands.send(Command.START, 0.0)
-    loop = ControlLoop(parts, bridge, clock, cfg.loop, ring, LatestSample(), StatusBlock(),
-                       flight, commands)
+    loop = make_loop(cfg, parts, bridges, clock, ring, LatestSample(), StatusBlock(), flight,
+                     commands)
     outcome = run_loop(loop, max_periods=max_periods)
     code, frozen = flight.read()
+    sims = tuple(b for b in bridges if isinstance(b, SimulatorBridge))
     return FaultRun(fault, ring.drain(), frozen, code, outcome.state.value, outcome.fault.slug,
-                    outcome.message, bridge)
+                    outcome.message, sims)
 
 
 def run_unplugged_adapter(protocol: int, unplug_after: float = 0.2) -> dict[str, Any]:

@@ -163,32 +163,67 @@ class StatusBlock:
 
 class FlightRecorder:
     """The last ``capacity`` samples, kept by the loop and frozen into shared memory at a
-    fault, so the moments before it survive even if the recorder had stopped reading."""
+    fault, so the moments before it survive even if the recorder had stopped reading.
 
-    def __init__(self, capacity: int, raw: Any | None = None) -> None:
-        size = 16 + capacity * SAMPLE_DTYPE.itemsize
+    A bilateral session freezes each leg into its own ``section`` (see :meth:`section`);
+    :meth:`read` returns every frozen section, the first-frozen fault's code."""
+
+    def __init__(self, capacity: int, raw: Any | None = None, sections: int = 1) -> None:
+        self.sections = sections
+        size = 24 * sections + sections * capacity * SAMPLE_DTYPE.itemsize
         self.raw = raw if raw is not None else _shared_bytes(size)
         self.capacity = capacity
-        self._header = np.frombuffer(self.raw, dtype=np.int64, count=2)  # [count, fault]
-        self._records = np.frombuffer(self.raw, dtype=SAMPLE_DTYPE, count=capacity, offset=16)
+        # per section: [count, fault, freeze order (1, 2, …; 0: never frozen)]
+        self._header = np.frombuffer(self.raw, dtype=np.int64, count=3 * sections
+                                     ).reshape(sections, 3)
+        self._records = np.frombuffer(self.raw, dtype=SAMPLE_DTYPE,
+                                      count=capacity * sections, offset=24 * sections
+                                      ).reshape(sections, capacity)
 
     def __reduce__(self) -> tuple[Any, ...]:
-        return (FlightRecorder, (self.capacity, self.raw))
+        return (FlightRecorder, (self.capacity, self.raw, self.sections))
 
-    def freeze(self, history: np.ndarray, head: int, count: int, fault: int) -> None:
+    def section(self, i: int) -> FlightSection:
+        """The recorder one leg of a bilateral session freezes into."""
+        return FlightSection(self, i)
+
+    def freeze(self, history: np.ndarray, head: int, count: int, fault: int,
+               section: int = 0) -> None:
         """Copy the loop's circular ``history`` (``count`` valid, newest at ``head − 1``)."""
         n = min(count, self.capacity, history.shape[0])
         cap = history.shape[0]
         start = (head - n) % cap
         # Two contiguous copies, not a fancy index: this runs inside the faulting period.
         first = min(n, cap - start)
-        self._records[:first] = history[start:start + first]
+        rec = self._records[section]
+        rec[:first] = history[start:start + first]
         if n > first:
-            self._records[first:n] = history[:n - first]
-        self._header[0] = n
-        self._header[1] = fault
+            rec[first:n] = history[:n - first]
+        h = self._header
+        h[section, 0] = n
+        h[section, 1] = fault
+        h[section, 2] = int(h[:, 2].max()) + 1
 
     def read(self) -> tuple[int, np.ndarray]:
-        """(fault code, samples oldest first); (0, empty) when nothing was frozen."""
-        n = int(self._header[0])
-        return int(self._header[1]), self._records[:n].copy()
+        """(fault code, samples oldest first, section by section); (0, empty) when nothing
+        was frozen. The code is the first-frozen section's."""
+        h = self._header
+        frozen = [i for i in range(self.sections) if h[i, 2] > 0]
+        if not frozen:
+            return 0, self._records[0][:0].copy()
+        first = min(frozen, key=lambda i: int(h[i, 2]))
+        parts = [self._records[i][:int(h[i, 0])] for i in range(self.sections)]
+        return int(h[first, 1]), np.concatenate(parts)
+
+
+class FlightSection:
+    """One section of a :class:`FlightRecorder`, with the single-leg ``freeze`` signature."""
+
+    def __init__(self, recorder: FlightRecorder, section: int) -> None:
+        self._recorder, self._section = recorder, section
+
+    def freeze(self, history: np.ndarray, head: int, count: int, fault: int) -> None:
+        self._recorder.freeze(history, head, count, fault, self._section)
+
+    def read(self) -> tuple[int, np.ndarray]:
+        return self._recorder.read()

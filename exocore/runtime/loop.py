@@ -219,7 +219,7 @@ class ControlLoop:
     def __init__(self, parts: LoopParts, bridge: Bridge, clock: Clock, config: LoopConfig,
                  ring: SampleRing, latest: LatestSample, status: StatusBlock,
                  flight: FlightRecorder, commands: CommandSource,
-                 stops: StopSource | None = None) -> None:
+                 stops: StopSource | None = None, leg: int = 0) -> None:
         caps = bridge.capabilities
         if config.pace == "fast" and not caps.simulated:
             raise ConfigError("pace", "the 'fast' pace runs only on the simulator; hardware "
@@ -281,6 +281,9 @@ class ControlLoop:
         self.hist_head = 0
         self.hist_count = 0
         self._cols = {name: self.history[name] for name in SAMPLE_DTYPE.names or ()}
+        self.leg = leg  # recorded in every sample (LEG_CODES); set once, never rewritten
+        self.history["leg"] = leg
+        self._t, self._tau, self._bridge_ok = 0.0, (0.0, 0.0), True
         self.tau_meas = np.full(2, math.nan)
         self._bridge_error = ""
         self.host_lost = False
@@ -489,6 +492,12 @@ class ControlLoop:
 
     # -------------------------------------------------------------------- step
     def step(self, wall: float, lateness: float, missed: bool) -> None:
+        self._decide(wall, lateness, missed)
+        self._act(wall, lateness)
+
+    def _decide(self, wall: float, lateness: float, missed: bool) -> None:
+        """Commands, read, estimate, command, supervise (a bilateral loop runs this for
+        both legs, then couples their stops, then :meth:`_act` for both)."""
         t = self.k * self.period
         try:
             for command, sent in self.commands.poll():
@@ -571,6 +580,11 @@ class ControlLoop:
                     t=t, dt=self.period, q=u.q, qd=u.qd, q_ref=u.q, qd_ref=(0.0, 0.0),
                     tau_cmd=(float(self.tau_cmd[0]), float(self.tau_cmd[1])),
                     tracking=False, bridge_ok=True))
+        self._t, self._tau, self._bridge_ok = t, tau, bridge_ok
+
+    def _act(self, wall: float, lateness: float) -> None:
+        """Stop progression, write, phase events, record."""
+        t, tau, bridge_ok = self._t, self._tau, self._bridge_ok
         # Stop progression.
         if self.stop_phase in (STOP_HOLD, STOP_RELEASE):
             self._stop_progress(t)
@@ -599,6 +613,36 @@ class ControlLoop:
             self.cfg.exit_when_latched or self.host_lost or self.must_exit))
         if over and not self.torque_on and self.cfg.exit_when_done:
             self.done = True
+
+    def open(self) -> None:
+        """Open the bridge and take a first reading (run_loop, before the first period)."""
+        self.bridge.open()
+        self.calibrated = not self.bridge.capabilities.needs_homing or self.bridge.is_homed()
+        if self.calibrated:
+            try:
+                first = self.bridge.read()
+                self.q[:] = first.q
+            except Exception as exc:  # whatever a transport raises is the bridge's fault
+                self._fault(Fault.BRIDGE, f"no first reading: {exception_text(exc)}")
+
+    def close(self) -> None:
+        self.bridge.close()
+
+    def join_stop(self, message: str) -> None:
+        """Stop with the other leg of a bilateral session, in this very period (between
+        :meth:`_decide` and :meth:`_act`): latch ``other_leg`` — a category-1 stop, since
+        this leg's sensors are not in doubt — and let the hold law replace the command
+        already decided for this period, through the same limits."""
+        self._fault(Fault.OTHER_LEG, message)
+        if self.stop_phase == STOP_HOLD and self._bridge_ok:
+            t = self._t
+            self._hold_law(t)
+            q = (float(self.q[0]), float(self.q[1]))
+            self._tau, self.sup = supervise(self.parts.limits, self.sup, SupervisorInput(
+                t=t, dt=self.period, q=q, qd=(float(self.qd[0]), float(self.qd[1])),
+                q_ref=q, qd_ref=(0.0, 0.0),
+                tau_cmd=(float(self.tau_cmd[0]), float(self.tau_cmd[1])),
+                tracking=False, bridge_ok=True))
 
     def _hold_law(self, t: float) -> None:
         """τ = s(t)·(g0(q) + K (q_hold − q)) − D q̇ — brake, hold, then release (s: 1 → 0)."""
@@ -698,7 +742,7 @@ class LoopOutcome:
     skips: tuple[tuple[int, int], ...] = ()
 
 
-def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
+def run_loop(loop: ControlLoop | Any, max_periods: int | None = None) -> LoopOutcome:
     """Pace ``loop`` until it is done (or ``max_periods``): deadlines k·T on its clock."""
     clock, period, spin = loop.clock, loop.period, loop.cfg.spin
     fast = loop.cfg.pace == "fast"
@@ -713,14 +757,7 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
     skipped_total = 0
     skips: list[tuple[int, int]] = []
     try:
-        loop.bridge.open()
-        loop.calibrated = not loop.bridge.capabilities.needs_homing or loop.bridge.is_homed()
-        if loop.calibrated:
-            try:
-                first = loop.bridge.read()
-                loop.q[:] = first.q
-            except Exception as exc:  # whatever a transport raises is the bridge's fault
-                loop._fault(Fault.BRIDGE, f"no first reading: {exception_text(exc)}")
+        loop.open()
         loop.status[RATE_MHZ] = round(1000.0 / period)
         loop.status[READY] = 1
         deadline = clock.now()
@@ -768,7 +805,7 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
                 pass
     finally:
         try:
-            loop.bridge.close()  # torque off first (every bridge's close disables)
+            loop.close()  # torque off first (every bridge's close disables)
         finally:
             loop.torque_on = False
             loop.status[EXITED] = 1

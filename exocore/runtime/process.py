@@ -68,12 +68,13 @@ from exocore.runtime.channels import (
     StatusBlock,
 )
 from exocore.runtime.clock import ManualClock, MonotonicClock
-from exocore.runtime.loop import ControlLoop, LoopOutcome, run_loop
+from exocore.runtime.loop import LoopOutcome, run_loop
 from exocore.runtime.session_runtime import (
     RuntimeConfig,
-    build_parts,
+    build_leg_parts,
     failsafe_for,
-    make_bridge,
+    make_bridges,
+    make_loop,
 )
 from exocore.runtime.states import FAULT_MESSAGES, STATES, Command, Fault, SessionState
 
@@ -184,15 +185,16 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     _pin(cpu)
     rt = _try_realtime_priority() if realtime_priority else False
     cfg = RuntimeConfig.from_dict(config)
-    parts, plan = build_parts(cfg)
+    parts, plan = build_leg_parts(cfg)
     clock = ManualClock() if cfg.pace == "fast" else MonotonicClock()
-    bridge = make_bridge(cfg, plan, clock)
-    loop = ControlLoop(parts, bridge, clock, cfg.loop, ring, latest, status, flight,
-                       PipeCommands(commands), StopRequests(status, lifeline))
+    bridges = make_bridges(cfg, plan, clock)
+    loop = make_loop(cfg, parts, bridges, clock, ring, latest, status, flight,
+                     PipeCommands(commands), StopRequests(status, lifeline))
     ring.touch()
     # Warm the compiled kernels before the first deadline (numba loads from its cache).
-    parts.controller.step(parts.controller.initial_state(), 0.0, loop.period, np.zeros(2),
-                          np.zeros(2), np.zeros(2), np.zeros(6))
+    for leg in parts:
+        leg.controller.step(leg.controller.initial_state(), 0.0, loop.period, np.zeros(2),
+                            np.zeros(2), np.zeros(2), np.zeros(6))
     outcome = run_loop(loop)
     report = {"state": outcome.state.value, "fault": outcome.fault.slug,
               "message": outcome.message, "periods": outcome.periods,
@@ -254,16 +256,20 @@ class SessionProcess:
     def __init__(self, config: RuntimeConfig, *, watchdog_timeout: float = 0.1,
                  cpu: int | str | None = "auto", realtime_priority: bool = True,
                  failsafe: Callable[[], None] | None = None) -> None:
-        parts, plan = build_parts(config)  # refuse a bad configuration here, before spawning
+        # Refuse a bad configuration here, before spawning.
+        legs, plan = build_leg_parts(config)
+        parts = legs[0]
         self.config = config
-        # Sized for the session's rate; a hardware bridge may run slower (never faster
-        # than 1/dt), which only lengthens the time the ring holds.
+        self.n_legs = len(legs)
+        # Sized for the session's rate (one sample per leg per period); a hardware bridge
+        # may run slower (never faster than 1/dt), which only lengthens the time it holds.
         nominal_rate = 1.0 / plan.config.dt
-        cap = max(16, round(config.ring_seconds * nominal_rate))
+        cap = max(16, round(config.ring_seconds * nominal_rate) * self.n_legs)
         self.ring = SampleRing(cap)
         self.latest_slot = LatestSample()
         self.status = StatusBlock()
-        self.flight = FlightRecorder(max(1, round(config.loop.flight_seconds * nominal_rate)))
+        self.flight = FlightRecorder(max(1, round(config.loop.flight_seconds * nominal_rate)),
+                                     sections=self.n_legs)
         self._watchdog_timeout = watchdog_timeout
         self._cpu = default_loop_cpu() if cpu == "auto" else cpu if isinstance(cpu, int) else None
         self._rt = realtime_priority

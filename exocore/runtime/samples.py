@@ -30,7 +30,12 @@ SAMPLE_FIELDS: tuple[tuple[str, str, tuple[int, ...], str], ...] = (
     ("internals", "f8", (N_INTERNALS,), "controller internals (named per session)"),
     ("lateness", "f8", (), "s: how late this period started"),
     ("compute", "f8", (), "s: time from the period's start to the command sent"),
+    ("leg", "i1", (), "LEG_CODES: 0 left, 1 right (a bilateral session records both legs "
+                      "per period, with the same period index)"),
 )
+
+#: The ``leg`` column's codes.
+LEG_CODES: dict[str, int] = {"left": 0, "right": 1}
 
 SAMPLE_DTYPE = np.dtype([(name, kind, shape) if shape else (name, kind)
                          for name, kind, shape, _ in SAMPLE_FIELDS])

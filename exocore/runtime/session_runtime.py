@@ -4,15 +4,20 @@
 :class:`~exocore.session.SessionConfig` the simulator takes) + the bridge + the limits +
 the pace. :func:`build_parts` resolves and checks it *before* anything moves: a routine that
 cannot be fitted into the effective ROM, a gain outside its range, a torque cap above the
-actuator's, ``fast`` on hardware, both legs on one bridge — each is refused with the field
-and the limit named.
+actuator's, ``fast`` on hardware, both legs on the one-leg knee–ankle device — each is refused
+with the field and the limit named.
+
+A bilateral session (``legs = "both"``, the simulator bridge) runs one
+:class:`~exocore.runtime.loop.ControlLoop` per leg, each on its own simulated leg with its
+own limits, stepped together by one :class:`~exocore.runtime.bilateral.BilateralLoop`
+(:func:`make_loop`; why one loop: see that module).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -20,8 +25,20 @@ import numpy as np
 from exocore.bridges.base import Bridge
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig, build_knee_ankle_bridge
 from exocore.bridges.simulated import SimulatorBridge, SimulatorBridgeConfig
+from exocore.runtime.bilateral import BilateralLoop
+from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.clock import Clock
-from exocore.runtime.loop import LoopConfig, LoopParts, Pace, StopConfig
+from exocore.runtime.loop import (
+    CommandSource,
+    ControlLoop,
+    LoopConfig,
+    LoopParts,
+    Pace,
+    QueueCommands,
+    StopConfig,
+    StopSource,
+)
+from exocore.runtime.samples import LEG_CODES
 from exocore.session import SessionConfig, SessionPlan, build_session
 from exocore.supervisor import SafetyLimits
 from exocore.validation import ConfigError, check_choice, check_range
@@ -120,10 +137,12 @@ def _with_pace(loop: LoopConfig, pace: Pace) -> LoopConfig:
                       exit_when_latched=loop.exit_when_latched)
 
 
-def safety_limits(plan: SessionPlan, overrides: LimitOverrides) -> SafetyLimits:
-    """The stricter of the device's and the patient's limits, for the plan's one leg."""
+def safety_limits(plan: SessionPlan, overrides: LimitOverrides, leg: int = 0
+                  ) -> SafetyLimits:
+    """The stricter of the device's and the patient's limits, for the plan's ``leg``-th
+    leg (0: its first)."""
     cfg = plan.config
-    lp = plan.legs[0]
+    lp = plan.legs[leg]
     device = plan.device
     act = device.torque_limits
     cap = overrides.torque_cap
@@ -148,10 +167,19 @@ def safety_limits(plan: SessionPlan, overrides: LimitOverrides) -> SafetyLimits:
 
 
 def build_parts(config: RuntimeConfig) -> tuple[LoopParts, SessionPlan]:
-    """Resolve and check everything before the session starts (raises ConfigError)."""
-    if config.session.legs == "both":
-        raise ConfigError("session.legs", "a runtime loop drives one leg on one bridge: "
-                                          "legs must be 'left' or 'right'")
+    """Resolve and check everything before the session starts (raises ConfigError); the
+    parts of the session's first leg (every leg's: :func:`build_leg_parts`)."""
+    legs, plan = build_leg_parts(config)
+    return legs[0], plan
+
+
+def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], SessionPlan]:
+    """Every leg's loop parts (one, or two for ``legs = "both"``), checked before anything
+    moves."""
+    if config.session.legs == "both" and config.bridge != "simulator":
+        raise ConfigError("session.legs", f"the {config.bridge} bridge is one leg's device: "
+                                          "legs must be 'left' or 'right' (both legs run "
+                                          "on the simulator bridge)")
     if config.pace == "fast" and config.bridge != "simulator":
         raise ConfigError("pace", "the 'fast' pace runs only on the simulator")
     if config.bridge == "knee_ankle" and config.session.routine != "acl":
@@ -172,17 +200,30 @@ def build_parts(config: RuntimeConfig) -> tuple[LoopParts, SessionPlan]:
             raise ConfigError("session.effects", "friction, backlash and delays are not yet "
                                                  "modelled by the runtime's simulator bridge")
     plan = build_session(sess)
-    lp = plan.legs[0]
-    limits = safety_limits(plan, config.limits)
-    parts = LoopParts(controller=lp.controller, trajectory=lp.trajectory, limits=limits,
-                      nominal=lp.controller.nominal_array(),
-                      rest_pose=lp.trajectory.rest_pose,
-                      effective_low=lp.rom_low.copy(), effective_high=lp.rom_high.copy())
+    parts = tuple(
+        LoopParts(controller=lp.controller, trajectory=lp.trajectory,
+                  limits=safety_limits(plan, config.limits, i),
+                  nominal=lp.controller.nominal_array(), rest_pose=lp.trajectory.rest_pose,
+                  effective_low=lp.rom_low.copy(), effective_high=lp.rom_high.copy())
+        for i, lp in enumerate(plan.legs))
     return parts, plan
 
 
 def make_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock) -> Bridge:
-    lp = plan.legs[0]
+    """The session's first leg's bridge (every leg's: :func:`make_bridges`)."""
+    return make_bridges(config, plan, clock)[0]
+
+
+def make_bridges(config: RuntimeConfig, plan: SessionPlan, clock: Clock
+                 ) -> tuple[Bridge, ...]:
+    """One bridge per leg. Simulated legs share the clock; each gets the faults injected
+    into it (``FaultInjection.leg``; the e-stop button is the device's, on every leg) and
+    its own noise seed."""
+    return tuple(_leg_bridge(config, plan, clock, i) for i in range(len(plan.legs)))
+
+
+def _leg_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock, i: int) -> Bridge:
+    lp = plan.legs[i]
     device = plan.device
     limits = device.torque_limits
     if config.bridge == "simulator":
@@ -194,8 +235,12 @@ def make_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock) -> Bridg
         play = math.radians(2.0)  # the hard stops sit just beyond the device's ROM
         stops = ((float(lo[0]) - play, float(lo[1]) - play),
                  (float(hi[0]) + play, float(hi[1]) + play))
+        sim = config.simulator
+        if len(plan.legs) > 1:
+            sim = replace(sim, seed=sim.seed + i, faults=tuple(
+                f for f in sim.faults if f.leg == i or f.kind == "estop_button"))
         return SimulatorBridge(lp.plant.to_array(), np.asarray(lp.x0), device.joint_names,
-                               (float(limits[0]), float(limits[1])), clock, config.simulator,
+                               (float(limits[0]), float(limits[1])), clock, sim,
                                plan.disturbance, stops=stops)
     if config.bridge == "knee_ankle":
         return build_knee_ankle_bridge(config.hardware, clock)
@@ -208,3 +253,23 @@ def failsafe_for(config: RuntimeConfig) -> Callable[[], None] | None:
     if config.bridge == "knee_ankle":
         return config.hardware.failsafe()
     return None
+
+
+def make_loop(config: RuntimeConfig, parts: tuple[LoopParts, ...],
+              bridges: tuple[Bridge, ...], clock: Clock, ring: SampleRing,
+              latest: LatestSample, status: StatusBlock, flight: FlightRecorder,
+              commands: CommandSource, stops: StopSource | None = None
+              ) -> ControlLoop | BilateralLoop:
+    """The session's loop: one leg's :class:`ControlLoop`, or both legs' in a
+    :class:`BilateralLoop` (each leg freezing into its own flight-recorder section)."""
+    names = ("left", "right") if len(parts) > 1 else (config.session.legs,)
+    if len(parts) == 1:
+        return ControlLoop(parts[0], bridges[0], clock, config.loop, ring, latest, status,
+                           flight, commands, stops, leg=LEG_CODES[names[0]])
+    if flight.sections < len(parts):
+        raise ConfigError("flight", "a bilateral session needs one flight-recorder section "
+                                    "per leg")
+    legs = tuple(ControlLoop(p, b, clock, config.loop, ring, latest, status,
+                             flight.section(i), QueueCommands(), leg=LEG_CODES[n])  # type: ignore[arg-type]
+                 for i, (p, b, n) in enumerate(zip(parts, bridges, names, strict=True)))
+    return BilateralLoop((legs[0], legs[1]), commands, stops)

@@ -104,6 +104,7 @@ class Fault(IntEnum):
     ESTOP_COMMAND = 14  # the e-stop command (recorded as the e-stop's cause)
     TERMINATED = 15  # the loop or its watchdog was asked to terminate (SIGTERM/SIGHUP/SIGINT)
     WATCHDOG_LOST = 16  # the watchdog process is gone: nothing could stop a dead loop
+    OTHER_LEG = 17  # bilateral session: the other leg latched a fault; this one stops with it
 
     @property
     def slug(self) -> str:
@@ -128,6 +129,7 @@ FAULT_MESSAGES: dict[Fault, str] = {
     Fault.ESTOP_COMMAND: "emergency stop commanded",
     Fault.TERMINATED: "the control loop was asked to terminate (a signal): controlled stop",
     Fault.WATCHDOG_LOST: "the watchdog process is gone: the session stops while it can",
+    Fault.OTHER_LEG: "the other leg of the bilateral session stopped",
 }
 
 #: Faults after which a category-1 (hold) stop cannot be trusted: torque is cut at once.
