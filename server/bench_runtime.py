@@ -25,8 +25,9 @@ from typing import Any
 import numpy as np
 
 from exocore.runtime.channels import ESTOP_HELD, ESTOP_OFF, ESTOP_SEEN
-from exocore.runtime.loop import LoopConfig, StopConfig
+from exocore.runtime.loop import STOP_HOLD, LoopConfig, StopConfig
 from exocore.runtime.process import SessionProcess
+from exocore.runtime.samples import LEG_CODES
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
@@ -57,12 +58,19 @@ def _percentiles_us(x: np.ndarray) -> dict[str, float]:
             "p99_9": float(np.percentile(us, 99.9)), "max": float(us.max())}
 
 
-def bench_loop(duration: float = 60.0, load: bool = True) -> dict[str, Any]:
+def _legs(legs: str) -> Any:
+    if legs not in ("one", "both"):
+        raise ValueError(f"legs {legs!r}: 'one' or 'both'")
+    return "both" if legs == "both" else "right"
+
+
+def bench_loop(duration: float = 60.0, load: bool = True, legs: str = "one"
+               ) -> dict[str, Any]:
     loop_cpu, other_cpu = _cpus()
     ctx = multiprocessing.get_context("spawn")
     stop = ctx.Event()
     burner = ctx.Process(target=_burn, args=(stop, other_cpu), daemon=True) if load else None
-    session = SessionConfig(duration=duration, lead_in=2.0, lead_out=2.0)
+    session = SessionConfig(duration=duration, lead_in=2.0, lead_out=2.0, legs=_legs(legs))
     cfg = RuntimeConfig(session=session, ring_seconds=10.0)
     parent_affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     if other_cpu is not None:
@@ -81,7 +89,7 @@ def bench_loop(duration: float = 60.0, load: bool = True) -> dict[str, Any]:
                     nonlocal recorded
                     fh.write(chunk.tobytes())
                     recorded += chunk.size
-                    chunks.append(chunk[["period", "lateness", "compute", "state"]])
+                    chunks.append(chunk[["period", "lateness", "compute", "state", "leg"]])
 
                 result = sp.wait(timeout=duration + 60.0, on_samples=record)
             size = path.stat().st_size
@@ -97,18 +105,26 @@ def bench_loop(duration: float = 60.0, load: bool = True) -> dict[str, Any]:
     active = np.isin(s["state"], [SessionState.LEAD_IN.code, SessionState.RUNNING.code,
                                   SessionState.LEAD_OUT.code])
     periods = int(s["period"][-1] - s["period"][0] + 1)
+    n_legs = len(set(s["leg"].tolist()))
+    run_periods = int(np.unique(s["period"]).size)
+    gaps = [tuple(g) for g in (result or {}).get("skips", [])]
     return {
         "benchmark": "loop",
         "what": "lateness of each 1 kHz period's start against its deadline (µs), the "
                 "simulator-bridge session in its own process with the recorder writing every "
                 "sample to a file and a second process loading the other core",
+        "legs": n_legs,
+        "samples_per_period": s.size / max(run_periods, 1),
         "rate_hz": 1000.0,
         "duration_s": duration,
         "samples_recorded": recorded,
         "bytes_recorded": size,
         "periods": periods,
         "missed_deadlines": int(result["missed_deadlines"]) if result else None,
-        "skipped_periods": periods - int(s.size),
+        "skipped_periods": periods - run_periods,
+        "skipped_periods_outcome": (result or {}).get("skipped_periods"),
+        "skip_gaps": len(gaps),
+        "longest_skip_periods": max((g[1] for g in gaps), default=0),
         "lateness_us": _percentiles_us(s["lateness"]),
         "lateness_us_active": _percentiles_us(s["lateness"][active]),
         "compute_us": _percentiles_us(s["compute"]),
@@ -121,14 +137,16 @@ def bench_loop(duration: float = 60.0, load: bool = True) -> dict[str, Any]:
     }
 
 
-def bench_estop(trials: int = 100) -> dict[str, Any]:
+def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
     loop_cpu, _ = _cpus()
     # Quick release so trials are short; the latency measured is to the hold, not beyond.
     stop = StopConfig(still_time=0.02, release_time=0.05, brake_time=1.5)
-    cfg = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=30.0),
+    cfg = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=30.0, legs=_legs(legs)),
                         loop=LoopConfig(stop=stop))
     hold_periods: list[int] = []
+    per_leg: dict[int, list[int]] = {}
     off_ms: list[float] = []
+    skipped = 0
     with SessionProcess(cfg, cpu=loop_cpu) as sp:
         sp.start()
         for _ in range(trials):
@@ -145,6 +163,16 @@ def bench_estop(trials: int = 100) -> dict[str, Any]:
             i = int(np.searchsorted(walls, sent, side="right")) - 1
             sent_period = int(periods[max(i, 0)])
             hold_periods.append(sp.status[ESTOP_HELD] - sent_period)
+            # Each leg's own hold: its first period driven by the hold law after the send.
+            for code in set(samples["leg"].tolist()):
+                mine = samples[(samples["leg"] == code) & (samples["period"] >= sent_period)
+                               & (samples["stop_phase"] == STOP_HOLD)
+                               & (samples["torque_on"] == 1)]
+                if mine.size:
+                    per_leg.setdefault(int(code), []).append(int(mine["period"][0])
+                                                             - sent_period)
+            run_periods = np.unique(periods)
+            skipped += int(run_periods[-1] - run_periods[0] + 1 - run_periods.size)
             off = sp.status[ESTOP_OFF]
             j = int(np.searchsorted(periods, off))
             if j < walls.size:
@@ -165,6 +193,14 @@ def bench_estop(trials: int = 100) -> dict[str, Any]:
         "target": "≤ 2 periods",
         "target_met": max(hold_periods) <= 2,
         "fault_after": Fault(fault).slug,
+        "legs": len(per_leg),
+        "periods_to_hold_per_leg": {
+            {v: k for k, v in LEG_CODES.items()}[c]: {"median": statistics.median(v),
+                                                       "max": max(v)}
+            for c, v in sorted(per_leg.items())},
+        "both_legs_same_period": (sum(a == b for a, b in zip(*per_leg.values(), strict=False))
+                                  if len(per_leg) == 2 else None),
+        "skipped_periods": skipped,
     }
 
 

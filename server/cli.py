@@ -315,17 +315,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 1.0, 3600.0, "s")
-        report = bench_loop(duration, load=not args.no_load)
+        report = bench_loop(duration, load=not args.no_load, legs=args.legs)
         text = (f"loop lateness p50 {report['lateness_us']['p50']:.1f} µs, p99 "
                 f"{report['lateness_us']['p99']:.1f} µs, p99.9 "
                 f"{report['lateness_us']['p99_9']:.1f} µs, max "
                 f"{report['lateness_us']['max']:.0f} µs; missed deadlines "
-                f"{report['missed_deadlines']} of {report['periods']}\n")
+                f"{report['missed_deadlines']} of {report['periods']}; skipped periods "
+                f"{report['skipped_periods']} ({report['legs']} leg(s))\n")
     elif args.which == "estop":
         from server.bench_runtime import bench_estop
 
         check_range("--trials", args.trials, 1, 10000)
-        report = bench_estop(args.trials)
+        report = bench_estop(args.trials, legs=args.legs)
         h = report["periods_to_hold"]
         text = (f"e-stop to hold torque: median {h['median']} periods, max {h['max']} "
                 f"({report['trials']} trials)\n")
@@ -379,7 +380,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     check_range("--duration", args.duration, 0.5, 3600.0, "s")
     controller = args.controller or DEFAULT_CONTROLLER[args.routine]
     session = SessionConfig(routine=args.routine, controller=controller,
-                            duration=args.duration)
+                            duration=args.duration, legs=args.legs)
     faults = tuple(_fault_option(f) for f in args.fault)
     cap = None
     if args.torque_cap is not None:
@@ -410,7 +411,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         result = sp.wait(timeout=args.duration * 3 + 120.0, on_samples=chunks.append)
         code, flight = sp.flight.read()
     samples: Any = np.concatenate(chunks) if chunks else np.empty(0)
-    states = [STATES[int(c)].value for c in samples["state"]] if samples.size else []
+    from exocore.runtime.samples import LEG_CODES
+
+    legs = {name: samples[samples["leg"] == code] for name, code in LEG_CODES.items()
+            if samples.size and np.any(samples["leg"] == code)}
+    one = next(iter(legs.values())) if legs else samples  # the states of both legs agree
+    states = [STATES[int(c)].value for c in one["state"]] if one.size else []
     sequence = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
     lat = samples["lateness"] * 1e6 if samples.size else np.zeros(1)
     p99_9 = float(np.percentile(lat, 99.9))
@@ -419,6 +425,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     report: dict[str, Any] = {
         "config": cfg.to_dict(), "outcome": result, "states": sequence,
         "skipped_periods": skipped,
+        "legs": {name: {"samples": int(x.size), "end_state": STATES[int(x["state"][-1])].value,
+                        "stop_period": (int(x["period"][np.argmax(x["fault"] != 0)])
+                                        if np.any(x["fault"] != 0) else None)}
+                 for name, x in legs.items()},
         "samples": int(samples.size), "flight_recorder": {"fault": code, "samples": flight.size},
         "lateness_us": {"p50": float(np.percentile(lat, 50)),
                         "p99_9": p99_9, "max": float(lat.max())},
@@ -436,6 +446,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                          f"{'; ' + out['message'] if out.get('message') else ''}), "
                          f"{samples.size} samples recorded, lateness p99.9 "
                          f"{p99_9:.0f} µs\n"
+                         + "".join(f"{n}: {x['samples']} samples, ended {x['end_state']}"
+                                   f", stop period {x['stop_period']}\n"
+                                   for n, x in report["legs"].items()) +
                          f"skipped periods: {skipped['count']} in {len(gaps)} gaps"
                          f"{' (longest ' + str(max(g[1] for g in gaps)) + ')' if gaps else ''}"
                          "\n")
@@ -443,30 +456,28 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_faults(args: argparse.Namespace) -> int:
-    from exocore.runtime.campaign import DEFAULT_FAULTS, run_campaign
+    from exocore.runtime.campaign import (
+        bilateral_session,
+        campaign_table,
+        run_campaign,
+        run_full_campaign,
+    )
 
     check_range("--duration", args.duration, 2.0, 600.0, "s")
-    faults = tuple(_fault_option(f) for f in args.fault) or DEFAULT_FAULTS
-    session = SessionConfig(duration=args.duration, lead_in=2.0, lead_out=2.0)
-    rows = run_campaign(faults, session)
+    faults = tuple(_fault_option(f) for f in args.fault)
+    if faults:
+        session = bilateral_session(args.duration) if args.legs == "both" else \
+            SessionConfig(duration=args.duration, lead_in=2.0, lead_out=2.0)
+        rows = run_campaign(faults, session)
+    else:
+        rows = run_full_campaign(signals=args.signals, duration=args.duration)
     if args.json:
-        json.dump({"campaign": "simulator bridge, fast pace, ACL routine", "rows": rows},
-                  sys.stdout, indent=2)
+        json.dump({"campaign": "simulator bridge (fast pace: ACL, one leg; gait, both legs), "
+                               "emulated MX-106 (real time)", "rows": rows},
+                  sys.stdout, indent=2, default=_json_default)
         sys.stdout.write("\n")
-        return 0
-
-    def seconds(x: float | None) -> str:
-        return "-" if x is None else f"{x:.3f} s"
-
-    sys.stdout.write(f"{'fault':<22}{'end state':<11}{'latched':<16}{'detected':>10}  "
-                     f"{'stop cat.':<10}{'torque off':>11}  samples before onset\n")
-    for r in rows:
-        f = r["fault"]
-        name = f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
-        sys.stdout.write(f"{name:<22}{r['state']:<11}{r['latched']:<16}"
-                         f"{seconds(r['detected_after_s']):>10}  {r['stop_category']:<10}"
-                         f"{seconds(r['torque_off_after_s']):>11}  "
-                         f"{'all' if r['samples_before_onset_complete'] else 'GAPS'}\n")
+    else:
+        sys.stdout.write(campaign_table(rows))
     return 0
 
 
@@ -546,6 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default 60 for both)")
     bench.add_argument("--runs", type=int, default=5, help="sim: runs per controller")
     bench.add_argument("--trials", type=int, default=100, help="estop: e-stops")
+    bench.add_argument("--legs", choices=("one", "both"), default="one",
+                       help="loop, estop: one leg or a bilateral session (both legs)")
     bench.add_argument("--no-load", action="store_true",
                        help="loop: no second process loading the other core")
     bench.add_argument("--json", action="store_true")
@@ -560,6 +573,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", choices=default_catalogue().names, default=None)
     run.add_argument("--duration", type=float, default=10.0, help="routine duration [s]")
     run.add_argument("--pace", choices=("realtime", "fast"), default="realtime")
+    run.add_argument("--legs", choices=("left", "right", "both"), default="right",
+                     help="the leg, or both legs (one loop drives both in the same period)")
     run.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT[:LEG]]]",
                      help="inject a simulator fault at session time T [s]: "
                           "encoder_freeze, nan, dropped_link, slow_replies, spasm, "
@@ -578,6 +593,12 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="KIND@T[:MAG[:JOINT[:LEG]]]",
                         help="faults to inject, one session each (default: every kind at 8 s)")
     faults.add_argument("--duration", type=float, default=12.0, help="routine duration [s]")
+    faults.add_argument("--legs", choices=("one", "both"), default="one",
+                        help="with --fault: one leg (ACL) or both legs (gait)")
+    faults.add_argument("--signals", action="store_true",
+                        help="also the signal drill against the emulated MX-106 (group "
+                             "SIGTERM/SIGHUP/SIGINT, SIGKILL of each process; P1 and P2): "
+                             "a few minutes")
     faults.add_argument("--json", action="store_true")
     faults.set_defaults(func=cmd_faults)
 

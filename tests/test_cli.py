@@ -147,3 +147,32 @@ def test_faults_reports_the_campaign(capsys: pytest.CaptureFixture[str]) -> None
     assert [r["stop_category"] for r in rows] == ["0", "1"]
     assert all(r["samples_before_onset_complete"] for r in rows)
     assert all(r["torque_applied_at_end"] == [0.0, 0.0] for r in rows)
+
+
+def test_run_drives_both_legs_through_the_runtime(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "--routine", "gait", "--controller", "thosmc", "--legs", "both",
+                 "--pace", "fast", "--duration", "2", "--fault", "nan@3:0:0:1",
+                 "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["outcome"]["fault"] == "sensor_nan"
+    legs = report["legs"]
+    assert set(legs) == {"left", "right"}
+    assert legs["left"]["samples"] == legs["right"]["samples"]
+    assert legs["left"]["stop_period"] == legs["right"]["stop_period"] is not None
+    assert report["skipped_periods"] == {"count": 0, "gaps": []}
+
+
+def test_a_fractional_fault_joint_is_refused_with_the_field_named(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "--fault", "spasm@3:10:0.5"]) == 2
+    assert "JOINT" in capsys.readouterr().err
+
+
+def test_bench_estop_for_both_legs_reports_each_legs_hold(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Shape only: the targets are measured by the benchmarks, never asserted here."""
+    assert main(["bench", "estop", "--trials", "2", "--legs", "both", "--json"]) == 0
+    estop = json.loads(capsys.readouterr().out)
+    assert estop["legs"] == 2
+    assert set(estop["periods_to_hold_per_leg"]) == {"left", "right"}
+    assert "skipped_periods" in estop

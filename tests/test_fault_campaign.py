@@ -75,3 +75,26 @@ def test_each_injected_fault_ends_safe_and_recorded(fault: FaultInjection, codes
     assert not r.bridge.torque_on
     assert np.all(r.bridge.applied_torque == 0.0)
     assert s["torque_on"][-1] == 0
+
+
+def test_the_bilateral_rows_stop_both_legs_in_the_same_period() -> None:
+    from exocore.runtime.campaign import BILATERAL_FAULTS, bilateral_session, run_campaign
+
+    rows = run_campaign(BILATERAL_FAULTS, bilateral_session())
+    estop, nan = rows
+    for r in rows:
+        left, right = r["legs"]["left"], r["legs"]["right"]
+        assert left["stop_period"] is not None
+        assert left["stop_period"] == right["stop_period"]
+        assert left["stop_period"] == round(AT / DT)  # the injection's own period
+        assert r["samples_before_onset_complete"]
+        assert r["torque_applied_at_end"] == [[0.0, 0.0], [0.0, 0.0]]
+    assert estop["latched"] == "estop_input"
+    # Both legs begin a category-1 stop (a gait leg caught mid-swing may still be over the
+    # brake speed after the brake time and end in category 0: the stop sequence's rule).
+    assert all(estop["legs"][leg]["stop_category"].startswith("1") for leg in ("left", "right"))
+    # The faulted (right) leg's sensor is not trusted: cut; the left leg holds.
+    assert nan["legs"]["right"]["latched"] == "sensor_nan"
+    assert nan["legs"]["right"]["stop_category"] == "0"
+    assert nan["legs"]["left"]["latched"] == "other_leg"
+    assert nan["legs"]["left"]["stop_category"].startswith("1")

@@ -196,3 +196,72 @@ def run_unplugged_adapter(protocol: int, unplug_after: float = 0.2) -> dict[str,
 def run_campaign(faults: tuple[FaultInjection, ...] = DEFAULT_FAULTS,
                  session: SessionConfig | None = None) -> list[dict[str, Any]]:
     return [run_fault(f, session).row() for f in faults]
+
+
+#: The bilateral rows: gait on both legs (THOSMC: see tests/test_bilateral.py), the device's
+#: e-stop button, and a sensor fault on the right leg only — both legs must stop in the same
+#: period (the row's ``legs`` give each leg's stop period).
+BILATERAL_FAULTS: tuple[FaultInjection, ...] = (
+    FaultInjection("estop_button", 8.0),
+    FaultInjection("nan", 8.0, leg=1),
+)
+
+
+def bilateral_session(duration: float = 12.0) -> SessionConfig:
+    return SessionConfig(routine="gait", controller="thosmc", legs="both", duration=duration,
+                         lead_in=2.0, lead_out=2.0)
+
+
+def run_full_campaign(*, signals: bool = False, duration: float = 12.0
+                      ) -> list[dict[str, Any]]:
+    """Every row: each simulator fault (one leg, ACL), the bilateral rows, an unplugged
+    adapter against the emulated MX-106 (Protocol 1.0 and 2.0), and with ``signals`` the
+    signal drill (group SIGTERM/SIGHUP/SIGINT, SIGKILL of the loop, the watchdog, the
+    parent; Protocol 1.0 and 2.0) — slow (a real-time stop each), so off by default."""
+    from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_signal_drill
+
+    one_leg = SessionConfig(duration=duration, lead_in=2.0, lead_out=2.0)
+    rows = run_campaign(DEFAULT_FAULTS, one_leg)
+    rows += [r | {"session": "bilateral gait"}
+             for r in run_campaign(BILATERAL_FAULTS, bilateral_session(duration))]
+    rows += [run_unplugged_adapter(p) for p in (1, 2)]
+    if signals:
+        rows += [run_signal_drill(a, p) for p in (1, 2) for a in SIGNAL_ACTIONS]
+    return rows
+
+
+def _seconds(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f} s"
+
+
+def campaign_table(rows: list[dict[str, Any]]) -> str:
+    """The campaign as a text table (``exoconsole faults``)."""
+    out = [f"{'fault':<30}{'end state':<11}{'latched':<16}{'detected':>10}  "
+           f"{'stop cat.':<12}{'torque off':>11}  samples before onset / servo\n"]
+    for r in rows:
+        if "action" in r:  # a signal drill row
+            o = r.get("loop_outcome") or {}
+            name = f"{r['action']} (P{r['protocol']})"
+            out.append(f"{name:<30}{o.get('state', '-'):<11}{o.get('fault', '-'):<16}"
+                       f"{'-':>10}  {r['stop'][:11]:<12}{_seconds(r['torque_off_after_s']):>11}"
+                       f"  Torque Enable {r['torque_enable_before']} → "
+                       f"{r['torque_enable_at_end']}\n")
+            continue
+        f = r["fault"]
+        name = f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
+        if "protocol" in r:
+            name += f" (P{r['protocol']})"
+        if "legs" in r:
+            name += " [both legs]" if f["kind"] == "estop_button" else f" [leg {f['leg']} of 2]"
+        if "samples_before_onset_complete" in r:
+            tail = "all" if r["samples_before_onset_complete"] else "GAPS"
+        else:
+            tail = f"torque on at end: {r['torque_on_at_end']}"
+        out.append(f"{name:<30}{r['state']:<11}{r['latched']:<16}"
+                   f"{_seconds(r['detected_after_s']):>10}  {r['stop_category']:<12}"
+                   f"{_seconds(r['torque_off_after_s']):>11}  {tail}\n")
+        for leg, lr in r.get("legs", {}).items():
+            out.append(f"{'':<4}{leg}: stop period {lr['stop_period']}, {lr['latched']}, "
+                       f"category {lr['stop_category']}, torque off after "
+                       f"{_seconds(lr['torque_off_after_s'])}\n")
+    return "".join(out)
