@@ -1,9 +1,10 @@
 """The ``exoconsole`` command line.
 
     exoconsole simulate --routine acl|gait --controller NAME [...] [--json]
-    exoconsole run --routine acl [--pace realtime|fast] [--fault KIND@T[:MAG]] [--json]
-    exoconsole faults [--fault KIND@T[:MAG]] [--json]
-    exoconsole bench [sim|loop|estop] [--json]
+    exoconsole run --routine acl [--legs left|right|both] [--pace realtime|fast]
+                   [--fault KIND@T[:MAG[:JOINT[:LEG]]]] [--json]
+    exoconsole faults [--signals] [--fault KIND@T[:MAG] [--legs one|both]] [--json]
+    exoconsole bench [sim|loop|estop] [--legs one|both] [--json]
     exoconsole controllers
     exoconsole reproduce [--out DIR] [--quick] [--json]
     exoconsole sweep --routine gait --controller NAME --patients N [--out DIR] [--json]

@@ -136,7 +136,14 @@ def run_fault(fault: FaultInjection, session: SessionConfig | None = None,
                     outcome.message, sims)
 
 
-def run_unplugged_adapter(protocol: int, unplug_after: float = 0.2) -> dict[str, Any]:
+def run_unplugged_adapter(protocol: int, unplug_after: float = 0.05) -> dict[str, Any]:
+    """See :func:`_unplugged_adapter` (retried while the emulated rig fails to start)."""
+    from exocore.runtime.signal_drill import with_rig_retries
+
+    return with_rig_retries(_unplugged_adapter, protocol, unplug_after)
+
+
+def _unplugged_adapter(protocol: int, unplug_after: float) -> dict[str, Any]:
     """The knee–ankle bridge in real time (the loop in its own process) against the emulated
     MX-106 whose adapter is pulled out — the pseudo-terminal's other side closes —
     ``unplug_after`` [s] after the servo's torque came on: the loop must latch a ``bridge``
@@ -146,18 +153,28 @@ def run_unplugged_adapter(protocol: int, unplug_after: float = 0.2) -> dict[str,
     from exocore.emulators.mx106 import Mx106Emulator
     from exocore.runtime.channels import TORQUE_ON
     from exocore.runtime.process import SessionProcess
-    from exocore.runtime.signal_drill import DRILL_WATCHDOG_TIMEOUT, drill_config
+    from exocore.runtime.signal_drill import (
+        DRILL_WATCHDOG_TIMEOUT,
+        RigStartError,
+        drill_config,
+    )
 
     with Mx106Emulator(protocol, MonotonicClock()) as emu:
         base = drill_config(emu.port, protocol, emu.params.initial_position)
         cfg = RuntimeConfig(session=base.session, bridge=base.bridge, hardware=base.hardware,
-                            loop=LoopConfig(exit_when_latched=True))
+                            limits=base.limits, loop=LoopConfig(exit_when_latched=True))
         chunks: list[np.ndarray] = []
         with SessionProcess(cfg, watchdog_timeout=DRILL_WATCHDOG_TIMEOUT) as sp:
-            sp.start()
+            try:
+                sp.start()
+            except RuntimeError as exc:
+                raise RigStartError(str(exc)) from exc
             sp.send("start")
             deadline = time.monotonic() + 20.0
             while sp.status[TORQUE_ON] != 1 and time.monotonic() < deadline:
+                if not sp.alive() or sp.fault is not Fault.NONE:
+                    raise RigStartError(f"the session ended before torque was on: "
+                                         f"{sp.fault.slug}")
                 sp.heartbeat()
                 chunks.append(sp.drain())
                 time.sleep(0.01)
@@ -166,6 +183,8 @@ def run_unplugged_adapter(protocol: int, unplug_after: float = 0.2) -> dict[str,
                 sp.heartbeat()
                 chunks.append(sp.drain())
                 time.sleep(0.01)
+            if sp.fault is not Fault.NONE:  # the unloaded emulated servo spun up first
+                raise RigStartError(f"{sp.fault.slug} latched before the unplug")
             t_unplug = time.monotonic()
             emu.stop()  # the adapter is gone
             result = sp.wait(timeout=20.0, on_samples=chunks.append)
@@ -237,13 +256,14 @@ def _seconds(x: float | None) -> str:
 def campaign_table(rows: list[dict[str, Any]]) -> str:
     """The campaign as a text table (``exoconsole faults``)."""
     out = [f"{'fault':<30}{'end state':<11}{'latched':<16}{'detected':>10}  "
-           f"{'stop cat.':<12}{'torque off':>11}  samples before onset / servo\n"]
+           f"{'stop cat.':<18}{'torque off':>11}  samples before onset / servo\n"]
     for r in rows:
         if "action" in r:  # a signal drill row
             o = r.get("loop_outcome") or {}
             name = f"{r['action']} (P{r['protocol']})"
+            stop = r["stop"].split(" (")[0]
             out.append(f"{name:<30}{o.get('state', '-'):<11}{o.get('fault', '-'):<16}"
-                       f"{'-':>10}  {r['stop'][:11]:<12}{_seconds(r['torque_off_after_s']):>11}"
+                       f"{'-':>10}  {stop:<18}{_seconds(r['torque_off_after_s']):>11}"
                        f"  Torque Enable {r['torque_enable_before']} → "
                        f"{r['torque_enable_at_end']}\n")
             continue
@@ -258,7 +278,7 @@ def campaign_table(rows: list[dict[str, Any]]) -> str:
         else:
             tail = f"torque on at end: {r['torque_on_at_end']}"
         out.append(f"{name:<30}{r['state']:<11}{r['latched']:<16}"
-                   f"{_seconds(r['detected_after_s']):>10}  {r['stop_category']:<12}"
+                   f"{_seconds(r['detected_after_s']):>10}  {r['stop_category']:<18}"
                    f"{_seconds(r['torque_off_after_s']):>11}  {tail}\n")
         for leg, lr in r.get("legs", {}).items():
             out.append(f"{'':<4}{leg}: stop period {lr['stop_period']}, {lr['latched']}, "

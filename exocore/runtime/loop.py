@@ -615,8 +615,15 @@ class ControlLoop:
             self.done = True
 
     def open(self) -> None:
-        """Open the bridge and take a first reading (run_loop, before the first period)."""
-        self.bridge.open()
+        """Open the bridge and take a first reading (run_loop, before the first period). A
+        bridge that cannot be opened is a latched ``bridge`` fault, like any other failure
+        of it: the session says why, and nothing is driven."""
+        try:
+            self.bridge.open()
+        except Exception as exc:  # whatever a transport raises is the bridge's fault
+            self.calibrated = False
+            self._fault(Fault.BRIDGE, f"cannot open the bridge: {exception_text(exc)}")
+            return
         self.calibrated = not self.bridge.capabilities.needs_homing or self.bridge.is_homed()
         if self.calibrated:
             try:

@@ -309,8 +309,10 @@ class SessionProcess:
         while not (self.status[READY] and self.status[ALIVE] >= ARM_AFTER_PERIODS
                    and self.status[WATCHDOG_UP]):
             if not self._proc.is_alive():
+                out = self.result(0.5)
+                why = f": {out['fault']} — {out['message']}" if out else ""
                 raise RuntimeError(f"the loop process exited during start-up "
-                                   f"(exit code {self._proc.exitcode})")
+                                   f"(exit code {self._proc.exitcode}){why}")
             if not watchdog.is_alive():
                 raise RuntimeError(f"the watchdog process exited during start-up "
                                    f"(exit code {watchdog.exitcode})")

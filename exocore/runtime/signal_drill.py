@@ -38,7 +38,8 @@ from exocore.emulators.mx106 import Mx106Emulator
 from exocore.runtime.channels import TORQUE_ON
 from exocore.runtime.clock import MonotonicClock
 from exocore.runtime.process import LAST_WORDS, SessionProcess
-from exocore.runtime.session_runtime import RuntimeConfig
+from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
+from exocore.runtime.states import Fault
 from exocore.session import SessionConfig
 
 logger = logging.getLogger(__name__)
@@ -54,11 +55,19 @@ DRILL_WATCHDOG_TIMEOUT = 0.5  # [s]
 
 
 def drill_config(port: str, protocol: int, initial_position: float) -> RuntimeConfig:
-    """The knee–ankle ACL session against the emulated servo on ``port`` (ankle at 35°)."""
+    """The knee–ankle ACL session against the emulated servo on ``port`` (ankle at 35°).
+
+    The emulator is a Python thread behind a pseudo-terminal, on a machine shared with other
+    work: its replies take milliseconds and come late under load. So the rig declares a
+    slower bus (safety factor 5), waits 50 ms for a reply, and gives the loop's overrun and
+    stall rules room (50 periods, 0.25 s) — timing is not what the drill tests, and a
+    timing fault before the event under test would hide it."""
     ankle = Mx106Config(port=port, protocol=protocol, bus_watchdog=0.0,
-                        zero_offset=initial_position - math.radians(35.0), safety_factor=5.0)
+                        zero_offset=initial_position - math.radians(35.0), safety_factor=5.0,
+                        reply_timeout=0.05)
     return RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
-                         hardware=KneeAnkleHardwareConfig(ankle=ankle))
+                         hardware=KneeAnkleHardwareConfig(ankle=ankle),
+                         limits=LimitOverrides(overrun_budget=50, stall_time=0.25))
 
 
 def drill_parent(config_json: str, lifetime: float) -> int:
@@ -72,6 +81,10 @@ def drill_parent(config_json: str, lifetime: float) -> int:
         sp.send("start")
         announced = False
         while sp.alive() and time.monotonic() < end:
+            if not announced and sp.fault is not Fault.NONE:
+                logger.error("the rig's session faulted before torque was on: %s",
+                             sp.fault.slug)
+                return 1  # the driver sees no announcement: the rig did not start
             sp.heartbeat()
             sp.drain()
             if not announced and sp.status[TORQUE_ON] == 1:
@@ -107,9 +120,39 @@ def _last_words(log: str) -> dict[str, Any] | None:
     return None
 
 
-def run_signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
-                     off_timeout: float = 15.0) -> dict[str, Any]:
+class RigStartError(RuntimeError):
+    """The emulated rig's session did not get going (before anything under test happened)."""
+
+
+#: Tries of a rig whose session fails to start: on a loaded machine the emulated devices
+#: (Python threads, real clocks) sometimes miss their first replies.
+RIG_ATTEMPTS = 3
+
+
+def with_rig_retries(run: Any, *args: Any, **kw: Any) -> dict[str, Any]:
+    """``run(*args, **kw)`` again (up to RIG_ATTEMPTS) while its rig fails to start; the row
+    says how many tries it took."""
+    for attempt in range(1, RIG_ATTEMPTS + 1):
+        try:
+            row: dict[str, Any] = run(*args, **kw)
+        except RigStartError as exc:
+            logger.warning("rig did not start (try %d of %d): %s", attempt, RIG_ATTEMPTS,
+                           str(exc)[-300:])
+            if attempt == RIG_ATTEMPTS:
+                raise
+            continue
+        row["rig_attempts"] = attempt
+        return row
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def run_signal_drill(action: str, protocol: int, **kw: Any) -> dict[str, Any]:
     """One drill (see the module docstring); a campaign row."""
+    return with_rig_retries(_signal_drill, action, protocol, **kw)
+
+
+def _signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
+                  off_timeout: float = 15.0) -> dict[str, Any]:
     if action not in SIGNAL_ACTIONS:
         raise ValueError(f"action {action!r}: one of {', '.join(SIGNAL_ACTIONS)}")
     if protocol not in (1, 2):
@@ -132,8 +175,8 @@ def run_signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0
             line = proc.stdout.readline() if ready else ""
             if not line:
                 err.seek(0)
-                raise RuntimeError("the drill's session did not start: "
-                                   + err.read()[-2000:])
+                raise RigStartError("the drill's session did not start: "
+                                     + err.read()[-2000:])
             pids = {k: int(v) for k, v in json.loads(line).items()}
             deadline = time.monotonic() + 5.0
             while not emu.torque_enabled and time.monotonic() < deadline:
@@ -177,7 +220,7 @@ def run_signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0
     phases = set(words.get("stop_phases", ())) if words else set()
     row["stop"] = ("category 1 (hold, release, torque off)"
                    if {"hold", "release", "off"} <= phases and "cut" not in phases
-                   else "category 0 (torque cut)" if "cut" in phases
+                   else "category 0 (cut)" if "cut" in phases
                    else "watchdog failsafe" if row["watchdog_fired"]
                    else "none")
     return row
