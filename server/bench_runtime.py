@@ -147,6 +147,7 @@ def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
     per_leg: dict[int, list[int]] = {}
     off_ms: list[float] = []
     skipped = 0
+    not_started = 0
     with SessionProcess(cfg, cpu=loop_cpu) as sp:
         sp.start()
         for _ in range(trials):
@@ -155,6 +156,11 @@ def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
             sp.status[ESTOP_OFF] = -1
             sp.send("start")
             _spin(sp, lambda: sp.state is SessionState.LEAD_IN, 5.0)
+            if sp.state is not SessionState.LEAD_IN:
+                # Refused (a leg still settling after the last release): not an e-stop trial.
+                not_started += 1
+                _spin(sp, lambda: False, 0.5)
+                continue
             _spin(sp, lambda: False, 0.1)  # let it drive for a moment
             sent = time.perf_counter()
             sp.send("estop")
@@ -180,6 +186,8 @@ def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
             sp.send("acknowledge")
             _spin(sp, lambda: sp.state is SessionState.IDLE, 5.0)
         fault = sp.fault
+    if not hold_periods:
+        raise RuntimeError("no e-stop trial started")
     counts = {str(k): hold_periods.count(k) for k in sorted(set(hold_periods))}
     return {
         "benchmark": "estop",
@@ -201,6 +209,7 @@ def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
         "both_legs_same_period": (sum(a == b for a, b in zip(*per_leg.values(), strict=False))
                                   if len(per_leg) == 2 else None),
         "skipped_periods": skipped,
+        "trials_not_started": not_started,
     }
 
 
