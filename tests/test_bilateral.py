@@ -119,3 +119,13 @@ def test_acknowledging_a_bilateral_estop_and_starting_again_runs_both_legs() -> 
         assert np.any(late["state"] == SessionState.LEAD_IN.code) \
             or np.any(late["state"] == SessionState.RUNNING.code)
     assert r.outcome.state is SessionState.FINISHED
+
+
+def test_a_missing_heartbeat_stops_both_legs_in_the_same_period() -> None:
+    # The real-time pace on the manual clock: deterministic, and the heartbeat is required.
+    r = run(session=both(), pace="realtime", heartbeat_every=None, max_periods=5000)
+    s = r.samples
+    left, right = _leg(s, LEFT), _leg(s, RIGHT)
+    assert r.outcome.fault is Fault.HEARTBEAT
+    assert _first_fault(left) == _first_fault(right)
+    assert 1.0 <= left["t"][np.argmax(left["fault"] != 0)] <= 1.1

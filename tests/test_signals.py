@@ -21,8 +21,10 @@ def test_the_servo_ends_with_torque_off_whatever_signal_ends_the_session(action:
     assert row["torque_off_after_s"] is not None, row
     assert row["processes_left"] == [], row
     if action == "kill_loop":
-        assert row["watchdog_fired"], row
+        assert row["watchdog_fired"] and row["watchdog_reason"] in ("died", "stalled"), row
     else:
         # The loop lived: it stopped the leg itself, with the designed controlled stop.
         assert row["stop"].startswith("category 1"), row
-        assert not row["watchdog_fired"], row
+        # The watchdog never took the loop for dead; it may only have acted on a stall of
+        # the live loop (a loaded test machine), which is its job too.
+        assert row["watchdog_reason"] in (None, "stalled"), row

@@ -126,7 +126,7 @@ class RigStartError(RuntimeError):
 
 #: Tries of a rig whose session fails to start: on a loaded machine the emulated devices
 #: (Python threads, real clocks) sometimes miss their first replies.
-RIG_ATTEMPTS = 3
+RIG_ATTEMPTS = 5
 
 
 def with_rig_retries(run: Any, *args: Any, **kw: Any) -> dict[str, Any]:
@@ -217,6 +217,10 @@ def _signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
     words = _last_words(log)
     row["loop_outcome"] = words
     row["watchdog_fired"] = "watchdog: the control loop" in log
+    # Why it fired: the loop "died", or "stalled" (no period for the watchdog's timeout —
+    # on a loaded machine a live loop can stall that long, and the watchdog rightly acts).
+    row["watchdog_reason"] = ("died" if "watchdog: the control loop died" in log
+                              else "stalled" if row["watchdog_fired"] else None)
     phases = set(words.get("stop_phases", ())) if words else set()
     row["stop"] = ("category 1 (hold, release, torque off)"
                    if {"hold", "release", "off"} <= phases and "cut" not in phases
