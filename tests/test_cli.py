@@ -165,7 +165,7 @@ def test_run_drives_both_legs_through_the_runtime(capsys: pytest.CaptureFixture[
 def test_a_fractional_fault_joint_is_refused_with_the_field_named(
         capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--fault", "spasm@3:10:0.5"]) == 2
-    assert "JOINT" in capsys.readouterr().err
+    assert "faults[0].joint" in capsys.readouterr().err
 
 
 def test_bench_estop_for_both_legs_reports_each_legs_hold(

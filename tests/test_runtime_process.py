@@ -14,8 +14,8 @@ import pytest
 
 from exocore.bridges.dynamixel import Mx106Config
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
+from exocore.clock import MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator
-from exocore.runtime.clock import MonotonicClock
 from exocore.runtime.loop import LoopConfig, StopConfig
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig

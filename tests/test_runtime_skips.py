@@ -54,7 +54,7 @@ def test_a_fault_injection_refuses_an_index_that_is_no_joint_or_leg(kw: dict[str
     with pytest.raises(ConfigError) as info:
         FaultInjection("spasm", 1.0, magnitude=5.0, **kw)  # type: ignore[arg-type]
     assert info.value.field == field
-    assert "0 or 1" in str(info.value)
+    assert "0 to 1" in str(info.value)
 
 
 def test_an_integral_index_from_a_stored_document_is_an_integer() -> None:

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from exocore.clock import ManualClock, MonotonicClock
 from exocore.runtime.channels import (
     ALIVE,
     EXITED,
@@ -67,8 +68,7 @@ from exocore.runtime.channels import (
     SampleRing,
     StatusBlock,
 )
-from exocore.runtime.clock import ManualClock, MonotonicClock
-from exocore.runtime.loop import LoopOutcome, run_loop
+from exocore.runtime.loop import run_loop
 from exocore.runtime.session_runtime import (
     RuntimeConfig,
     build_leg_parts,
@@ -77,6 +77,7 @@ from exocore.runtime.session_runtime import (
     make_loop,
 )
 from exocore.runtime.states import FAULT_MESSAGES, STATES, Command, Fault, SessionState
+from exocore.spawn import single_threaded_blas
 
 logger = logging.getLogger(__name__)
 
@@ -291,7 +292,8 @@ class SessionProcess:
                 args=(self.config.to_dict(), self.ring, self.latest_slot, self.status,
                       self.flight, recv_cmd, send_res, self._cpu, self._rt, life_read),
                 daemon=True)
-            proc.start()
+            with single_threaded_blas():  # the loop's core is its own (exocore.spawn)
+                proc.start()
             self._proc = proc  # only a started process: close() joins it
             watchdog = _CTX.Process(
                 target=_watchdog_main, name="exocore-watchdog",
@@ -360,23 +362,33 @@ class SessionProcess:
     def alive(self) -> bool:
         return self._proc is not None and self._proc.is_alive()
 
-    def wait(self, timeout: float | None = None, heartbeat: float | None = 0.2,
-             on_samples: Callable[[np.ndarray], None] | None = None) -> dict[str, Any] | None:
-        """Until the loop exits: drain samples (to ``on_samples``), send heartbeats."""
+    def pump(self, until: Callable[[], bool] | None = None, timeout: float | None = None,
+             on_samples: Callable[[np.ndarray], None] | None = None,
+             heartbeat: float | None = 0.2, period: float = 0.01) -> None:
+        """The one drain-and-heartbeat loop: drain the samples (to ``on_samples``) and send a
+        heartbeat every ``heartbeat`` seconds, until ``until()`` is true, the loop process has
+        exited, or ``timeout`` has passed; the samples left are drained at the end."""
         deadline = math.inf if timeout is None else time.monotonic() + timeout
-        last_hb = 0.0
-        while self._proc.is_alive() and time.monotonic() < deadline:
+        last_hb = -math.inf
+        while self.alive() and time.monotonic() < deadline:
+            chunk = self.drain()
+            if on_samples is not None and chunk.size:
+                on_samples(chunk)
+            if until is not None and until():
+                break
             if heartbeat is not None and time.monotonic() - last_hb > heartbeat:
                 with contextlib.suppress(BrokenPipeError, OSError):
                     self.heartbeat()
                 last_hb = time.monotonic()
-            chunk = self.drain()
-            if on_samples is not None and chunk.size:
-                on_samples(chunk)
-            time.sleep(0.01)
+            time.sleep(period)
         chunk = self.drain()
         if on_samples is not None and chunk.size:
             on_samples(chunk)
+
+    def wait(self, timeout: float | None = None, heartbeat: float | None = 0.2,
+             on_samples: Callable[[np.ndarray], None] | None = None) -> dict[str, Any] | None:
+        """Until the loop exits: drain samples (to ``on_samples``), send heartbeats."""
+        self.pump(timeout=timeout, on_samples=on_samples, heartbeat=heartbeat)
         return self.result(0.5)
 
     def result(self, timeout: float = 0.0) -> dict[str, Any] | None:
@@ -426,11 +438,3 @@ class SessionProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def loop_outcome_from_dict(d: dict[str, Any]) -> LoopOutcome:
-    return LoopOutcome(SessionState(d["state"]), Fault[d["fault"].upper()], d["message"],
-                       d["periods"], d["missed_deadlines"],
-                       tuple((a, b) for a, b in d["refusals"]),
-                       int(d.get("skipped_periods", 0)),
-                       tuple((int(a), int(b)) for a, b in d.get("skips", ())))
