@@ -30,7 +30,9 @@ def test_a_bad_document_is_refused_before_anything_runs() -> None:
         simulate({**SHORT, "patient": {"rom_min": [float("nan"), 0.0]}})
     assert err.value.field == "patient.rom_min[0]"
     with pytest.raises(ConfigError) as err:
-        RuntimeSession.from_document({"session": {**SHORT, "legs": "both"}, "pace": "fast"})
+        # Both legs run on the simulator bridge; the knee–ankle device is one leg.
+        RuntimeSession.from_document({"session": {**SHORT, "legs": "both"},
+                                      "bridge": "knee_ankle"})
     assert err.value.field == "session.legs"
 
 
