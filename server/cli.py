@@ -401,6 +401,13 @@ def cmd_run(args: argparse.Namespace) -> int:
                 chunks.append(sp.drain())
                 time.sleep(0.01)
             sp.send("estop")
+            if args.ack_after is not None:
+                t_ack = time.monotonic() + args.ack_after
+                while time.monotonic() < t_ack and sp.alive():
+                    sp.heartbeat()
+                    chunks.append(sp.drain())
+                    time.sleep(0.005)
+                sp.send("acknowledge")
         result = sp.wait(timeout=args.duration * 3 + 120.0, on_samples=chunks.append)
         code, flight = sp.flight.read()
     samples: Any = np.concatenate(chunks) if chunks else np.empty(0)
@@ -427,6 +434,17 @@ def cmd_run(args: argparse.Namespace) -> int:
                          f"{'; ' + out['message'] if out.get('message') else ''}), "
                          f"{samples.size} samples recorded, lateness p99.9 "
                          f"{p99_9:.0f} µs\n")
+        for command, reason in out.get("refusals", ()):
+            sys.stdout.write(f"refused {command}: {reason}\n")
+        stopped = np.flatnonzero(samples["fault"] != 0) if samples.size else np.empty(0)
+        if args.estop_at is not None and stopped.size:
+            # How far the leg moved in the second after the stop latched (a dropped leg
+            # moves tens of degrees; a controlled stop a few).
+            t0 = samples["t"][stopped[0]]
+            after = samples["q"][(samples["t"] >= t0) & (samples["t"] <= t0 + 1.0)]
+            moved = np.degrees(np.abs(after - after[0]).max(axis=0))
+            sys.stdout.write("moved in the second after the stop: " + ", ".join(
+                f"joint {j + 1} {m:.1f}°" for j, m in enumerate(moved)) + "\n")
     return 0
 
 
@@ -554,6 +572,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "stalled_loop, estop_button (MAG: s or N·m)")
     run.add_argument("--estop-at", type=float, default=None, metavar="T",
                      help="send the e-stop command T seconds after start")
+    run.add_argument("--ack-after", type=float, default=None, metavar="S",
+                     help="with --estop-at: send acknowledge S seconds after the e-stop "
+                          "(refused while the controlled stop still holds the leg)")
     run.add_argument("--torque-cap", default=None, metavar="T1,T2",
                      help="per-patient torque cap per joint [N·m]")
     run.add_argument("--save", default=None, metavar="FILE.npz", help="every recorded sample")

@@ -83,3 +83,15 @@ def test_every_state_answers_every_command() -> None:
 def test_an_ended_session_stays_ended_even_on_estop() -> None:
     for state in TERMINAL - {S.INTERRUPTED}:
         assert apply_command(state, C.ESTOP).state is state
+
+
+def test_an_acknowledgement_is_refused_while_a_stop_still_drives_the_leg() -> None:
+    for state in LATCHED:
+        tr = apply_command(state, C.ACKNOWLEDGE, stopping="braking and holding the leg")
+        assert not tr.accepted and tr.state is state
+        assert "braking and holding" in tr.reason and "torque is off" in tr.reason
+        # The stop's refusal comes first: it names what the operator must wait for.
+        tr = apply_command(state, C.ACKNOWLEDGE, stopping="releasing", cause_cleared=False)
+        assert "releasing" in tr.reason
+    # Other commands are not affected by it.
+    assert apply_command(S.FAULTED, C.ESTOP, stopping="releasing").state is S.ESTOPPED

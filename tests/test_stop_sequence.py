@@ -46,3 +46,39 @@ def test_an_acknowledgement_once_torque_is_off_returns_to_idle() -> None:
     assert off.size and s["t"][off[0]] < 9.5
     assert np.all(s["torque_on"][s["t"] >= 9.5] == 0)
     assert math.isfinite(float(s["q"][-1, 0]))
+
+
+def test_the_real_time_runtime_refuses_an_acknowledgement_during_the_hold() -> None:
+    """The same case through the loop in its own process, at real time."""
+    import time
+
+    from exocore.runtime.loop import LoopConfig
+    from exocore.runtime.process import SessionProcess
+    from exocore.runtime.session_runtime import RuntimeConfig
+    from exocore.session import SessionConfig
+
+    cfg = RuntimeConfig(session=SessionConfig(duration=6.0, lead_in=1.0, lead_out=1.0),
+                        loop=LoopConfig(exit_when_latched=True))
+    chunks: list[np.ndarray] = []
+    with SessionProcess(cfg) as sp:
+        sp.start()
+        sp.send("start")
+        deadline = time.monotonic() + 60
+        while sp.state is not SessionState.RUNNING and time.monotonic() < deadline:
+            sp.heartbeat()
+            chunks.append(sp.drain())
+            time.sleep(0.01)
+        sp.send("estop")
+        while sp.state is not SessionState.ESTOPPED and time.monotonic() < deadline:
+            chunks.append(sp.drain())
+            time.sleep(0.002)
+        time.sleep(0.05)
+        sp.send("acknowledge")
+        result = sp.wait(timeout=60, on_samples=chunks.append)
+    assert result is not None
+    assert result["state"] == "estopped", result
+    assert any(c == "acknowledge" and "torque is off" in why for c, why in result["refusals"])
+    s = np.concatenate(chunks)
+    assert {STOP_HOLD, STOP_RELEASE, STOP_OFF} <= set(s["stop_phase"].tolist())
+    assert not np.any((s["state"] == SessionState.IDLE.code) & (s["torque_on"] == 1))
+    assert s["torque_on"][-1] == 0

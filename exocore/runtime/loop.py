@@ -276,10 +276,12 @@ class ControlLoop:
         if command is Command.HEARTBEAT:
             return
         cleared = True
+        stopping = ""
         if command is Command.ACKNOWLEDGE:
             cleared = self._cause_cleared()
+            stopping = self._stop_in_progress()
         tr = apply_command(self.state, command, resume_to=self.resume_to,
-                           cause_cleared=cleared)
+                           cause_cleared=cleared, stopping=stopping)
         if not tr.accepted:
             self.refusals.append((command, tr.reason))
             logger.info("refused %s while %s: %s", command.value, self.state.value, tr.reason)
@@ -311,6 +313,16 @@ class ControlLoop:
             self.estop_cause = Fault.NONE
             self.fault_message = ""
         self.state = tr.state
+
+    def _stop_in_progress(self) -> str:
+        """The phase of a stop that still drives the leg ("" once torque is off)."""
+        if self.stop_phase == STOP_HOLD:
+            return "braking and holding the leg"
+        if self.stop_phase == STOP_RELEASE:
+            return "releasing the leg (hold torque ramping down)"
+        if self.torque_on and self.state in LATCHED:
+            return "holding torque on the leg"
+        return ""
 
     def _cause_cleared(self) -> bool:
         try:

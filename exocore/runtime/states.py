@@ -141,12 +141,21 @@ class Transition:
 
 
 def apply_command(state: SessionState, command: Command, *, resume_to: SessionState | None = None,
-                  cause_cleared: bool = True) -> Transition:
+                  cause_cleared: bool = True, stopping: str = "") -> Transition:
     """The state after ``command`` in ``state``; a refusal leaves ``state`` unchanged.
 
     ``resume_to`` is the state a pause interrupted (``lead_in`` or ``running``);
     ``cause_cleared`` is False while the cause of a latched stop persists (an e-stop button
-    still pressed), which refuses the acknowledgement.
+    still pressed), which refuses the acknowledgement. ``stopping`` names the phase of a
+    category-1 stop still under way (braking and holding, or releasing), empty once torque
+    is off: an acknowledgement is refused during it.
+
+    Why refused, not deferred until torque is off: acknowledging returns to ``idle``, where
+    nothing holds the leg, so accepting it mid-stop drops the leg (issue 13: 34° and 38° in
+    a second). A deferred acknowledgement would take effect seconds after it was given, when
+    the operator may have turned away, and would make one command act at two times; a
+    refusal with its reason keeps every command's effect immediate and visible, and the
+    operator acknowledges again once the console shows torque off.
     """
     s, c = state, command
     if c is Command.HEARTBEAT:
@@ -187,6 +196,9 @@ def apply_command(state: SessionState, command: Command, *, resume_to: SessionSt
         return Transition(s, False, f"nothing to stop while {s.value}")
     if c is Command.ACKNOWLEDGE:
         if s in LATCHED:
+            if stopping:
+                return Transition(s, False, f"the controlled stop is still {stopping}; "
+                                            "acknowledge once torque is off")
             if not cause_cleared:
                 return Transition(s, False, "the cause is still present (e-stop input pressed "
                                             "or the device unreachable)")
