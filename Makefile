@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-.PHONY: install demo test bench
+.PHONY: install demo test bench mutate
 install: $(STAMP)
 
 demo: $(STAMP)
@@ -24,3 +24,14 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/exoconsole bench --json
+
+# Mutation testing (see README, *Mutation testing*): the supervisor, the state machine and
+# the loop's stop sequence (the ControlLoop methods below; the rest of loop.py is the
+# loop's plumbing, whose mutants would each cost a whole session run).
+STOP_SEQUENCE := _handle _stop_in_progress _supervise _cut _enter_stop _fault _torque_off \
+	_hold_law _stop_progress
+mutate: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
+	$(BIN)/mutmut run --max-children 2 'exocore.supervisor.*' 'exocore.runtime.states.*' \
+	  $(foreach f,$(STOP_SEQUENCE),'exocore.runtime.loop.xǁControlLoopǁ$(f)__mutmut_*')
+	$(BIN)/mutmut results --all true | $(BIN)/python tests/mutation_score.py

@@ -22,19 +22,23 @@ braking zones, below the speed limit, |τ_cmd| ≤ τ_max and |τ_cmd − τ_pre
 command passes unchanged (bit for bit).
 
 Protective stops (:func:`supervise`), latched with a :class:`~exocore.runtime.states.Fault`:
-a non-finite or implausible reading (beyond the ROM by ``plausible_margin``); a reading frozen
-while the reference moves; tracking error above ``tracking_error`` for longer than
+a non-finite or implausible reading (beyond the ROM by ``plausible_margin``) or a non-finite
+speed estimate; a non-finite reference or command; a reading frozen while the reference
+moves, or frozen while the torque sent and the nominal model say the joint must move (see
+:func:`_frozen_joint`); tracking error above ``tracking_error`` for longer than
 ``tracking_time``; a joint faster than ``speed_fault_factor`` × its limit; bridge errors in a
 row beyond ``bridge_error_budget``; missed deadlines in a row beyond ``overrun_budget``; one
 period later than ``stall_time``; no heartbeat for ``heartbeat_timeout`` while a real-time
 session drives the joints; the recorder's buffer full. Faults stay latched in the returned
 state until :func:`acknowledge`.
+
+Any number of joints: every per-joint tuple has one value per joint (two for one leg).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from exocore.runtime.states import Fault
 from exocore.validation import ConfigError, check_range
@@ -47,12 +51,12 @@ class SafetyLimits:
     Angles in model coordinates (those the controller uses), per joint.
     """
 
-    rom_low: tuple[float, float]  # [rad] hard ends: no outward torque past them
-    rom_high: tuple[float, float]  # [rad]
+    rom_low: tuple[float, ...]  # [rad] hard ends: no outward torque past them
+    rom_high: tuple[float, ...]  # [rad]
     braking_zone: float  # [rad] width before each end where outward torque tapers to zero
-    max_speed: tuple[float, float]  # [rad/s]
-    torque_limit: tuple[float, float]  # [N·m] min(actuator, patient cap)
-    torque_rate: tuple[float, float] = (2000.0, 2000.0)  # [N·m/s]
+    max_speed: tuple[float, ...]  # [rad/s]
+    torque_limit: tuple[float, ...]  # [N·m] min(actuator, patient cap)
+    torque_rate: tuple[float, ...] = (2000.0, 2000.0)  # [N·m/s]
     tracking_error: float = math.radians(10.0)  # [rad] protective-stop threshold
     tracking_time: float = 0.5  # [s] …sustained this long
     speed_fault_factor: float = 1.5  # fault above this × max_speed
@@ -63,12 +67,27 @@ class SafetyLimits:
     overrun_budget: int = 5  # missed deadlines in a row before a fault
     stall_time: float = 0.05  # [s] a period this late is a stalled loop
     heartbeat_timeout: float = 1.0  # [s] (real-time sessions only)
+    # A reading frozen while the joint must move (issue 9, hole 2): within ``frozen_window``
+    # of the reading's last change, the motion the nominal model predicts from the speed
+    # then and the torque sent since exceeds ``frozen_travel``. 10 mrad is 6.5 counts of a
+    # 12-bit encoder and 2.5 times the most a normal ACL session predicted while its
+    # counts stood still (4.0 mrad, 20 % model error); a joint at 0.33 rad/s (the ACL
+    # ankle's peak) trips it in 30 ms.
+    frozen_travel: float = 0.01  # [rad]
+    frozen_window: float = 0.05  # [s]
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.rom_low)
 
     def __post_init__(self) -> None:
-        for name in ("rom_low", "rom_high", "max_speed", "torque_limit", "torque_rate"):
-            if len(getattr(self, name)) != 2:
-                raise ConfigError(name, f"{name} needs one value per joint (2)")
-        for i in range(2):
+        n = len(self.rom_low)
+        if n < 1:
+            raise ConfigError("rom_low", "rom_low needs one value per joint (at least one)")
+        for name in ("rom_high", "max_speed", "torque_limit", "torque_rate"):
+            if len(getattr(self, name)) != n:
+                raise ConfigError(name, f"{name} needs one value per joint ({n}, as rom_low)")
+        for i in range(n):
             check_range(f"rom_low[{i}]", self.rom_low[i], -2 * math.pi, 2 * math.pi, "rad")
             check_range(f"rom_high[{i}]", self.rom_high[i], self.rom_low[i] + 1e-3,
                         2 * math.pi, "rad")
@@ -87,20 +106,39 @@ class SafetyLimits:
         check_range("overrun_budget", self.overrun_budget, 0, 100000)
         check_range("stall_time", self.stall_time, 1e-4, 10.0, "s")
         check_range("heartbeat_timeout", self.heartbeat_timeout, 0.05, 600.0, "s")
+        check_range("frozen_travel", self.frozen_travel, 1e-4, 1.0, "rad")
+        check_range("frozen_window", self.frozen_window, 1e-3, 1.0, "s")
+
+    def within_actuators(self, torque_limits: tuple[float, ...]) -> SafetyLimits:
+        """These limits with each joint's torque limit no higher than ``torque_limits``
+        (what a bridge declares its actuators can take)."""
+        if len(torque_limits) != self.n_joints:
+            raise ConfigError("torque_limits", f"torque_limits needs one value per joint "
+                                               f"({self.n_joints})")
+        torque = tuple(min(float(a), float(b)) for a, b in zip(self.torque_limit,
+                                                                torque_limits, strict=True))
+        return replace(self, torque_limit=torque)
 
 
 @dataclass(frozen=True, slots=True)
 class SupervisorState:
     """Everything the supervisor remembers between periods (explicit, so it replays)."""
 
-    tau_prev: tuple[float, float] = (0.0, 0.0)  # [N·m] torque sent last period
+    tau_prev: tuple[float, ...] = (0.0, 0.0)  # [N·m] torque sent last period
     tracking_since: float = math.nan  # [s] when the error first exceeded its limit (NaN: not)
     stuck_since: float = math.nan  # [s] when readings first stopped changing while moving
-    q_prev: tuple[float, float] = (math.nan, math.nan)  # [rad] last reading
+    q_prev: tuple[float, ...] = (math.nan, math.nan)  # [rad] last reading
     bridge_errors: int = 0  # in a row
     overruns: int = 0  # missed deadlines in a row
     fault: Fault = Fault.NONE  # latched
     fault_joint: int = -1  # the joint that tripped it (-1: none / not joint-specific)
+    # The frozen-reading check, per joint: when the reading last changed [s] and the speed
+    # [rad/s] and travel [rad] the nominal model predicts since then (NaN: not judging).
+    changed_at: tuple[float, ...] = (math.nan, math.nan)
+    predicted_speed: tuple[float, ...] = (math.nan, math.nan)
+    predicted_travel: tuple[float, ...] = (math.nan, math.nan)
+    model_bias: tuple[float, ...] = (math.nan, math.nan)  # [rad/s²] u.qdd_bias at the change
+    detected: Fault = Fault.NONE  # what this period's inputs showed (whatever is latched)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,11 +147,11 @@ class SupervisorInput:
 
     t: float  # [s] session time
     dt: float  # [s] control period
-    q: tuple[float, float]  # [rad] measured
-    qd: tuple[float, float]  # [rad/s] measured or estimated
-    q_ref: tuple[float, float]  # [rad]
-    qd_ref: tuple[float, float]  # [rad/s]
-    tau_cmd: tuple[float, float]  # [N·m] the controller's (or the hold law's) command
+    q: tuple[float, ...]  # [rad] measured
+    qd: tuple[float, ...]  # [rad/s] measured or estimated
+    q_ref: tuple[float, ...]  # [rad]
+    qd_ref: tuple[float, ...]  # [rad/s]
+    tau_cmd: tuple[float, ...]  # [N·m] the controller's (or the hold law's) command
     tracking: bool = True  # the controller drives the joints along a reference (not idle,
     # not a stop's hold law): tracking, stuck and speed faults apply only then
     bridge_ok: bool = True  # this period's bridge transaction succeeded
@@ -123,21 +161,33 @@ class SupervisorInput:
     heartbeat_required: bool = False  # a real-time session driving the joints
     recorder_overflow: bool = False
     calibrated: bool = True  # False for an unhomed device: its angles mean nothing yet
+    # [rad/s²] the nominal model's acceleration under the torque sent last period, at this
+    # reading and speed estimate; None while torque is off (nothing then says the joint
+    # must move: an unpowered leg rests on its stops with unchanging counts).
+    qdd_model: tuple[float, ...] | None = None
+    # [rad/s²] the observer's estimate of what the nominal model misses (the extended state
+    # of the extended-state observer); held from the reading's last change.
+    qdd_bias: tuple[float, ...] | None = None
 
 
-def shape_torque(limits: SafetyLimits, q: tuple[float, float], qd: tuple[float, float],
-                 tau_cmd: tuple[float, float], tau_prev: tuple[float, float],
-                 dt: float) -> tuple[float, float]:
+def shape_torque(limits: SafetyLimits, q: tuple[float, ...], qd: tuple[float, ...],
+                 tau_cmd: tuple[float, ...], tau_prev: tuple[float, ...],
+                 dt: float) -> tuple[float, ...]:
     """The torque that may be sent [N·m], per the module docstring's steps 1–4.
 
-    A non-finite command or measurement gives zero torque for that joint.
+    A non-finite command, reading or speed gives zero torque for that joint, and a period
+    that is not a positive finite time (no rate limit can be computed) zero on every joint:
+    cutting torque is always within the limits, raising it needs a known rate.
     """
-    out = [0.0, 0.0]
+    n = limits.n_joints
+    out = [0.0] * n
+    if not (dt > 0.0 and math.isfinite(dt)):
+        return tuple(out)
     w = limits.braking_zone
-    for j in range(2):
+    for j in range(n):
         t = tau_cmd[j]
         qj, vj = q[j], qd[j]
-        if not (math.isfinite(t) and math.isfinite(qj)):
+        if not (math.isfinite(t) and math.isfinite(qj) and math.isfinite(vj)):
             continue
         step = limits.torque_rate[j] * dt
         lo, hi = tau_prev[j] - step, tau_prev[j] + step
@@ -157,75 +207,171 @@ def shape_torque(limits: SafetyLimits, q: tuple[float, float], qd: tuple[float, 
                 t = 0.0
             elif d < w:
                 t *= d / w
-        # (4) speed: nothing that accelerates a joint already too fast (NaN speed: no torque).
-        if not math.isfinite(vj) or (abs(vj) > limits.max_speed[j] and t * vj > 0.0):
+        # (4) speed: nothing that accelerates a joint already too fast. Signs are compared,
+        # not the product: t·q̇ underflows to 0 for a subnormal t (issue 9, hole 5).
+        if abs(vj) > limits.max_speed[j] and ((t > 0.0 and vj > 0.0) or (t < 0.0 and vj < 0.0)):
             t = 0.0
         out[j] = t
-    return out[0], out[1]
+    return tuple(out)
+
+
+def _nans(n: int) -> tuple[float, ...]:
+    return (math.nan,) * n
+
+
+def _fit(values: tuple[float, ...], n: int) -> tuple[float, ...]:
+    """``values`` if it has one per joint, else NaN per joint (a fresh default state)."""
+    return values if len(values) == n else _nans(n)
+
+
+@dataclass(frozen=True, slots=True)
+class _Watch:
+    """This period's counters and timers (the parts of the state every period rewrites)."""
+
+    tracking_since: float
+    stuck_since: float
+    bridge_errors: int
+    overruns: int
+    changed_at: tuple[float, ...]
+    predicted_speed: tuple[float, ...]
+    predicted_travel: tuple[float, ...]
+    model_bias: tuple[float, ...]
+
+
+def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
+                  ) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...],
+                             tuple[float, ...]]:
+    """(frozen joint or −1, changed_at, predicted speed, travel, bias) — issue 9, hole 2.
+
+    From the period the reading last changed, the speed estimate then is integrated with
+    the nominal model's acceleration under the torque sent (``u.qdd_model``) into the travel
+    the joint must have made. Judged while the controller drives (``u.tracking``), where a
+    frozen reading means blind full torque. A reading still bit-identical while that travel exceeds
+    ``frozen_travel`` is frozen. Judged only within ``frozen_window`` of the last change: a
+    joint that has not moved by then is at rest (a resting leg's counts do not change, and
+    integrating a model error for longer would call it moving). The model's acceleration
+    is corrected by the observer's estimate of its error at the last change (``qdd_bias``,
+    held: after the freeze the observer would learn the frozen reading as a braking
+    disturbance). Not judged at or past a ROM end, where the hard stop can hold the joint;
+    a reading frozen inside the ROM while the joint heads for an end (the worst case) is.
+    """
+    n = limits.n_joints
+    prev = _fit(s.q_prev, n)
+    since, speed, travel, bias = (list(_fit(s.changed_at, n)), list(_fit(s.predicted_speed, n)),
+                                  list(_fit(s.predicted_travel, n)), list(_fit(s.model_bias, n)))
+    frozen = -1
+    for j in range(n):
+        if u.qdd_model is None or not u.tracking or u.q[j] != prev[j] \
+                or not limits.rom_low[j] < u.q[j] < limits.rom_high[j]:
+            # Changed, or torque off (nothing says the joint must move), or a stop's hold
+            # law drives (bounded, decaying torque; in a release the leg's fast-changing
+            # coupling outruns the held model correction), or at or past a ROM end (a leg
+            # resting on its hard stop: the stop's reaction, which no model predicts,
+            # balances whatever the torque adds): start a window.
+            since[j], speed[j], travel[j] = u.t, u.qd[j], 0.0
+            bias[j] = u.qdd_bias[j] if u.qdd_bias is not None else 0.0
+            continue
+        if not u.t - since[j] <= limits.frozen_window:
+            speed[j] = travel[j] = math.nan  # at rest: not judged until the reading changes
+            continue
+        speed[j] += (u.qdd_model[j] + bias[j]) * u.dt
+        travel[j] += speed[j] * u.dt
+        if abs(travel[j]) > limits.frozen_travel and frozen < 0:
+            frozen = j
+    return frozen, tuple(since), tuple(speed), tuple(travel), tuple(bias)
 
 
 def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
-                 ) -> tuple[Fault, int, float, float, int, int]:
-    """(fault, joint, tracking_since, stuck_since, bridge_errors, overruns) for this period."""
+                 ) -> tuple[Fault, int, _Watch]:
+    """(fault, joint, counters and timers) for this period."""
+    n = limits.n_joints
     bridge_errors = 0 if u.bridge_ok else s.bridge_errors + 1
     overruns = s.overruns + 1 if u.missed_deadline else 0
-    tracking_since, stuck_since = s.tracking_since, s.stuck_since
+    watch = _Watch(s.tracking_since, s.stuck_since, bridge_errors, overruns,
+                   _fit(s.changed_at, n), _fit(s.predicted_speed, n),
+                   _fit(s.predicted_travel, n), _fit(s.model_bias, n))
+
+    def hold(fault: Fault, joint: int = -1) -> tuple[Fault, int, _Watch]:
+        return fault, joint, watch
+
     if u.recorder_overflow:
-        return Fault.RECORDER_OVERFLOW, -1, tracking_since, stuck_since, bridge_errors, overruns
+        return hold(Fault.RECORDER_OVERFLOW)
     if bridge_errors > limits.bridge_error_budget:
-        return Fault.BRIDGE, -1, tracking_since, stuck_since, bridge_errors, overruns
-    if u.lateness > limits.stall_time:
-        return Fault.STALL, -1, tracking_since, stuck_since, bridge_errors, overruns
+        return hold(Fault.BRIDGE)
+    # A period of unknown time or lateness is treated as a stalled loop (NaN compares false:
+    # written so that NaN trips).
+    if not (math.isfinite(u.t) and math.isfinite(u.dt) and u.dt > 0.0
+            and math.isfinite(u.lateness) and u.lateness <= limits.stall_time):
+        return hold(Fault.STALL)
     if overruns > limits.overrun_budget:
-        return Fault.OVERRUN, -1, tracking_since, stuck_since, bridge_errors, overruns
-    if u.heartbeat_required and u.heartbeat_age > limits.heartbeat_timeout:
-        return Fault.HEARTBEAT, -1, tracking_since, stuck_since, bridge_errors, overruns
+        return hold(Fault.OVERRUN)
+    if u.heartbeat_required and not u.heartbeat_age <= limits.heartbeat_timeout:
+        return hold(Fault.HEARTBEAT)
     if not u.bridge_ok or not u.calibrated:
         # No fresh reading this period, or none in model coordinates (an unhomed device,
         # which cannot start): nothing below can be judged on it.
-        return Fault.NONE, -1, tracking_since, stuck_since, bridge_errors, overruns
-    for j in range(2):
-        if not math.isfinite(u.q[j]):
-            return Fault.SENSOR_NAN, j, tracking_since, stuck_since, bridge_errors, overruns
+        return hold(Fault.NONE)
+    for j in range(n):
+        # A NaN speed estimate is as untrustworthy as a NaN reading (issue 9, hole 4).
+        if not (math.isfinite(u.q[j]) and math.isfinite(u.qd[j])):
+            return hold(Fault.SENSOR_NAN, j)
         lo = limits.rom_low[j] - limits.plausible_margin
         hi = limits.rom_high[j] + limits.plausible_margin
         if not lo <= u.q[j] <= hi:
-            return Fault.SENSOR_RANGE, j, tracking_since, stuck_since, bridge_errors, overruns
-    for j in range(2):
+            return hold(Fault.SENSOR_RANGE, j)
+    model = (*(u.qdd_model or ()), *(u.qdd_bias or ()))
+    for j in range(n):
+        if not (math.isfinite(u.q_ref[j]) and math.isfinite(u.qd_ref[j])
+                and math.isfinite(u.tau_cmd[j])):
+            return hold(Fault.CONTROL_NAN, j)
+    if not all(math.isfinite(a) for a in model):
+        return hold(Fault.SENSOR_NAN, -1)
+    for j in range(n):
         # Only while driving: a therapist may move an unpowered leg briskly.
         if u.tracking and abs(u.qd[j]) > limits.speed_fault_factor * limits.max_speed[j]:
-            return Fault.OVERSPEED, j, tracking_since, stuck_since, bridge_errors, overruns
-    # Stuck: bit-identical readings on every joint that should move.
-    moving = [abs(u.qd_ref[j]) >= limits.stuck_speed for j in range(2)]
+            return hold(Fault.OVERSPEED, j)
+    frozen_joint, since, speed, travel, bias = _frozen_watch(limits, s, u)
+    watch = replace(watch, changed_at=since, predicted_speed=speed, predicted_travel=travel,
+                    model_bias=bias)
+    if frozen_joint >= 0:
+        return hold(Fault.SENSOR_STUCK, frozen_joint)
+    # Stuck: bit-identical readings on every joint whose reference moves.
+    prev = _fit(s.q_prev, n)
+    moving = [abs(u.qd_ref[j]) >= limits.stuck_speed for j in range(n)]
     frozen = u.tracking and any(moving) and all(
-        u.q[j] == s.q_prev[j] for j in range(2) if moving[j])
+        u.q[j] == prev[j] for j in range(n) if moving[j])
+    stuck_since = s.stuck_since
     if frozen:
         stuck_since = u.t if math.isnan(stuck_since) else stuck_since
+        watch = replace(watch, stuck_since=stuck_since)
         if u.t - stuck_since >= limits.stuck_time:
-            joint = moving.index(True)
-            return Fault.SENSOR_STUCK, joint, tracking_since, stuck_since, bridge_errors, overruns
+            return hold(Fault.SENSOR_STUCK, moving.index(True))
     else:
-        stuck_since = math.nan
-    errs = [abs(u.q_ref[j] - u.q[j]) for j in range(2)]
-    worst = 0 if errs[0] >= errs[1] else 1
+        watch = replace(watch, stuck_since=math.nan)
+    errs = [abs(u.q_ref[j] - u.q[j]) for j in range(n)]
+    worst = max(range(n), key=errs.__getitem__)
+    tracking_since = s.tracking_since
     if u.tracking and errs[worst] > limits.tracking_error:
         tracking_since = u.t if math.isnan(tracking_since) else tracking_since
+        watch = replace(watch, tracking_since=tracking_since)
         if u.t - tracking_since >= limits.tracking_time:
-            return Fault.TRACKING, worst, tracking_since, stuck_since, bridge_errors, overruns
+            return hold(Fault.TRACKING, worst)
     else:
-        tracking_since = math.nan
-    return Fault.NONE, -1, tracking_since, stuck_since, bridge_errors, overruns
+        watch = replace(watch, tracking_since=math.nan)
+    return hold(Fault.NONE)
 
 
 def supervise(limits: SafetyLimits, state: SupervisorState, u: SupervisorInput
-              ) -> tuple[tuple[float, float], SupervisorState]:
+              ) -> tuple[tuple[float, ...], SupervisorState]:
     """(torque to send [N·m], new state). A latched fault stays until :func:`acknowledge`.
 
     The torque is shaped whatever the fault state: the stop laws that run after a fault go
     through the same limits. Whether torque is sent at all after a fault is the loop's
-    decision (stop category), not the supervisor's.
+    decision (stop category), not the supervisor's; the state's ``detected`` tells it what
+    this period showed even while another fault is latched (a second fault during a stop).
     """
-    fault, joint, tr_since, st_since, b_err, over = _first_fault(limits, state, u)
+    detected, joint, w = _first_fault(limits, state, u)
+    fault = detected
     if state.fault is not Fault.NONE:
         fault, joint = state.fault, state.fault_joint
     if u.bridge_ok:
@@ -235,9 +381,15 @@ def supervise(limits: SafetyLimits, state: SupervisorState, u: SupervisorInput
         # Nothing was measured and nothing reaches the device: the device keeps what it was
         # last sent, so that is what the rate limit must start from next period.
         tau, q_prev = state.tau_prev, state.q_prev
-    return tau, SupervisorState(tau, tr_since, st_since, q_prev, b_err, over, fault, joint)
+    return tau, SupervisorState(tau, w.tracking_since, w.stuck_since, q_prev, w.bridge_errors,
+                                w.overruns, fault, joint, w.changed_at, w.predicted_speed,
+                                w.predicted_travel, w.model_bias, detected)
 
 
 def acknowledge(state: SupervisorState) -> SupervisorState:
-    """Clear the latched fault and every counter (the loop checks the cause is gone)."""
-    return SupervisorState(tau_prev=state.tau_prev, q_prev=state.q_prev)
+    """Clear the latched fault and every counter and timer (the loop checks the cause is
+    gone); the last torque sent and the last reading stay, the rate limit starts from it."""
+    n = len(state.tau_prev)
+    return SupervisorState(tau_prev=state.tau_prev, q_prev=state.q_prev, changed_at=_nans(n),
+                           predicted_speed=_nans(n), predicted_travel=_nans(n),
+                           model_bias=_nans(n))

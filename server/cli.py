@@ -449,12 +449,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_faults(args: argparse.Namespace) -> int:
-    from exocore.runtime.campaign import DEFAULT_FAULTS, run_campaign
+    from exocore.runtime.campaign import DEFAULT_FAULTS, run_campaign, run_supervisor_cases
 
     check_range("--duration", args.duration, 2.0, 600.0, "s")
     faults = tuple(_fault_option(f) for f in args.fault) or DEFAULT_FAULTS
     session = SessionConfig(duration=args.duration, lead_in=2.0, lead_out=2.0)
     rows = run_campaign(faults, session)
+    if not args.fault:
+        rows += run_supervisor_cases(session)
     if args.json:
         json.dump({"campaign": "simulator bridge, fast pace, ACL routine", "rows": rows},
                   sys.stdout, indent=2)
@@ -465,14 +467,20 @@ def cmd_faults(args: argparse.Namespace) -> int:
         return "-" if x is None else f"{x:.3f} s"
 
     sys.stdout.write(f"{'fault':<22}{'end state':<11}{'latched':<16}{'detected':>10}  "
-                     f"{'stop cat.':<10}{'torque off':>11}  samples before onset\n")
+                     f"{'stop cat.':<10}{'torque off':>11}  samples before onset  "
+                     "worst past ROM end (true joints)\n")
     for r in rows:
         f = r["fault"]
-        name = f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
+        name = r.get("label") or f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
+        past = r.get("worst_excursion_past_rom_deg")
+        worst = "" if past is None else (
+            ", ".join(f"{x:.2f}°" for x in past)
+            + f" (margin {r['braking_margin_deg']:.0f}°)")
         sys.stdout.write(f"{name:<22}{r['state']:<11}{r['latched']:<16}"
                          f"{seconds(r['detected_after_s']):>10}  {r['stop_category']:<10}"
                          f"{seconds(r['torque_off_after_s']):>11}  "
-                         f"{'all' if r['samples_before_onset_complete'] else 'GAPS'}\n")
+                         f"{'all' if r['samples_before_onset_complete'] else 'GAPS':<22}"
+                         f"{worst}".rstrip() + "\n")
     return 0
 
 

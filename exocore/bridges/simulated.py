@@ -19,7 +19,10 @@ Fault injection (:class:`FaultInjection`), on the plant's time:
 * ``spasm`` — a torque of ``magnitude`` N·m on ``joint`` acts on the limb;
 * ``stalled_loop`` — one read blocks for ``magnitude`` seconds (the loop stalls in its
   transport, the worst place it can);
-* ``estop_button`` — the simulated hardware e-stop input reads pressed.
+* ``estop_button`` — the simulated hardware e-stop input reads pressed;
+* ``reading_offset`` — ``joint``'s reading is off by ``magnitude`` rad (a slipped encoder
+  coupling; beyond the plausible range it is an out-of-range reading);
+* ``tremor`` — a torque of amplitude ``magnitude`` N·m at ``TREMOR_HZ`` on ``joint``.
 
 :meth:`SimulatorBridge.disable` models the drives' torque-enable line, separate from the data
 link (like a drive's safe-torque-off input): it works even while the link is down.
@@ -47,7 +50,9 @@ STOP_STIFFNESS = 300.0  # [N·m/rad] simulated hard stop
 STOP_DAMPING = 3.0  # [N·m·s/rad]
 
 FAULT_KINDS = ("encoder_freeze", "nan", "dropped_link", "slow_replies", "spasm",
-               "stalled_loop", "estop_button")
+               "stalled_loop", "estop_button", "reading_offset", "tremor")
+
+TREMOR_HZ = 2.0  # [Hz] the simulated tremor (slow enough for a hold to brake it, never still)
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,7 +71,7 @@ class FaultInjection:
         check_range("joint", self.joint, 0, 1)
         if self.kind in ("slow_replies", "stalled_loop"):
             check_range("magnitude", self.magnitude, 0.0, 10.0, "s")
-        elif self.kind == "spasm":
+        elif self.kind in ("spasm", "tremor"):
             check_range("magnitude", self.magnitude, -100.0, 100.0, "N·m")
 
     def active(self, t: float) -> bool:
@@ -272,6 +277,11 @@ class SimulatorBridge:
             q = st.frozen_q.copy()
         else:
             st.frozen_q = None
+        if "reading_offset" in active:
+            q = np.array(q, dtype=np.float64)
+            for f in self._cfg.faults:
+                if f.kind == "reading_offset" and f.active(st.t):
+                    q[f.joint] += f.magnitude
         if "nan" in active:
             q = np.full(2, math.nan)
         return BridgeReading(q=np.asarray(q, dtype=np.float64), qd=self._nan2.copy(),
@@ -354,5 +364,10 @@ class SimulatorBridge:
                 for k in range(3):
                     if f.active(times[k]):
                         u[k, f.joint] += f.magnitude
+            elif f.kind == "tremor":
+                for k in range(3):
+                    if f.active(times[k]):
+                        u[k, f.joint] += f.magnitude * math.sin(
+                            2 * math.pi * TREMOR_HZ * (times[k] - f.start))
         self._rk4(st.t, dt, st.x, u[0], u[1], u[2], self._p, self._work)
         st.t += dt

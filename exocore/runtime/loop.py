@@ -29,14 +29,14 @@ import gc
 import logging
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from exocore.bridges.base import Bridge, BridgeError
 from exocore.controllers.base import N_AUX, CompiledController
-from exocore.models.two_link import gravity_entries
+from exocore.models.two_link import acceleration, gravity_entries
 from exocore.routines.base import SessionTrajectory, quintic, transition_duration
 from exocore.runtime.channels import (
     ALIVE,
@@ -75,6 +75,7 @@ from exocore.supervisor import (
     SupervisorInput,
     SupervisorState,
     acknowledge,
+    shape_torque,
     supervise,
 )
 from exocore.validation import ConfigError, check_choice, check_range
@@ -94,6 +95,9 @@ START_MAX_SPEED = 0.5
 
 #: [rad] how far outside its ROM a joint may rest and still start (see _start_refusal).
 START_TOLERANCE = math.radians(5.0)
+
+#: [s] the window over which a category-1 stop's braking is judged (mean speed from positions).
+BRAKE_WINDOW = 0.1
 
 #: ``stop_phase`` values recorded per sample.
 STOP_NONE, STOP_HOLD, STOP_RELEASE, STOP_OFF, STOP_CUT = 0, 1, 2, 3, 4
@@ -213,6 +217,9 @@ class ControlLoop:
         if config.pace == "fast" and not caps.simulated:
             raise ConfigError("pace", "the 'fast' pace runs only on the simulator; hardware "
                                       "runs in real time")
+        # Never drive harder than the bridge says its actuators take (issue 9, hole 5), whatever
+        # limits the caller built from the device's specification.
+        parts = replace(parts, limits=parts.limits.within_actuators(caps.torque_limits))
         self.parts, self.bridge, self.clock, self.cfg = parts, bridge, clock, config
         self.ring, self.latest, self.status, self.flight = ring, latest, status, flight
         self.commands = commands
@@ -257,8 +264,10 @@ class ControlLoop:
         self.still_pose = np.zeros(2)
         self.release_t0 = 0.0
         self.hold_pose = np.zeros(2)
+        self.brake_t, self.brake_pose, self.brake_mean_speed = 0.0, np.zeros(2), 0.0
         self.last_heartbeat = clock.now()
         self.estop_cause = Fault.NONE
+        self._freeze_cause = 0  # a fault to freeze the flight recorder with after this period
         # Flight recorder history.
         n_hist = max(1, round(config.flight_seconds / self.period))
         self.history = np.zeros(n_hist, dtype=SAMPLE_DTYPE)
@@ -409,16 +418,25 @@ class ControlLoop:
         return text
 
     def _enter_stop(self, state: SessionState, cause: Fault) -> None:
+        if self.state in LATCHED:
+            # A second stop while one is under way (an e-stop during a fault's stop): the
+            # session shows the new state, the sequence already running goes on unchanged
+            # (same hold pose, same timers), the first fault stays latched and the flight
+            # recorder keeps what it froze for it.
+            self.state = state
+            if not self.torque_on and self.status[ESTOP_OFF] < 0 \
+                    and state is SessionState.ESTOPPED:
+                self.status[ESTOP_OFF] = self.k
+            return
         was_driving = self.torque_on
         self.state = state
         if self.sup.fault is Fault.NONE:
-            self.sup = SupervisorState(self.sup.tau_prev, self.sup.tracking_since,
-                                       self.sup.stuck_since, self.sup.q_prev,
-                                       self.sup.bridge_errors, self.sup.overruns, cause, -1)
+            self.sup = replace(self.sup, fault=cause, fault_joint=-1)
         self.stop_t0 = self.k * self.period
         self.still_since = math.nan
         self.hold_pose = self.q.copy()
-        self.flight.freeze(self.history, self.hist_head, self.hist_count, int(cause))
+        self.brake_t, self.brake_pose, self.brake_mean_speed = self.stop_t0, self.q.copy(), 0.0
+        self._freeze_cause = int(cause)
         if not was_driving:
             self.stop_phase = STOP_OFF
             self._torque_off()
@@ -548,20 +566,10 @@ class ControlLoop:
             lateness=lateness,
             heartbeat_age=hb_age,
             heartbeat_required=active and self.cfg.pace == "realtime",
-            recorder_overflow=self.ring.overflowed, calibrated=self.calibrated)
-        before = self.sup.fault
-        tau, self.sup = supervise(self.parts.limits, self.sup, u)
-        if before is Fault.NONE and self.sup.fault is not Fault.NONE \
-                and self.state not in LATCHED:
-            fault = self.sup.fault
-            self._fault(fault, self._describe(fault, self.sup.fault_joint))
-            if self.stop_phase == STOP_HOLD and bridge_ok:
-                # The hold law takes over in this very period, through the same limits.
-                self._hold_law(t)
-                tau, self.sup = supervise(self.parts.limits, self.sup, SupervisorInput(
-                    t=t, dt=self.period, q=u.q, qd=u.qd, q_ref=u.q, qd_ref=(0.0, 0.0),
-                    tau_cmd=(float(self.tau_cmd[0]), float(self.tau_cmd[1])),
-                    tracking=False, bridge_ok=True))
+            recorder_overflow=self.ring.overflowed, calibrated=self.calibrated,
+            qdd_model=self._model_acceleration() if self.torque_on and bridge_ok else None,
+            qdd_bias=(float(self.obs[4]), float(self.obs[5])))
+        tau = self._supervise(t, u, bridge_ok)
         # Stop progression.
         if self.stop_phase in (STOP_HOLD, STOP_RELEASE):
             self._stop_progress(t)
@@ -575,21 +583,60 @@ class ControlLoop:
                     self.status[ESTOP_HELD] = self.k
             except BridgeError as exc:
                 self._bridge_error = str(exc)
-                self.sup = SupervisorState(self.sup.tau_prev, self.sup.tracking_since,
-                                           self.sup.stuck_since, self.sup.q_prev,
-                                           self.sup.bridge_errors + 1, self.sup.overruns,
-                                           self.sup.fault, self.sup.fault_joint)
+                self.sup = replace(self.sup, bridge_errors=self.sup.bridge_errors + 1)
         elif not self.torque_on:
             self.tau_sent[:] = 0.0
         if self.state in ACTIVE and self.stop_phase == STOP_NONE:
             self._phase_events()
         self._record(t, wall, lateness, self.clock.now() - wall)
+        if self._freeze_cause:
+            # Frozen after recording, so the flight recorder holds the sample of the period
+            # that tripped the fault (issue 9, hole 5).
+            self.flight.freeze(self.history, self.hist_head, self.hist_count,
+                               self._freeze_cause)
+            self._freeze_cause = 0
         self.k += 1
         # Over, or latched with nobody to acknowledge (a fast run, a lost host).
         over = self.state in TERMINAL or (self.state in LATCHED and (
             self.cfg.exit_when_latched or self.host_lost))
         if over and not self.torque_on and self.cfg.exit_when_done:
             self.done = True
+
+    def _supervise(self, t: float, u: SupervisorInput, bridge_ok: bool) -> tuple[float, ...]:
+        """The supervisor's torque for this period, and the stop a new fault starts."""
+        prev = self.sup
+        tau, self.sup = supervise(self.parts.limits, prev, u)
+        if prev.fault is Fault.NONE and self.sup.fault is not Fault.NONE \
+                and self.state not in LATCHED:
+            fault = self.sup.fault
+            self._fault(fault, self._describe(fault, self.sup.fault_joint))
+            if self.stop_phase == STOP_HOLD and bridge_ok:
+                # The hold law takes over in this very period, through the same limits
+                # (shaped from the torque sent last period, as the controller's was).
+                self._hold_law(t)
+                tau = shape_torque(self.parts.limits, u.q, u.qd, tuple(self.tau_cmd.tolist()),
+                                   prev.tau_prev, self.period)
+                self.sup = replace(self.sup, tau_prev=tau)
+        elif self.stop_phase in (STOP_HOLD, STOP_RELEASE) and self.sup.detected in CATEGORY_0:
+            # A second fault during a category-1 stop that makes the hold untrustworthy (a
+            # sensor gone bad, the bridge lost): torque off now. The first fault stays latched.
+            self._cut(self.sup.detected)
+        return tau
+
+    def _model_acceleration(self) -> tuple[float, ...]:
+        """[rad/s²] the nominal model's q̈ under the torque sent last period, at the reading
+        and the speed estimate: what the frozen-reading check integrates."""
+        a1, a2 = acceleration(self.q[0], self.q[1], self.qd[0], self.qd[1], self.tau_sent[0],
+                              self.tau_sent[1], self.c_nominal)
+        return (a1, a2)
+
+    def _cut(self, fault: Fault) -> None:
+        """Category 0 during a category-1 stop: the hold can no longer be trusted."""
+        logger.warning("%s during a controlled stop: torque cut", fault.slug)
+        self.stop_phase = STOP_CUT
+        self.fault_message = (self.fault_message + "; " if self.fault_message else "") + \
+            f"then {FAULT_MESSAGES[fault]}: torque cut"
+        self._torque_off()
 
     def _hold_law(self, t: float) -> None:
         """τ = s(t)·(g0(q) + K (q_hold − q)) − D q̇ — brake, hold, then release (s: 1 → 0)."""
@@ -606,8 +653,15 @@ class ControlLoop:
     def _stop_progress(self, t: float) -> None:
         sc = self.cfg.stop
         if self.stop_phase == STOP_HOLD:
-            speed = float(np.max(np.abs(self.qd)))
             held = t - self.stop_t0
+            # Braking is judged on the mean speed over BRAKE_WINDOW from the positions, not
+            # on the estimated speed: a held foot's estimate flickers past 1 rad/s while the
+            # foot moves ±0.6° (an ACL e-stop at 10 s was cut for it, the leg extended).
+            if t - self.brake_t >= BRAKE_WINDOW:
+                self.brake_mean_speed = float(np.max(np.abs(self.q - self.brake_pose))) / (
+                    t - self.brake_t)
+                self.brake_t, self.brake_pose = t, self.q.copy()
+            speed = self.brake_mean_speed
             # Still = every joint within still_band of where it was still_time ago. Judged
             # on position: at rest an encoder's last count flickers, and the estimated
             # speed with it (±0.2 rad/s on a foot), so a speed threshold never settles.

@@ -120,8 +120,12 @@ def _with_pace(loop: LoopConfig, pace: Pace) -> LoopConfig:
                       exit_when_latched=loop.exit_when_latched)
 
 
-def safety_limits(plan: SessionPlan, overrides: LimitOverrides) -> SafetyLimits:
-    """The stricter of the device's and the patient's limits, for the plan's one leg."""
+def safety_limits(plan: SessionPlan, overrides: LimitOverrides,
+                  bridge_torque_limits: tuple[float, ...] | None = None) -> SafetyLimits:
+    """The stricter of the device's and the patient's limits, for the plan's one leg; with
+    ``bridge_torque_limits`` (what the bridge declares), torque no higher than those either.
+    (:class:`~exocore.runtime.loop.ControlLoop` applies its bridge's declaration again, so a
+    loop never drives harder than its bridge takes whoever built its limits.)"""
     cfg = plan.config
     lp = plan.legs[0]
     device = plan.device
@@ -139,12 +143,14 @@ def safety_limits(plan: SessionPlan, overrides: LimitOverrides) -> SafetyLimits:
     # ends sit one braking zone further out.
     low = tuple(float(x) - margin for x in lp.rom_low)
     high = tuple(float(x) + margin for x in lp.rom_high)
-    return SafetyLimits(
+    limits = SafetyLimits(
         rom_low=(low[0], low[1]), rom_high=(high[0], high[1]), braking_zone=margin,
         max_speed=overrides.max_speed, torque_limit=(torque[0], torque[1]),
         torque_rate=overrides.torque_rate, tracking_error=overrides.tracking_error,
         tracking_time=overrides.tracking_time, overrun_budget=overrides.overrun_budget,
         stall_time=overrides.stall_time, heartbeat_timeout=overrides.heartbeat_timeout)
+    return limits if bridge_torque_limits is None else limits.within_actuators(
+        bridge_torque_limits)
 
 
 def build_parts(config: RuntimeConfig) -> tuple[LoopParts, SessionPlan]:

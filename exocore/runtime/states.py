@@ -102,6 +102,7 @@ class Fault(IntEnum):
     STOP_FAILED = 12  # a category-1 stop did not brake in time (category 0 followed)
     ESTOP_INPUT = 13  # the hardware e-stop input (recorded as the e-stop's cause)
     ESTOP_COMMAND = 14  # the e-stop command (recorded as the e-stop's cause)
+    CONTROL_NAN = 15  # the controller's command or the reference is not a finite number
 
     @property
     def slug(self) -> str:
@@ -124,6 +125,7 @@ FAULT_MESSAGES: dict[Fault, str] = {
     Fault.STOP_FAILED: "the controlled stop did not brake in time; torque was cut",
     Fault.ESTOP_INPUT: "the hardware emergency stop was pressed",
     Fault.ESTOP_COMMAND: "emergency stop commanded",
+    Fault.CONTROL_NAN: "the controller or the reference produced a non-finite value",
 }
 
 #: Faults after which a category-1 (hold) stop cannot be trusted: torque is cut at once.

@@ -1,0 +1,57 @@
+"""Mutation score per file from ``mutmut results --all true`` (stdin), for ``make mutate``.
+
+Equivalent mutants are listed in tests/mutation_equivalents.md, one per line as
+``- `mutant name`: reason``; the score is killed / (generated − equivalent).
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+
+FILES = {"exocore.supervisor": "exocore/supervisor.py",
+         "exocore.runtime.states": "exocore/runtime/states.py",
+         "exocore.runtime.loop": "exocore/runtime/loop.py"}
+KILLED = {"killed", "timeout", "segfault"}  # a mutant that crashes or hangs the tests is caught
+
+
+def main() -> int:
+    listed = Path(__file__).with_name("mutation_equivalents.md").read_text(encoding="utf-8")
+    equivalent = set(re.findall(r"^- `([^`]+)`", listed, flags=re.M))
+    counts: dict[str, Counter[str]] = defaultdict(Counter)
+    survivors: list[str] = []
+    for line in sys.stdin:
+        name, _, status = line.strip().rpartition(": ")
+        if "__mutmut_" not in name:
+            continue
+        module = next((m for m in FILES if name.startswith(m + ".")), None)
+        if module is None:
+            continue
+        c = counts[FILES[module]]
+        c["generated"] += 1
+        if name in equivalent:
+            c["equivalent"] += 1
+        elif status in KILLED:
+            c["killed"] += 1
+        else:
+            c[status] += 1
+            survivors.append(f"{name}: {status}")
+    out = sys.stdout
+    out.write(f"{'file':<28}{'generated':>10}{'killed':>8}{'equivalent':>11}{'other':>7}"
+              f"{'score':>8}\n")
+    for path in FILES.values():
+        c = counts[path]
+        other = c["generated"] - c["killed"] - c["equivalent"]
+        live = c["generated"] - c["equivalent"]
+        score = f"{100.0 * c['killed'] / live:.1f} %" if live else "-"
+        out.write(f"{path:<28}{c['generated']:>10}{c['killed']:>8}{c['equivalent']:>11}"
+                  f"{other:>7}{score:>8}\n")
+    for s in survivors:
+        out.write(f"not killed: {s}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
