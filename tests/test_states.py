@@ -6,11 +6,14 @@ import pytest
 
 from exocore.runtime.states import (
     ACTIVE,
+    CATEGORY_0,
     COMMANDS,
+    FAULT_MESSAGES,
     LATCHED,
     STATES,
     TERMINAL,
     Command,
+    Fault,
     SessionState,
     apply_command,
 )
@@ -95,3 +98,59 @@ def test_an_acknowledgement_is_refused_while_a_stop_still_drives_the_leg() -> No
         assert "releasing" in tr.reason
     # Other commands are not affected by it.
     assert apply_command(S.FAULTED, C.ESTOP, stopping="releasing").state is S.ESTOPPED
+
+
+def _expected(state: SessionState, command: Command) -> tuple[SessionState, bool]:
+    """The transition table, written out from the module docstring (independently of the
+    code): (state after, accepted)."""
+    if command is C.HEARTBEAT:
+        return state, True
+    if state is S.INTERRUPTED:
+        return state, False
+    if command is C.ESTOP:
+        return (state, True) if state in TERMINAL | {S.ESTOPPED} else (S.ESTOPPED, True)
+    if command is C.START:
+        return (S.LEAD_IN, True) if state is S.IDLE else (state, False)
+    if command is C.PAUSE:
+        return (S.PAUSED, True) if state in (S.LEAD_IN, S.RUNNING) else (state, False)
+    if command is C.RESUME:
+        return (S.RUNNING, True) if state is S.PAUSED else (state, False)
+    if command is C.STOP:
+        if state in (S.LEAD_IN, S.RUNNING, S.PAUSED):
+            return S.LEAD_OUT, True
+        return state, state is S.LEAD_OUT
+    if command is C.ACKNOWLEDGE:
+        return (S.IDLE, True) if state in LATCHED else (state, False)
+    raise AssertionError(command)
+
+
+@pytest.mark.parametrize("state", STATES, ids=[s.value for s in STATES])
+def test_the_whole_transition_table(state: SessionState) -> None:
+    for command in COMMANDS:
+        tr = apply_command(state, command)
+        assert (tr.state, tr.accepted) == _expected(state, command), command
+        if not tr.accepted:
+            assert tr.reason
+        elif tr.state is not state:
+            assert tr.reason == ""  # a plain transition carries no note
+
+
+def test_resume_refuses_a_phase_it_cannot_return_to_and_a_cause_still_present() -> None:
+    tr = apply_command(S.PAUSED, C.RESUME, resume_to=S.LEAD_OUT)
+    assert not tr.accepted and tr.state is S.PAUSED
+    assert apply_command(S.PAUSED, C.RESUME, resume_to=None).state is S.RUNNING
+    for state in LATCHED:
+        tr = apply_command(state, C.ACKNOWLEDGE, cause_cleared=False)
+        assert not tr.accepted and tr.state is state
+        assert apply_command(state, C.ACKNOWLEDGE, cause_cleared=True, stopping="").accepted
+
+
+def test_the_state_groups_and_codes() -> None:
+    assert {S.LEAD_IN, S.RUNNING, S.PAUSED, S.LEAD_OUT} == ACTIVE
+    assert {S.FINISHED, S.STOPPED, S.INTERRUPTED} == TERMINAL
+    assert {S.FAULTED, S.ESTOPPED} == LATCHED
+    assert [s.code for s in STATES] == list(range(10))
+    assert {Fault.SENSOR_NAN, Fault.SENSOR_RANGE, Fault.SENSOR_STUCK,
+                          Fault.BRIDGE, Fault.STOP_FAILED} == CATEGORY_0
+    assert Fault.SENSOR_NAN.slug == "sensor_nan" and Fault.CONTROL_NAN == 15
+    assert set(FAULT_MESSAGES) == set(Fault)

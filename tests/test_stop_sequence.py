@@ -64,7 +64,8 @@ def test_an_acknowledgement_once_torque_is_off_returns_to_idle() -> None:
     s = r.samples
     assert "acknowledge" not in dict(r.outcome.refusals)
     assert r.outcome.state is SessionState.IDLE
-    assert r.outcome.fault is Fault.NONE
+    assert r.outcome.fault is Fault.NONE and r.outcome.message == ""
+    assert r.loop.stop_phase == 0 and r.loop.sup.bridge_errors == 0
     off = np.flatnonzero(s["stop_phase"] == STOP_OFF)
     assert off.size and s["t"][off[0]] < 9.5
     assert np.all(s["torque_on"][s["t"] >= 9.5] == 0)
@@ -178,7 +179,8 @@ def test_a_hold_that_brakes_but_never_gets_still_releases_at_its_timeout() -> No
     rel = np.flatnonzero(s["stop_phase"] == STOP_RELEASE)
     start = int(np.argmax(s["fault"] != 0))
     held = s["t"][rel[0]] - s["t"][start]
-    assert sc.hold_timeout < held <= sc.hold_timeout + 2 * DT
+    # The first period *past* the timeout (not the one at it), and not a period later.
+    assert sc.hold_timeout + DT / 2 < held < sc.hold_timeout + 1.5 * DT
     assert STOP_OFF in set(s["stop_phase"].tolist())
     assert not r.bridge.torque_on
 
@@ -279,3 +281,32 @@ def test_the_loop_never_drives_harder_than_its_bridge_declares() -> None:
     loop = ControlLoop(parts, weak, clock, LoopConfig(pace="fast"), SampleRing(10),
                        LatestSample(), StatusBlock(), FlightRecorder(10), QueueCommands())
     assert loop.parts.limits.torque_limit == (12.0, 3.0)
+
+
+def test_an_acknowledgement_during_the_release_is_refused_too() -> None:
+    r = run([(0.0, "start"), (6.0, "estop"), (6.9, "acknowledge")], max_periods=15_000)
+    s = r.samples
+    k = int(np.argmax(s["t"] >= 6.9))
+    assert s["stop_phase"][k] == STOP_RELEASE
+    reasons = dict(r.outcome.refusals)
+    assert "releasing" in reasons["acknowledge"] and "torque is off" in reasons["acknowledge"]
+    assert r.outcome.state is SessionState.ESTOPPED
+
+
+def test_a_release_of_zero_time_switches_torque_off_at_once() -> None:
+    from exocore.runtime.loop import StopConfig
+
+    stop = StopConfig(release_time=0.0)
+    r = run([(0.0, "start"), (6.0, "estop")], loop=LoopConfig(pace="fast", stop=stop,
+                                                              exit_when_latched=True))
+    s = r.samples
+    rel = np.flatnonzero(s["stop_phase"] == STOP_RELEASE)
+    off = np.flatnonzero(s["stop_phase"] == STOP_OFF)
+    # One period marked releasing; the next runs the release law at scale 0 (the damping
+    # alone, no division by the zero time) and switches torque off.
+    assert rel.size == 1 and off[0] == rel[0] + 1
+    sc = r.loop.cfg.stop
+    np.testing.assert_allclose(s["tau_cmd"][off[0]], -np.array(sc.hold_damping) *
+                               s["qd"][off[0]], atol=1e-12)
+    assert s["torque_on"][off[0]] == 0
+    assert not r.bridge.torque_on

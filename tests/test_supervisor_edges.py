@@ -576,3 +576,108 @@ def test_every_per_joint_tuple_needs_one_value_per_joint() -> None:
     one = SafetyLimits(rom_low=(-1.0,), rom_high=(1.0,), braking_zone=0.1, max_speed=(1.0,),
                        torque_limit=(1.0,), torque_rate=(10.0,))
     assert one.n_joints == 1
+
+
+# ------------------------------------------------------------------ frozen check, edge by edge
+def _judged(state: SupervisorState, t: float, lim: SafetyLimits = LIM,
+            **kw: object) -> SupervisorState:
+    """One period with the reading unchanged from ``state``'s and the model saying a = 0."""
+    base: dict[str, object] = dict(q=(-1.0, 0.5), qdd_model=(0.0, 0.0), qdd_bias=(0.0, 0.0))
+    base.update(kw)
+    return fault_of(u(t, **base), lim=lim, state=state)
+
+
+def _watching(travel: float, speed: float = 0.0, since: float = 0.0) -> SupervisorState:
+    return SupervisorState(q_prev=(-1.0, 0.5), changed_at=(since, since),
+                           predicted_speed=(speed, 0.0), predicted_travel=(travel, 0.0),
+                           model_bias=(0.0, 0.0))
+
+
+def test_the_frozen_travel_threshold_is_strict() -> None:
+    assert _judged(_watching(0.01), 0.01).fault is Fault.NONE
+    s = _judged(_watching(above(0.01)), 0.01)
+    assert s.fault is Fault.SENSOR_STUCK and s.fault_joint == 0
+
+
+def test_the_frozen_window_includes_its_last_period() -> None:
+    s = _judged(_watching(0.0099, speed=1.0), 0.05)  # + 1 mrad: over
+    assert s.fault is Fault.SENSOR_STUCK
+    s = _judged(_watching(0.0099, speed=1.0), above(0.05))  # past the window: at rest
+    assert s.fault is Fault.NONE and math.isnan(s.predicted_travel[0])
+    assert math.isnan(s.predicted_speed[0]) and s.changed_at[0] == 0.0
+
+
+def test_the_predicted_motion_integrates_speed_then_acceleration_with_their_signs() -> None:
+    s = _judged(_watching(0.0, speed=0.5), 0.01, qdd_model=(2.0, 0.0), qdd_bias=(0.0, 0.0))
+    assert s.predicted_speed[0] == pytest.approx(0.5 + 2.0 * DT)
+    assert s.predicted_travel[0] == pytest.approx((0.5 + 2.0 * DT) * DT)
+    # The bias held from the change is added to the model's acceleration, not this period's.
+    w = replace(_watching(0.0, speed=0.0), model_bias=(3.0, 0.0))
+    s = _judged(w, 0.01, qdd_model=(2.0, 0.0), qdd_bias=(-100.0, 0.0))
+    assert s.predicted_speed[0] == pytest.approx(5.0 * DT) and s.model_bias[0] == 3.0
+
+
+def test_a_braking_joint_is_not_frozen_but_an_accelerating_one_is() -> None:
+    # 0.3 rad/s braked at 12 rad/s² stops after 3.75 mrad: no fault; pushed the other way it
+    # makes 30 mrad in the window.
+    assert _frozen(100, v0=0.3, a=-12.0)[0].fault is Fault.NONE
+    assert _frozen(100, v0=0.3, a=12.0)[0].fault is Fault.SENSOR_STUCK
+    s, _ = _frozen(10, v0=0.3)
+    assert s.predicted_travel[0] > 0.0 and s.predicted_speed[0] == 0.3
+
+
+def test_a_window_starts_from_the_reading_and_speed_of_the_change() -> None:
+    s = fault_of(u(0.25, q=(-1.0, 0.5), qd=(0.7, -0.2), qdd_model=(1.0, 1.0),
+                   qdd_bias=(4.0, 5.0)))
+    assert s.changed_at == (0.25, 0.25) and s.predicted_speed == (0.7, -0.2)
+    assert s.predicted_travel == (0.0, 0.0) and s.model_bias == (4.0, 5.0)
+    # Without a bias from the observer the model is taken as it is.
+    s = fault_of(u(0.25, q=(-1.0, 0.5), qdd_model=(1.0, 1.0)))
+    assert s.model_bias == (0.0, 0.0)
+    s, _ = _frozen(100, v0=0.0, a=7.5)  # ½ · 7.5 · 0.05² = 9.4 mrad: at rest
+    assert s.fault is Fault.NONE
+
+
+def test_the_first_frozen_joint_is_named() -> None:
+    s = fault_of(u(0.0, q=(-1.01, 0.49)))
+    for k in range(1, 60):
+        _, s = supervise(LIM, s, u(k * DT, q=(-1.0, 0.5), qd=(0.7, 0.7) if k == 1 else (0, 0),
+                                   qdd_model=(0.0, 0.0), qdd_bias=(0.0, 0.0)))
+    assert s.fault is Fault.SENSOR_STUCK and s.fault_joint == 0
+
+
+def test_the_documented_defaults() -> None:
+    """README, *Safety supervisor*: the thresholds a clinician is told about."""
+    assert LIM.tracking_error == math.radians(10.0) and LIM.tracking_time == 0.5
+    assert LIM.speed_fault_factor == 1.5 and LIM.plausible_margin == math.radians(15.0)
+    assert LIM.stuck_time == 0.3 and LIM.stuck_speed == 0.1
+    assert LIM.bridge_error_budget == 3 and LIM.overrun_budget == 5
+    assert LIM.stall_time == 0.05 and LIM.heartbeat_timeout == 1.0
+    assert LIM.frozen_travel == 0.01 and LIM.frozen_window == 0.05
+    d = SafetyLimits(rom_low=(0.0, 0.0), rom_high=(1.0, 1.0), braking_zone=0.1,
+                     max_speed=(1.0, 1.0), torque_limit=(1.0, 1.0))
+    assert d.torque_rate == (2000.0, 2000.0)
+    s = SupervisorState()
+    assert s.tau_prev == (0.0, 0.0) and s.fault is Fault.NONE and s.fault_joint == -1
+    assert s.bridge_errors == 0 and s.overruns == 0 and s.detected is Fault.NONE
+    for name in ("tracking_since", "stuck_since"):
+        assert math.isnan(getattr(s, name))
+    for name in ("q_prev", "changed_at", "predicted_speed", "predicted_travel", "model_bias"):
+        assert len(getattr(s, name)) == 2 and all(math.isnan(x) for x in getattr(s, name))
+    x = u()
+    assert x.tracking and x.bridge_ok and x.calibrated and not x.missed_deadline
+    assert x.lateness == 0.0 and x.heartbeat_age == 0.0 and not x.heartbeat_required
+    assert not x.recorder_overflow and x.qdd_model is None and x.qdd_bias is None
+
+
+def test_a_zero_braking_zone_cuts_only_at_the_low_end_too() -> None:
+    lim = replace(LIM, braking_zone=0.0)
+    assert shape((above(-1.9), 0.5), (-1.0, 0.0), lim=lim)[0] == -1.0
+    assert shape((-1.9, 0.5), (-1.0, 0.0), lim=lim)[0] == 0.0
+
+
+def test_an_unhomed_device_is_judged_on_nothing_but_timing() -> None:
+    s = fault_of(u(q=(math.nan, math.nan), calibrated=False))
+    assert s.fault is Fault.NONE
+    assert fault_of(u(q=(math.nan, math.nan), calibrated=False, lateness=1.0)).fault \
+        is Fault.STALL

@@ -266,7 +266,6 @@ class ControlLoop:
         self.hold_pose = np.zeros(2)
         self.brake_t, self.brake_pose, self.brake_mean_speed = 0.0, np.zeros(2), 0.0
         self.last_heartbeat = clock.now()
-        self.estop_cause = Fault.NONE
         self._freeze_cause = 0  # a fault to freeze the flight recorder with after this period
         # Flight recorder history.
         n_hist = max(1, round(config.flight_seconds / self.period))
@@ -311,7 +310,6 @@ class ControlLoop:
             self._begin_stop_ramp()
         elif command is Command.ESTOP and tr.state is SessionState.ESTOPPED \
                 and self.state is not SessionState.ESTOPPED:
-            self.estop_cause = Fault.ESTOP_COMMAND
             self.status[ESTOP_SEEN] = self.k
             self.fault_message = FAULT_MESSAGES[Fault.ESTOP_COMMAND]
             self._enter_stop(SessionState.ESTOPPED, Fault.ESTOP_COMMAND)
@@ -319,7 +317,6 @@ class ControlLoop:
         elif command is Command.ACKNOWLEDGE:
             self.sup = acknowledge(self.sup)
             self.stop_phase = STOP_NONE
-            self.estop_cause = Fault.NONE
             self.fault_message = ""
         self.state = tr.state
 
@@ -329,8 +326,6 @@ class ControlLoop:
             return "braking and holding the leg"
         if self.stop_phase == STOP_RELEASE:
             return "releasing the leg (hold torque ramping down)"
-        if self.torque_on and self.state in LATCHED:
-            return "holding torque on the leg"
         return ""
 
     def _cause_cleared(self) -> bool:
