@@ -15,6 +15,15 @@ FILES = {"exocore.supervisor": "exocore/supervisor.py",
          "exocore.runtime.states": "exocore/runtime/states.py",
          "exocore.runtime.loop": "exocore/runtime/loop.py"}
 KILLED = {"killed", "timeout", "segfault"}  # a mutant that crashes or hangs the tests is caught
+#: The loop's stop sequence (the Makefile's STOP_SEQUENCE); the rest of loop.py is not run.
+STOP_SEQUENCE = ("_handle", "_stop_in_progress", "_supervise", "_cut", "_enter_stop", "_fault",
+                 "_torque_off", "_hold_law", "_stop_progress")
+
+
+def _selected(name: str) -> bool:
+    if not name.startswith("exocore.runtime.loop."):
+        return True
+    return any(f"ǁControlLoopǁ{m}__mutmut_" in name for m in STOP_SEQUENCE)
 
 
 def main() -> int:
@@ -27,7 +36,7 @@ def main() -> int:
         if "__mutmut_" not in name:
             continue
         module = next((m for m in FILES if name.startswith(m + ".")), None)
-        if module is None:
+        if module is None or not _selected(name):
             continue
         c = counts[FILES[module]]
         c["generated"] += 1
@@ -35,19 +44,23 @@ def main() -> int:
             c["equivalent"] += 1
         elif status in KILLED:
             c["killed"] += 1
+        elif status == "not checked":
+            c["not checked"] += 1
         else:
             c[status] += 1
             survivors.append(f"{name}: {status}")
     out = sys.stdout
-    out.write(f"{'file':<28}{'generated':>10}{'killed':>8}{'equivalent':>11}{'other':>7}"
-              f"{'score':>8}\n")
+    out.write(f"{'file':<28}{'generated':>10}{'checked':>8}{'killed':>8}{'equivalent':>11}"
+              f"{'alive':>7}{'score':>9}\n")
     for path in FILES.values():
         c = counts[path]
-        other = c["generated"] - c["killed"] - c["equivalent"]
-        live = c["generated"] - c["equivalent"]
+        checked = c["generated"] - c["not checked"]
+        alive = checked - c["killed"] - c["equivalent"]
+        live = checked - c["equivalent"]
+        # Score over the mutants checked (killed / (checked − equivalent)).
         score = f"{100.0 * c['killed'] / live:.1f} %" if live else "-"
-        out.write(f"{path:<28}{c['generated']:>10}{c['killed']:>8}{c['equivalent']:>11}"
-                  f"{other:>7}{score:>8}\n")
+        out.write(f"{path:<28}{c['generated']:>10}{checked:>8}{c['killed']:>8}"
+                  f"{c['equivalent']:>11}{alive:>7}{score:>9}\n")
     for s in survivors:
         out.write(f"not killed: {s}\n")
     return 0

@@ -128,20 +128,30 @@ def _expected(state: SessionState, command: Command) -> tuple[SessionState, bool
 def test_the_whole_transition_table(state: SessionState) -> None:
     for command in COMMANDS:
         tr = apply_command(state, command)
-        assert (tr.state, tr.accepted) == _expected(state, command), command
+        after, accepted = _expected(state, command)
+        assert tr.state is after and tr.accepted is accepted, command
         if not tr.accepted:
-            assert tr.reason
+            assert isinstance(tr.reason, str) and tr.reason
         elif tr.state is not state:
             assert tr.reason == ""  # a plain transition carries no note
+        elif command is not C.HEARTBEAT:
+            assert isinstance(tr.reason, str) and tr.reason  # accepted, nothing to do: why
+    # Refusals say what to do instead.
+    if state in LATCHED:
+        assert "acknowledge" in apply_command(state, C.START).reason
+    if state in TERMINAL - {S.INTERRUPTED}:
+        assert "new session" in apply_command(state, C.START).reason
 
 
 def test_resume_refuses_a_phase_it_cannot_return_to_and_a_cause_still_present() -> None:
     tr = apply_command(S.PAUSED, C.RESUME, resume_to=S.LEAD_OUT)
-    assert not tr.accepted and tr.state is S.PAUSED
+    assert tr.accepted is False and tr.state is S.PAUSED and "lead_out" in tr.reason
     assert apply_command(S.PAUSED, C.RESUME, resume_to=None).state is S.RUNNING
     for state in LATCHED:
         tr = apply_command(state, C.ACKNOWLEDGE, cause_cleared=False)
-        assert not tr.accepted and tr.state is state
+        assert tr.accepted is False and tr.state is state and "still" in tr.reason
+        tr = apply_command(state, C.ACKNOWLEDGE, stopping="releasing")
+        assert tr.accepted is False and tr.state is state
         assert apply_command(state, C.ACKNOWLEDGE, cause_cleared=True, stopping="").accepted
 
 

@@ -681,3 +681,12 @@ def test_an_unhomed_device_is_judged_on_nothing_but_timing() -> None:
     assert s.fault is Fault.NONE
     assert fault_of(u(q=(math.nan, math.nan), calibrated=False, lateness=1.0)).fault \
         is Fault.STALL
+
+
+def test_acknowledge_sizes_its_timers_to_the_joints() -> None:
+    s = SupervisorState(tau_prev=(1.0,) * 4, q_prev=(0.0,) * 4, changed_at=(0.0,) * 4,
+                        predicted_speed=(1.0,) * 4, predicted_travel=(0.0,) * 4,
+                        model_bias=(0.0,) * 4, fault=Fault.STALL)
+    a = acknowledge(s)
+    for name in ("changed_at", "predicted_speed", "predicted_travel", "model_bias"):
+        assert len(getattr(a, name)) == 4 and all(math.isnan(x) for x in getattr(a, name))
