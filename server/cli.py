@@ -5,6 +5,7 @@
     exoconsole faults [--fault KIND@T[:MAG]] [--json]
     exoconsole bench [sim|loop|estop] [--json]
     exoconsole controllers
+    exoconsole schema [--json]
     exoconsole reproduce [--out DIR] [--quick] [--json]
     exoconsole sweep --routine gait --controller NAME --patients N [--out DIR] [--json]
 
@@ -15,12 +16,9 @@ Bad input exits with status 2 and one line naming the field and its allowed rang
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import logging
 import math
-import os
-import statistics
 import sys
 import time
 from collections.abc import Sequence
@@ -30,7 +28,9 @@ from typing import Any
 import numpy as np
 
 from exocore.catalogue import default_catalogue
+from exocore.config import prefixed, to_dict
 from exocore.models.joint_effects import BacklashParams, Delays, FrictionParams, JointEffects
+from exocore.service import bench_sim, json_default, sample_arrays, simulate
 from exocore.session import (
     DEFAULT_CONTROLLER,
     PLANTS,
@@ -38,55 +38,16 @@ from exocore.session import (
     SENSOR_PRESETS,
     USERS,
     SessionConfig,
-    SessionResult,
-    build_session,
     controller_catalogue,
     paper_config,
-    run_session,
-    simulate_plan,
 )
-from exocore.tables import load_force_table
+from exocore.tables import load_disturbance_table, load_force_table
 from exocore.validation import ConfigError, check_range
-from server import cli_sweep
+from server import cli_serve, cli_sweep
 from server.cli_reproduce import add_parser as add_reproduce_parser
-from server.options import parse_gain
+from server.options import check_output_file, join_negative_values, parse_gain, write_file
 
 log = logging.getLogger("exoconsole")
-
-
-def _read_disturbance_csv(path: str) -> tuple[tuple[float, float, float], ...]:
-    """Rows ``t_s, d1_Nm, d2_Nm`` (a header line is skipped if it is not numeric)."""
-    rows: list[tuple[float, float, float]] = []
-    with open(path, newline="", encoding="utf-8") as fh:
-        for i, row in enumerate(csv.reader(fh)):
-            if not row or row[0].lstrip().startswith("#"):
-                continue
-            try:
-                t, d1, d2 = (float(x) for x in row[:3])
-            except ValueError as exc:
-                if i == 0:
-                    continue  # header
-                raise ConfigError("disturbance_csv",
-                                  f"{path}:{i + 1}: expected t_s, d1_Nm, d2_Nm numbers") from exc
-            rows.append((t, d1, d2))
-    return tuple(rows)
-
-
-def save_samples(result: SessionResult, path: str) -> None:
-    """Every recorded sample, per leg, in one .npz (SI; names say what each array is)."""
-    arrays: dict[str, np.ndarray] = {}
-    for leg, r in result.results.items():
-        for name in ("t", "x", "measured", "acceleration", "ref", "tau_cmd", "tau",
-                     "disturbance", "internals"):
-            arrays[f"{leg}/{name}"] = getattr(r, name)
-        arrays[f"{leg}/internal_names"] = np.array(r.internal_names)
-        arrays[f"{leg}/state_names"] = np.array(r.state_names)
-        if r.interaction.size:  # only with a virtual user
-            arrays[f"{leg}/interaction"] = r.interaction
-            arrays[f"{leg}/interaction_measured"] = r.interaction_measured
-    arrays["summary_json"] = np.array(json.dumps(result.summary(), default=_json_default))
-    savez: Any = np.savez_compressed  # numpy's stub types **arrays as its bool keyword
-    savez(path, **arrays)
 
 
 #: Optional CLI arguments that map one-to-one onto SessionConfig fields.
@@ -95,20 +56,25 @@ _OPTIONAL_FIELDS = ("repetitions", "duration", "uncertainty", "disturbance", "cy
 
 
 def _session_config(args: argparse.Namespace) -> SessionConfig:
+    """The session of ``simulate``'s flags, read as a document (:meth:`SessionConfig.from_dict`,
+    against the catalogue with the plug-ins): errors name the dotted field."""
     common: dict[str, Any] = {"gains": dict(parse_gain(g) for g in args.gain),
                               "seed": args.seed, "legs": args.legs}
     common.update({name: getattr(args, name) for name in _OPTIONAL_FIELDS
                    if getattr(args, name) is not None})
     if args.disturbance_csv is not None:
         common["disturbance"] = "table"
-        common["disturbance_table"] = _read_disturbance_csv(args.disturbance_csv)
+        common["disturbance_table"] = load_disturbance_table(args.disturbance_csv)
     if args.sensors is not None:
-        common["sensor"] = SENSOR_PRESETS[args.sensors]
+        common["sensor"] = to_dict(SENSOR_PRESETS[args.sensors])
     controller = args.controller or DEFAULT_CONTROLLER[args.routine]
     if args.paper_conditions:
-        return paper_config(args.routine, controller, **common)
-    common.update(routine=args.routine, controller=controller)
-    return SessionConfig(**common)
+        config = paper_config(args.routine, controller, **common)
+    else:
+        common.update(routine=args.routine, controller=controller)
+        config = SessionConfig.from_dict(common, default_catalogue())
+    config.check_catalogue(default_catalogue())
+    return config
 
 
 def _print_table(summary: dict[str, Any], out: Any) -> None:
@@ -145,11 +111,11 @@ def _numbers(text: str, flag: str, field: str, counts: tuple[int, ...],
 
 
 def _prefixed(prefix: str, build: Any) -> Any:
-    """``build()``, its ConfigError renamed ``prefix.field`` (the message names the flag)."""
+    """``build()``, its ConfigError renamed ``prefix.field`` (:func:`exocore.config.prefixed`)."""
     try:
         return build()
     except ConfigError as err:
-        raise ConfigError(f"{prefix}.{err.field}", f"{prefix}: {err}") from err
+        raise prefixed(err, prefix) from err
 
 
 def _plant_options(args: argparse.Namespace, config: SessionConfig) -> SessionConfig:
@@ -229,84 +195,22 @@ def _print_plant(summary: dict[str, Any], out: Any) -> None:
         out.write(f"{name:<12}{j['peak']:>14.3f}{j['rms']:>12.3f}\n")
 
 
-def _check_writable(path: str) -> None:
-    """Refuse an unwritable destination before running, not after."""
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-        raise ConfigError("save", f"--save: cannot write into {folder!r}")
-
-
 def cmd_simulate(args: argparse.Namespace) -> int:
     config = _plant_options(args, _session_config(args))
     if args.save is not None:
-        _check_writable(args.save)
-    result = run_session(config)
-    summary = result.summary()
+        check_output_file(args.save, "--save")
+    simulation = simulate(config, default_catalogue())
     if args.save is not None:
-        save_samples(result, args.save)
+        arrays = sample_arrays(simulation)
+        savez: Any = np.savez_compressed  # numpy's stub types **arrays as its bool keyword
+        write_file(args.save, lambda fh: savez(fh, **arrays))
     if args.json:
-        json.dump(summary, sys.stdout, indent=2, default=_json_default)
+        json.dump(simulation.summary, sys.stdout, indent=2, default=json_default)
         sys.stdout.write("\n")
     else:
-        _print_table(summary, sys.stdout)
-        _print_plant(summary, sys.stdout)
+        _print_table(simulation.summary, sys.stdout)
+        _print_plant(simulation.summary, sys.stdout)
     return 0
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-#: The session each controller is benchmarked on (the routine its paper uses).
-#: The routine each controller is benchmarked on: THOSMC on paper 000's knee–ankle routine,
-#: every other catalogue controller (built-in or plug-in) on paper 001's gait.
-BENCH_ROUTINE = {"thosmc": "acl"}
-
-
-def bench_cases() -> tuple[tuple[str, str], ...]:
-    return tuple((name, BENCH_ROUTINE.get(name, "gait")) for name in default_catalogue().names)
-
-
-def bench_sim(duration: float, runs: int) -> dict[str, Any]:
-    """Real-time factor of whole simulated sessions, per controller (median of ``runs``)."""
-    cases = []
-    for controller, routine in bench_cases():
-        fields: dict[str, Any] = {"routine": routine, "controller": controller,
-                                  "duration": duration, "lead_in": 0.0, "lead_out": 0.0}
-        config = SessionConfig(**fields)
-        plan = build_session(config)
-        run_session(plan)  # warm-up: loads (or compiles) the kernels
-        times, metric_times = [], []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            simulate_plan(plan)
-            t1 = time.perf_counter()
-            run_session(plan)
-            t2 = time.perf_counter()
-            times.append(t1 - t0)
-            metric_times.append((t2 - t1) - (t1 - t0))
-        simulated = plan.duration
-        rtf = [simulated / t for t in times]
-        cases.append({
-            "controller": controller, "routine": routine, "rate_hz": 1.0 / config.dt,
-            "simulated_s": simulated, "runs": runs,
-            "wall_s_median": statistics.median(times),
-            "real_time_factor_median": statistics.median(rtf),
-            "real_time_factor_min": min(rtf), "real_time_factor_max": max(rtf),
-            "metrics_s_median": statistics.median(metric_times),
-        })
-    return {
-        "benchmark": "sim",
-        "what": "simulated seconds per wall second of whole simulated sessions: reference "
-                "generation, controller, sensor model, RK4 plant, saturation and the "
-                "recording of every sample, at 1 kHz on one core; metrics_s_median is the "
-                "extra time the metrics take afterwards",
-        "cases": cases,
-    }
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -329,9 +233,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
         h = report["periods_to_hold"]
         text = (f"e-stop to hold torque: median {h['median']} periods, max {h['max']} "
                 f"({report['trials']} trials)\n")
+    elif args.which == "api":
+        from server.bench_api import bench_api
+
+        report = bench_api()
+        ws = report["live_websocket"]["sample_to_client_ms"]
+        text = "".join(f"{name:<12} p50 {v['p50_ms']:6.1f} ms  p99 {v['p99_ms']:6.1f} ms\n"
+                       for name, v in report["latency"].items())
+        text += (f"60 s readback {report['readback_60s']['lz4_ms_median']:.0f} ms "
+                 f"(lz4); live WebSocket p99 {ws['p99']:.1f} ms with 3 viewers\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
-        report = bench_sim(duration, args.runs)
+        check_range("--duration", duration, 0.5, 3600.0, "s")
+        check_range("--runs", args.runs, 1, 1000)
+        report = bench_sim(duration, args.runs, default_catalogue())
         text = "".join(f"{c['controller']:<8}{c['routine']:<6} real-time factor "
                        f"{c['real_time_factor_median']:8.0f}× (median of {c['runs']})\n"
                        for c in report["cases"])
@@ -343,97 +258,89 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fault_option(text: str) -> Any:
-    from exocore.bridges.simulated import FaultInjection
+def _fault_document(text: str) -> dict[str, Any]:
+    """``KIND@T[:MAG[:JOINT]]`` as a fault document (checked where it is read: the errors
+    name ``simulator.faults[i].<field>``); a magnitude not given is the kind's default."""
+    from exocore.bridges.simulated import DEFAULT_MAGNITUDE, default_duration
 
     kind, _, rest = text.partition("@")
     if not rest:
         raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT]]")
     parts = rest.split(":")
+    if len(parts) > 3:
+        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT]]")
     try:
         values = [float(x) for x in parts]
     except ValueError:
         raise ConfigError("--fault", f"--fault {text!r}: T, MAG and JOINT are numbers") from None
-    start = values[0]
-    magnitude = values[1] if len(values) > 1 else {"slow_replies": 0.002,
-                                                    "stalled_loop": 0.2,
-                                                    "spasm": 25.0}.get(kind, 0.0)
-    joint = int(values[2]) if len(values) > 2 else 0
-    duration = 1.0 if kind == "spasm" else math.inf
-    return FaultInjection(kind, start, duration, magnitude, joint)
+    doc: dict[str, Any] = {"kind": kind, "start": values[0],
+                           "magnitude": values[1] if len(values) > 1
+                           else DEFAULT_MAGNITUDE.get(kind, 0.0),
+                           "duration": default_duration(kind)}
+    if len(values) > 2:
+        doc["joint"] = values[2]  # a whole number 0 or 1, refused otherwise (not truncated)
+    return doc
+
+
+def _faults(texts: Sequence[str]) -> Any:
+    """The ``--fault`` flags as fault injections; errors name ``simulator.faults[i]``."""
+    from exocore.bridges.simulated import SimulatorBridgeConfig
+
+    sim = SimulatorBridgeConfig.from_dict({"faults": [_fault_document(t) for t in texts]},
+                                          path="simulator")
+    return sim.faults
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from exocore.bridges.simulated import SimulatorBridgeConfig
-    from exocore.runtime.loop import LoopConfig
-    from exocore.runtime.process import SessionProcess
-    from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
-    from exocore.runtime.states import STATES
+    from exocore.runtime.session_runtime import build_parts
+    from exocore.service import RuntimeSession
 
     check_range("--duration", args.duration, 0.5, 3600.0, "s")
     controller = args.controller or DEFAULT_CONTROLLER[args.routine]
-    session = SessionConfig(routine=args.routine, controller=controller,
-                            duration=args.duration)
-    faults = tuple(_fault_option(f) for f in args.fault)
-    cap = None
+    doc: dict[str, Any] = {
+        "session": {"routine": args.routine, "controller": controller,
+                    "duration": args.duration},
+        "pace": args.pace, "simulator": {"faults": [_fault_document(f) for f in args.fault]},
+        "loop": {"exit_when_latched": True}}
     if args.torque_cap is not None:
-        try:
-            values = tuple(float(x) for x in args.torque_cap.split(","))
-        except ValueError:
-            raise ConfigError("--torque-cap", "--torque-cap takes two numbers [N·m]") from None
-        if len(values) != 2:
-            raise ConfigError("--torque-cap", "--torque-cap takes one value per joint (2)")
-        cap = (values[0], values[1])
-    cfg = RuntimeConfig(session=session, pace=args.pace,
-                        simulator=SimulatorBridgeConfig(faults=faults),
-                        limits=LimitOverrides(torque_cap=cap),
-                        loop=LoopConfig(pace=args.pace, exit_when_latched=True))
+        doc["limits"] = {"torque_cap": list(_numbers(args.torque_cap, "--torque-cap",
+                                                     "limits.torque_cap", (2,),
+                                                     "two values T1,T2 [N·m]"))}
+    session = RuntimeSession.from_document(doc, default_catalogue())
+    if args.estop_at is not None:
+        _, plan = build_parts(session.config)
+        check_range("--estop-at", args.estop_at, 0.0, plan.duration, "s")
     if args.save is not None:
-        _check_writable(args.save)
-    chunks: list[np.ndarray] = []
-    with SessionProcess(cfg) as sp:
-        sp.start()
-        sp.send("start")
+        check_output_file(args.save, "--save")
+    with session:
+        session.start()
+        session.send("start")
         if args.estop_at is not None:
             t_end = time.monotonic() + args.estop_at
-            while time.monotonic() < t_end and sp.alive():
-                sp.heartbeat()
-                chunks.append(sp.drain())
-                time.sleep(0.01)
-            sp.send("estop")
+            session.pump(until=lambda: time.monotonic() >= t_end)
+            session.send("estop")
             if args.ack_after is not None:
                 t_ack = time.monotonic() + args.ack_after
-                while time.monotonic() < t_ack and sp.alive():
-                    sp.heartbeat()
-                    chunks.append(sp.drain())
-                    time.sleep(0.005)
-                sp.send("acknowledge")
-        result = sp.wait(timeout=args.duration * 3 + 120.0, on_samples=chunks.append)
-        code, flight = sp.flight.read()
-    samples: Any = np.concatenate(chunks) if chunks else np.empty(0)
-    states = [STATES[int(c)].value for c in samples["state"]] if samples.size else []
-    sequence = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
-    lat = samples["lateness"] * 1e6 if samples.size else np.zeros(1)
-    p99_9 = float(np.percentile(lat, 99.9))
-    report: dict[str, Any] = {
-        "config": cfg.to_dict(), "outcome": result, "states": sequence,
-        "samples": int(samples.size), "flight_recorder": {"fault": code, "samples": flight.size},
-        "lateness_us": {"p50": float(np.percentile(lat, 50)),
-                        "p99_9": p99_9, "max": float(lat.max())},
-    }
+                session.pump(until=lambda: time.monotonic() >= t_ack)
+                session.send("acknowledge")
+        session.pump(timeout=args.duration * 3 + 120.0)
+        report = session.summary()
+        _, flight = session.process.flight.read()
+        samples = session.recorded()
     if args.save is not None:
-        np.savez_compressed(args.save, samples=samples, flight=flight,
-                            report=np.array(json.dumps(report)))
+        report_text = np.array(json.dumps(report))
+        write_file(args.save, lambda fh: np.savez_compressed(fh, samples=samples, flight=flight,
+                                                             report=report_text))
     if args.json:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        out = result or {}
-        sys.stdout.write(f"states: {' → '.join(sequence)}\n"
+        out = report["outcome"] or {}
+        sys.stdout.write(f"states: {' → '.join(report['states'])}\n"
                          f"ended {out.get('state')} (fault: {out.get('fault')}"
                          f"{'; ' + out['message'] if out.get('message') else ''}), "
-                         f"{samples.size} samples recorded, lateness p99.9 "
-                         f"{p99_9:.0f} µs\n")
+                         f"{report['samples']} samples recorded, lateness p99.9 "
+                         f"{report['lateness_us']['p99_9']:.0f} µs\n")
         for command, reason in out.get("refusals", ()):
             sys.stdout.write(f"refused {command}: {reason}\n")
         stopped = np.flatnonzero(samples["fault"] != 0) if samples.size else np.empty(0)
@@ -452,7 +359,7 @@ def cmd_faults(args: argparse.Namespace) -> int:
     from exocore.runtime.campaign import DEFAULT_FAULTS, run_campaign, run_supervisor_cases
 
     check_range("--duration", args.duration, 2.0, 600.0, "s")
-    faults = tuple(_fault_option(f) for f in args.fault) or DEFAULT_FAULTS
+    faults = _faults(args.fault) or DEFAULT_FAULTS
     session = SessionConfig(duration=args.duration, lead_in=2.0, lead_out=2.0)
     rows = run_campaign(faults, session)
     if not args.fault:
@@ -481,6 +388,50 @@ def cmd_faults(args: argparse.Namespace) -> int:
                          f"{seconds(r['torque_off_after_s']):>11}  "
                          f"{'all' if r['samples_before_onset_complete'] else 'GAPS':<22}"
                          f"{worst}".rstrip() + "\n")
+    return 0
+
+
+def configuration_schemas() -> dict[str, Any]:
+    """The JSON schemas of the two documents the CLI and the API take."""
+    from exocore.config import json_schema
+    from exocore.runtime.session_runtime import RuntimeConfig
+
+    catalogue = default_catalogue()
+    return {"session": json_schema(SessionConfig, catalogue),
+            "runtime": json_schema(RuntimeConfig, catalogue)}
+
+
+def _schema_rows(schema: dict[str, Any], prefix: str = "") -> list[str]:
+    rows = []
+    for name, prop in schema.get("properties", {}).items():
+        path = f"{prefix}{name}"
+        if prop.get("type") == "object" and "properties" in prop:
+            rows.extend(_schema_rows(prop, f"{path}."))
+            continue
+        options = prop.get("anyOf", [prop])
+        kinds = "|".join(str(o.get("type", "enum" if "enum" in o else "any")) for o in options)
+        lo = next((o.get("minimum", o.get("prefixItems", [{}])[0].get("minimum"))
+                   for o in options if "minimum" in o or "prefixItems" in o), None)
+        hi = next((o.get("maximum", o.get("prefixItems", [{}])[0].get("maximum"))
+                   for o in options if "maximum" in o or "prefixItems" in o), None)
+        enum = next((o["enum"] for o in options if "enum" in o), None)
+        allowed = (", ".join(map(str, enum)) if enum is not None
+                   else f"{lo:g} to {hi:g}" if lo is not None and hi is not None else "")
+        rows.append(f"{path:<34}{kinds:<14}{json.dumps(prop.get('default')):<22}"
+                    f"{allowed:<26}{prop.get('x-unit', '')}")
+    return rows
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    schemas = configuration_schemas()
+    if args.json:
+        json.dump(schemas, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    for name, schema in schemas.items():
+        sys.stdout.write(f"{name} configuration ({schema['title']})\n")
+        sys.stdout.write(f"{'field':<34}{'type':<14}{'default':<22}{'allowed':<26}unit\n")
+        sys.stdout.write("".join(f"{row}\n" for row in _schema_rows(schema)) + "\n")
     return 0
 
 
@@ -552,9 +503,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
 
     bench = sub.add_parser("bench", help="benchmarks (figures explained in the README)")
-    bench.add_argument("which", nargs="?", choices=("sim", "loop", "estop"), default="sim",
+    bench.add_argument("which", nargs="?", choices=("sim", "loop", "estop", "api"),
+                       default="sim",
                        help="sim: simulator speed; loop: real-time loop lateness under load; "
-                            "estop: periods from an e-stop to the hold torque")
+                            "estop: periods from an e-stop to the hold torque; api: the "
+                            "server's latency, readback and live WebSocket")
     bench.add_argument("--duration", type=float, default=None,
                        help="sim: simulated seconds per run; loop: seconds of real time "
                             "(default 60 for both)")
@@ -567,6 +520,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     ctl = sub.add_parser("controllers", help="controllers, their gains, defaults and ranges")
     ctl.set_defaults(func=cmd_controllers)
+
+    schema = sub.add_parser("schema", help="the session and runtime configuration documents: "
+                                           "every field's type, default, range and unit")
+    schema.add_argument("--json", action="store_true", help="JSON Schema (2020-12)")
+    schema.set_defaults(func=cmd_schema)
 
     run = sub.add_parser("run", help="run a session through the real-time runtime (its own "
                                      "process, supervisor, simulator bridge) and report it")
@@ -599,16 +557,47 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_reproduce_parser(sub)
     cli_sweep.add_parser(sub)
+    cli_serve.add_parser(sub)
     return parser
+
+
+#: The flag that sets each configuration field (the first match of the dotted path's
+#: prefixes), so a refusal read back from a document still names what the user typed.
+FLAG_OF_FIELD = {
+    "gains": "--gain", "cycle_duration": "--cycle-duration", "duration": "--duration",
+    "repetitions": "--repetitions", "seed": "--seed", "uncertainty": "--uncertainty",
+    "amplitude": "--amplitude", "window_start": "--window-start", "substeps": "--substeps",
+    "disturbance_table": "--disturbance-csv", "force_table": "--force-reference",
+    "delays": "--delay", "effects.friction": "--friction", "effects.backlash": "--backlash",
+    "user_stiffness": "--user-stiffness", "user_damping": "--user-damping",
+    "user_gravity_support": "--user-support", "intention_phase": "--intention-phase",
+    "intention_amplitude": "--intention-amplitude", "sensor.measure": "--measure",
+    "simulator.faults": "--fault", "limits.torque_cap": "--torque-cap",
+    "session.duration": "--duration",
+}
+
+
+def flag_of(field: str) -> str | None:
+    """The command-line flag that sets ``field`` (None when no flag does)."""
+    parts = field.replace("[", ".[").split(".")
+    for n in range(len(parts), 0, -1):
+        flag = FLAG_OF_FIELD.get(".".join(parts[:n]).replace(".[", "["))
+        if flag is not None:
+            return flag
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    argv = join_negative_values(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
     except ConfigError as exc:
-        sys.stderr.write(f"exoconsole: invalid configuration: {exc}\n")
+        flag = flag_of(exc.field)
+        named = f" ({flag})" if flag is not None and flag not in str(exc) else ""
+        field = f"{exc.field}: " if exc.field and exc.field not in str(exc) else ""
+        sys.stderr.write(f"exoconsole: invalid configuration{named}: {field}{exc}\n")
         return 2
     except ValueError as exc:
         sys.stderr.write(f"exoconsole: invalid input: {exc}\n")

@@ -12,8 +12,8 @@ from _runtime import run, session
 
 from exocore.bridges.base import BridgeCapabilities
 from exocore.bridges.simulated import SimulatorBridge
+from exocore.clock import ManualClock
 from exocore.runtime.channels import ESTOP_HELD, ESTOP_OFF, ESTOP_SEEN
-from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import STOP_HOLD, STOP_OFF, STOP_RELEASE, ControlLoop, LoopConfig
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig, build_parts
 from exocore.runtime.states import STATES, Fault, SessionState
@@ -178,7 +178,7 @@ def test_a_gain_outside_its_range_is_refused_from_a_stored_configuration() -> No
     doc["session"]["gains"] = {"K": [-1.0, 5000.0]}
     with pytest.raises(ConfigError) as err:
         RuntimeConfig.from_dict(doc)
-    assert err.value.field == "K[0]"
+    assert err.value.field == "session.gains.K[0]"
 
 
 def test_a_routine_that_cannot_fit_the_patients_rom_is_refused() -> None:
