@@ -324,6 +324,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             t_end = time.monotonic() + args.estop_at
             session.pump(until=lambda: time.monotonic() >= t_end)
             session.send("estop")
+            if args.ack_after is not None:
+                t_ack = time.monotonic() + args.ack_after
+                session.pump(until=lambda: time.monotonic() >= t_ack)
+                session.send("acknowledge")
         session.pump(timeout=args.duration * 3 + 120.0)
         report = session.summary()
         _, flight = session.process.flight.read()
@@ -347,6 +351,18 @@ def cmd_run(args: argparse.Namespace) -> int:
                                    for n, x in report["legs"].items())
                          + f"skipped periods: {report['skipped_periods']['count']} in "
                          f"{len(report['skipped_periods']['gaps'])} gaps\n")
+        for command, reason in out.get("refusals", ()):
+            sys.stdout.write(f"refused {command}: {reason}\n")
+        stopped = np.flatnonzero(samples["fault"] != 0) if samples.size else np.empty(0)
+        if args.estop_at is not None and stopped.size:
+            # How far the leg moved in the second after the stop latched (a dropped leg
+            # moves tens of degrees; a controlled stop a few).
+            mine = samples[samples["leg"] == samples["leg"][stopped[0]]]  # one leg's samples
+            t0 = samples["t"][stopped[0]]
+            after = mine["q"][(mine["t"] >= t0) & (mine["t"] <= t0 + 1.0)]
+            moved = np.degrees(np.abs(after - after[0]).max(axis=0))
+            sys.stdout.write("moved in the second after the stop: " + ", ".join(
+                f"joint {j + 1} {m:.1f}°" for j, m in enumerate(moved)) + "\n")
     return 0
 
 
@@ -527,6 +543,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "stalled_loop, estop_button (MAG: s or N·m)")
     run.add_argument("--estop-at", type=float, default=None, metavar="T",
                      help="send the e-stop command T seconds after start")
+    run.add_argument("--ack-after", type=float, default=None, metavar="S",
+                     help="with --estop-at: send acknowledge S seconds after the e-stop "
+                          "(refused while the controlled stop still holds the leg)")
     run.add_argument("--torque-cap", default=None, metavar="T1,T2",
                      help="per-patient torque cap per joint [N·m]")
     run.add_argument("--save", default=None, metavar="FILE.npz", help="every recorded sample")

@@ -6,11 +6,14 @@ import pytest
 
 from exocore.runtime.states import (
     ACTIVE,
+    CATEGORY_0,
     COMMANDS,
+    FAULT_MESSAGES,
     LATCHED,
     STATES,
     TERMINAL,
     Command,
+    Fault,
     SessionState,
     apply_command,
 )
@@ -83,3 +86,81 @@ def test_every_state_answers_every_command() -> None:
 def test_an_ended_session_stays_ended_even_on_estop() -> None:
     for state in TERMINAL - {S.INTERRUPTED}:
         assert apply_command(state, C.ESTOP).state is state
+
+
+def test_an_acknowledgement_is_refused_while_a_stop_still_drives_the_leg() -> None:
+    for state in LATCHED:
+        tr = apply_command(state, C.ACKNOWLEDGE, stopping="braking and holding the leg")
+        assert not tr.accepted and tr.state is state
+        assert "braking and holding" in tr.reason and "torque is off" in tr.reason
+        # The stop's refusal comes first: it names what the operator must wait for.
+        tr = apply_command(state, C.ACKNOWLEDGE, stopping="releasing", cause_cleared=False)
+        assert "releasing" in tr.reason
+    # Other commands are not affected by it.
+    assert apply_command(S.FAULTED, C.ESTOP, stopping="releasing").state is S.ESTOPPED
+
+
+def _expected(state: SessionState, command: Command) -> tuple[SessionState, bool]:
+    """The transition table, written out from the module docstring (independently of the
+    code): (state after, accepted)."""
+    if command is C.HEARTBEAT:
+        return state, True
+    if state is S.INTERRUPTED:
+        return state, False
+    if command is C.ESTOP:
+        return (state, True) if state in TERMINAL | {S.ESTOPPED} else (S.ESTOPPED, True)
+    if command is C.START:
+        return (S.LEAD_IN, True) if state is S.IDLE else (state, False)
+    if command is C.PAUSE:
+        return (S.PAUSED, True) if state in (S.LEAD_IN, S.RUNNING) else (state, False)
+    if command is C.RESUME:
+        return (S.RUNNING, True) if state is S.PAUSED else (state, False)
+    if command is C.STOP:
+        if state in (S.LEAD_IN, S.RUNNING, S.PAUSED):
+            return S.LEAD_OUT, True
+        return state, state is S.LEAD_OUT
+    if command is C.ACKNOWLEDGE:
+        return (S.IDLE, True) if state in LATCHED else (state, False)
+    raise AssertionError(command)
+
+
+@pytest.mark.parametrize("state", STATES, ids=[s.value for s in STATES])
+def test_the_whole_transition_table(state: SessionState) -> None:
+    for command in COMMANDS:
+        tr = apply_command(state, command)
+        after, accepted = _expected(state, command)
+        assert tr.state is after and tr.accepted is accepted, command
+        if not tr.accepted:
+            assert isinstance(tr.reason, str) and tr.reason
+        elif tr.state is not state:
+            assert tr.reason == ""  # a plain transition carries no note
+        elif command is not C.HEARTBEAT:
+            assert isinstance(tr.reason, str) and tr.reason  # accepted, nothing to do: why
+    # Refusals say what to do instead.
+    if state in LATCHED:
+        assert "acknowledge" in apply_command(state, C.START).reason
+    if state in TERMINAL - {S.INTERRUPTED}:
+        assert "new session" in apply_command(state, C.START).reason
+
+
+def test_resume_refuses_a_phase_it_cannot_return_to_and_a_cause_still_present() -> None:
+    tr = apply_command(S.PAUSED, C.RESUME, resume_to=S.LEAD_OUT)
+    assert tr.accepted is False and tr.state is S.PAUSED and "lead_out" in tr.reason
+    assert apply_command(S.PAUSED, C.RESUME, resume_to=None).state is S.RUNNING
+    for state in LATCHED:
+        tr = apply_command(state, C.ACKNOWLEDGE, cause_cleared=False)
+        assert tr.accepted is False and tr.state is state and "still" in tr.reason
+        tr = apply_command(state, C.ACKNOWLEDGE, stopping="releasing")
+        assert tr.accepted is False and tr.state is state
+        assert apply_command(state, C.ACKNOWLEDGE, cause_cleared=True, stopping="").accepted
+
+
+def test_the_state_groups_and_codes() -> None:
+    assert {S.LEAD_IN, S.RUNNING, S.PAUSED, S.LEAD_OUT} == ACTIVE
+    assert {S.FINISHED, S.STOPPED, S.INTERRUPTED} == TERMINAL
+    assert {S.FAULTED, S.ESTOPPED} == LATCHED
+    assert [s.code for s in STATES] == list(range(10))
+    assert {Fault.SENSOR_NAN, Fault.SENSOR_RANGE, Fault.SENSOR_STUCK,
+                          Fault.BRIDGE, Fault.STOP_FAILED} == CATEGORY_0
+    assert Fault.SENSOR_NAN.slug == "sensor_nan" and Fault.CONTROL_NAN == 18
+    assert set(FAULT_MESSAGES) == set(Fault)

@@ -4,6 +4,11 @@ The loop runs in this process on a manual clock (the fast pace), so the campaign
 deterministic for a seed and takes seconds. Each row says which fault latched, when, which
 stop category followed, when torque was off, and whether every sample up to the fault's
 onset was recorded (one per period).
+
+:func:`supervisor_cases` add the supervisor's harder cases (issues 9 and 13): an encoder
+frozen at the routine's peak speed toward a ROM end (with the true joint's worst excursion
+past the ROM end, which must stay within the braking margin), an out-of-range reading, a
+hold that brakes but never gets still (a tremor during an e-stop), and a NaN speed estimate.
 """
 
 from __future__ import annotations
@@ -22,10 +27,13 @@ from exocore.bridges.simulated import (
     SimulatorBridgeConfig,
 )
 from exocore.clock import ManualClock, MonotonicClock
+from exocore.runtime.bilateral import BilateralLoop
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.loop import (
     STOP_CUT,
     STOP_HOLD,
+    STOP_RELEASE,
+    ControlLoop,
     LoopConfig,
     QueueCommands,
     run_loop,
@@ -39,6 +47,8 @@ from exocore.runtime.session_runtime import (
 )
 from exocore.runtime.states import Command, Fault
 from exocore.session import SessionConfig
+from exocore.supervisor import SafetyLimits
+from exocore.validation import ConfigError
 
 #: The default campaign: every fault kind, at 8 s into the session (mid-routine).
 DEFAULT_FAULTS: tuple[FaultInjection, ...] = (
@@ -83,10 +93,22 @@ class FaultRun:
     latched: str
     message: str
     bridges: tuple[SimulatorBridge, ...]  # one per leg
+    label: str = ""
+    also: tuple[FaultInjection, ...] = ()  # injected with ``fault`` (same session)
+    true_q: np.ndarray | None = None  # (N, 1 + joints): plant time and true angles
+    limits: SafetyLimits | None = None
 
     @property
     def bridge(self) -> SimulatorBridge:
         return self.bridges[0]
+
+    def excursion(self) -> list[float]:
+        """[rad] per joint, the true joint's worst excursion past its ROM end from onset."""
+        assert self.true_q is not None and self.limits is not None
+        after = self.true_q[self.true_q[:, 0] >= self.fault.start, 1:]
+        lim = self.limits
+        return [max(0.0, float(after[:, j].max()) - lim.rom_high[j],
+                    lim.rom_low[j] - float(after[:, j].min())) for j in range(after.shape[1])]
 
     def row(self) -> dict[str, Any]:
         s = self.samples
@@ -115,17 +137,61 @@ class FaultRun:
             "torque_applied_at_end": [b.applied_torque.tolist() for b in self.bridges]
             if len(self.bridges) > 1 else self.bridge.applied_torque.tolist(),
             "message": self.message,
-        }
+        } | self._supervisor_columns()
         if len(codes) > 1:
             row["legs"] = legs
         return row
 
+    def _supervisor_columns(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        marked = np.flatnonzero(self.samples["fault"] != 0)
+        first = int(marked[0]) if marked.size else -1
+        if self.label:
+            out["label"] = self.label
+            out["also"] = [f.to_dict() for f in self.also]
+            phases = set(self.samples["stop_phase"][first:].tolist()) if first >= 0 else set()
+            out["released"] = STOP_RELEASE in phases
+        if self.true_q is not None and self.limits is not None:
+            exc = self.excursion()
+            out["worst_excursion_past_rom_deg"] = [math.degrees(x) for x in exc]
+            out["braking_margin_deg"] = math.degrees(self.limits.braking_zone)
+            out["within_braking_margin"] = all(x <= self.limits.braking_zone for x in exc)
+        return out
+
+
+class _TrueAngles:
+    """Logs the simulated plant's true angles at every read (the campaign's ground truth)."""
+
+    def __init__(self, bridge: SimulatorBridge) -> None:
+        self.rows: list[tuple[float, ...]] = []
+        self._read = bridge.read
+        self._bridge = bridge
+        bridge.read = self  # type: ignore[method-assign]
+
+    def __call__(self) -> Any:
+        reading = self._read()
+        self.rows.append((self._bridge.plant_time, *self._bridge.plant_state[0:2].tolist()))
+        return reading
+
+
+class _NanSpeedLoop(ControlLoop):
+    """A loop whose speed estimate is NaN from ``onset`` on: the estimator failing (the
+    simulator bridge reports no speed of its own, so the failure is put where it arises)."""
+
+    onset = math.inf
+
+    def _reference(self, t: float) -> None:
+        super()._reference(t)
+        if t >= self.onset:
+            self.qd[:] = math.nan
+
 
 def run_fault(fault: FaultInjection, session: SessionConfig | None = None,
-              max_periods: int = 60_000) -> FaultRun:
+              max_periods: int = 60_000, *, also: tuple[FaultInjection, ...] = (),
+              label: str = "", nan_speed: bool = False) -> FaultRun:
     sess = session or SessionConfig(duration=12.0, lead_in=2.0, lead_out=2.0)
     cfg = RuntimeConfig(session=sess, pace="fast",
-                        simulator=SimulatorBridgeConfig(faults=(fault,)),
+                        simulator=SimulatorBridgeConfig(faults=(fault, *also)),
                         loop=LoopConfig(pace="fast", exit_when_latched=True))
     parts, plan = build_leg_parts(cfg)
     clock = ManualClock()
@@ -134,13 +200,26 @@ def run_fault(fault: FaultInjection, session: SessionConfig | None = None,
     flight = FlightRecorder(round(cfg.loop.flight_seconds / sess.dt), sections=len(parts))
     commands = QueueCommands()
     commands.send(Command.START, 0.0)
-    loop = make_loop(cfg, parts, bridges, clock, ring, LatestSample(), StatusBlock(), flight,
-                     commands)
+    truth = None
+    if label:
+        assert isinstance(bridges[0], SimulatorBridge)
+        truth = _TrueAngles(bridges[0])
+    if nan_speed:
+        if len(parts) != 1:
+            raise ConfigError("session.legs", "the NaN-speed case runs one leg")
+        nan_loop = _NanSpeedLoop(parts[0], bridges[0], clock, cfg.loop, ring, LatestSample(),
+                                 StatusBlock(), flight, commands, leg=LEG_CODES[sess.legs])
+        nan_loop.onset = fault.start
+        loop: ControlLoop | BilateralLoop = nan_loop
+    else:
+        loop = make_loop(cfg, parts, bridges, clock, ring, LatestSample(), StatusBlock(),
+                         flight, commands)
     outcome = run_loop(loop, max_periods=max_periods)
     code, frozen = flight.read()
     sims = tuple(b for b in bridges if isinstance(b, SimulatorBridge))
     return FaultRun(fault, ring.drain(), frozen, code, outcome.state.value, outcome.fault.slug,
-                    outcome.message, sims)
+                    outcome.message, sims, label, also,
+                    np.array(truth.rows) if truth is not None else None, parts[0].limits)
 
 
 def run_unplugged_adapter(protocol: int, unplug_after: float = 0.05) -> dict[str, Any]:
@@ -219,6 +298,45 @@ def _unplugged_adapter(protocol: int, unplug_after: float) -> dict[str, Any]:
     }
 
 
+def peak_speed_toward_rom_end(session: SessionConfig, joint: int = 0) -> float:
+    """[s] when the routine's reference is fastest on ``joint`` (the worst moment for an
+    encoder to freeze: the most speed to lose, heading for the end the motion goes to)."""
+    parts, _ = build_leg_parts(RuntimeConfig(session=session, pace="fast"))
+    traj = parts[0].trajectory
+    t0, t1 = traj.routine_window
+    t = np.arange(t0, t1, session.dt)
+    ref = traj.evaluate(t)
+    return float(t[int(np.argmax(np.abs(ref[:, 2 + joint])))])
+
+
+def supervisor_cases(session: SessionConfig, at: float = 8.0
+                     ) -> list[tuple[str, FaultInjection, tuple[FaultInjection, ...], bool]]:
+    """(label, fault, faults injected with it, NaN speed) of the supervisor's cases."""
+    peak = peak_speed_toward_rom_end(session, 0)
+    return [
+        ("frozen at peak speed", FaultInjection("encoder_freeze", peak), (), False),
+        # 2 rad past a knee that spans 1.9 rad: far outside the plausible range.
+        ("out-of-range reading", FaultInjection("reading_offset", at, magnitude=2.0), (),
+         False),
+        # An e-stop with a 2 Hz, 1.5 N·m tremor on the knee: the hold brakes it below the
+        # brake speed but never gets it still, so the release starts at the hold timeout.
+        ("never-still hold", FaultInjection("estop_button", at),
+         (FaultInjection("tremor", at, magnitude=1.5),), False),
+        # The loop's speed estimate is NaN from ``at``; a zero-length slow reply (no effect)
+        # carries the onset time.
+        ("nan speed", FaultInjection("slow_replies", at, magnitude=0.0), (), True),
+    ]
+
+
+def run_supervisor_cases(session: SessionConfig | None = None,
+                         at: float = 8.0) -> list[dict[str, Any]]:
+    sess = session or SessionConfig(duration=12.0, lead_in=2.0, lead_out=2.0)
+    rows = []
+    for label, fault, also, nan_speed in supervisor_cases(sess, at):
+        rows.append(run_fault(fault, sess, also=also, label=label, nan_speed=nan_speed).row())
+    return rows
+
+
 def run_campaign(faults: tuple[FaultInjection, ...] = DEFAULT_FAULTS,
                  session: SessionConfig | None = None) -> list[dict[str, Any]]:
     return [run_fault(f, session).row() for f in faults]
@@ -247,7 +365,7 @@ def run_full_campaign(*, signals: bool = False, duration: float = 12.0
     from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_signal_drill
 
     one_leg = SessionConfig(duration=duration, lead_in=2.0, lead_out=2.0)
-    rows = run_campaign(DEFAULT_FAULTS, one_leg)
+    rows = run_campaign(DEFAULT_FAULTS, one_leg) + run_supervisor_cases(one_leg)
     rows += [r | {"session": "bilateral gait"}
              for r in run_campaign(BILATERAL_FAULTS, bilateral_session(duration))]
     rows += [run_unplugged_adapter(p) for p in (1, 2)]
@@ -275,13 +393,17 @@ def campaign_table(rows: list[dict[str, Any]]) -> str:
                        f"{r['torque_enable_at_end']}\n")
             continue
         f = r["fault"]
-        name = f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
+        name = r.get("label") or f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
         if "protocol" in r:
             name += f" (P{r['protocol']})"
         if "legs" in r:
             name += " [both legs]" if f["kind"] == "estop_button" else f" [leg {f['leg']} of 2]"
         if "samples_before_onset_complete" in r:
             tail = "all" if r["samples_before_onset_complete"] else "GAPS"
+            past = r.get("worst_excursion_past_rom_deg")
+            if past is not None:  # the true joints' worst excursion past a ROM end
+                tail += "; past ROM end " + ", ".join(f"{x:.2f}°" for x in past) + \
+                    f" (margin {r['braking_margin_deg']:.0f}°)"
         else:
             tail = f"torque on at end: {r['torque_on_at_end']}"
         out.append(f"{name:<30}{r['state']:<11}{r['latched']:<16}"

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from exocore.runtime.samples import SAMPLE_DTYPE
+from exocore.runtime.states import Fault
 
 _HEADER = 8  # int64 slots before the records
 
@@ -206,12 +207,16 @@ class FlightRecorder:
 
     def read(self) -> tuple[int, np.ndarray]:
         """(fault code, samples oldest first, section by section); (0, empty) when nothing
-        was frozen. The code is the first-frozen section's."""
+        was frozen. The code is the first-frozen section's that is not ``other_leg``."""
         h = self._header
         frozen = [i for i in range(self.sections) if h[i, 2] > 0]
         if not frozen:
             return 0, self._records[0][:0].copy()
-        first = min(frozen, key=lambda i: int(h[i, 2]))
+        # A leg stopped because the other one did (``other_leg``) names no cause of its own,
+        # and both legs freeze in the same period (after recording it), in the order they
+        # act: the code is the first-frozen section that names a cause.
+        causes = [i for i in frozen if int(h[i, 1]) != Fault.OTHER_LEG] or frozen
+        first = min(causes, key=lambda i: int(h[i, 2]))
         parts = [self._records[i][:int(h[i, 0])] for i in range(self.sections)]
         return int(h[first, 1]), np.concatenate(parts)
 

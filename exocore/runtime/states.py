@@ -106,6 +106,7 @@ class Fault(IntEnum):
     TERMINATED = 15  # the loop or its watchdog was asked to terminate (SIGTERM/SIGHUP/SIGINT)
     WATCHDOG_LOST = 16  # the watchdog process is gone: nothing could stop a dead loop
     OTHER_LEG = 17  # bilateral session: the other leg latched a fault; this one stops with it
+    CONTROL_NAN = 18  # the controller's command or the reference is not a finite number
 
     @property
     def slug(self) -> str:
@@ -131,6 +132,7 @@ FAULT_MESSAGES: dict[Fault, str] = {
     Fault.TERMINATED: "the control loop was asked to terminate (a signal): controlled stop",
     Fault.WATCHDOG_LOST: "the watchdog process is gone: the session stops while it can",
     Fault.OTHER_LEG: "the other leg of the bilateral session stopped",
+    Fault.CONTROL_NAN: "the controller or the reference produced a non-finite value",
 }
 
 #: Faults after which a category-1 (hold) stop cannot be trusted: torque is cut at once.
@@ -148,12 +150,21 @@ class Transition:
 
 
 def apply_command(state: SessionState, command: Command, *, resume_to: SessionState | None = None,
-                  cause_cleared: bool = True) -> Transition:
+                  cause_cleared: bool = True, stopping: str = "") -> Transition:
     """The state after ``command`` in ``state``; a refusal leaves ``state`` unchanged.
 
     ``resume_to`` is the state a pause interrupted (``lead_in`` or ``running``);
     ``cause_cleared`` is False while the cause of a latched stop persists (an e-stop button
-    still pressed), which refuses the acknowledgement.
+    still pressed), which refuses the acknowledgement. ``stopping`` names the phase of a
+    category-1 stop still under way (braking and holding, or releasing), empty once torque
+    is off: an acknowledgement is refused during it.
+
+    Why refused, not deferred until torque is off: acknowledging returns to ``idle``, where
+    nothing holds the leg, so accepting it mid-stop drops the leg (issue 13: 34° and 38° in
+    a second). A deferred acknowledgement would take effect seconds after it was given, when
+    the operator may have turned away, and would make one command act at two times; a
+    refusal with its reason keeps every command's effect immediate and visible, and the
+    operator acknowledges again once the console shows torque off.
     """
     s, c = state, command
     if c is Command.HEARTBEAT:
@@ -194,6 +205,9 @@ def apply_command(state: SessionState, command: Command, *, resume_to: SessionSt
         return Transition(s, False, f"nothing to stop while {s.value}")
     if c is Command.ACKNOWLEDGE:
         if s in LATCHED:
+            if stopping:
+                return Transition(s, False, f"the controlled stop is still {stopping}; "
+                                            "acknowledge once torque is off")
             if not cause_cleared:
                 return Transition(s, False, "the cause is still present (e-stop input pressed "
                                             "or the device unreachable)")
