@@ -1,0 +1,200 @@
+"""The 3D view behind the console's login: viser's page served by the console, its
+WebSocket proxied to the session's viser server on loopback.
+
+What works with viser 1.1.x (found by trying): the whole client is one self-contained
+``viser/client/build/index.html``. Opened at ``/viewer/{view}/`` without a ``?websocket=``
+parameter it connects to ``ws(s)://<host>/viewer/{view}`` (its page URL, trailing slash
+dropped); a relative ``?websocket=`` fails because the socket is opened from a blob worker.
+So the console serves that file itself and proxies only the WebSocket, which must
+
+* forward the browser's ``viser-v<version>`` subprotocol and accept with the one viser
+  chose (viser closes with 1002 on a version mismatch; close codes are forwarded);
+* lift the websockets client's 1 MB message limit (viser's scene messages exceed it);
+* not pick up environment proxies (``proxy=None``): the upstream is on loopback;
+* check the login cookie and the Origin on the handshake, because browsers send cookies
+  on cross-site WebSocket connections (no CORS for WebSockets); refusals close with 1008.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import viser
+import websockets
+from fastapi import APIRouter, HTTPException, Request, WebSocket
+from fastapi.responses import FileResponse, RedirectResponse
+from starlette.requests import HTTPConnection
+from starlette.websockets import WebSocketDisconnect
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.typing import Subprotocol
+
+from server.viewer.scene import SessionScene
+
+log = logging.getLogger(__name__)
+
+VISER_CLIENT_INDEX = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
+#: WebSocket close code for a refused connection (policy violation), as the live API uses.
+CLOSE_POLICY = 1008
+#: Close codes that may not be sent on the wire (RFC 6455 §7.4.1): forwarded as 1011.
+_UNSENDABLE = {1005, 1006, 1015}
+
+#: Decides whether the connection (its cookie, its user) may watch the view ``view_id``.
+ViewerAccess = Callable[[HTTPConnection, str], Awaitable[bool]]
+
+
+class ViewerRegistry:
+    """The open 3D views by id (``live-<session>``, ``replay-<n>``): one viser server each."""
+
+    def __init__(self) -> None:
+        self._views: dict[str, SessionScene] = {}
+        self._lock = threading.Lock()
+
+    def add(self, view_id: str, scene: SessionScene) -> None:
+        with self._lock:
+            old = self._views.pop(view_id, None)
+            self._views[view_id] = scene
+        if old is not None:
+            old.close()
+
+    def get(self, view_id: str) -> SessionScene | None:
+        with self._lock:
+            return self._views.get(view_id)
+
+    def remove(self, view_id: str) -> None:
+        with self._lock:
+            scene = self._views.pop(view_id, None)
+        if scene is not None:
+            scene.close()
+
+    def ids(self) -> list[str]:
+        with self._lock:
+            return sorted(self._views)
+
+    def close_all(self) -> None:
+        with self._lock:
+            scenes = list(self._views.values())
+            self._views.clear()
+        for scene in scenes:
+            scene.close()
+
+
+def same_origin(conn: HTTPConnection, allowed: frozenset[str] = frozenset()) -> bool:
+    """The handshake's Origin is this console (scheme + the Host it was reached at) or
+    one of ``allowed``. A missing Origin is refused: every browser sends one."""
+    origin = conn.headers.get("origin")
+    host = conn.headers.get("host")
+    if origin is None or host is None:
+        return False
+    if origin in allowed:
+        return True
+    parts = urlsplit(origin)
+    secure = conn.url.scheme in ("https", "wss")
+    expected_scheme = "https" if secure else "http"
+    return parts.scheme == expected_scheme and parts.netloc == host
+
+
+def _upstream_url(scene: SessionScene) -> str:
+    host = f"[{scene.host}]" if ":" in scene.host else scene.host
+    return f"ws://{host}:{scene.port}"
+
+
+async def _pump_to_upstream(browser: WebSocket, upstream: ClientConnection) -> None:
+    while True:
+        message = await browser.receive()
+        if message["type"] == "websocket.disconnect":
+            code = int(message.get("code", 1000))
+            await upstream.close(code if code not in _UNSENDABLE else 1000)
+            return
+        data = message.get("bytes")
+        await upstream.send(data if data is not None else message.get("text", ""))
+
+
+async def _pump_to_browser(browser: WebSocket, upstream: ClientConnection) -> None:
+    try:
+        async for data in upstream:
+            if isinstance(data, bytes):
+                await browser.send_bytes(data)
+            else:
+                await browser.send_text(data)
+    except websockets.ConnectionClosed:
+        pass
+    code = upstream.close_code if upstream.close_code is not None else 1011
+    reason = upstream.close_reason or ""
+    with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+        await browser.close(code if code not in _UNSENDABLE else 1011, reason)
+
+
+async def _refuse(websocket: WebSocket, reason: str) -> None:
+    """Accept, then close with 1008 and the reason: a refusal before accepting reaches the
+    page only as an anonymous HTTP 403 (close code 1006), which says nothing."""
+    await websocket.accept()
+    await websocket.close(CLOSE_POLICY, reason)
+
+
+def viewer_router(registry: ViewerRegistry, access: ViewerAccess,
+                  allowed_origins: frozenset[str] = frozenset()) -> APIRouter:
+    """Routes: ``GET /viewer/{view}/`` (viser's page) and ``WS /viewer/{view}`` (proxy)."""
+    router = APIRouter(tags=["viewer"])
+
+    @router.get("/viewer/{view_id}", include_in_schema=False)
+    async def viewer_slash(view_id: str) -> RedirectResponse:
+        # The client derives its socket URL from the page URL; keep one canonical page.
+        return RedirectResponse(f"/viewer/{view_id}/", status_code=307)
+
+    @router.get("/viewer/{view_id}/", include_in_schema=False)
+    async def viewer_page(view_id: str, request: Request) -> FileResponse:
+        if not await access(request, view_id):
+            raise HTTPException(status_code=401, detail="log in to watch this session")
+        if registry.get(view_id) is None:
+            raise HTTPException(status_code=404, detail=f"no open 3D view {view_id!r}")
+        return FileResponse(VISER_CLIENT_INDEX, media_type="text/html",
+                            headers={"Cache-Control": "no-store"})
+
+    @router.websocket("/viewer/{view_id}")
+    async def viewer_socket(websocket: WebSocket, view_id: str) -> None:
+        if not same_origin(websocket, allowed_origins):
+            log.warning("viewer %s: refused handshake from origin %r", view_id,
+                        websocket.headers.get("origin"))
+            await _refuse(websocket, "origin not allowed")
+            return
+        if not await access(websocket, view_id):
+            await _refuse(websocket, "not logged in, or not allowed to watch this session")
+            return
+        scene = registry.get(view_id)
+        if scene is None:
+            await _refuse(websocket, f"no open 3D view {view_id!r}")
+            return
+        offered = [Subprotocol(p) for p in websocket.scope.get("subprotocols", [])
+                   if p.startswith("viser-v")]
+        try:
+            upstream = await connect(_upstream_url(scene), subprotocols=offered or None,
+                                     max_size=None, proxy=None, compression=None,
+                                     open_timeout=5.0)
+        except (OSError, websockets.InvalidHandshake, TimeoutError) as err:
+            log.warning("viewer %s: upstream viser unreachable: %s", view_id, err)
+            await websocket.close(1011)
+            return
+        await websocket.accept(subprotocol=upstream.subprotocol)
+        to_upstream = asyncio.ensure_future(_pump_to_upstream(websocket, upstream))
+        to_browser = asyncio.ensure_future(_pump_to_browser(websocket, upstream))
+        try:
+            await asyncio.wait({to_upstream, to_browser}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for task in (to_upstream, to_browser):
+                task.cancel()
+            for task in (to_upstream, to_browser):
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
+            await upstream.close()
+
+    return router
+
+
+__all__ = ["CLOSE_POLICY", "VISER_CLIENT_INDEX", "ViewerAccess", "ViewerRegistry",
+           "same_origin", "viewer_router"]
