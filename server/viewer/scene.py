@@ -97,6 +97,8 @@ class SessionScene:
         self.pose_updates = 0
         self.server.gui.configure_theme(show_logo=False,
                                          show_share_button=False, dark_mode=False)
+        # The console draws its own controls around the view; viser's panel starts folded.
+        self.server.gui.main_panel.minimize()
         self.server.scene.set_up_direction("+z")
         self.server.scene.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1,
                                     position=(0.0, 0.0, 0.0))

@@ -1,0 +1,45 @@
+"""Headless Chromium for the end-to-end tests: Debian's package, driven by Playwright.
+
+Nothing downloads a browser: Playwright is given ``/usr/bin/chromium`` (``apt-get install
+chromium``; .ci/run installs it). SwiftShader gives WebGL without a GPU.
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+#: Where the tests save their screenshots (gitignored).
+SCREENSHOTS = Path(__file__).resolve().parent.parent / "screenshots"
+
+
+def require_chromium() -> str:
+    """The browser's path; a missing browser fails (CI installs it), it never skips."""
+    if shutil.which(CHROMIUM) is None:
+        raise RuntimeError(f"{CHROMIUM} not found: run 'apt-get install -y chromium' "
+                           "(Debian's package; .ci/run does)")
+    return CHROMIUM
+
+
+def pixels(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+
+
+def non_background_fraction(image: np.ndarray) -> float:
+    """Share of pixels that differ from the most common colour (the background)."""
+    flat = image.reshape(-1, 3)
+    colours, counts = np.unique(flat, axis=0, return_counts=True)
+    background = colours[np.argmax(counts)]
+    return float(np.mean(np.any(np.abs(flat - background) > 12, axis=1)))
+
+
+def changed_fraction(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.mean(np.any(np.abs(a - b) > 12, axis=2)))

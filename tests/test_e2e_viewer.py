@@ -1,0 +1,94 @@
+"""The 3D view in headless Chromium: viser's page behind the proxy renders the legs (WebGL
+through SwiftShader) and the pose follows the session's samples."""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import uvicorn
+from fastapi import FastAPI
+from playwright.sync_api import sync_playwright
+from starlette.requests import HTTPConnection
+
+from exocore.session import SessionConfig
+from server.viewer.proxy import ViewerRegistry, viewer_router
+from server.viewer.scene import SessionScene
+from server.viewer.urdf import session_urdfs
+from tests.e2e_browser import (
+    CHROMIUM_ARGS,
+    SCREENSHOTS,
+    changed_fraction,
+    non_background_fraction,
+    pixels,
+    require_chromium,
+)
+
+
+async def _access(conn: HTTPConnection, view_id: str) -> bool:
+    return conn.cookies.get("session") == "e2e"
+
+
+@pytest.fixture(scope="module")
+def served() -> Iterator[tuple[str, SessionScene]]:
+    scene = SessionScene(session_urdfs(SessionConfig(routine="gait", controller="antsmc",
+                                                     legs="both")))
+    registry = ViewerRegistry()
+    registry.add("live-7", scene)
+    app = FastAPI()
+    app.include_router(viewer_router(registry, _access))
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10.0
+    while not server.started:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    yield f"http://127.0.0.1:{sock.getsockname()[1]}", scene
+    server.should_exit = True
+    thread.join(5.0)
+    registry.close_all()
+
+
+def _pose(scene: SessionScene, k: int) -> None:
+    a = 0.6 * math.sin(k / 4.0)
+    scene.show({"left": np.array([a, -0.8]), "right": np.array([-a, -0.1])},
+               {"left": np.array([a + 0.2, -0.6]), "right": np.array([-a - 0.2, -0.3])})
+
+
+def test_the_3d_view_renders_and_follows_the_pose(served: tuple[str, SessionScene]) -> None:
+    base, scene = served
+    SCREENSHOTS.mkdir(exist_ok=True)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=require_chromium(), args=CHROMIUM_ARGS)
+        context = browser.new_context(viewport={"width": 800, "height": 600})
+        context.add_cookies([{"name": "session", "value": "e2e",
+                              "url": base}])
+        page = context.new_page()
+        page.goto(f"{base}/viewer/live-7/")
+        canvas = page.wait_for_selector("canvas", timeout=30_000)
+        assert canvas is not None
+        _pose(scene, 0)
+        deadline = time.monotonic() + 20.0
+        first = pixels(canvas.screenshot())
+        while non_background_fraction(first) < 0.02 and time.monotonic() < deadline:
+            time.sleep(0.2)
+            first = pixels(canvas.screenshot())
+        assert non_background_fraction(first) > 0.02, "the legs are not drawn"
+        page.screenshot(path=str(SCREENSHOTS / "viewer-live.png"))
+        _pose(scene, 12)
+        deadline = time.monotonic() + 10.0
+        later = pixels(canvas.screenshot())
+        while changed_fraction(first, later) < 0.002 and time.monotonic() < deadline:
+            time.sleep(0.2)
+            later = pixels(canvas.screenshot())
+        assert changed_fraction(first, later) > 0.002, "the pose did not change the picture"
+        page.screenshot(path=str(SCREENSHOTS / "viewer-live-moved.png"))
+        browser.close()
