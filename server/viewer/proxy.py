@@ -84,15 +84,13 @@ class ViewerRegistry:
             scene.close()
 
 
-def same_origin(conn: HTTPConnection, allowed: frozenset[str] = frozenset()) -> bool:
-    """The handshake's Origin is this console (scheme + the Host it was reached at) or
-    one of ``allowed``. A missing Origin is refused: every browser sends one."""
+def same_origin(conn: HTTPConnection) -> bool:
+    """The handshake's Origin is this console (scheme + the Host it was reached at). A
+    missing Origin is refused: every browser sends one."""
     origin = conn.headers.get("origin")
     host = conn.headers.get("host")
     if origin is None or host is None:
         return False
-    if origin in allowed:
-        return True
     parts = urlsplit(origin)
     secure = conn.url.scheme in ("https", "wss")
     expected_scheme = "https" if secure else "http"
@@ -130,15 +128,51 @@ async def _pump_to_browser(browser: WebSocket, upstream: ClientConnection) -> No
         await browser.close(code if code not in _UNSENDABLE else 1011, reason)
 
 
-async def _refuse(websocket: WebSocket, reason: str) -> None:
+async def refuse(websocket: WebSocket, reason: str) -> None:
     """Accept, then close with 1008 and the reason: a refusal before accepting reaches the
     page only as an anonymous HTTP 403 (close code 1006), which says nothing."""
     await websocket.accept()
     await websocket.close(CLOSE_POLICY, reason)
 
 
+def viewer_page(scene: SessionScene | None, view_id: str) -> FileResponse:
+    """viser's client page for an open view (404 when there is none)."""
+    if scene is None:
+        raise HTTPException(status_code=404, detail=f"no open 3D view {view_id!r}")
+    return FileResponse(VISER_CLIENT_INDEX, media_type="text/html",
+                        headers={"Cache-Control": "no-store"})
+
+
+async def proxy_socket(websocket: WebSocket, scene: SessionScene) -> None:
+    """Carry one browser's viser connection to ``scene``'s server and back, until either
+    side closes (its close code forwarded to the other)."""
+    offered = [Subprotocol(p) for p in websocket.scope.get("subprotocols", [])
+               if p.startswith("viser-v")]
+    try:
+        upstream = await connect(_upstream_url(scene), subprotocols=offered or None,
+                                 max_size=None, proxy=None, compression=None,
+                                 open_timeout=5.0)
+    except (OSError, websockets.InvalidHandshake, TimeoutError) as err:
+        log.warning("viewer on port %d unreachable: %s", scene.port, err)
+        await websocket.accept()
+        await websocket.close(1011, "the 3D view's server is not reachable")
+        return
+    await websocket.accept(subprotocol=upstream.subprotocol)
+    to_upstream = asyncio.ensure_future(_pump_to_upstream(websocket, upstream))
+    to_browser = asyncio.ensure_future(_pump_to_browser(websocket, upstream))
+    try:
+        await asyncio.wait({to_upstream, to_browser}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for task in (to_upstream, to_browser):
+            task.cancel()
+        for task in (to_upstream, to_browser):
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        await upstream.close()
+
+
 def viewer_router(registry: ViewerRegistry, access: ViewerAccess,
-                  allowed_origins: frozenset[str] = frozenset()) -> APIRouter:
+                  origin_ok: Callable[[HTTPConnection], bool] = same_origin) -> APIRouter:
     """Routes: ``GET /viewer/{view}/`` (viser's page) and ``WS /viewer/{view}`` (proxy)."""
     router = APIRouter(tags=["viewer"])
 
@@ -148,53 +182,29 @@ def viewer_router(registry: ViewerRegistry, access: ViewerAccess,
         return RedirectResponse(f"/viewer/{view_id}/", status_code=307)
 
     @router.get("/viewer/{view_id}/", include_in_schema=False)
-    async def viewer_page(view_id: str, request: Request) -> FileResponse:
+    async def page(view_id: str, request: Request) -> FileResponse:
         if not await access(request, view_id):
             raise HTTPException(status_code=401, detail="log in to watch this session")
-        if registry.get(view_id) is None:
-            raise HTTPException(status_code=404, detail=f"no open 3D view {view_id!r}")
-        return FileResponse(VISER_CLIENT_INDEX, media_type="text/html",
-                            headers={"Cache-Control": "no-store"})
+        return viewer_page(registry.get(view_id), view_id)
 
     @router.websocket("/viewer/{view_id}")
-    async def viewer_socket(websocket: WebSocket, view_id: str) -> None:
-        if not same_origin(websocket, allowed_origins):
+    async def socket(websocket: WebSocket, view_id: str) -> None:
+        if not origin_ok(websocket):
             log.warning("viewer %s: refused handshake from origin %r", view_id,
                         websocket.headers.get("origin"))
-            await _refuse(websocket, "origin not allowed")
+            await refuse(websocket, "origin not allowed")
             return
         if not await access(websocket, view_id):
-            await _refuse(websocket, "not logged in, or not allowed to watch this session")
+            await refuse(websocket, "not logged in, or not allowed to watch this session")
             return
         scene = registry.get(view_id)
         if scene is None:
-            await _refuse(websocket, f"no open 3D view {view_id!r}")
+            await refuse(websocket, f"no open 3D view {view_id!r}")
             return
-        offered = [Subprotocol(p) for p in websocket.scope.get("subprotocols", [])
-                   if p.startswith("viser-v")]
-        try:
-            upstream = await connect(_upstream_url(scene), subprotocols=offered or None,
-                                     max_size=None, proxy=None, compression=None,
-                                     open_timeout=5.0)
-        except (OSError, websockets.InvalidHandshake, TimeoutError) as err:
-            log.warning("viewer %s: upstream viser unreachable: %s", view_id, err)
-            await websocket.close(1011)
-            return
-        await websocket.accept(subprotocol=upstream.subprotocol)
-        to_upstream = asyncio.ensure_future(_pump_to_upstream(websocket, upstream))
-        to_browser = asyncio.ensure_future(_pump_to_browser(websocket, upstream))
-        try:
-            await asyncio.wait({to_upstream, to_browser}, return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            for task in (to_upstream, to_browser):
-                task.cancel()
-            for task in (to_upstream, to_browser):
-                with contextlib.suppress(asyncio.CancelledError, Exception):
-                    await task
-            await upstream.close()
+        await proxy_socket(websocket, scene)
 
     return router
 
 
 __all__ = ["CLOSE_POLICY", "VISER_CLIENT_INDEX", "ViewerAccess", "ViewerRegistry",
-           "same_origin", "viewer_router"]
+           "proxy_socket", "refuse", "same_origin", "viewer_page", "viewer_router"]

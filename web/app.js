@@ -1,0 +1,623 @@
+// The therapist's console: a hash-routed single page of plain ES modules (no build step).
+import { ApiError, exportUrl, get, liveSocketUrl, patch, post, put, setCsrf } from "./api.js";
+import { LiveCharts, progressChart, replayCharts } from "./charts.js";
+import { h, fieldFromSchema, resolveRef, showFieldErrors, clearFieldErrors } from "./dom.js";
+
+const main = document.getElementById("main");
+let me = null;
+let leaving = [];  // cleanups of the current screen (sockets, timers)
+
+// -- routing ------------------------------------------------------------------------------
+const routes = [
+  [/^#\/setup/, setupScreen],
+  [/^#\/login/, loginScreen],
+  [/^#\/patients\/new$/, (m) => patientForm(null)],
+  [/^#\/patients\/(\d+)\/edit$/, (m) => patientForm(Number(m[1]))],
+  [/^#\/patients\/(\d+)\/new-session$/, (m) => newSession(Number(m[1]))],
+  [/^#\/patients\/(\d+)$/, (m) => patientPage(Number(m[1]))],
+  [/^#\/sessions\/(\d+)\/live$/, (m) => liveSession(Number(m[1]))],
+  [/^#\/sessions\/(\d+)\/replay$/, (m) => replay(Number(m[1]))],
+  [/^#\/sessions\/(\d+)$/, (m) => summary(Number(m[1]))],
+  [/^#\/patients/, patientsList],
+];
+
+async function route() {
+  // The server prints its one-time link as /setup?token=…: the page's own route is #/setup.
+  if (location.pathname === "/setup") {
+    location.replace(`/#/setup${location.search}`);
+    return;
+  }
+  for (const cleanup of leaving) cleanup();
+  leaving = [];
+  const hash = location.hash || "#/patients";
+  if (!hash.startsWith("#/setup") && !hash.startsWith("#/login") && me === null) {
+    const status = await get("/setup").catch(() => null);
+    if (status && status.needed) { location.hash = "#/setup"; return; }
+    try {
+      me = await get("/auth/me");
+      if (me.csrf_token) setCsrf(me.csrf_token);
+    } catch (err) {
+      location.hash = "#/login"; return;
+    }
+  }
+  showWho();
+  for (const [pattern, screen] of routes) {
+    const m = hash.match(pattern);
+    if (m) {
+      main.replaceChildren();
+      try {
+        await screen(m);
+      } catch (err) {
+        if (err instanceof ApiError && err.status === 401) { me = null; location.hash = "#/login"; return; }
+        main.append(h("p", { class: "error", role: "alert" }, String(err.message || err)));
+      }
+      main.focus({ preventScroll: true });
+      return;
+    }
+  }
+}
+
+function showWho() {
+  document.getElementById("who").textContent = me ? `${me.username} · ${me.clinic}` : "";
+  document.getElementById("logout").hidden = !me;
+}
+
+document.getElementById("logout").addEventListener("click", async () => {
+  await post("/auth/logout").catch(() => null);
+  me = null; setCsrf(null); showWho();
+  location.hash = "#/login";
+});
+
+window.addEventListener("hashchange", route);
+window.addEventListener("DOMContentLoaded", route);
+
+function title(text) {
+  document.title = `${text} · exoconsole`;
+  return h("h1", {}, text);
+}
+
+function errorBox() {
+  return h("p", { class: "error", role: "alert", hidden: true });
+}
+
+function showError(box, err) {
+  box.hidden = false;
+  box.textContent = err instanceof ApiError ? err.message : String(err);
+}
+
+// -- setup and login ----------------------------------------------------------------------
+async function setupScreen() {
+  const token = new URLSearchParams(location.hash.split("?")[1] || "").get("token") || "";
+  const box = errorBox();
+  const form = h("form", { class: "card narrow", "aria-labelledby": "setup-title" },
+    h("h1", { id: "setup-title" }, "Set up the first administrator"),
+    h("p", {}, "This one-time link creates the console's first administrator."),
+    labelled("Setup token", h("input", { name: "token", value: token, required: true, autocomplete: "off" })),
+    labelled("Clinic", h("input", { name: "clinic", required: true })),
+    labelled("Username", h("input", { name: "username", required: true, autocomplete: "username" })),
+    labelled("Password (at least 10 characters)", h("input", { name: "password", type: "password", required: true, minlength: 10, autocomplete: "new-password" })),
+    box,
+    h("button", { type: "submit", class: "primary" }, "Create administrator"));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    const data = Object.fromEntries(new FormData(form));
+    clearFieldErrors(form);
+    try {
+      await post("/setup", data);
+      await login(data.username, data.password);
+      location.hash = "#/patients";
+    } catch (err) {
+      if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
+      showError(box, err);
+    }
+  });
+  main.append(form);
+}
+
+async function login(username, password) {
+  me = await post("/auth/login", { username, password });
+  if (me && me.csrf_token) setCsrf(me.csrf_token);
+  if (!me || !me.username) me = await get("/auth/me");
+  showWho();
+}
+
+async function loginScreen() {
+  const box = errorBox();
+  const form = h("form", { class: "card narrow", "aria-labelledby": "login-title" },
+    h("h1", { id: "login-title" }, "Log in"),
+    labelled("Username", h("input", { name: "username", required: true, autocomplete: "username" })),
+    labelled("Password", h("input", { name: "password", type: "password", required: true, autocomplete: "current-password" })),
+    box,
+    h("button", { type: "submit", class: "primary" }, "Log in"));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    const data = Object.fromEntries(new FormData(form));
+    try {
+      await login(data.username, data.password);
+      location.hash = "#/patients";
+    } catch (err) {
+      showError(box, err);
+    }
+  });
+  main.append(form);
+}
+
+function labelled(text, input, hint) {
+  const id = input.id || `f-${input.name}`;
+  input.id = id;
+  const hintEl = hint ? h("span", { class: "hint", id: `${id}-hint` }, hint) : null;
+  if (hintEl) input.setAttribute("aria-describedby", `${id}-hint ${id}-error`);
+  else input.setAttribute("aria-describedby", `${id}-error`);
+  return h("div", { class: "field" }, h("label", { for: id }, text), input, hintEl,
+    h("span", { class: "field-error", id: `${id}-error`, "aria-live": "polite" }));
+}
+
+// -- patients -----------------------------------------------------------------------------
+async function patientsList() {
+  const search = h("input", { type: "search", id: "patient-search", name: "q", placeholder: "Code or name" });
+  const tbody = h("tbody");
+  const table = h("table", { class: "list" },
+    h("caption", { class: "sr-only" }, "Patients"),
+    h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Code"), h("th", { scope: "col" }, "Name"),
+      h("th", { scope: "col" }, "Sex"), h("th", { scope: "col" }, "Height"), h("th", { scope: "col" }, "Affected side"),
+      h("th", { scope: "col" }, "Version"))),
+    tbody);
+  async function load() {
+    const q = search.value.trim();
+    const page = await get(`/patients?limit=100${q ? `&q=${encodeURIComponent(q)}` : ""}`);
+    tbody.replaceChildren(...page.items.map((p) => h("tr", {},
+      h("td", {}, h("a", { href: `#/patients/${p.id}` }, p.code)),
+      h("td", {}, p.name || "—"),
+      h("td", {}, p.profile.sex || ""),
+      h("td", {}, p.profile.height_m ? `${p.profile.height_m} m` : ""),
+      h("td", {}, p.profile.affected_side || ""),
+      h("td", {}, String(p.version)))));
+    if (!page.items.length) tbody.append(h("tr", {}, h("td", { colspan: 6 }, "No patients yet.")));
+  }
+  let timer = null;
+  search.addEventListener("input", () => { clearTimeout(timer); timer = setTimeout(load, 200); });
+  main.append(title("Patients"),
+    h("div", { class: "toolbar" }, labelled("Search", search),
+      h("a", { class: "button primary", href: "#/patients/new" }, "New patient")),
+    table);
+  await load();
+}
+
+let schemaCache = null;
+async function schemas() {
+  if (!schemaCache) schemaCache = await get("/schema");
+  return schemaCache;
+}
+
+async function patientForm(id) {
+  const schema = (await schemas()).patient;
+  const existing = id ? await get(`/patients/${id}`) : null;
+  const box = errorBox();
+  const form = h("form", { class: "card", novalidate: true, id: "patient-form" });
+  form.append(title(existing ? `Edit patient ${existing.code}` : "New patient"));
+  const values = existing ? existing.profile : {};
+  for (const [name, prop] of Object.entries(schema.properties)) {
+    const resolved = resolveRef(schema, prop);
+    if (resolved.type === "object" && resolved.properties) {
+      const fs = h("fieldset", {}, h("legend", {}, resolved.title || name));
+      for (const [sub, sprop] of Object.entries(resolved.properties)) {
+        const subResolved = resolveRef(schema, sprop);
+        if (subResolved.type === "object" && subResolved.properties) {
+          const inner = h("fieldset", { class: "inline" }, h("legend", {}, sub));
+          for (const [leaf, lprop] of Object.entries(subResolved.properties)) {
+            const v = ((values[name] || {})[sub] || {})[leaf];
+            inner.append(fieldFromSchema(schema, `${name}.${sub}.${leaf}`, leaf, lprop, v));
+          }
+          fs.append(inner);
+        } else {
+          fs.append(fieldFromSchema(schema, `${name}.${sub}`, sub, sprop, (values[name] || {})[sub]));
+        }
+      }
+      form.append(fs);
+    } else {
+      form.append(fieldFromSchema(schema, name, name, prop, values[name]));
+    }
+  }
+  form.append(box, h("div", { class: "actions" },
+    h("button", { type: "submit", class: "primary" }, existing ? "Save a new version" : "Create patient"),
+    h("a", { class: "button", href: existing ? `#/patients/${id}` : "#/patients" }, "Cancel")));
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    clearFieldErrors(form);
+    box.hidden = true;
+    const body = collect(form);
+    try {
+      const saved = existing ? await put(`/patients/${id}`, body) : await post("/patients", body);
+      location.hash = `#/patients/${saved.id}`;
+    } catch (err) {
+      if (err instanceof ApiError) {
+        const fields = err.fieldErrors();
+        const unplaced = showFieldErrors(form, fields);
+        if (unplaced.length) showError(box, err);
+      } else showError(box, err);
+    }
+  });
+  main.append(form);
+}
+
+/** The form's values as the API's nested document; empty optional fields are left out. */
+function collect(form) {
+  const out = {};
+  for (const el of form.querySelectorAll("[data-path]")) {
+    let value;
+    if (el.type === "checkbox") value = el.checked;
+    else if (el.value === "") continue;
+    else if (el.dataset.kind === "number") value = Number(el.value);
+    else if (el.dataset.kind === "integer") value = Number.parseInt(el.value, 10);
+    else value = el.value;
+    const parts = el.dataset.path.split(".");
+    let node = out;
+    for (const p of parts.slice(0, -1)) node = node[p] = node[p] || {};
+    node[parts.at(-1)] = value;
+  }
+  return out;
+}
+
+async function patientPage(id) {
+  const [patient, devices, sessions, versions, progress] = await Promise.all([
+    get(`/patients/${id}`), get("/devices"), get(`/sessions?patient_id=${id}&limit=100`),
+    get(`/patients/${id}/versions`).catch(() => []), get(`/patients/${id}/progress`).catch(() => null)]);
+  const p = patient.profile;
+  main.append(title(`Patient ${patient.code}`),
+    h("div", { class: "toolbar" },
+      h("a", { class: "button primary", href: `#/patients/${id}/new-session` }, "New session"),
+      h("a", { class: "button", href: `#/patients/${id}/edit` }, "Edit profile")),
+    h("section", { class: "card", "aria-labelledby": "profile-h" }, h("h2", { id: "profile-h" }, "Profile"),
+      h("dl", { class: "facts" }, ...facts([
+        ["Name", patient.name || "—"], ["Sex", p.sex], ["Birth year", p.birth_year ?? "—"],
+        ["Height", `${p.height_m} m`], ["Mass", `${p.mass_kg} kg`], ["Affected side", p.affected_side],
+        ["Diagnosis", p.diagnosis || "—"], ["ACL grade", p.acl_grade ?? "—"],
+        ["Thigh / shank / foot", [p.thigh_m, p.shank_m, p.foot_m].map((v) => (v ? `${v} m` : "est.")).join(" / ")],
+      ]))),
+    romSection(p, devices.devices),
+    sessionHistory(sessions.items),
+    progressSection(progress),
+    h("section", { class: "card", "aria-labelledby": "versions-h" }, h("h2", { id: "versions-h" }, "Profile versions"),
+      h("ol", {}, ...versions.map((v) => h("li", {}, `v${v.version} · ${new Date(v.changed_at * 1000).toLocaleString()}`)))));
+}
+
+function facts(rows) {
+  return rows.flatMap(([k, v]) => [h("dt", {}, k), h("dd", {}, String(v))]);
+}
+
+/** Measured ROM against the device's, and the effective ROM (their intersection), as bars. */
+function romSection(profile, devices) {
+  const rows = [];
+  const seen = new Set();
+  for (const device of devices) {
+    for (const joint of device.joints) {
+      const key = `${device.name}.${joint.name}`;
+      if (seen.has(key)) continue;
+      seen.add(key);
+      const measured = (profile.rom || {})[joint.name];
+      const [dlo, dhi] = joint.rom_deg;
+      const lo = measured ? Math.max(dlo, measured.min_deg) : dlo;
+      const hi = measured ? Math.min(dhi, measured.max_deg) : dhi;
+      const scaleLo = Math.min(dlo, measured ? measured.min_deg : dlo) - 10;
+      const scaleHi = Math.max(dhi, measured ? measured.max_deg : dhi) + 10;
+      const pct = (v) => `${(100 * (v - scaleLo)) / (scaleHi - scaleLo)}%`;
+      const bar = (cls, a, b, label) => h("span", { class: `rom ${cls}`, title: label, style: `left:${pct(a)};width:calc(${pct(b)} - ${pct(a)})` });
+      rows.push(h("div", { class: "rom-row" },
+        h("span", { class: "rom-label" }, `${device.name.replace("_", "–")} ${joint.name}`),
+        h("div", { class: "rom-track", role: "img", "aria-label": `${joint.name}: device ${dlo}° to ${dhi}°, ${measured ? `measured ${measured.min_deg}° to ${measured.max_deg}°, ` : ""}effective ${lo}° to ${hi}°` },
+          bar("device", dlo, dhi, "device ROM"),
+          measured ? bar("measured", measured.min_deg, measured.max_deg, "measured ROM") : null,
+          bar("effective", lo, hi, "effective ROM")),
+        h("span", { class: "rom-values" }, `effective ${lo.toFixed(0)}°…${hi.toFixed(0)}°`)));
+    }
+  }
+  return h("section", { class: "card", "aria-labelledby": "rom-h" }, h("h2", { id: "rom-h" }, "Range of motion"),
+    h("p", { class: "legend" }, h("span", { class: "swatch device" }), "device ",
+      h("span", { class: "swatch measured" }), "measured ", h("span", { class: "swatch effective" }), "effective"),
+    ...rows);
+}
+
+function sessionHistory(items) {
+  return h("section", { class: "card", "aria-labelledby": "history-h" }, h("h2", { id: "history-h" }, "Sessions"),
+    items.length ? h("table", { class: "list" },
+      h("thead", {}, h("tr", {}, ...["#", "When", "Routine", "Legs", "Status", ""].map((c) => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, ...items.map((s) => h("tr", {},
+        h("td", {}, String(s.id)),
+        h("td", {}, new Date(s.created_at * 1000).toLocaleString()),
+        h("td", {}, s.routine), h("td", {}, s.legs_run),
+        h("td", {}, h("span", { class: `status ${s.status}` }, s.status)),
+        h("td", {}, h("a", { href: ["idle", "running", "paused", "starting", "stopping"].includes(s.status) ? `#/sessions/${s.id}/live` : `#/sessions/${s.id}` }, "Open"))))))
+      : h("p", {}, "No sessions yet."));
+}
+
+function progressSection(progress) {
+  const sec = h("section", { class: "card", "aria-labelledby": "progress-h" }, h("h2", { id: "progress-h" }, "Progress"));
+  const chart = progress ? progressChart(progress) : null;
+  sec.append(chart || h("p", {}, "Progress appears after the first completed session."));
+  return sec;
+}
+
+// -- new session with preview -------------------------------------------------------------
+async function newSession(patientId) {
+  const [patient, routines, controllers, devices] = await Promise.all([
+    get(`/patients/${patientId}`), get("/routines"), get("/controllers"), get("/devices")]);
+  const box = errorBox();
+  const routineSel = h("select", { name: "routine", "data-path": "routine" },
+    ...routines.routines.map((r) => h("option", { value: r.name }, r.title)));
+  const controllerSel = h("select", { name: "controller", "data-path": "controller" },
+    ...controllers.controllers.map((c) => h("option", { value: c.name }, `${c.name} — ${c.summary || ""}`)));
+  const legsSel = h("select", { name: "legs", "data-path": "legs" },
+    ...["right", "left", "both"].map((l) => h("option", { value: l, selected: l === (patient.profile.affected_side || "right") }, l)));
+  const deviceSel = h("select", { name: "device", "data-path": "device" },
+    ...devices.bridges.map((b) => h("option", { value: b.name }, `${b.name} (${b.kind})`)));
+  const paceSel = h("select", { name: "pace", "data-path": "pace" },
+    h("option", { value: "realtime" }, "real time"), h("option", { value: "fast" }, "fast (simulator only)"));
+  const reps = h("input", { name: "repetitions", type: "number", min: 1, max: 1000, step: 1, "data-path": "repetitions", "data-kind": "integer", value: 2 });
+  const duration = h("input", { name: "duration_s", type: "number", min: 1, max: 36000, step: "any", "data-path": "duration_s", "data-kind": "number" });
+  const gains = h("details", {}, h("summary", {}, "Advanced: controller gains"), h("div", { id: "gains" }));
+  const params = h("div", { id: "routine-params" });
+  function syncRoutine() {
+    const r = routines.routines.find((x) => x.name === routineSel.value);
+    controllerSel.value = r.default_controller;
+    params.replaceChildren(h("p", { class: "hint" }, `Device: ${r.device}; joints ${r.joints.join(", ")}`));
+    syncGains();
+  }
+  function syncGains() {
+    const c = controllers.controllers.find((x) => x.name === controllerSel.value);
+    const list = h("dl", { class: "facts" });
+    for (const [name, g] of Object.entries((c && c.gains) || {})) {
+      list.append(h("dt", {}, name), h("dd", {}, JSON.stringify(g.default ?? g)));
+    }
+    gains.querySelector("#gains").replaceChildren(list);
+  }
+  routineSel.addEventListener("change", syncRoutine);
+  controllerSel.addEventListener("change", syncGains);
+  const previewOut = h("section", { class: "card", id: "preview", "aria-live": "polite" }, h("h2", {}, "Preview"),
+    h("p", {}, "Run a preview: the exact configuration simulated on the patient's model."));
+  const previewBtn = h("button", { type: "button", id: "preview-button" }, "Preview");
+  const startSim = h("button", { type: "submit", class: "primary", id: "start-button" }, "Start");
+  const form = h("form", { class: "card", id: "session-form" }, title(`New session for ${patient.code}`),
+    h("div", { class: "grid" },
+      labelled("Routine", routineSel), labelled("Legs", legsSel), labelled("Controller", controllerSel),
+      labelled("Device", deviceSel), labelled("Pace", paceSel),
+      labelled("Repetitions", reps, "cycles; or give a duration"), labelled("Duration [s]", duration, "overrides repetitions")),
+    params, gains, box, h("div", { class: "actions" }, previewBtn, startSim));
+  let passedHash = null;
+  const body = () => ({ patient_id: patientId, ...collect(form) });
+  function syncStart() {
+    const hardware = deviceSel.value !== "sim";
+    const ok = !hardware || passedHash === JSON.stringify(body());
+    startSim.disabled = !ok;
+    startSim.textContent = hardware ? "Start on hardware" : "Start simulated session";
+    startSim.title = ok ? "" : "a hardware start needs a passing preview of this exact configuration";
+  }
+  form.addEventListener("change", syncStart);
+  previewBtn.addEventListener("click", async () => {
+    box.hidden = true; clearFieldErrors(form);
+    previewBtn.disabled = true; previewBtn.textContent = "Previewing…";
+    try {
+      const res = await post("/sessions/preview", body());
+      passedHash = res.passed ? JSON.stringify(body()) : null;
+      renderPreview(previewOut, res);
+    } catch (err) {
+      if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
+      showError(box, err);
+    } finally {
+      previewBtn.disabled = false; previewBtn.textContent = "Preview"; syncStart();
+    }
+  });
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    box.hidden = true; clearFieldErrors(form);
+    startSim.disabled = true;
+    try {
+      const s = await post("/sessions", body());
+      location.hash = `#/sessions/${s.id}/live`;
+    } catch (err) {
+      if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
+      showError(box, err);
+      syncStart();
+    }
+  });
+  syncRoutine();
+  syncStart();
+  main.append(form, previewOut);
+}
+
+function renderPreview(out, res) {
+  const rows = Object.entries(res.joints || {}).map(([joint, j]) => h("tr", {},
+    h("th", { scope: "row" }, joint),
+    h("td", {}, fmt(j.peak_torque_nm ?? j.peak_torque)),
+    h("td", {}, fmt(j.torque_limit_nm ?? j.limit_nm ?? j.actuator_limit_nm)),
+    h("td", {}, j.rom_used_deg ? j.rom_used_deg.map(fmt).join(" … ") : fmt(j.rom_use)),
+    h("td", {}, fmt(j.rms_error_deg ?? j.rmse_deg))));
+  out.replaceChildren(h("h2", {}, "Preview"),
+    h("p", { class: res.passed ? "ok" : "error", id: "preview-result" }, res.passed ? "Passed: within the actuator and patient limits." : "Did not pass."),
+    res.bilateral_note ? h("p", { class: "hint" }, res.bilateral_note) : null,
+    h("table", { class: "list" }, h("thead", {}, h("tr", {}, ...["Joint", "Peak torque [N·m]", "Limit [N·m]", "ROM used [°]", "Tracking RMS [°]"].map((c) => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, ...rows)),
+    res.violations && res.violations.length ? h("ul", { class: "violations" }, ...res.violations.map((v) => h("li", {}, v.message || JSON.stringify(v)))) : null);
+}
+
+function fmt(v) {
+  if (v === undefined || v === null) return "—";
+  if (typeof v === "number") return Math.abs(v) >= 100 ? v.toFixed(0) : v.toFixed(2);
+  return String(v);
+}
+
+// -- live session -------------------------------------------------------------------------
+async function liveSession(id) {
+  const s = await get(`/sessions/${id}`);
+  const joints = jointNames(s);
+  const state = h("output", { id: "state", class: `state ${s.status}`, "aria-live": "assertive" }, s.live ? s.live.state : s.status);
+  const timeLeft = h("output", { id: "time-left" }, "—");
+  const health = h("output", { id: "loop-health" }, "—");
+  const alarms = h("ul", { id: "alarms", "aria-live": "assertive" });
+  const send = async (command) => {
+    try {
+      const r = await post(`/sessions/${id}/${command}`);
+      if (r && r.state) setState(r.state);
+    } catch (err) {
+      alarms.prepend(h("li", { class: "error" }, `${command}: ${err.message}`));
+    }
+  };
+  const setState = (value) => { state.textContent = value; state.className = `state ${value}`; };
+  const estop = h("button", { type: "button", class: "estop", id: "estop", "aria-keyshortcuts": "Escape" }, "E-STOP (Esc)");
+  const pause = h("button", { type: "button", id: "pause" }, "Pause");
+  const resume = h("button", { type: "button", id: "resume" }, "Resume");
+  const stop = h("button", { type: "button", id: "stop" }, "Stop");
+  estop.addEventListener("click", () => send("estop"));
+  pause.addEventListener("click", () => send("pause"));
+  resume.addEventListener("click", () => send("resume"));
+  stop.addEventListener("click", () => send("stop"));
+  const onKey = (ev) => { if (ev.key === "Escape") { ev.preventDefault(); send("estop"); } };
+  document.addEventListener("keydown", onKey);
+  leaving.push(() => document.removeEventListener("keydown", onKey));
+  const controls = h("div", { class: "controls", role: "toolbar", "aria-label": "Session controls" }, estop, pause, resume, stop,
+    h("a", { class: "button", href: `#/sessions/${id}` }, "Summary"));
+  const view = h("iframe", { id: "view3d", title: "3D view: measured leg (solid) and desired pose (ghost)", src: `/viewer/live-${id}/` });
+  const charts = new LiveCharts(joints);
+  main.append(controls, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
+    s.bilateral_note ? h("p", { class: "hint" }, s.bilateral_note) : null,
+    h("dl", { class: "facts status-line" }, h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Time left"), h("dd", {}, timeLeft),
+      h("dt", {}, "Loop timing"), h("dd", {}, health)),
+    h("div", { class: "live-grid" }, h("div", { class: "view" }, view), charts.element),
+    h("section", { class: "card", "aria-labelledby": "alarms-h" }, h("h2", { id: "alarms-h" }, "Alarms and events"), alarms));
+  charts.mount();
+  const duration = s.config && s.config.duration ? s.config.duration : null;
+  // The heartbeat keeps a real-time session running: closing the tab stops the leg safely.
+  const beat = setInterval(() => post(`/sessions/${id}/heartbeat`).catch(() => null), 200);
+  leaving.push(() => clearInterval(beat));
+  const ws = new WebSocket(liveSocketUrl(id));
+  leaving.push(() => ws.close());
+  let worstLate = 0;
+  ws.addEventListener("message", (ev) => {
+    const msg = JSON.parse(ev.data);
+    if (msg.type === "state") setState(msg.state);
+    else if (msg.type === "alarm") alarms.prepend(h("li", { class: "error" }, `t = ${fmt(msg.t)} s: ${msg.fault || msg.message || "alarm"}`));
+    else if (msg.type === "event") alarms.prepend(h("li", {}, `${msg.kind || "event"} ${JSON.stringify(msg.detail || {})}`));
+    else if (msg.type === "samples") {
+      charts.push(msg);
+      const late = Math.max(...msg.lateness);
+      worstLate = Math.max(worstLate * 0.99, late);
+      health.textContent = `worst lateness ${(worstLate * 1e3).toFixed(2)} ms`;
+      health.className = worstLate > 1e-3 ? "warn" : "ok";
+      const t = msg.t.at(-1);
+      const total = msg.duration ?? duration;
+      timeLeft.textContent = total ? `${Math.max(0, total - t).toFixed(0)} s` : `t = ${t.toFixed(1)} s`;
+    }
+  });
+  ws.addEventListener("close", (ev) => { if (ev.code === 1008) alarms.prepend(h("li", { class: "error" }, `live view refused: ${ev.reason}`)); });
+}
+
+function jointNames(session) {
+  return session.routine === "gait" ? ["hip", "knee"] : ["knee", "ankle"];
+}
+
+// -- summary, report, export ---------------------------------------------------------------
+async function summary(id) {
+  const [s, events] = await Promise.all([get(`/sessions/${id}`), get(`/sessions/${id}/events`)]);
+  const patient = await get(`/patients/${s.patient_id}`);
+  const notes = h("textarea", { name: "notes", id: "f-notes", rows: 4 }, s.notes || "");
+  const pain = h("input", { name: "pain_score", id: "f-pain", type: "number", min: 0, max: 10, value: s.pain_score ?? "" });
+  const comfort = h("input", { name: "comfort_score", id: "f-comfort", type: "number", min: 0, max: 10, value: s.comfort_score ?? "" });
+  const saved = h("span", { role: "status" });
+  const form = h("form", { class: "card no-print-controls" }, h("h2", {}, "Notes"),
+    labelled("Therapist notes", notes), labelled("Pain (0–10)", pain), labelled("Comfort (0–10)", comfort),
+    h("button", { type: "submit" }, "Save notes"), saved);
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    const body = { notes: notes.value };
+    if (pain.value !== "") body.pain_score = Number(pain.value);
+    if (comfort.value !== "") body.comfort_score = Number(comfort.value);
+    try { await patch(`/sessions/${id}`, body); saved.textContent = "Saved."; } catch (err) { saved.textContent = err.message; }
+  });
+  main.append(
+    h("div", { class: "toolbar no-print" },
+      h("button", { type: "button", id: "print", onclick: () => window.print() }, "Print report"),
+      h("a", { class: "button", href: `#/sessions/${id}/replay` }, "Replay"),
+      h("a", { class: "button", href: `#/patients/${s.patient_id}` }, "Patient")),
+    h("article", { class: "report" },
+      title(`Session report ${id}`),
+      h("dl", { class: "facts" }, ...facts([
+        ["Patient", patient.code], ["Routine", s.routine], ["Legs", s.legs_run], ["Controller", (s.config.session || s.config).controller || "—"],
+        ["Device", s.device], ["Pace", s.pace], ["Status", s.status], ["Stop category", s.stop_category || "—"],
+        ["Fault", s.fault_message || s.fault || "none"], ["Skipped periods", s.skipped_periods ?? "—"],
+        ["Started", s.started_at ? new Date(s.started_at * 1000).toLocaleString() : "—"],
+        ["Software", s.software_version]])),
+      metricsTable(s.metrics),
+      h("section", {}, h("h2", {}, "Events"), h("ol", { class: "events" }, ...events.map((e) =>
+        h("li", {}, `${e.t !== null && e.t !== undefined ? `${e.t.toFixed(2)} s · ` : ""}${e.kind} ${Object.keys(e.detail || {}).length ? JSON.stringify(e.detail) : ""}`)))),
+      h("section", { class: "exports no-print" }, h("h2", {}, "Export"),
+        h("ul", {}, ...[["csv", "CSV (units in headers, angles in degrees)"], ["mcap", "MCAP (Foxglove)"], ["mot", "OpenSim .mot"], ["bundle", "De-identified research bundle"]]
+          .map(([k, label]) => h("li", {}, h("a", { href: exportUrl(id, k), id: `export-${k}`, download: "" }, label)))))),
+    form);
+}
+
+function metricsTable(metrics) {
+  if (!metrics) return h("p", {}, "No metrics recorded.");
+  const rows = [];
+  const walk = (prefix, obj) => {
+    for (const [k, v] of Object.entries(obj)) {
+      if (v && typeof v === "object" && !Array.isArray(v)) walk(prefix ? `${prefix} · ${k}` : k, v);
+      else rows.push(h("tr", {}, h("th", { scope: "row" }, prefix ? `${prefix} · ${k}` : k), h("td", {}, Array.isArray(v) ? v.map(fmt).join(", ") : fmt(v))));
+    }
+  };
+  walk("", metrics);
+  return h("section", {}, h("h2", {}, "Metrics"), h("table", { class: "list metrics" }, h("tbody", {}, ...rows.slice(0, 80))));
+}
+
+// -- replay and compare ---------------------------------------------------------------------
+async function replay(id) {
+  const s = await get(`/sessions/${id}`);
+  const others = (await get(`/sessions?patient_id=${s.patient_id}&limit=100`)).items.filter((x) => x.id !== id);
+  const data = await get(`/sessions/${id}/samples?every=10&channels=t,q_deg,q_ref_deg,tau`);
+  const joints = jointNames(s);
+  const view = await post(`/viewer/replay/${id}`).catch(() => null);
+  const frame = h("iframe", { id: "view3d", title: "3D replay", src: view ? `/viewer/${view.view}/` : "about:blank" });
+  const legs = Object.keys(data.legs);
+  const t = data.legs[legs[0]].t;
+  const scrub = h("input", { type: "range", id: "scrub", min: 0, max: t.length - 1, value: 0, step: 1, "aria-label": "Replay position" });
+  const clock = h("output", { id: "replay-t" }, "0.0 s");
+  const speed = h("select", { id: "speed", "aria-label": "Speed" }, ...["0.5", "1", "2", "4"].map((v) => h("option", { value: v, selected: v === "1" }, `${v}×`)));
+  const play = h("button", { type: "button", id: "play" }, "Play");
+  const compareSel = h("select", { id: "compare", "aria-label": "Compare with" }, h("option", { value: "" }, "compare with…"),
+    ...others.map((o) => h("option", { value: o.id }, `session ${o.id} (${o.routine}, ${o.status})`)));
+  const charts = replayCharts(joints, data.legs[legs[0]]);
+  let timer = null;
+  let pending = null;
+  async function seek(i) {
+    clock.textContent = `${t[i].toFixed(1)} s`;
+    charts.cursor(t[i]);
+    if (!view) return;
+    if (pending) { pending.next = i; return; }
+    pending = { next: null };
+    await post(`/viewer/${view.view}/seek`, { t: t[i] }).catch(() => null);
+    const next = pending.next; pending = null;
+    if (next !== null) seek(next);
+  }
+  scrub.addEventListener("input", () => seek(Number(scrub.value)));
+  play.addEventListener("click", () => {
+    if (timer) { clearInterval(timer); timer = null; play.textContent = "Play"; return; }
+    play.textContent = "Pause";
+    const dt = t.length > 1 ? t[1] - t[0] : 0.01;
+    timer = setInterval(() => {
+      const step = Math.max(1, Math.round((0.05 * Number(speed.value)) / dt));
+      const i = Math.min(t.length - 1, Number(scrub.value) + step);
+      scrub.value = i; seek(i);
+      if (i >= t.length - 1) play.click();
+    }, 50);
+  });
+  leaving.push(() => timer && clearInterval(timer));
+  compareSel.addEventListener("change", async () => {
+    if (!compareSel.value) { charts.compare(null); return; }
+    const other = await get(`/sessions/${compareSel.value}/samples?every=10&channels=t,q_deg,q_ref_deg,tau`);
+    charts.compare(Object.values(other.legs)[0]);
+  });
+  main.append(title(`Replay of session ${id}`),
+    h("div", { class: "controls", role: "toolbar", "aria-label": "Replay controls" }, play, speed, scrub, clock, compareSel,
+      h("a", { class: "button", href: `#/sessions/${id}` }, "Summary")),
+    h("div", { class: "live-grid" }, h("div", { class: "view" }, frame), charts.element));
+  charts.mount();
+  leaving.push(() => view && post(`/viewer/${view.view}/close`).catch(() => null));
+}
