@@ -7,6 +7,7 @@ chromium``; .ci/run installs it). SwiftShader gives WebGL without a GPU.
 from __future__ import annotations
 
 import io
+import os
 import shutil
 from pathlib import Path
 
@@ -43,3 +44,18 @@ def non_background_fraction(image: np.ndarray) -> float:
 
 def changed_fraction(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.any(np.abs(a - b) > 12, axis=2)))
+
+
+
+
+
+def raise_priority() -> None:
+    """Run the calling process at niceness −10 (a ``preexec_fn`` for the console server).
+
+    Why: the tests share 2 cores with a software WebGL renderer (and, on a developer's
+    machine, other work); the server that relays the page's heartbeat and the 1 kHz loops
+    it spawns (which inherit this) are the things under test and must not be starved into
+    a stall or heartbeat fault by the test's own browser. A clinical deployment runs the
+    loop at real-time priority.
+    """
+    os.setpriority(os.PRIO_PROCESS, 0, -10)

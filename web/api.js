@@ -33,10 +33,17 @@ export function setCsrf(token) {
 }
 
 export async function api(method, path, body) {
+  return request(method, BASE + path, body);
+}
+
+/** The 3D views' own routes live beside the API, not under it (/viewer/…). */
+export const viewerPost = (path, body) => request("POST", path, body);
+
+async function request(method, url, body) {
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   if (method !== "GET" && csrf) headers["X-CSRF-Token"] = csrf;
-  const res = await fetch(BASE + path, {
+  const res = await fetch(url, {
     method, headers, credentials: "same-origin",
     body: body === undefined ? undefined : JSON.stringify(body),
   });

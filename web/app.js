@@ -1,5 +1,5 @@
 // The therapist's console: a hash-routed single page of plain ES modules (no build step).
-import { ApiError, exportUrl, get, liveSocketUrl, patch, post, put, setCsrf } from "./api.js";
+import { ApiError, exportUrl, get, liveSocketUrl, patch, post, put, setCsrf, viewerPost } from "./api.js";
 import { LiveCharts, progressChart, replayCharts } from "./charts.js";
 import { h, fieldFromSchema, resolveRef, showFieldErrors, clearFieldErrors } from "./dom.js";
 
@@ -49,7 +49,7 @@ async function route() {
         await screen(m);
       } catch (err) {
         if (err instanceof ApiError && err.status === 401) { me = null; location.hash = "#/login"; return; }
-        main.append(h("p", { class: "error", role: "alert" }, String(err.message || err)));
+        show(h("p", { class: "error", role: "alert" }, String(err.message || err)));
       }
       main.focus({ preventScroll: true });
       return;
@@ -71,6 +71,11 @@ document.getElementById("logout").addEventListener("click", async () => {
 window.addEventListener("hashchange", route);
 window.addEventListener("DOMContentLoaded", route);
 
+/** Put a screen's parts on the page (a missing optional part is skipped, not "null"). */
+function show(...nodes) {
+  main.append(...nodes.filter((n) => n !== null && n !== undefined && n !== false));
+}
+
 function title(text) {
   document.title = `${text} · exoconsole`;
   return h("h1", {}, text);
@@ -89,7 +94,7 @@ function showError(box, err) {
 async function setupScreen() {
   const token = new URLSearchParams(location.hash.split("?")[1] || "").get("token") || "";
   const box = errorBox();
-  const form = h("form", { class: "card narrow", "aria-labelledby": "setup-title" },
+  const form = h("form", { class: "card narrow", "aria-labelledby": "setup-title", novalidate: true },
     h("h1", { id: "setup-title" }, "Set up the first administrator"),
     h("p", {}, "This one-time link creates the console's first administrator."),
     labelled("Setup token", h("input", { name: "token", value: token, required: true, autocomplete: "off" })),
@@ -111,7 +116,7 @@ async function setupScreen() {
       showError(box, err);
     }
   });
-  main.append(form);
+  show(form);
 }
 
 async function login(username, password) {
@@ -139,7 +144,7 @@ async function loginScreen() {
       showError(box, err);
     }
   });
-  main.append(form);
+  show(form);
 }
 
 function labelled(text, input, hint) {
@@ -176,7 +181,7 @@ async function patientsList() {
   }
   let timer = null;
   search.addEventListener("input", () => { clearTimeout(timer); timer = setTimeout(load, 200); });
-  main.append(title("Patients"),
+  show(title("Patients"),
     h("div", { class: "toolbar" }, labelled("Search", search),
       h("a", { class: "button primary", href: "#/patients/new" }, "New patient")),
     table);
@@ -237,7 +242,7 @@ async function patientForm(id) {
       } else showError(box, err);
     }
   });
-  main.append(form);
+  show(form);
 }
 
 /** The form's values as the API's nested document; empty optional fields are left out. */
@@ -263,7 +268,7 @@ async function patientPage(id) {
     get(`/patients/${id}`), get("/devices"), get(`/sessions?patient_id=${id}&limit=100`),
     get(`/patients/${id}/versions`).catch(() => []), get(`/patients/${id}/progress`).catch(() => null)]);
   const p = patient.profile;
-  main.append(title(`Patient ${patient.code}`),
+  show(title(`Patient ${patient.code}`),
     h("div", { class: "toolbar" },
       h("a", { class: "button primary", href: `#/patients/${id}/new-session` }, "New session"),
       h("a", { class: "button", href: `#/patients/${id}/edit` }, "Edit profile")),
@@ -411,7 +416,13 @@ async function newSession(patientId) {
     box.hidden = true; clearFieldErrors(form);
     startSim.disabled = true;
     try {
-      const s = await post("/sessions", body());
+      // Created idle; the heartbeat runs before the start command, so a start never waits
+      // for the live page to load (the loop faults after 1 s without a heartbeat). Starting
+      // at once matters too: an unpowered simulated leg left idle swings, and a start from
+      // a moving leg is refused or trips the tracking limit.
+      const s = await post("/sessions", { ...body(), start: false });
+      startHeartbeat(s.id);
+      await post(`/sessions/${s.id}/start`);
       location.hash = `#/sessions/${s.id}/live`;
     } catch (err) {
       if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
@@ -421,22 +432,22 @@ async function newSession(patientId) {
   });
   syncRoutine();
   syncStart();
-  main.append(form, previewOut);
+  show(form, previewOut);
 }
 
 function renderPreview(out, res) {
   const rows = Object.entries(res.joints || {}).map(([joint, j]) => h("tr", {},
     h("th", { scope: "row" }, joint),
-    h("td", {}, fmt(j.peak_torque_nm ?? j.peak_torque)),
-    h("td", {}, fmt(j.torque_limit_nm ?? j.limit_nm ?? j.actuator_limit_nm)),
-    h("td", {}, j.rom_used_deg ? j.rom_used_deg.map(fmt).join(" … ") : fmt(j.rom_use)),
-    h("td", {}, fmt(j.rms_error_deg ?? j.rmse_deg))));
-  out.replaceChildren(h("h2", {}, "Preview"),
+    h("td", { class: j.torque_use > 1 ? "error" : "" }, fmt(j.peak_torque_nm)),
+    h("td", {}, `${fmt(j.patient_cap_nm)} (actuator ${fmt(j.actuator_limit_nm)})`),
+    h("td", {}, `${(j.reached_deg || []).map(fmt).join(" … ")} of ${(j.effective_rom_deg || []).map(fmt).join(" … ")}`),
+    h("td", {}, `${fmt(j.tracking_rms_deg)} (max ${fmt(j.tracking_max_deg)})`)));
+  out.replaceChildren(...[h("h2", {}, "Preview"),
     h("p", { class: res.passed ? "ok" : "error", id: "preview-result" }, res.passed ? "Passed: within the actuator and patient limits." : "Did not pass."),
     res.bilateral_note ? h("p", { class: "hint" }, res.bilateral_note) : null,
-    h("table", { class: "list" }, h("thead", {}, h("tr", {}, ...["Joint", "Peak torque [N·m]", "Limit [N·m]", "ROM used [°]", "Tracking RMS [°]"].map((c) => h("th", { scope: "col" }, c)))),
+    h("table", { class: "list" }, h("thead", {}, h("tr", {}, ...["Joint", "Peak torque [N·m]", "Cap [N·m]", "Reached of effective ROM [°]", "Tracking RMS [°]"].map((c) => h("th", { scope: "col" }, c)))),
       h("tbody", {}, ...rows)),
-    res.violations && res.violations.length ? h("ul", { class: "violations" }, ...res.violations.map((v) => h("li", {}, v.message || JSON.stringify(v)))) : null);
+    res.violations && res.violations.length ? h("ul", { class: "violations" }, ...res.violations.map((v) => h("li", {}, v.message || JSON.stringify(v)))) : null].filter(Boolean));
 }
 
 function fmt(v) {
@@ -461,23 +472,38 @@ async function liveSession(id) {
       alarms.prepend(h("li", { class: "error" }, `${command}: ${err.message}`));
     }
   };
-  const setState = (value) => { state.textContent = value; state.className = `state ${value}`; };
+  const setState = (value) => {
+    state.textContent = value; state.className = `state ${value}`;
+    start.hidden = value !== "idle";
+    const st = window.exoStats;
+    if (value === "estopped" && st.estopPressedAt && st.estopShownAfterMs === null) {
+      st.estopShownAfterMs = performance.now() - st.estopPressedAt;
+    }
+  };
   const estop = h("button", { type: "button", class: "estop", id: "estop", "aria-keyshortcuts": "Escape" }, "E-STOP (Esc)");
+  const start = h("button", { type: "button", id: "start", class: "primary" }, "Start");
+  start.addEventListener("click", () => send("start"));
   const pause = h("button", { type: "button", id: "pause" }, "Pause");
   const resume = h("button", { type: "button", id: "resume" }, "Resume");
   const stop = h("button", { type: "button", id: "stop" }, "Stop");
-  estop.addEventListener("click", () => send("estop"));
+  estop.addEventListener("click", () => pressEstop());
+  // When E-STOP was pressed and how long the page took to show it (tests, bench live).
+  const pressEstop = () => {
+    window.exoStats.estopPressedAt = performance.now();
+    window.exoStats.estopShownAfterMs = null;
+    send("estop");
+  };
   pause.addEventListener("click", () => send("pause"));
   resume.addEventListener("click", () => send("resume"));
   stop.addEventListener("click", () => send("stop"));
-  const onKey = (ev) => { if (ev.key === "Escape") { ev.preventDefault(); send("estop"); } };
+  const onKey = (ev) => { if (ev.key === "Escape") { ev.preventDefault(); pressEstop(); } };
   document.addEventListener("keydown", onKey);
   leaving.push(() => document.removeEventListener("keydown", onKey));
-  const controls = h("div", { class: "controls", role: "toolbar", "aria-label": "Session controls" }, estop, pause, resume, stop,
+  const controls = h("div", { class: "controls", role: "toolbar", "aria-label": "Session controls" }, estop, start, pause, resume, stop,
     h("a", { class: "button", href: `#/sessions/${id}` }, "Summary"));
   const view = h("iframe", { id: "view3d", title: "3D view: measured leg (solid) and desired pose (ghost)", src: `/viewer/live-${id}/` });
   const charts = new LiveCharts(joints);
-  main.append(controls, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
+  show(controls, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
     s.bilateral_note ? h("p", { class: "hint" }, s.bilateral_note) : null,
     h("dl", { class: "facts status-line" }, h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Time left"), h("dd", {}, timeLeft),
       h("dt", {}, "Loop timing"), h("dd", {}, health)),
@@ -486,14 +512,23 @@ async function liveSession(id) {
   charts.mount();
   const duration = s.config && s.config.duration ? s.config.duration : null;
   // The heartbeat keeps a real-time session running: closing the tab stops the leg safely.
-  const beat = setInterval(() => post(`/sessions/${id}/heartbeat`).catch(() => null), 200);
-  leaving.push(() => clearInterval(beat));
+  // Two paths (REST and the live socket), so one slow path alone does not stop the leg.
   const ws = new WebSocket(liveSocketUrl(id));
+  startHeartbeat(id, (status) => { health.textContent = `heartbeat failing (HTTP ${status})`; });
+  leaving.push(stopHeartbeat);
+  const beat = setInterval(() => {
+    if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "heartbeat" }));
+  }, 200);
+  leaving.push(() => clearInterval(beat));
   leaving.push(() => ws.close());
+  setState(state.textContent);
   let worstLate = 0;
   ws.addEventListener("message", (ev) => {
     const msg = JSON.parse(ev.data);
-    if (msg.type === "state") setState(msg.state);
+    if (msg.type === "state") {
+      setState(msg.state);
+      if (msg.fault && msg.fault !== "none") alarms.prepend(h("li", { class: "error" }, `t = ${fmt(msg.t)} s: fault ${msg.fault}`));
+    }
     else if (msg.type === "alarm") alarms.prepend(h("li", { class: "error" }, `t = ${fmt(msg.t)} s: ${msg.fault || msg.message || "alarm"}`));
     else if (msg.type === "event") alarms.prepend(h("li", {}, `${msg.kind || "event"} ${JSON.stringify(msg.detail || {})}`));
     else if (msg.type === "samples") {
@@ -508,6 +543,28 @@ async function liveSession(id) {
     }
   });
   ws.addEventListener("close", (ev) => { if (ev.code === 1008) alarms.prepend(h("li", { class: "error" }, `live view refused: ${ev.reason}`)); });
+}
+
+// The heartbeat that keeps a real-time session running, on a worker thread. It lives
+// while the live page is shown (and across the hop from "new session" to it).
+const heart = { id: null, worker: null };
+
+function startHeartbeat(id, onFailure) {
+  if (heart.id !== id) {
+    stopHeartbeat();
+    heart.id = id;
+    heart.worker = new Worker("/heartbeat-worker.js");
+    heart.worker.postMessage({ sessionId: id, csrf: sessionStorage.getItem("exo_csrf"), periodMs: 200 });
+  }
+  heart.worker.onmessage = (ev) => {
+    if (!ev.data.ok && ev.data.status !== 409 && onFailure) onFailure(ev.data.status);
+  };
+}
+
+function stopHeartbeat() {
+  if (heart.worker) heart.worker.terminate();
+  heart.id = null;
+  heart.worker = null;
 }
 
 function jointNames(session) {
@@ -532,7 +589,7 @@ async function summary(id) {
     if (comfort.value !== "") body.comfort_score = Number(comfort.value);
     try { await patch(`/sessions/${id}`, body); saved.textContent = "Saved."; } catch (err) { saved.textContent = err.message; }
   });
-  main.append(
+  show(
     h("div", { class: "toolbar no-print" },
       h("button", { type: "button", id: "print", onclick: () => window.print() }, "Print report"),
       h("a", { class: "button", href: `#/sessions/${id}/replay` }, "Replay"),
@@ -569,11 +626,12 @@ function metricsTable(metrics) {
 
 // -- replay and compare ---------------------------------------------------------------------
 async function replay(id) {
+  let viewError = null;
   const s = await get(`/sessions/${id}`);
   const others = (await get(`/sessions?patient_id=${s.patient_id}&limit=100`)).items.filter((x) => x.id !== id);
   const data = await get(`/sessions/${id}/samples?every=10&channels=t,q_deg,q_ref_deg,tau`);
   const joints = jointNames(s);
-  const view = await post(`/viewer/replay/${id}`).catch(() => null);
+  const view = await viewerPost(`/viewer/replay/${id}`).catch((err) => { viewError = err; return null; });
   const frame = h("iframe", { id: "view3d", title: "3D replay", src: view ? `/viewer/${view.view}/` : "about:blank" });
   const legs = Object.keys(data.legs);
   const t = data.legs[legs[0]].t;
@@ -592,7 +650,7 @@ async function replay(id) {
     if (!view) return;
     if (pending) { pending.next = i; return; }
     pending = { next: null };
-    await post(`/viewer/${view.view}/seek`, { t: t[i] }).catch(() => null);
+    await viewerPost(`/viewer/${view.view}/seek`, { t: t[i] }).catch(() => null);
     const next = pending.next; pending = null;
     if (next !== null) seek(next);
   }
@@ -614,10 +672,11 @@ async function replay(id) {
     const other = await get(`/sessions/${compareSel.value}/samples?every=10&channels=t,q_deg,q_ref_deg,tau`);
     charts.compare(Object.values(other.legs)[0]);
   });
-  main.append(title(`Replay of session ${id}`),
+  show(title(`Replay of session ${id}`),
+    viewError ? h("p", { class: "error", role: "alert" }, `3D replay unavailable: ${viewError.message}`) : null,
     h("div", { class: "controls", role: "toolbar", "aria-label": "Replay controls" }, play, speed, scrub, clock, compareSel,
       h("a", { class: "button", href: `#/sessions/${id}` }, "Summary")),
     h("div", { class: "live-grid" }, h("div", { class: "view" }, frame), charts.element));
   charts.mount();
-  leaving.push(() => view && post(`/viewer/${view.view}/close`).catch(() => null));
+  leaving.push(() => view && viewerPost(`/viewer/${view.view}/close`).catch(() => null));
 }

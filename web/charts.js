@@ -149,17 +149,25 @@ export function replayCharts(joints, leg) {
 
 /** Progress across sessions: tracking error and ROM reached per session. */
 export function progressChart(progress) {
-  const items = progress.sessions || progress.items || [];
+  const items = progress.sessions || [];
   if (!items.length) return null;
-  const box = h("figure", { class: "chart", "aria-label": "Tracking error across sessions" });
+  const box = h("figure", { class: "chart", "aria-label": "Tracking error and session length across sessions" });
   const x = items.map((_, i) => i + 1);
-  const rms = items.map((s) => s.rms_error_deg ?? s.tracking_rms_deg ?? null);
-  const rom = items.map((s) => s.rom_reached_deg ?? s.rom_deg ?? null);
+  const mean = (s, key) => {
+    const v = Object.values(s.joints || {}).map((j) => j[key]).filter((y) => y !== null && y !== undefined);
+    return v.length ? v.reduce((a, b) => a + b, 0) / v.length : null;
+  };
+  const rms = items.map((s) => mean(s, "tracking_rmse_deg"));
+  const minutes = items.map((s) => (s.duration_s ? s.duration_s / 60 : null));
+  const pain = items.map((s) => s.pain_score ?? null);
   queueMicrotask(() => new uPlot({
-    title: "Tracking error and ROM reached per session", width: 560, height: 180,
+    title: `${items.length} sessions: tracking error, length and pain`, width: 560, height: 200,
     scales: { x: { time: false } },
-    axes: [{ label: "session" }, { label: "°" }],
-    series: [{ label: "session" }, { label: "tracking RMS [°]", stroke: ACTUAL, width: 2 }, { label: "ROM reached [°]", stroke: DESIRED, width: 2 }],
-  }, [x, rms, rom], box));
+    axes: [{ label: "session" }, { label: "° / min / 0–10" }],
+    series: [{ label: "session" },
+      { label: "tracking RMS [°]", stroke: ACTUAL, width: 2 },
+      { label: "length [min]", stroke: DESIRED, width: 2 },
+      { label: "pain (0–10)", stroke: TORQUE, width: 2 }],
+  }, [x, rms, minutes, pain], box));
   return box;
 }

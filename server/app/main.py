@@ -41,6 +41,7 @@ from server.app.routers import (
 from server.app.security import LoginLimiter
 from server.app.settings import RESEARCH_NOTICE, Settings
 from server.storage import Database, Store
+from server.viewer import console_views
 
 logger = logging.getLogger(__name__)
 
@@ -81,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            console_views.close_views(app)
             console.sessions.shutdown()
             db.close()
 
@@ -116,7 +118,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                    "type": str(e.get("type", ""))} for e in exc.errors()]
         return JSONResponse({"detail": detail}, status_code=422)
 
-    for module in (health, setup, auth, users, audit, patients, catalogue, sessions, live):
+    for module in (health, setup, auth, users, audit, patients, catalogue, sessions, live,
+                   console_views):
         app.include_router(module.router)
 
     web_dir = settings.web_dir or REPO_WEB_DIR

@@ -1,0 +1,314 @@
+"""The 3D views inside the console app: live views fed by the running session, replays
+posed by the scrubber, all behind the console's login (its cookie, its clinic check).
+
+Routes (included by ``create_app`` before the static pages):
+
+* ``GET /viewer/live-{session}/`` and ``WS /viewer/live-{session}``: the running session's
+  scene, opened on the first visit and fed from the session's live stream (the same
+  decimated samples the charts get, at most :data:`POSE_RATE_HZ`);
+* ``POST /viewer/replay/{session}``: open a replay view of a recorded session (its own
+  viser server: two browsers can replay different sessions, or the same one at different
+  moments); ``POST /viewer/{view}/seek`` poses it at session time ``t``;
+  ``POST /viewer/{view}/close`` closes it;
+* ``GET /setup``: the console page (the server prints its one-time link as ``/setup``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, FastAPI, HTTPException, Request, WebSocket
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse, RedirectResponse
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.requests import HTTPConnection
+
+from exocore.models.device import DeviceSpec
+from exocore.session import ROUTINE_DEVICES, SessionConfig
+from server.app import recordings
+from server.app.access import UserDep, authenticate, session_for
+from server.app.console import Console
+from server.viewer.proxy import ViewerRegistry, proxy_socket, refuse, viewer_page
+from server.viewer.scene import SessionScene
+from server.viewer.urdf import session_urdfs
+
+log = logging.getLogger(__name__)
+
+#: Pose updates sent to the 3D view per second at most: a screen shows 60, the eye needs
+#: far fewer for a leg moving at gait speed, and each update is one scene message per link.
+POSE_RATE_HZ = 30.0
+#: Replay poses come from the recording decimated to this rate.
+REPLAY_RATE_HZ = 100.0
+#: Open replay views at most (each one is a viser server); the oldest closes first.
+MAX_REPLAYS = 8
+
+router = APIRouter(tags=["viewer"])
+
+
+@dataclass
+class _Replay:
+    clinic_id: int
+    t: np.ndarray
+    q: dict[str, np.ndarray]  # by leg, model radians (n, 2)
+    q_ref: dict[str, np.ndarray]
+
+
+@dataclass
+class ConsoleViews:
+    """The app's open 3D views: one viser server each (see :mod:`server.viewer.scene`)."""
+
+    registry: ViewerRegistry = field(default_factory=ViewerRegistry)
+    live_clinic: dict[str, int] = field(default_factory=dict)
+    feeders: dict[str, asyncio.Task[None]] = field(default_factory=dict)
+    replays: dict[str, _Replay] = field(default_factory=dict)
+    counter: itertools.count[int] = field(default_factory=lambda: itertools.count(1))
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def close_all(self) -> None:
+        for task in self.feeders.values():
+            task.cancel()
+        self.feeders.clear()
+        self.registry.close_all()
+
+
+def views_of(app: FastAPI) -> ConsoleViews:
+    """The app's views, made on first use (nothing is built at import time)."""
+    views: ConsoleViews | None = getattr(app.state, "viewers", None)
+    if views is None:
+        views = ConsoleViews()
+        app.state.viewers = views
+    return views
+
+
+def close_views(app: FastAPI) -> None:
+    """Stop every viewer server (the app's lifespan calls this on shutdown)."""
+    views: ConsoleViews | None = getattr(app.state, "viewers", None)
+    if views is not None:
+        views.close_all()
+
+
+def _session_config(row: dict[str, Any]) -> SessionConfig:
+    config = row["config"]
+    return SessionConfig.from_dict(config.get("session", config))
+
+
+def _scene_for(row: dict[str, Any]) -> SessionScene:
+    """The scene of a stored session: its legs as the runtime ran them."""
+    urdfs = session_urdfs(_session_config(row))
+    run = row.get("legs_run") or "both"
+    legs = list(urdfs) if run == "both" else [leg for leg in urdfs if leg == run]
+    return SessionScene({leg: urdfs[leg] for leg in legs or urdfs})
+
+
+def _to_model(device: DeviceSpec, q_deg: list[list[float | None]]) -> np.ndarray:
+    arr = np.array([[math.nan if v is None else v for v in row] for row in q_deg], dtype=float)
+    return np.asarray(device.to_model(np.radians(arr)))
+
+
+async def _feed(views: ConsoleViews, view_id: str, console: Console, session_id: int,
+                scene: SessionScene, device: DeviceSpec) -> None:
+    """Pose the live scene from the session's live stream, at most POSE_RATE_HZ."""
+    live = console.sessions.get(session_id)
+    if live is None:
+        return
+    viewer = live.add_viewer(asyncio.get_running_loop())
+    latest: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    last = 0.0
+    try:
+        while True:
+            message = await viewer.queue.get()
+            kind = message.get("type")
+            if kind == "end":
+                break
+            if kind != "samples" or not message.get("t"):
+                continue
+            q = _to_model(device, message["q_deg"])[-1]
+            q_ref = _to_model(device, message["q_ref_deg"])[-1]
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(q_ref))):
+                continue
+            latest[message["leg"]] = (q, q_ref)
+            now = time.monotonic()
+            if now - last < 1.0 / POSE_RATE_HZ or set(latest) != set(scene.legs):
+                continue
+            last = now
+            scene.show({leg: v[0] for leg, v in latest.items()},
+                       {leg: v[1] for leg, v in latest.items()})
+    finally:
+        live.remove_viewer(viewer)
+        views.feeders.pop(view_id, None)
+
+
+def _clinic_may_watch(console: Console, conn: HTTPConnection, view_id: str,
+                      views: ConsoleViews) -> bool:
+    who = authenticate(console, conn.headers, conn.cookies)
+    if who is None:
+        return False
+    if view_id.startswith("live-"):
+        try:
+            row = console.store.get_session(int(view_id[5:]))
+        except ValueError:
+            return False
+        return row is not None and row["clinic_id"] == who.clinic_id
+    replay = views.replays.get(view_id)
+    return replay is not None and replay.clinic_id == who.clinic_id
+
+
+async def _open_live(request: HTTPConnection, view_id: str) -> SessionScene | None:
+    """The live view of a running session, opened (and fed) on first use."""
+    views = views_of(request.app)
+    scene = views.registry.get(view_id)
+    if scene is not None or not view_id.startswith("live-"):
+        return scene
+    console: Console = request.app.state.console
+    session_id = int(view_id[5:])
+    if console.sessions.get(session_id) is None:
+        return None
+    row = await run_in_threadpool(console.store.get_session, session_id)
+    if row is None:
+        return None
+    scene = await run_in_threadpool(_scene_for, row)
+    with views.lock:
+        existing = views.registry.get(view_id)
+        if existing is None:
+            views.registry.add(view_id, scene)
+    if existing is not None:
+        scene.close()
+        return existing
+    device = ROUTINE_DEVICES[_session_config(row).routine]
+    views.feeders[view_id] = asyncio.get_running_loop().create_task(
+        _feed(views, view_id, console, session_id, scene, device))
+    return scene
+
+
+@router.get("/setup", include_in_schema=False)
+async def setup_page(request: Request) -> RedirectResponse:
+    # The printed one-time link is /setup?token=…; the page's route for it is #/setup.
+    return RedirectResponse(f"/#/setup?{request.url.query}", status_code=307)
+
+
+@router.get("/viewer/{view_id}", include_in_schema=False)
+async def viewer_slash(view_id: str) -> RedirectResponse:
+    return RedirectResponse(f"/viewer/{view_id}/", status_code=307)
+
+
+@router.get("/viewer/{view_id}/", include_in_schema=False)
+async def page(view_id: str, request: Request) -> FileResponse:
+    console: Console = request.app.state.console
+    views = views_of(request.app)
+    allowed = await run_in_threadpool(_clinic_may_watch, console, request, view_id, views)
+    if not allowed:
+        raise HTTPException(status_code=401, detail="log in to watch this session")
+    return viewer_page(await _open_live(request, view_id), view_id)
+
+
+@router.websocket("/viewer/{view_id}")
+async def socket(websocket: WebSocket, view_id: str) -> None:
+    console: Console = websocket.app.state.console
+    views = views_of(websocket.app)
+    origin = websocket.headers.get("origin")
+    if origin is None or origin not in console.allowed_origins(websocket.headers.get("host")):
+        await refuse(websocket, "origin not allowed")
+        return
+    allowed = await run_in_threadpool(_clinic_may_watch, console, websocket, view_id, views)
+    if not allowed:
+        await refuse(websocket, "not logged in, or not allowed to watch this session")
+        return
+    scene = await _open_live(websocket, view_id)
+    if scene is None:
+        await refuse(websocket, f"no open 3D view {view_id!r}")
+        return
+    await proxy_socket(websocket, scene)
+
+
+class ReplayOut(BaseModel):
+    view: str
+    t0: float
+    t1: float
+    legs: list[str]
+
+
+class SeekIn(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    t: float = Field(ge=0.0, le=1e6, description="[s] session time")
+
+
+def _load_replay(console: Console, row: dict[str, Any], clinic_id: int) -> _Replay:
+    every = max(1, round(float(row.get("rate_hz") or 1000.0) / REPLAY_RATE_HZ))
+    legs = {leg: recordings.decimate(arr, every) for leg, arr in
+            recordings.read_samples(console.store, int(row["id"])).items()}
+    legs = {leg: arr for leg, arr in legs.items() if arr.size}
+    if not legs:
+        raise HTTPException(status_code=409, detail=f"session {row['id']} has no samples")
+    first = next(iter(legs.values()))
+    return _Replay(clinic_id, first["t"].copy(),
+                   {leg: arr["q"].copy() for leg, arr in legs.items()},
+                   {leg: arr["q_ref"].copy() for leg, arr in legs.items()})
+
+
+def _pose_at(scene: SessionScene, replay: _Replay, t: float) -> None:
+    i = int(np.clip(np.searchsorted(replay.t, t), 0, replay.t.size - 1))
+    q = {leg: arr[min(i, len(arr) - 1)] for leg, arr in replay.q.items() if leg in scene.legs}
+    q_ref = {leg: arr[min(i, len(arr) - 1)] for leg, arr in replay.q_ref.items()
+             if leg in scene.legs}
+    if set(q) == set(scene.legs):
+        scene.show(q, q_ref)
+
+
+@router.post("/viewer/replay/{session_id}", status_code=201)
+async def open_replay(session_id: int, request: Request, who: UserDep) -> ReplayOut:
+    console: Console = request.app.state.console
+    views = views_of(request.app)
+    row = await run_in_threadpool(session_for, console, who, session_id)
+    replay = await run_in_threadpool(_load_replay, console, row, who.clinic_id)
+    scene = await run_in_threadpool(_scene_for, {**row, "legs_run": "both"})
+    view_id = f"replay-{next(views.counter)}"
+    with views.lock:
+        views.registry.add(view_id, scene)
+        views.replays[view_id] = replay
+        while len(views.replays) > MAX_REPLAYS:
+            oldest = next(iter(views.replays))
+            views.replays.pop(oldest)
+            views.registry.remove(oldest)
+    await run_in_threadpool(_pose_at, scene, replay, float(replay.t[0]))
+    console.store.audit(who.user_id, "replay", "session", session_id)
+    return ReplayOut(view=view_id, t0=float(replay.t[0]), t1=float(replay.t[-1]),
+                     legs=sorted(scene.legs))
+
+
+def _replay_of(request: Request, view_id: str, clinic_id: int
+               ) -> tuple[SessionScene, _Replay]:
+    views = views_of(request.app)
+    replay = views.replays.get(view_id)
+    scene = views.registry.get(view_id)
+    if replay is None or scene is None or replay.clinic_id != clinic_id:
+        raise HTTPException(status_code=404, detail=f"no open replay {view_id!r}")
+    return scene, replay
+
+
+@router.post("/viewer/{view_id}/seek")
+async def seek(view_id: str, body: SeekIn, request: Request, who: UserDep) -> dict[str, Any]:
+    scene, replay = _replay_of(request, view_id, who.clinic_id)
+    await run_in_threadpool(_pose_at, scene, replay, body.t)
+    return {"view": view_id, "t": body.t, "pose_updates": scene.pose_updates}
+
+
+@router.post("/viewer/{view_id}/close", status_code=204)
+async def close(view_id: str, request: Request, who: UserDep) -> None:
+    _replay_of(request, view_id, who.clinic_id)
+    views = views_of(request.app)
+    with views.lock:
+        views.replays.pop(view_id, None)
+    with contextlib.suppress(Exception):
+        views.registry.remove(view_id)
+
+
+__all__ = ["POSE_RATE_HZ", "ConsoleViews", "close_views", "router", "views_of"]

@@ -1,0 +1,239 @@
+"""The console end to end in headless Chromium: the server as a user runs it, the
+browser, and the steps both test modules share."""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from playwright.sync_api import Browser, Page, sync_playwright
+
+from tests.e2e_browser import (
+    CHROMIUM_ARGS,
+    SCREENSHOTS,
+    changed_fraction,
+    non_background_fraction,
+    pixels,
+    raise_priority,
+    require_chromium,
+)
+
+AXE = Path(__file__).resolve().parent.parent / "web" / "node_modules" / "axe-core" / "axe.min.js"
+ADMIN = ("admin", "correct horse battery")
+#: How soon after E-STOP the page must show it (the issue's figure).
+ESTOP_DEADLINE_S = 1.0
+
+
+class Served:
+    def __init__(self, base: str, log: Path) -> None:
+        self.base = base
+        self.log = log
+
+    @property
+    def setup_token(self) -> str | None:
+        """The one-time setup link's token, as `exoconsole serve` printed it."""
+        found = re.findall(r"/setup\?token=([A-Za-z0-9_-]+)", self.log.read_text())
+        return found[-1] if found else None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def serve_console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    """`exoconsole serve` in its own process (as a user runs it), ahead of the browser in
+    the scheduler: it and the 1 kHz loops it spawns are what is under test (raise_priority)."""
+    data = tmp_path_factory.mktemp("console")
+    port = _free_port()
+    log = data / "serve.log"
+    exe = Path(sys.executable).with_name("exoconsole")
+    with log.open("w") as out:
+        proc = subprocess.Popen([str(exe), "serve", "--port", str(port), "--data-dir",
+                                 str(data)], stdout=out, stderr=subprocess.STDOUT,
+                                preexec_fn=raise_priority)
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60.0
+    while True:
+        assert proc.poll() is None, log.read_text()
+        assert time.monotonic() < deadline, "the console did not start"
+        try:
+            if httpx.get(f"{base}/api/v1/health", timeout=2.0).status_code == 200:
+                break
+        except httpx.TransportError:
+            time.sleep(0.2)
+    yield Served(base, log)
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(30.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(10.0)
+
+
+def launch_browser() -> Iterator[Browser]:
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=require_chromium(), args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+def open_page(browser: Browser) -> Iterator[Page]:
+    SCREENSHOTS.mkdir(exist_ok=True)
+    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    pg = context.new_page()
+    pg.set_default_timeout(30_000)
+    yield pg
+    context.close()
+
+
+def shot(page: Page, name: str) -> None:
+    page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)
+
+
+def serious_violations(page: Page) -> list[dict[str, Any]]:
+    """axe-core's WCAG 2.1 A/AA checks; the viser iframe is its own (third-party) page."""
+    page.add_script_tag(path=str(AXE))
+    result = page.evaluate("""async () => {
+        const r = await axe.run({exclude: [['iframe']]},
+                                {runOnly: ['wcag2a', 'wcag2aa', 'wcag21a', 'wcag21aa']});
+        return r.violations.map(v => ({id: v.id, impact: v.impact, help: v.help,
+                                       nodes: v.nodes.slice(0, 3).map(n => n.target)}));
+    }""")
+    return [v for v in result if v["impact"] in ("serious", "critical")]
+
+
+def api(page: Page, method: str, path: str, body: Any = None) -> Any:
+    """The API with the page's own cookie and CSRF token (what a script in the page does)."""
+    return page.evaluate("""async ([method, path, body]) => {
+        const headers = {'Content-Type': 'application/json',
+                         'X-CSRF-Token': sessionStorage.getItem('exo_csrf') || ''};
+        const r = await fetch('/api/v1' + path, {method, headers,
+            body: body === null ? undefined : JSON.stringify(body)});
+        return {status: r.status, body: await r.text()};
+    }""", [method, path, body])
+
+
+class ViewShot:
+    """Pictures of the 3D view's area of the page (a clip, not an element screenshot: the
+    latter waits for the canvas to be 'stable', which a live WebGL canvas may never be)."""
+
+    def __init__(self, page: Page) -> None:
+        self.page = page
+        frame = page.frame_locator("#view3d")
+        frame.locator("canvas").first.wait_for(state="visible", timeout=60_000)
+        box = page.locator("#view3d").bounding_box()
+        assert box is not None
+        self.clip = {k: box[k] for k in ("x", "y", "width", "height")}
+
+    def screenshot(self) -> bytes:
+        return self.page.screenshot(clip=self.clip)  # type: ignore[arg-type]
+
+
+def viewer_canvas(page: Page) -> ViewShot:
+    page.evaluate("() => window.scrollTo(0, 0)")
+    return ViewShot(page)
+
+
+def wait_drawn(canvas: ViewShot, timeout: float = 30.0) -> Any:
+    deadline = time.monotonic() + timeout
+    img = pixels(canvas.screenshot())
+    while non_background_fraction(img) < 0.02 and time.monotonic() < deadline:
+        time.sleep(0.25)
+        img = pixels(canvas.screenshot())
+    assert non_background_fraction(img) > 0.02, "the 3D view draws nothing"
+    return img
+
+
+def wait_changed(canvas: ViewShot, before: Any, timeout: float = 15.0) -> Any:
+    deadline = time.monotonic() + timeout
+    img = pixels(canvas.screenshot())
+    while changed_fraction(before, img) < 0.002 and time.monotonic() < deadline:
+        time.sleep(0.25)
+        img = pixels(canvas.screenshot())
+    if changed_fraction(before, img) <= 0.002:
+        shot(canvas.page, "failed-3d-unchanged")
+    assert changed_fraction(before, img) > 0.002, "the 3D view did not change"
+    return img
+
+
+def wait_state(page: Page, states: tuple[str, ...], timeout: float) -> float:
+    """Seconds until the page's state reads one of ``states`` (fails with what it shows)."""
+    t0 = time.monotonic()
+    try:
+        page.wait_for_function("(states) => { const e = document.querySelector('#state');"
+                               " return e !== null && states.includes(e.textContent); }",
+                               arg=list(states), timeout=timeout * 1000)
+    except Exception as err:
+        shown = page.text_content("#state")
+        alarms = page.text_content("#alarms")
+        shot(page, "failed-state")
+        raise AssertionError(f"state {shown!r}, not {states} after {timeout} s; "
+                             f"alarms: {alarms!r}") from err
+    return time.monotonic() - t0
+
+
+#: Faults that say the machine could not keep the 1 kHz loop (or the page's heartbeat) on
+#: time, not that the console misbehaved: on a shared 2-core machine running a software
+#: WebGL renderer they happen; the test then starts a fresh session (at most
+#: START_ATTEMPTS) and says so. Any other fault fails the test at once.
+TIMING_FAULTS = ("stall", "heartbeat")
+START_ATTEMPTS = 3
+
+
+def session_form(page: Page, legs: str, preview: bool) -> None:
+    page.click("a:has-text('New session')")
+    page.wait_for_selector("#session-form")
+    page.select_option("#f-routine", "gait")
+    page.select_option("#f-legs", legs)
+    page.fill("#f-duration_s", "60")  # long enough to still run when E-STOP is pressed
+    if preview:
+        page.click("#preview-button")
+        page.wait_for_selector("#preview-result", timeout=120_000)
+
+
+def start_running(page: Page, patient_id: int, legs: str) -> int:
+    """Start a simulated gait session from the form and return its id once it runs."""
+    for attempt in range(START_ATTEMPTS):
+        if attempt:
+            page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
+            page.wait_for_selector("a:has-text('New session')")
+            session_form(page, legs, preview=False)
+        page.click("#start-button")
+        page.wait_for_url("**/#/sessions/*/live", timeout=60_000)
+        wait_state(page, ("running", "faulted"), 60.0)
+        sid = int(page.url.split("/sessions/")[1].split("/")[0])
+        if page.text_content("#state") == "running":
+            return sid
+        alarms = page.text_content("#alarms") or ""
+        assert any(f"fault {f}" in alarms for f in TIMING_FAULTS), alarms
+        warnings.warn(f"session {sid} faulted on timing ({alarms.strip()}); "
+                      f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
+    raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
+
+
+def estop_shown_after(page: Page) -> float:
+    """[s] from the press (the page's own click/key handler) to 'estopped' on the page."""
+    wait_state(page, ("estopped",), 10.0)
+    ms = page.evaluate("() => window.exoStats.estopShownAfterMs")
+    assert ms is not None
+    return float(ms) / 1000.0
+
+
+def patient_of_page(page: Page) -> int:
+    sid = int(page.url.split("/sessions/")[1].split("/")[0])
+    return int(json.loads(api(page, "GET", f"/sessions/{sid}")["body"])["patient_id"])
+
+

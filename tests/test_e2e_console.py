@@ -1,0 +1,217 @@
+"""The console end to end in headless Chromium, against `exoconsole serve` with a real
+SQLite file: the first admin, login, a patient (a bad value refused at its field, nothing
+saved), the session form with its preview (a hardware start disabled until it passes), a
+simulated session started from the form at the fast pace, replay with the scrubber moving the
+3D pose, CSV export, the printed report, a tablet layout, and axe-core on each screen.
+
+Nothing here depends on the machine keeping a 1 kHz loop on time (that is
+tests/test_e2e_live.py). The tests run in file order and share one server, browser and page,
+as a therapist's afternoon would; screenshots land in ``screenshots/`` (gitignored).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from collections.abc import Iterator
+
+import pytest
+from playwright.sync_api import Browser, Page
+
+from tests.e2e_console import (
+    ADMIN,
+    SCREENSHOTS,
+    Served,
+    api,
+    launch_browser,
+    open_page,
+    serious_violations,
+    serve_console,
+    session_form,
+    shot,
+    viewer_canvas,
+    wait_changed,
+    wait_drawn,
+)
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    yield from serve_console(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    yield from launch_browser()
+
+
+@pytest.fixture(scope="module")
+def page(browser: Browser) -> Iterator[Page]:
+    yield from open_page(browser)
+
+
+def test_set_up_the_first_administrator(served: Served, page: Page) -> None:
+    token = served.setup_token
+    assert token, "a fresh console has a one-time setup link"
+    page.goto(f"{served.base}/setup?token={token}")
+    page.wait_for_selector("#setup-title")
+    assert page.input_value("#f-token") == token
+    page.fill("#f-clinic", "Clinic A")
+    page.fill("#f-username", ADMIN[0])
+    page.fill("#f-password", "short")
+    page.click("button[type=submit]")
+    page.wait_for_selector("#f-password-error:not(:empty)")
+    shot(page, "01-setup-error")
+    assert "10" in page.text_content("#f-password-error")  # type: ignore[operator]
+    page.fill("#f-password", ADMIN[1])
+    page.click("button[type=submit]")
+    page.wait_for_selector("h1:has-text('Patients')")
+    assert json.loads(api(page, "GET", "/setup")["body"])["needed"] is False
+    assert serious_violations(page) == []
+
+
+def test_log_out_and_in(served: Served, page: Page) -> None:
+    page.click("#logout")
+    page.wait_for_selector("#login-title")
+    page.fill("#f-username", ADMIN[0])
+    page.fill("#f-password", "wrong password!")
+    page.click("button[type=submit]")
+    page.wait_for_selector(".error[role=alert]:not([hidden])")
+    shot(page, "02-login-error")
+    assert serious_violations(page) == []
+    page.fill("#f-password", ADMIN[1])
+    page.click("button[type=submit]")
+    page.wait_for_selector("h1:has-text('Patients')")
+    shot(page, "03-patients-empty")
+
+
+def test_create_a_patient_bad_value_shown_at_its_field_and_nothing_saved(
+        served: Served, page: Page) -> None:
+    page.click("a:has-text('New patient')")
+    page.wait_for_selector("#patient-form")
+    page.fill("#f-code", "P-001")
+    page.fill("#f-height_m", "2.9")  # the schema allows 1.0 … 2.3 m
+    # checked as you type (the client's own message) …
+    assert "allowed" in page.text_content("#f-height_m-error")  # type: ignore[operator]
+    page.click("#patient-form button[type=submit]")
+    # … and the server's refusal lands at that field
+    page.wait_for_function("""() => {
+        const e = document.querySelector('#f-height_m-error');
+        return e && /less than or equal|2\\.3/.test(e.textContent);
+    }""")
+    assert page.get_attribute("#f-height_m", "aria-invalid") == "true"
+    shot(page, "04-patient-form-error")
+    listed = api(page, "GET", "/patients")
+    assert json.loads(listed["body"])["total"] == 0
+    assert serious_violations(page) == []
+    page.fill("#f-height_m", "1.72")
+    page.fill("#f-mass_kg", "70")
+    page.select_option("#f-affected_side", "both")
+    page.click("#patient-form button[type=submit]")
+    page.wait_for_selector("h1:has-text('Patient P-001')")
+    page.wait_for_selector(".rom-track")
+    shot(page, "05-patient-page")
+    assert serious_violations(page) == []
+    assert json.loads(api(page, "GET", "/patients")["body"])["total"] == 1
+
+
+def test_the_session_form_previews_and_gates_a_hardware_start(page: Page) -> None:
+    session_form(page, "both", preview=True)
+    assert page.is_enabled("#start-button")
+    # the hardware bridge needs a passing preview of the exact configuration
+    page.select_option("#f-device", "knee_ankle")
+    assert not page.is_enabled("#start-button")
+    page.select_option("#f-device", "sim")
+    assert page.is_enabled("#start-button")
+    shot(page, "06-new-session-preview")
+    assert serious_violations(page) == []
+
+
+RECORDED: dict[str, int] = {}
+
+
+def test_a_fast_paced_session_runs_to_its_end(page: Page) -> None:
+    """The simulator at the fast pace (no heartbeat, no wall clock): the recording the
+    replay, export and report below read, whatever the machine's load."""
+    page.goto(page.url.split("#")[0] + "#/patients")
+    page.click("a:has-text('P-001')")
+    page.wait_for_selector("a:has-text('New session')")
+    session_form(page, "right", preview=False)
+    page.fill("#f-duration_s", "20")
+    page.select_option("#f-pace", "fast")
+    page.click("#start-button")
+    page.wait_for_url("**/#/sessions/*/live", timeout=60_000)
+    sid = int(page.url.split("/sessions/")[1].split("/")[0])
+    deadline = time.monotonic() + 120.0
+    while True:
+        status = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])["status"]
+        if status == "finished":
+            break
+        assert status not in ("faulted", "estopped", "failed", "stopped"), status
+        assert time.monotonic() < deadline, f"still {status}"
+        time.sleep(0.5)
+    RECORDED["fast"] = sid
+
+
+def test_replay_and_scrub_moves_the_3d_pose(served: Served, page: Page) -> None:
+    sid = RECORDED["fast"]
+    page.goto(page.url.split("#")[0] + f"#/sessions/{sid}/replay")
+    page.wait_for_selector("#scrub")
+    canvas = viewer_canvas(page)
+    first = wait_drawn(canvas)
+    last = int(page.get_attribute("#scrub", "max") or "0")
+    assert last > 10
+    page.eval_on_selector("#scrub", f"""(el) => {{ el.value = {last * 2 // 3};
+        el.dispatchEvent(new Event('input')); }}""")
+    wait_changed(canvas, first)
+    shot(page, "09-replay")
+    assert serious_violations(page) == []
+
+
+def test_export_csv_header_and_row_count(served: Served, page: Page) -> None:
+    sid = RECORDED["fast"]
+    page.goto(page.url.split("#")[0] + f"#/sessions/{sid}")
+    page.wait_for_selector("#export-csv")
+    href = page.get_attribute("#export-csv", "href")
+    assert href is not None
+    response = page.request.get(served.base + href)
+    assert response.status == 200
+    rows = list(csv.reader(io.StringIO(response.text())))
+    header = rows[0]
+    assert header[0].startswith("t")
+    assert any("deg" in h or "°" in h for h in header)
+    samples = json.loads(api(page, "GET", f"/sessions/{sid}/samples?channels=t")["body"])
+    n = sum(len(leg["t"]) for leg in samples["legs"].values())
+    assert len(rows) - 1 == n
+    assert n > 1000
+
+
+def test_print_the_report(page: Page) -> None:
+    sid = RECORDED["fast"]
+    page.goto(page.url.split("#")[0] + f"#/sessions/{sid}")
+    page.wait_for_selector("h1:has-text('Session report')")
+    shot(page, "10-summary")
+    assert serious_violations(page) == []
+    page.emulate_media(media="print")
+    assert not page.is_visible("#print")
+    assert not page.is_visible(".exports")
+    assert page.is_visible("h1:has-text('Session report')")
+    shot(page, "11-report-print")
+    pdf = page.pdf(path=str(SCREENSHOTS / "report.pdf"), format="A4")
+    assert pdf[:4] == b"%PDF"
+    page.emulate_media(media="screen")
+
+
+def test_tablet_landscape_layout(page: Page) -> None:
+    """A 10" tablet in landscape (1280×800 at 1.5 dpr is 853×533 CSS px): no page-wide
+    horizontal scroll on the patient page."""
+    page.set_viewport_size({"width": 1024, "height": 640})
+    page.goto(page.url.split("#")[0] + "#/patients")
+    page.wait_for_selector("h1:has-text('Patients')")
+    page.click("a:has-text('P-001')")
+    page.wait_for_selector(".rom-track")
+    shot(page, "12-tablet-patient")
+    assert page.evaluate("() => document.documentElement.scrollWidth <= window.innerWidth")
+    page.set_viewport_size({"width": 1280, "height": 800})
