@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml web/package-lock.json
 	cd web && npm ci --no-audit --no-fund --silent
 	touch $(STAMP)
 
-.PHONY: install demo test bench
+.PHONY: install demo test test-live bench
 install: $(STAMP)
 
 demo: $(STAMP)
@@ -22,6 +22,10 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest
+
+# The live session in the browser (real-time loop, E-STOP within 1 s): needs a quiet machine.
+test-live: $(STAMP)
+	$(BIN)/python -m pytest -m realtime tests/test_e2e_live.py
 
 bench: $(STAMP)
 	$(BIN)/exoconsole bench --json

@@ -6,6 +6,7 @@ chromium``; .ci/run installs it). SwiftShader gives WebGL without a GPU.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import shutil
@@ -59,3 +60,28 @@ def raise_priority() -> None:
     loop at real-time priority.
     """
     os.setpriority(os.PRIO_PROCESS, 0, -10)
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(c) for c in f.read().split()]
+    except OSError:
+        return []
+
+
+def children_at_priority(niceness: int) -> int:
+    """Every process this one has started so far (Playwright's driver, Chromium and its
+    zygote, which hands the niceness to the renderers it forks later) at ``niceness``: the
+    page sends the heartbeat, so it runs ahead of unrelated work, behind the server."""
+    seen: set[int] = set()
+    todo = _children(os.getpid())
+    while todo:
+        pid = todo.pop()
+        if pid in seen:
+            continue
+        seen.add(pid)
+        todo.extend(_children(pid))
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, pid, niceness)
+    return len(seen)

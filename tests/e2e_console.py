@@ -23,6 +23,7 @@ from tests.e2e_browser import (
     CHROMIUM_ARGS,
     SCREENSHOTS,
     changed_fraction,
+    children_at_priority,
     non_background_fraction,
     pixels,
     raise_priority,
@@ -86,6 +87,7 @@ def serve_console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
 def launch_browser() -> Iterator[Browser]:
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=require_chromium(), args=CHROMIUM_ARGS)
+        assert children_at_priority(-5) >= 2  # Playwright's driver and the browser
         yield b
         b.close()
 
@@ -217,9 +219,10 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         sid = int(page.url.split("/sessions/")[1].split("/")[0])
         if page.text_content("#state") == "running":
             return sid
-        alarms = page.text_content("#alarms") or ""
-        assert any(f"fault {f}" in alarms for f in TIMING_FAULTS), alarms
-        warnings.warn(f"session {sid} faulted on timing ({alarms.strip()}); "
+        row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+        fault = (row.get("live") or {}).get("fault") or row.get("fault")
+        assert fault in TIMING_FAULTS, f"session {sid} faulted: {fault} {row.get('fault_message')}"
+        warnings.warn(f"session {sid} faulted on timing ({fault}); "
                       f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
     raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
 

@@ -466,8 +466,9 @@ async function liveSession(id) {
   const alarms = h("ul", { id: "alarms", "aria-live": "assertive" });
   const send = async (command) => {
     try {
-      const r = await post(`/sessions/${id}/${command}`);
-      if (r && r.state) setState(r.state);
+      // The state shown comes from the live socket only: a command's reply carries the
+      // state at the moment it was sent, which can arrive after the socket's newer one.
+      await post(`/sessions/${id}/${command}`);
     } catch (err) {
       alarms.prepend(h("li", { class: "error" }, `${command}: ${err.message}`));
     }
