@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml web/package-lock.json
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/exoconsole simulate --routine acl --controller thosmc
+	$(BIN)/exoconsole serve --demo
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -20,40 +20,40 @@ What is real and what still needs hardware:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Literal
 
-from exocore.bridges.base import ActuatorBridge, CombinedFailsafe
+from exocore.bridges.base import ActuatorBridge, CombinedFailsafe, JointActuator
 from exocore.bridges.dynamixel import Mx106Config, Mx106Failsafe, mx106_on_port
-from exocore.bridges.harmonic_drive import HarmonicJointConfig
-from exocore.runtime.clock import Clock
-from exocore.validation import ConfigError, check_choice
+from exocore.clock import Clock
+from exocore.config import Section, check_fields, param
+from exocore.validation import ConfigError
 
 KNEE_SPI = ("emulated", "spidev")
 
 
 @dataclass(frozen=True, slots=True)
 class KneeConfig:
-    spi: str = "emulated"  # "emulated" (in-process encoder + amplifier + link) or "spidev"
-    spi_bus: int = 0
-    spi_device: int = 0
-    assume_homed: bool = True  # the encoder zero comes from an earlier calibration
+    spi: Literal["emulated", "spidev"] = param(
+        "emulated", doc="emulated (in-process encoder + amplifier + link) or spidev")
+    spi_bus: int = param(0, 0, 255, "", "Linux spidev bus")
+    spi_device: int = param(0, 0, 255, "", "Linux spidev chip select")
+    assume_homed: bool = param(True, doc="the encoder zero comes from an earlier calibration")
 
     def __post_init__(self) -> None:
-        check_choice("knee.spi", self.spi, KNEE_SPI)
+        check_fields(self)
 
 
 @dataclass(frozen=True, slots=True)
-class KneeAnkleHardwareConfig:
-    knee: KneeConfig = field(default_factory=KneeConfig)
-    ankle: Mx106Config = field(default_factory=lambda: Mx106Config(zero_offset=0.0))
+class KneeAnkleHardwareConfig(Section):
+    knee: KneeConfig = param(factory=KneeConfig, doc="the FHA-14C knee and its AMT203")
+    ankle: Mx106Config = param(factory=lambda: Mx106Config(zero_offset=0.0),
+                               doc="the MX-106T ankle")
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"knee": asdict(self.knee), "ankle": asdict(self.ankle)}
+    def __post_init__(self) -> None:
+        check_fields(self)
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> KneeAnkleHardwareConfig:
-        return cls(knee=KneeConfig(**d.get("knee", {})), ankle=Mx106Config(**d.get("ankle", {})))
+
 
     def failsafe(self) -> CombinedFailsafe:
         """What the watchdog runs from outside the loop process: the MX-106's torque off over
@@ -63,15 +63,20 @@ class KneeAnkleHardwareConfig:
                                                a.reply_timeout),))
 
 
-def build_knee_ankle_bridge(config: KneeAnkleHardwareConfig, clock: Clock) -> ActuatorBridge:
-    """Open nothing yet: the loop opens the bridge (and so each transport) itself."""
+def build_knee_ankle_bridge(config: KneeAnkleHardwareConfig, clock: Clock,
+                            knee: JointActuator | None = None) -> ActuatorBridge:
+    """Open nothing yet: the loop opens the bridge (and so each transport) itself.
+
+    ``knee``: the knee joint when it is not this hardware's own — the emulated rig
+    (``knee.spi = "emulated"``), which the runtime builds from :mod:`exocore.emulators` and
+    passes in: a hardware bridge imports no emulator.
+    """
     if config.knee.spi == "spidev":
         raise ConfigError("knee.spi", "no motor-amplifier integration exists yet for the "
                                       "FHA-14C knee; run the knee emulated (knee.spi = "
                                       "'emulated') until one is written")
-    from exocore.emulators.amt203 import emulated_harmonic_joint
-
-    rig = emulated_harmonic_joint(
-        clock, "knee", joint_config=HarmonicJointConfig(assume_homed=config.knee.assume_homed))
+    if knee is None:
+        raise ConfigError("knee.spi", "knee.spi = 'emulated' needs the emulated knee rig "
+                                      "(exocore.emulators.amt203.emulated_knee)")
     ankle = mx106_on_port(config.ankle, clock)
-    return ActuatorBridge((rig.joint, ankle))
+    return ActuatorBridge((knee, ankle))

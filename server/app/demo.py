@@ -20,7 +20,6 @@ from exocore.runtime.states import STATES, SessionState
 from exocore.session import SessionResult, run_session
 from server.app.console import Console
 from server.app.schemas import PatientIn
-from server.app.security import hash_password
 from server.app.session_configs import plan_session
 from server.storage import SAMPLE_CODEC, encode_chunk
 
@@ -74,9 +73,10 @@ def seed_demo(console: Console) -> None:
         return
     admin = store.user_by_name("demo-admin")
     clinic_id = admin["clinic_id"] if admin else store.create_clinic(DEMO_CLINIC)
+    hashed = console.passwords.hash(DEMO_PASSWORD)
     if admin is None:
-        store.create_user(clinic_id, "demo-admin", hash_password(DEMO_PASSWORD), "admin")
-    uid = store.create_user(clinic_id, DEMO_USER, hash_password(DEMO_PASSWORD), "therapist")
+        store.create_user(clinic_id, "demo-admin", hashed, "admin")
+    uid = store.create_user(clinic_id, DEMO_USER, hashed, "therapist")
     for doc in PATIENTS:
         profile = PatientIn(**doc).model_dump(mode="json")
         pid = store.create_patient(clinic_id, doc["code"], None, profile, uid)
@@ -84,7 +84,7 @@ def seed_demo(console: Console) -> None:
         for k in range(2):
             request = {"routine": routine, "pace": "fast", "device": "sim",
                        "duration_s": 20.0, "options": {"seed": k}}
-            planned = plan_session(profile, request)
+            planned = plan_session(profile, request, console.catalogue)
             result = run_session(planned.runtime.session)
             now = time.time() - (2 - k) * 86400.0
             sid = store.create_session(
