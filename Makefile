@@ -5,13 +5,14 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml web/package-lock.json
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	cd web && npm ci --no-audit --no-fund --silent
 	touch $(STAMP)
 
-.PHONY: install demo test bench mutate
+.PHONY: install demo test test-live bench mutate
 install: $(STAMP)
 
 demo: $(STAMP)
@@ -21,6 +22,10 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest
+
+# The live session in the browser (real-time loop, E-STOP within 1 s): needs a quiet machine.
+test-live: $(STAMP)
+	$(BIN)/python -m pytest -m realtime tests/test_e2e_live.py
 
 bench: $(STAMP)
 	$(BIN)/exoconsole bench --json
