@@ -138,21 +138,20 @@ def test_every_controller_of_every_experiment_is_there(run: dict[str, Any]) -> N
     ks = [tuple(g["K"]) for g in gains.values()]
     assert ks == [(0.3 * s, 0.2 * s) for s in rp.FIG12_K_SCALES]
     hybrid = exps["paper002_hybrid"]
-    # Skipped only when the modules it needs are missing, never because our run failed.
-    assert bool(hybrid["skipped"]) == (rp._hybrid_available() is not None)
-    if hybrid["skipped"]:
-        assert hybrid["skipped"].startswith("not available")
-        assert "Not available" in run["report"]
-    else:
-        assert set(hybrid["controllers"]) == {"position_only", "hybrid", "hybrid_encoder"}
-        inter = hybrid["comparison"]["interaction"]
-        for run_name in hybrid["controllers"]:
-            for joint in ("hip", "knee"):
-                # Physics: the peak of |F| bounds its RMS.
-                assert inter[run_name][joint]["rms"] <= inter[run_name][joint]["peak"]
-        # Position-only never enters force mode (it is made unreachable).
-        assert all(inter["position_only"][j]["force_mode_fraction"] == 0.0
-                   for j in ("hip", "knee"))
+    # It runs through SessionConfig (user resist, controller hybrid): never skipped.
+    assert hybrid["skipped"] is None
+    assert set(hybrid["controllers"]) == {"position_only", "hybrid", "hybrid_encoder"}
+    inter = hybrid["comparison"]["interaction"]
+    for run_name in hybrid["controllers"]:
+        cfg = hybrid["runs"][run_name]["config"]
+        assert (cfg["user"], cfg["controller"], cfg["force_reference"]) == (
+            "resist", "hybrid", "gait")
+        for joint in ("hip", "knee"):
+            # Physics: the peak of |F| bounds its RMS.
+            assert inter[run_name][joint]["rms"] <= inter[run_name][joint]["peak"]
+    # Position-only never enters force mode (it is made unreachable).
+    assert all(inter["position_only"][j]["force_mode_fraction"] == 0.0
+               for j in ("hip", "knee"))
 
 
 def test_hybrid_demo_at_the_defaults_is_stable_and_yields(run: dict[str, Any]) -> None:
@@ -161,8 +160,6 @@ def test_hybrid_demo_at_the_defaults_is_stable_and_yields(run: dict[str, Any]) -
     peak below position-only's, handovers below the stated step bound; the force-rate
     condition is met by the defaults and violated by the unbounded design K2*."""
     hybrid = run["doc"]["experiments"]["paper002_hybrid"]
-    if hybrid["skipped"]:
-        pytest.skip(hybrid["skipped"])
     inter, metrics = hybrid["comparison"]["interaction"], hybrid["controllers"]
     bound = hybrid["comparison"]["handover_step_bound"]
     for name in ("hybrid", "hybrid_encoder"):
