@@ -76,6 +76,7 @@ from exocore.models.joint_effects import (
     InputSignal,
     no_output,
 )
+from exocore.models.rk4 import rk4_step
 from exocore.models.two_link import (
     N_STATE,
     PLANT_DERIV_SIG,
@@ -241,6 +242,8 @@ def _run_loop(controller, plant, output, gains, nominal, ctrl_state, plant_p, x0
     k4 = np.empty(nx)
     xs = np.empty(nx)
     u = np.zeros(U_INPUT + n_in)  # plant input, layout of exocore.models.joint_effects
+    u_mid = np.zeros(U_INPUT + n_in)  # … at the RK4 stages at t + h/2
+    u_end = np.zeros(U_INPUT + n_in)  # … at t + h
     q = np.empty(2)
     qd = np.empty(2)
     qdd = np.zeros(2)
@@ -357,6 +360,8 @@ def _run_loop(controller, plant, output, gains, nominal, ctrl_state, plant_p, x0
         for j in range(2):
             out_tau[k, j] = tau_app[j]
             u[U_ACTUATOR + j] = tau_app[j]
+            u_mid[U_ACTUATOR + j] = tau_app[j]
+            u_end[U_ACTUATOR + j] = tau_app[j]
         # 3. RK4 with the torque held, d(t) and the plant's inputs at each stage time (dist
         # and plant_in have a row per h/2).
         for sub in range(substeps):
@@ -365,30 +370,15 @@ def _run_loop(controller, plant, output, gains, nominal, ctrl_state, plant_p, x0
             for j in range(2):
                 u[U_DISTURBANCE + j] = dist[i0, j]
                 u[U_JOINT + j] = tau_app[j] + dist[i0, j]
+                u_mid[U_DISTURBANCE + j] = dist[i0 + 1, j]
+                u_mid[U_JOINT + j] = tau_app[j] + dist[i0 + 1, j]
+                u_end[U_DISTURBANCE + j] = dist[i0 + 2, j]
+                u_end[U_JOINT + j] = tau_app[j] + dist[i0 + 2, j]
             for j in range(n_in):
                 u[U_INPUT + j] = plant_in[i0, j]
-            plant(ts, x, u, plant_p, k1)
-            for j in range(2):
-                u[U_DISTURBANCE + j] = dist[i0 + 1, j]
-                u[U_JOINT + j] = tau_app[j] + dist[i0 + 1, j]
-            for j in range(n_in):
-                u[U_INPUT + j] = plant_in[i0 + 1, j]
-            for j in range(nx):
-                xs[j] = x[j] + 0.5 * h * k1[j]
-            plant(ts + 0.5 * h, xs, u, plant_p, k2)
-            for j in range(nx):
-                xs[j] = x[j] + 0.5 * h * k2[j]
-            plant(ts + 0.5 * h, xs, u, plant_p, k3)
-            for j in range(2):
-                u[U_DISTURBANCE + j] = dist[i0 + 2, j]
-                u[U_JOINT + j] = tau_app[j] + dist[i0 + 2, j]
-            for j in range(n_in):
-                u[U_INPUT + j] = plant_in[i0 + 2, j]
-            for j in range(nx):
-                xs[j] = x[j] + h * k3[j]
-            plant(ts + h, xs, u, plant_p, k4)
-            for j in range(nx):
-                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                u_mid[U_INPUT + j] = plant_in[i0 + 1, j]
+                u_end[U_INPUT + j] = plant_in[i0 + 2, j]
+            rk4_step(plant, ts, h, x, u, u_mid, u_end, plant_p, k1, k2, k3, k4, xs)
         finite = True
         for j in range(nx):
             if not math.isfinite(x[j]):

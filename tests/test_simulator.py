@@ -179,3 +179,25 @@ def test_model_in_the_observer_cuts_the_acceleration_lag() -> None:
     _, eso, _ = _estimates("eso", nominal_error=0.2)
     _, model_free, _ = _estimates("observer")
     assert eso < 0.5 * model_free
+
+
+def test_the_bridge_steps_the_plant_as_the_simulator_does_bit_for_bit() -> None:
+    """Both integrate through exocore.models.rk4.rk4_step: replaying the simulator's applied
+    torques through the simulator bridge's RK4 stepper gives the simulator's states exactly."""
+    from exocore.bridges.simulated import stepper_for
+    from exocore.models.joint_effects import U_ACTUATOR, U_INPUT, U_JOINT
+    from exocore.models.two_link import rigid_deriv
+
+    res = run(SimulationConfig(), n=500)
+    step = stepper_for(rigid_deriv)
+    x = np.zeros(4)
+    u = np.zeros(U_INPUT)
+    work = np.zeros((5, 4))
+    params = P.to_array()
+    for k in range(res.t.size - 1):
+        assert np.array_equal(x, res.x[k]), k
+        u[U_ACTUATOR:U_ACTUATOR + 2] = res.tau[k]
+        u[U_JOINT:U_JOINT + 2] = res.tau[k]  # no disturbance: τ + d = τ
+        step(0.0, 1e-3, x, u, u, u, params, work)
+    assert np.array_equal(x, res.x[-1])
+    assert np.abs(res.x[-1, 0:2] - (0.2, -0.3)).max() < 0.05  # the loop did move the leg

@@ -40,6 +40,7 @@ from exocore.bridges.base import BridgeCapabilities, BridgeError, BridgeReading
 from exocore.clock import Clock
 from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import Section, check_fields, param
+from exocore.models.rk4 import rk4_step
 from exocore.models.two_link import rigid_deriv
 from exocore.simulator import Disturbance
 from exocore.validation import check_range
@@ -117,20 +118,8 @@ def _rk4_source(plant):  # type: ignore[no-untyped-def]
     def rk4_period(t, h, x, u0, u_mid, u_end, p, work):  # type: ignore[no-untyped-def]
         """One classical RK4 step of the plant over [t, t + h], input u0, u_mid, u_end at
         the stage times; ``work`` (5, n_x) is scratch."""
-        n = x.shape[0]
-        k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
-        plant(t, x, u0, p, k1)
-        for j in range(n):
-            xs[j] = x[j] + 0.5 * h * k1[j]
-        plant(t + 0.5 * h, xs, u_mid, p, k2)
-        for j in range(n):
-            xs[j] = x[j] + 0.5 * h * k2[j]
-        plant(t + 0.5 * h, xs, u_mid, p, k3)
-        for j in range(n):
-            xs[j] = x[j] + h * k3[j]
-        plant(t + h, xs, u_end, p, k4)
-        for j in range(n):
-            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        rk4_step(plant, t, h, x, u0, u_mid, u_end, p, work[0], work[1], work[2], work[3],
+                 work[4])
     return rk4_period
 
 
