@@ -33,7 +33,7 @@ import numpy as np
 
 from exocore.catalogue import Catalogue, builtin_catalogue
 from exocore.runtime.process import SessionProcess
-from exocore.runtime.samples import SAMPLE_DTYPE
+from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts
 from exocore.runtime.states import STATES, Command
 from exocore.session import SessionConfig, SessionResult, build_session, run_session, simulate_plan
@@ -212,11 +212,22 @@ class RuntimeSession:
 def runtime_summary(config: RuntimeConfig, outcome: dict[str, Any] | None, samples: np.ndarray,
                     flight_code: int, flight_samples: int) -> dict[str, Any]:
     """The JSON report of a runtime session (SI; lateness in µs as named)."""
-    states = [STATES[int(c)].value for c in samples["state"]] if samples.size else []
+    # A bilateral session records both legs per period (the ``leg`` column); their states
+    # agree, so the sequence is read from one leg.
+    legs = {name: samples[samples["leg"] == code] for name, code in LEG_CODES.items()
+            if samples.size and np.any(samples["leg"] == code)}
+    one = next(iter(legs.values())) if legs else samples
+    states = [STATES[int(c)].value for c in one["state"]] if one.size else []
     sequence = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
     lat = samples["lateness"] * 1e6 if samples.size else np.zeros(1)
+    out = outcome or {}
     return {
         "config": config.to_dict(), "outcome": outcome, "states": sequence,
+        "skipped_periods": {"count": out.get("skipped_periods"), "gaps": out.get("skips", [])},
+        "legs": {name: {"samples": int(x.size), "end_state": STATES[int(x["state"][-1])].value,
+                        "stop_period": (int(x["period"][np.argmax(x["fault"] != 0)])
+                                        if np.any(x["fault"] != 0) else None)}
+                 for name, x in legs.items()},
         "samples": int(samples.size),
         "flight_recorder": {"fault": flight_code, "samples": flight_samples},
         "lateness_us": {"p50": float(np.percentile(lat, 50)),

@@ -1,9 +1,10 @@
 """The ``exoconsole`` command line.
 
     exoconsole simulate --routine acl|gait --controller NAME [...] [--json]
-    exoconsole run --routine acl [--pace realtime|fast] [--fault KIND@T[:MAG]] [--json]
-    exoconsole faults [--fault KIND@T[:MAG]] [--json]
-    exoconsole bench [sim|loop|estop] [--json]
+    exoconsole run --routine acl [--legs left|right|both] [--pace realtime|fast]
+                   [--fault KIND@T[:MAG[:JOINT[:LEG]]]] [--json]
+    exoconsole faults [--signals] [--fault KIND@T[:MAG] [--legs one|both]] [--json]
+    exoconsole bench [sim|loop|estop] [--legs one|both] [--json]
     exoconsole controllers
     exoconsole schema [--json]
     exoconsole reproduce [--out DIR] [--quick] [--json]
@@ -219,17 +220,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 1.0, 3600.0, "s")
-        report = bench_loop(duration, load=not args.no_load)
+        report = bench_loop(duration, load=not args.no_load, legs=args.legs)
         text = (f"loop lateness p50 {report['lateness_us']['p50']:.1f} µs, p99 "
                 f"{report['lateness_us']['p99']:.1f} µs, p99.9 "
                 f"{report['lateness_us']['p99_9']:.1f} µs, max "
                 f"{report['lateness_us']['max']:.0f} µs; missed deadlines "
-                f"{report['missed_deadlines']} of {report['periods']}\n")
+                f"{report['missed_deadlines']} of {report['periods']}; skipped periods "
+                f"{report['skipped_periods']} ({report['legs']} leg(s))\n")
     elif args.which == "estop":
         from server.bench_runtime import bench_estop
 
         check_range("--trials", args.trials, 1, 10000)
-        report = bench_estop(args.trials)
+        report = bench_estop(args.trials, legs=args.legs)
         h = report["periods_to_hold"]
         text = (f"e-stop to hold torque: median {h['median']} periods, max {h['max']} "
                 f"({report['trials']} trials)\n")
@@ -259,26 +261,29 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _fault_document(text: str) -> dict[str, Any]:
-    """``KIND@T[:MAG[:JOINT]]`` as a fault document (checked where it is read: the errors
+    """``KIND@T[:MAG[:JOINT[:LEG]]]`` as a fault document (checked where it is read: the errors
     name ``simulator.faults[i].<field>``); a magnitude not given is the kind's default."""
     from exocore.bridges.simulated import DEFAULT_MAGNITUDE, default_duration
 
     kind, _, rest = text.partition("@")
     if not rest:
-        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT]]")
+        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT[:LEG]]]")
     parts = rest.split(":")
-    if len(parts) > 3:
-        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT]]")
+    if len(parts) > 4:
+        raise ConfigError("--fault", f"--fault {text!r}: write KIND@T[:MAG[:JOINT[:LEG]]]")
     try:
         values = [float(x) for x in parts]
     except ValueError:
-        raise ConfigError("--fault", f"--fault {text!r}: T, MAG and JOINT are numbers") from None
+        raise ConfigError("--fault", f"--fault {text!r}: T, MAG, JOINT and LEG are numbers"
+                          ) from None
     doc: dict[str, Any] = {"kind": kind, "start": values[0],
                            "magnitude": values[1] if len(values) > 1
                            else DEFAULT_MAGNITUDE.get(kind, 0.0),
                            "duration": default_duration(kind)}
     if len(values) > 2:
         doc["joint"] = values[2]  # a whole number 0 or 1, refused otherwise (not truncated)
+    if len(values) > 3:
+        doc["leg"] = values[3]  # the session's leg: 0 first (left of both), 1 right of both
     return doc
 
 
@@ -299,7 +304,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     controller = args.controller or DEFAULT_CONTROLLER[args.routine]
     doc: dict[str, Any] = {
         "session": {"routine": args.routine, "controller": controller,
-                    "duration": args.duration},
+                    "duration": args.duration, "legs": args.legs},
         "pace": args.pace, "simulator": {"faults": [_fault_document(f) for f in args.fault]},
         "loop": {"exit_when_latched": True}}
     if args.torque_cap is not None:
@@ -336,35 +341,38 @@ def cmd_run(args: argparse.Namespace) -> int:
                          f"ended {out.get('state')} (fault: {out.get('fault')}"
                          f"{'; ' + out['message'] if out.get('message') else ''}), "
                          f"{report['samples']} samples recorded, lateness p99.9 "
-                         f"{report['lateness_us']['p99_9']:.0f} µs\n")
+                         f"{report['lateness_us']['p99_9']:.0f} µs\n"
+                         + "".join(f"{n}: {x['samples']} samples, ended {x['end_state']}"
+                                   f", stop period {x['stop_period']}\n"
+                                   for n, x in report["legs"].items())
+                         + f"skipped periods: {report['skipped_periods']['count']} in "
+                         f"{len(report['skipped_periods']['gaps'])} gaps\n")
     return 0
 
 
 def cmd_faults(args: argparse.Namespace) -> int:
-    from exocore.runtime.campaign import DEFAULT_FAULTS, run_campaign
+    from exocore.runtime.campaign import (
+        bilateral_session,
+        campaign_table,
+        run_campaign,
+        run_full_campaign,
+    )
 
     check_range("--duration", args.duration, 2.0, 600.0, "s")
-    faults = _faults(args.fault) or DEFAULT_FAULTS
-    session = SessionConfig(duration=args.duration, lead_in=2.0, lead_out=2.0)
-    rows = run_campaign(faults, session)
+    faults = _faults(args.fault)
+    if faults:
+        session = bilateral_session(args.duration) if args.legs == "both" else \
+            SessionConfig(duration=args.duration, lead_in=2.0, lead_out=2.0)
+        rows = run_campaign(faults, session)
+    else:
+        rows = run_full_campaign(signals=args.signals, duration=args.duration)
     if args.json:
-        json.dump({"campaign": "simulator bridge, fast pace, ACL routine", "rows": rows},
-                  sys.stdout, indent=2)
+        json.dump({"campaign": "simulator bridge (fast pace: ACL, one leg; gait, both legs), "
+                               "emulated MX-106 (real time)", "rows": rows},
+                  sys.stdout, indent=2, default=json_default)
         sys.stdout.write("\n")
-        return 0
-
-    def seconds(x: float | None) -> str:
-        return "-" if x is None else f"{x:.3f} s"
-
-    sys.stdout.write(f"{'fault':<22}{'end state':<11}{'latched':<16}{'detected':>10}  "
-                     f"{'stop cat.':<10}{'torque off':>11}  samples before onset\n")
-    for r in rows:
-        f = r["fault"]
-        name = f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
-        sys.stdout.write(f"{name:<22}{r['state']:<11}{r['latched']:<16}"
-                         f"{seconds(r['detected_after_s']):>10}  {r['stop_category']:<10}"
-                         f"{seconds(r['torque_off_after_s']):>11}  "
-                         f"{'all' if r['samples_before_onset_complete'] else 'GAPS'}\n")
+    else:
+        sys.stdout.write(campaign_table(rows))
     return 0
 
 
@@ -490,6 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default 60 for both)")
     bench.add_argument("--runs", type=int, default=5, help="sim: runs per controller")
     bench.add_argument("--trials", type=int, default=100, help="estop: e-stops")
+    bench.add_argument("--legs", choices=("one", "both"), default="one",
+                       help="loop, estop: one leg or a bilateral session (both legs)")
     bench.add_argument("--no-load", action="store_true",
                        help="loop: no second process loading the other core")
     bench.add_argument("--json", action="store_true")
@@ -509,7 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", choices=default_catalogue().names, default=None)
     run.add_argument("--duration", type=float, default=10.0, help="routine duration [s]")
     run.add_argument("--pace", choices=("realtime", "fast"), default="realtime")
-    run.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT]]",
+    run.add_argument("--legs", choices=("left", "right", "both"), default="right",
+                     help="the leg, or both legs (one loop drives both in the same period)")
+    run.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT[:LEG]]]",
                      help="inject a simulator fault at session time T [s]: "
                           "encoder_freeze, nan, dropped_link, slow_replies, spasm, "
                           "stalled_loop, estop_button (MAG: s or N·m)")
@@ -523,9 +535,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     faults = sub.add_parser("faults", help="fault campaign: inject each simulator fault into a "
                                            "session and report how it ended")
-    faults.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT]]",
+    faults.add_argument("--fault", action="append", default=[],
+                        metavar="KIND@T[:MAG[:JOINT[:LEG]]]",
                         help="faults to inject, one session each (default: every kind at 8 s)")
     faults.add_argument("--duration", type=float, default=12.0, help="routine duration [s]")
+    faults.add_argument("--legs", choices=("one", "both"), default="one",
+                        help="with --fault: one leg (ACL) or both legs (gait)")
+    faults.add_argument("--signals", action="store_true",
+                        help="also the signal drill against the emulated MX-106 (group "
+                             "SIGTERM/SIGHUP/SIGINT, SIGKILL of each process; P1 and P2): "
+                             "a few minutes")
     faults.add_argument("--json", action="store_true")
     faults.set_defaults(func=cmd_faults)
 

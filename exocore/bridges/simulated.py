@@ -71,7 +71,11 @@ class FaultInjection(Section):
                                                          "end", infinite=True)
     magnitude: float = param(0.0, -100.0, 100.0, "s or N·m",
                              "[s] for slow_replies/stalled_loop (0–10), [N·m] for spasm")
-    joint: int = param(0, 0, 1, "", "the joint (spasm)")
+    joint: int = param(0, 0, 1, "", "the joint (spasm), model order")
+    # Which of the session's legs: 0 its first (the left of a bilateral session, or its
+    # only leg), 1 the right of a bilateral session. estop_button is the device's one
+    # button and acts on every leg. (An index: a fractional one is refused, see config.)
+    leg: int = param(0, 0, 1, "", "the session's leg (0: first/left, 1: right of both)")
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -34,7 +34,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from exocore.bridges.base import Bridge, BridgeError
+from exocore.bridges.base import Bridge, exception_text
 from exocore.clock import Clock, ManualClock
 from exocore.config import check_fields, param
 from exocore.controllers.base import N_AUX, CompiledController
@@ -95,6 +95,9 @@ START_MAX_SPEED = 0.5
 
 #: [rad] how far outside its ROM a joint may rest and still start (see _start_refusal).
 START_TOLERANCE = math.radians(5.0)
+
+#: Gaps of skipped periods listed in a :class:`LoopOutcome` (all are counted).
+MAX_SKIPS_LISTED = 100
 
 #: ``stop_phase`` values recorded per sample.
 STOP_NONE, STOP_HOLD, STOP_RELEASE, STOP_OFF, STOP_CUT = 0, 1, 2, 3, 4
@@ -157,6 +160,13 @@ class CommandSource(Protocol):
         ...
 
 
+class StopSource(Protocol):
+    def poll(self) -> tuple[Fault, str] | None:
+        """A request to stop the session and leave the loop (a termination signal, the
+        watchdog gone), or None; polled every period."""
+        ...
+
+
 class QueueCommands:
     """In-process command source (tests, and a loop run in its caller's process)."""
 
@@ -209,7 +219,8 @@ class ControlLoop:
 
     def __init__(self, parts: LoopParts, bridge: Bridge, clock: Clock, config: LoopConfig,
                  ring: SampleRing, latest: LatestSample, status: StatusBlock,
-                 flight: FlightRecorder, commands: CommandSource) -> None:
+                 flight: FlightRecorder, commands: CommandSource,
+                 stops: StopSource | None = None, leg: int = 0) -> None:
         caps = bridge.capabilities
         if config.pace == "fast" and not caps.simulated:
             raise ConfigError("pace", "the 'fast' pace runs only on the simulator; hardware "
@@ -217,6 +228,11 @@ class ControlLoop:
         self.parts, self.bridge, self.clock, self.cfg = parts, bridge, clock, config
         self.ring, self.latest, self.status, self.flight = ring, latest, status, flight
         self.commands = commands
+        self.stops = stops
+        # Set by a stop request from outside: leave the loop once torque is off, whether or
+        # not anyone could acknowledge.
+        self.must_exit = False
+        self.stop_phases_seen = 0  # bit i: stop_phase i occurred in some period
         self.period = caps.period  # [s]
         self.state = SessionState.IDLE
         self.resume_to = SessionState.RUNNING
@@ -266,6 +282,9 @@ class ControlLoop:
         self.hist_head = 0
         self.hist_count = 0
         self._cols = {name: self.history[name] for name in SAMPLE_DTYPE.names or ()}
+        self.leg = leg  # recorded in every sample (LEG_CODES); set once, never rewritten
+        self.history["leg"] = leg
+        self._t, self._tau, self._bridge_ok = 0.0, (0.0, 0.0), True
         self.tau_meas = np.full(2, math.nan)
         self._bridge_error = ""
         self.host_lost = False
@@ -316,7 +335,7 @@ class ControlLoop:
     def _cause_cleared(self) -> bool:
         try:
             reading = self.bridge.read()
-        except BridgeError:
+        except Exception:  # any failure to read: the cause may persist
             return False
         return not reading.estop_pressed
 
@@ -362,8 +381,8 @@ class ControlLoop:
         try:
             self.bridge.enable()
             self.torque_on = True
-        except BridgeError as exc:
-            self._fault(Fault.BRIDGE, str(exc))
+        except Exception as exc:  # whatever a transport raises is the bridge's fault
+            self._fault(Fault.BRIDGE, exception_text(exc))
 
     def _ramp_rate(self, target: float) -> None:
         self.rate_from, self.rate_to, self.rate_t0 = self.rate, target, self.k * self.period
@@ -474,6 +493,12 @@ class ControlLoop:
 
     # -------------------------------------------------------------------- step
     def step(self, wall: float, lateness: float, missed: bool) -> None:
+        self._decide(wall, lateness, missed)
+        self._act(wall, lateness)
+
+    def _decide(self, wall: float, lateness: float, missed: bool) -> None:
+        """Commands, read, estimate, command, supervise (a bilateral loop runs this for
+        both legs, then couples their stops, then :meth:`_act` for both)."""
         t = self.k * self.period
         try:
             for command, sent in self.commands.poll():
@@ -482,14 +507,19 @@ class ControlLoop:
             self.host_lost = True
             self._fault(Fault.HOST_LOST, "the process that started the session is gone")
             self.commands = QueueCommands()  # nothing more will come
+        if self.stops is not None:
+            request = self.stops.poll()
+            if request is not None:
+                self.must_exit = True
+                self._fault(*request)
         bridge_ok = True
         reading = None
         if self.calibrated:
             try:
                 reading = self.bridge.read()
-            except BridgeError as exc:
+            except Exception as exc:  # whatever a transport raises latches a bridge fault
                 bridge_ok = False
-                self._bridge_error = str(exc)
+                self._bridge_error = exception_text(exc)
         else:
             # An unhomed device has no angles in model coordinates: nothing is read or
             # driven, and a start is refused until it is homed.
@@ -551,6 +581,11 @@ class ControlLoop:
                     t=t, dt=self.period, q=u.q, qd=u.qd, q_ref=u.q, qd_ref=(0.0, 0.0),
                     tau_cmd=(float(self.tau_cmd[0]), float(self.tau_cmd[1])),
                     tracking=False, bridge_ok=True))
+        self._t, self._tau, self._bridge_ok = t, tau, bridge_ok
+
+    def _act(self, wall: float, lateness: float) -> None:
+        """Stop progression, write, phase events, record."""
+        t, tau, bridge_ok = self._t, self._tau, self._bridge_ok
         # Stop progression.
         if self.stop_phase in (STOP_HOLD, STOP_RELEASE):
             self._stop_progress(t)
@@ -562,8 +597,8 @@ class ControlLoop:
                 if self.state is SessionState.ESTOPPED and self.status[ESTOP_HELD] < 0 \
                         and self.stop_phase in (STOP_HOLD, STOP_RELEASE):
                     self.status[ESTOP_HELD] = self.k
-            except BridgeError as exc:
-                self._bridge_error = str(exc)
+            except Exception as exc:  # whatever a transport raises counts as a bridge error
+                self._bridge_error = exception_text(exc)
                 self.sup = SupervisorState(self.sup.tau_prev, self.sup.tracking_since,
                                            self.sup.stuck_since, self.sup.q_prev,
                                            self.sup.bridge_errors + 1, self.sup.overruns,
@@ -576,9 +611,46 @@ class ControlLoop:
         self.k += 1
         # Over, or latched with nobody to acknowledge (a fast run, a lost host).
         over = self.state in TERMINAL or (self.state in LATCHED and (
-            self.cfg.exit_when_latched or self.host_lost))
+            self.cfg.exit_when_latched or self.host_lost or self.must_exit))
         if over and not self.torque_on and self.cfg.exit_when_done:
             self.done = True
+
+    def open(self) -> None:
+        """Open the bridge and take a first reading (run_loop, before the first period). A
+        bridge that cannot be opened is a latched ``bridge`` fault, like any other failure
+        of it: the session says why, and nothing is driven."""
+        try:
+            self.bridge.open()
+        except Exception as exc:  # whatever a transport raises is the bridge's fault
+            self.calibrated = False
+            self._fault(Fault.BRIDGE, f"cannot open the bridge: {exception_text(exc)}")
+            return
+        self.calibrated = not self.bridge.capabilities.needs_homing or self.bridge.is_homed()
+        if self.calibrated:
+            try:
+                first = self.bridge.read()
+                self.q[:] = first.q
+            except Exception as exc:  # whatever a transport raises is the bridge's fault
+                self._fault(Fault.BRIDGE, f"no first reading: {exception_text(exc)}")
+
+    def close(self) -> None:
+        self.bridge.close()
+
+    def join_stop(self, message: str) -> None:
+        """Stop with the other leg of a bilateral session, in this very period (between
+        :meth:`_decide` and :meth:`_act`): latch ``other_leg`` — a category-1 stop, since
+        this leg's sensors are not in doubt — and let the hold law replace the command
+        already decided for this period, through the same limits."""
+        self._fault(Fault.OTHER_LEG, message)
+        if self.stop_phase == STOP_HOLD and self._bridge_ok:
+            t = self._t
+            self._hold_law(t)
+            q = (float(self.q[0]), float(self.q[1]))
+            self._tau, self.sup = supervise(self.parts.limits, self.sup, SupervisorInput(
+                t=t, dt=self.period, q=q, qd=(float(self.qd[0]), float(self.qd[1])),
+                q_ref=q, qd_ref=(0.0, 0.0),
+                tau_cmd=(float(self.tau_cmd[0]), float(self.tau_cmd[1])),
+                tracking=False, bridge_ok=True))
 
     def _hold_law(self, t: float) -> None:
         """τ = s(t)·(g0(q) + K (q_hold − q)) − D q̇ — brake, hold, then release (s: 1 → 0)."""
@@ -635,6 +707,7 @@ class ControlLoop:
         c["state"][i] = self.state.code
         c["fault"][i] = int(self.sup.fault)
         c["stop_phase"][i] = self.stop_phase
+        self.stop_phases_seen |= 1 << self.stop_phase
         c["torque_on"][i] = 1 if self.torque_on else 0
         c["q"][i] = self.q
         c["qd"][i] = self.qd
@@ -670,9 +743,14 @@ class LoopOutcome:
     periods: int
     missed_deadlines: int
     refusals: tuple[tuple[str, str], ...]
+    # Real time only: periods whose deadline passed entirely while an earlier one ran late
+    # are skipped, not run in a burst (no sample has their index): how many, and where —
+    # (first skipped period index, periods skipped) per gap, the first MAX_SKIPS_LISTED.
+    skipped_periods: int = 0
+    skips: tuple[tuple[int, int], ...] = ()
 
 
-def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
+def run_loop(loop: ControlLoop | Any, max_periods: int | None = None) -> LoopOutcome:
     """Pace ``loop`` until it is done (or ``max_periods``): deadlines k·T on its clock."""
     clock, period, spin = loop.clock, loop.period, loop.cfg.spin
     fast = loop.cfg.pace == "fast"
@@ -684,15 +762,10 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
     gc.freeze()
     gc.disable()
     missed_total = 0
+    skipped_total = 0
+    skips: list[tuple[int, int]] = []
     try:
-        loop.bridge.open()
-        loop.calibrated = not loop.bridge.capabilities.needs_homing or loop.bridge.is_homed()
-        if loop.calibrated:
-            try:
-                first = loop.bridge.read()
-                loop.q[:] = first.q
-            except BridgeError as exc:
-                loop._fault(Fault.BRIDGE, f"no first reading: {exc}")
+        loop.open()
         loop.status[RATE_MHZ] = round(1000.0 / period)
         loop.status[READY] = 1
         deadline = clock.now()
@@ -723,6 +796,9 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
                 behind = int((end - deadline) // period)
                 if behind > 0:
                     deadline += behind * period
+                    if len(skips) < MAX_SKIPS_LISTED:
+                        skips.append((loop.k, behind))
+                    skipped_total += behind
                     loop.k += behind
             if manual is not None:
                 # Fast pace: no waiting, time jumps to the deadline. Anything that took
@@ -737,7 +813,7 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
                 pass
     finally:
         try:
-            loop.bridge.close()  # torque off first (every bridge's close disables)
+            loop.close()  # torque off first (every bridge's close disables)
         finally:
             loop.torque_on = False
             loop.status[EXITED] = 1
@@ -745,4 +821,5 @@ def run_loop(loop: ControlLoop, max_periods: int | None = None) -> LoopOutcome:
                 gc.enable()
             gc.unfreeze()
     return LoopOutcome(loop.state, loop.sup.fault, loop.fault_message, loop.k, missed_total,
-                       tuple((c.value, r) for c, r in loop.refusals))
+                       tuple((c.value, r) for c, r in loop.refusals), skipped_total,
+                       tuple(skips))

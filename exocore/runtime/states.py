@@ -103,6 +103,9 @@ class Fault(IntEnum):
     STOP_FAILED = 12  # a category-1 stop did not brake in time (category 0 followed)
     ESTOP_INPUT = 13  # the hardware e-stop input (recorded as the e-stop's cause)
     ESTOP_COMMAND = 14  # the e-stop command (recorded as the e-stop's cause)
+    TERMINATED = 15  # the loop or its watchdog was asked to terminate (SIGTERM/SIGHUP/SIGINT)
+    WATCHDOG_LOST = 16  # the watchdog process is gone: nothing could stop a dead loop
+    OTHER_LEG = 17  # bilateral session: the other leg latched a fault; this one stops with it
 
     @property
     def slug(self) -> str:
@@ -125,6 +128,9 @@ FAULT_MESSAGES: dict[Fault, str] = {
     Fault.STOP_FAILED: "the controlled stop did not brake in time; torque was cut",
     Fault.ESTOP_INPUT: "the hardware emergency stop was pressed",
     Fault.ESTOP_COMMAND: "emergency stop commanded",
+    Fault.TERMINATED: "the control loop was asked to terminate (a signal): controlled stop",
+    Fault.WATCHDOG_LOST: "the watchdog process is gone: the session stops while it can",
+    Fault.OTHER_LEG: "the other leg of the bilateral session stopped",
 }
 
 #: Faults after which a category-1 (hold) stop cannot be trusted: torque is cut at once.
