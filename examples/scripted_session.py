@@ -5,8 +5,7 @@ With an API token (create one in the console, or ``POST /api/v1/auth/tokens``):
     python examples/scripted_session.py --url http://127.0.0.1:8000 --token $EXO_TOKEN
 
 creates a patient, previews and runs a bilateral gait session at ``pace=fast`` on the
-simulator (the server runs one leg and says so while bilateral runtime sessions are not
-there yet), waits for it to end, and writes the metrics (JSON) and the full-rate CSV into
+simulator (both legs in one real-time loop), waits for it to end, and writes the metrics (JSON) and the full-rate CSV into
 ``--out``.
 """
 

@@ -24,12 +24,21 @@ def test_demo_seeds_patients_sessions_and_a_login_once(tmp_path: Path) -> None:
         assert s["status"] == "finished" and s["metrics"]["joints"]
         got = c.get(f"/api/v1/sessions/{s['id']}/samples",
                     params={"every": 10, "channels": "t,q_deg"}).json()["legs"]
-        (leg, cols), = got.items()
-        assert len(cols["t"]) > 1000 and len(cols["q_deg"][0]) == 2
+        # A gait patient affected on both sides has both legs recorded, an ACL patient one.
+        assert set(got) in ({"left"}, {"right"}, {"left", "right"})
+        counts = {len(cols["t"]) for cols in got.values()}
+        assert len(counts) == 1  # both legs carry the same periods
+        for cols in got.values():
+            assert len(cols["t"]) > 1000 and len(cols["q_deg"][0]) == 2
         csv = c.get(f"/api/v1/sessions/{s['id']}/export/csv").text.splitlines()
-        n = len(cols["t"])  # every 10th period of the full-rate rows
+        n = counts.pop()  # every 10th period of the full-rate rows (one row per period)
         assert 10 * (n - 1) < len(csv) - 1 <= 10 * n
-        assert leg in csv[0]
+        assert all(leg in csv[0] for leg in got)
+        both = [x for x in sessions["items"] if x["legs_run"] == "both"]
+        assert both, "the demo's gait patient affected on both sides runs both legs"
+        legs = c.get(f"/api/v1/sessions/{both[0]['id']}/samples",
+                     params={"every": 100, "channels": "t"}).json()["legs"]
+        assert set(legs) == {"left", "right"}
         progress = c.get(f"/api/v1/patients/{s['patient_id']}/progress").json()
         assert progress["count"] == 2
         assert all(p["pain_score"] is not None for p in progress["sessions"])

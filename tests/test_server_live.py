@@ -63,23 +63,27 @@ def test_scripted_session_example_runs_against_a_live_server(tmp_path: Path) -> 
         assert proc.returncode == 0, proc.stdout + proc.stderr
         assert "preview: passed" in proc.stdout, proc.stdout
         csv = next(out.glob("session-*.csv")).read_text().splitlines()
-        assert csv[0].startswith("t [s],state,right_hip_angle [deg]")
+        # Both legs ran in one loop: one row per period, each leg's columns side by side.
+        assert csv[0].startswith("t [s],state,left_hip_angle [deg]")
+        assert "right_knee_angle [deg]" in csv[0]
         assert len(csv) > 6000  # ≥ 6 s at 1 kHz, every sample
         metrics = json.loads(next(out.glob("*-metrics.json")).read_text())
-        assert set(metrics["joints"]) == {"hip", "knee"}
+        assert set(metrics["joints"]) == {"left_hip", "left_knee", "right_hip", "right_knee"}
         with _api(server, token) as api:
             s = api.get("/api/v1/sessions").json()["items"][0]
-            assert s["legs_requested"] == "both" and s["bilateral_note"]
+            assert s["legs_requested"] == s["legs_run"] == "both"
+            assert s["bilateral_note"] is None
             assert s["live"] is None  # ended: no longer held by the server
             binary = api.get(f"/api/v1/sessions/{s['id']}/samples",
                              params={"format": "binary"})
             counts = dict(x.split(":") for x in binary.headers["X-Leg-Counts"].split(","))
-            assert int(counts["right"]) == len(csv) - 1
+            assert int(counts["left"]) == int(counts["right"]) == len(csv) - 1
             dtype = np.dtype([tuple(f) for f in json.loads(binary.headers["X-Sample-Dtype"])])
             records = np.frombuffer(binary.content, dtype=dtype)
             compact = api.get(f"/api/v1/sessions/{s['id']}/samples", params={"format": "lz4"})
             assert len(compact.content) < 0.75 * len(binary.content)  # ≈ 1.6× on this data
-            assert read_lz4_stream(compact.content)["right"].tobytes() == records.tobytes()
+            legs = read_lz4_stream(compact.content)
+            assert legs["left"].tobytes() + legs["right"].tobytes() == records.tobytes()
 
 
 def test_live_websocket_viewers_estop_and_refusals(tmp_path: Path) -> None:

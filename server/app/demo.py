@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from exocore.runtime.samples import N_INTERNALS, empty_samples
+from exocore.runtime.samples import LEG_CODES, N_INTERNALS, empty_samples
 from exocore.runtime.states import STATES, SessionState
 from exocore.session import SessionResult, run_session
 from server.app.console import Console
@@ -55,6 +55,7 @@ def result_records(result: SessionResult, leg: str) -> np.ndarray:
     s["period"] = np.round(r.t[:n] / dt).astype(np.int64)
     s["state"] = _RUNNING
     s["torque_on"] = 1
+    s["leg"] = LEG_CODES[leg]
     s["q"] = r.x[:n, 0:2]
     s["qd"] = r.x[:n, 2:4]
     s["q_ref"] = r.ref[:n, 0:2]
@@ -86,6 +87,7 @@ def seed_demo(console: Console) -> None:
                        "duration_s": 20.0, "options": {"seed": k}}
             planned = plan_session(profile, request, console.catalogue)
             result = run_session(planned.runtime.session)
+            legs = ("left", "right") if planned.legs_run == "both" else (planned.legs_run,)
             now = time.time() - (2 - k) * 86400.0
             sid = store.create_session(
                 patient_id=pid, clinic_id=clinic_id, patient_version=1, created_by=uid,
@@ -96,13 +98,14 @@ def seed_demo(console: Console) -> None:
                 started_at=now, ended_at=now + planned.runtime.session.repetitions,
                 metrics=result.metrics, skipped_periods=0, pain_score=2 - k,
                 comfort_score=7 + k, notes="demo: an offline simulation of this session",
-                internal_names=list(result.results[planned.legs_run].internal_names))
-            records = result_records(result, planned.legs_run)
-            for seq, start in enumerate(range(0, records.size, 1000)):
-                chunk = records[start:start + 1000]
-                store.add_chunk(sid, planned.legs_run, seq, float(chunk["t"][0]),
-                                float(chunk["t"][-1]), int(chunk.size), SAMPLE_CODEC,
-                                encode_chunk(chunk)).result(30.0)
+                internal_names=list(result.results[legs[0]].internal_names))
+            for leg in legs:
+                records = result_records(result, leg)
+                for seq, start in enumerate(range(0, records.size, 1000)):
+                    chunk = records[start:start + 1000]
+                    store.add_chunk(sid, leg, seq, float(chunk["t"][0]),
+                                    float(chunk["t"][-1]), int(chunk.size), SAMPLE_CODEC,
+                                    encode_chunk(chunk)).result(30.0)
             store.add_event(sid, "ended", {"status": "finished", "demo": True}, t=20.0)
     logger.warning("demo: log in as %r with password %r (therapist) or 'demo-admin' "
                    "(administrator)", DEMO_USER, DEMO_PASSWORD)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from exocore.runtime.process import SessionProcess
-from exocore.runtime.samples import SAMPLE_DTYPE
+from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.runtime.states import STATES, Command, Fault, SessionState
 from exocore.session import ROUTINE_DEVICES
@@ -161,10 +161,7 @@ class LiveSession:
         apart by the records' ``leg`` column (the core's ``LEG_CODES``)."""
         if len(self.legs) == 1 or "leg" not in (arr.dtype.names or ()):
             return {self.legs[0]: arr}
-        from exocore.runtime import samples as core_samples
-
-        codes: dict[str, int] = getattr(core_samples, "LEG_CODES", {"left": 0, "right": 1})
-        return {leg: arr[arr["leg"] == codes[leg]] for leg in self.legs}
+        return {leg: arr[arr["leg"] == LEG_CODES[leg]] for leg in self.legs}
 
     def _flush(self, leg: str, arr: np.ndarray) -> None:
         for start in range(0, arr.size, self.chunk_samples):

@@ -86,8 +86,9 @@ async def preview_session(body: SessionIn, who: UserDep, console: ConsoleDep) ->
     console.store.audit(who.user_id, "preview", "patient", patient["id"],
                         {"preview_id": pid, "passed": result["passed"],
                          "config_hash": planned.config_hash})
-    return PreviewOut(id=pid, config_hash=planned.config_hash,
-                      legs_run=[planned.legs_run], bilateral_note=planned.bilateral_note,
+    legs = ["left", "right"] if planned.legs_run == "both" else [planned.legs_run]
+    return PreviewOut(id=pid, config_hash=planned.config_hash, legs_run=legs,
+                      bilateral_note=planned.bilateral_note,
                       **result)
 
 
