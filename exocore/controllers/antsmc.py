@@ -25,13 +25,48 @@ Our reading of the garbled print, and why:
 * Λ in (19)/(20) is Q of (6).
 
 Gains: simulation set a = 5, b = 3, K = diag(0.3, 0.2), η = 0.02, μ1 = 0.1, ϵ = 0.06 (§5,
-default); experimental set K = diag(3, 1), η = 0.2, μ1 = 3 (§6, :data:`EXPERIMENT_GAINS`).
+``AntsmcGains()`` and the catalogue's default under ``paper_conditions``); experimental set
+K = diag(3, 1), η = 0.2, μ1 = 3 (§6, :data:`EXPERIMENT_GAINS`).
+
+On a real leg (:data:`CLINICAL_GAINS`, the catalogue's default outside the paper's
+conditions). On the clinical plant — 20 % model error, a 12-bit encoder with 0.2 mrad noise
+read through the ESO — the paper's law tracked the default gait session to 2.46° / 0.68°
+(hip / knee MAE) and chattered at 1122 / 3380 N·m/s. Why, and what each addition does (every
+one is off at its default 0, so the paper's law is unchanged bit for bit):
+
+* ``velocity_layer`` δ. (11b)'s −(b/a) M0 K⁻¹ q̃̇^[2−r] has an infinite slope at q̃̇ = 0
+  (2 − r = 1/3): the ESO's velocity error (std 0.0105 rad/s, measured on the default gait
+  session) became torque noise of ~1 N·m per period — most of the chattering. Below δ the
+  power is replaced by its chord q̃̇ δ^(1−r) (continuous at δ), and D of (11c) is floored at
+  δ^(r−1) for the same reason. δ = 0.06 rad/s ≈ 6 σ of that velocity error: noise alone
+  rarely leaves the linear region. Near the manifold the law is then a PD-like loop whose
+  damping is (b/a) K⁻¹ δ^(1−r) M0.
+* ``layer_pole`` κ. Inside the boundary layer τ_Δ is a linear feedback on s of gain ρ/η, and
+  ṡ = A τ_Δ with A = C1 D M0⁻¹, so the loop's fastest pole is ≤ ρ‖A‖/η. Sampled at dt it
+  rings (the torque reverses every period) once pole·dt approaches 1, and ρ = Q β̂ grows as
+  the adaptation learns the 20 % error. The layer is widened online to
+  η_eff = max(η, ρ ‖A‖_F dt / κ), which keeps pole·dt ≤ κ whatever β̂ becomes: the adaptive
+  bound then sets how far the saturated part reaches, not the gain near s = 0.
+* ``dead_zone`` ϵ. The paper's 0.06 rad (3.4°) stops adapting long before a 20 % model error
+  is learnt (the residual s sits inside it). Scaled instead to the ESO's position error
+  (std 2·10⁻⁴ rad): ϵ = 10⁻³ rad ≈ 5 σ, so noise alone does not drive the adaptation.
+* ``leakage`` σ (σ-modification, Ioannou & Kokotović 1983): β̂̇ = (20) − σ (β̂ − β̂(0)). With
+  the small dead zone, noise keeps ‖s‖ > ϵ part of the time and (20) only ever increases β̂:
+  over a 126 s gait session β̂0 ratcheted to 44 N·m without it, 17 N·m with σ = 0.02 1/s,
+  at the same tracking (0.38° / 0.28°).
+* ``beta_max`` (projection onto [0, β_max], per component): off in the clinical set — the
+  leakage already bounds β̂ — and available for a hard cap on a long session.
+* K, η, μ1: K = (0.27, 0.09), η = 0.011 rad, μ1 = 0.023 were chosen by a seeded search on
+  three patients (the default 75 kg / 1.75 m, a heavy short 105 kg / 1.56 m with 28 % error,
+  a light tall 55 kg / 1.90 m) for max(MAE / 0.5°, chattering / 250 N·m/s) < 1 on all three
+  (tests/test_controllers.py checks the default session's figures).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -45,6 +80,9 @@ from exocore.controllers.base import (
 )
 from exocore.models.two_link import TwoLinkParams, model_entries
 from exocore.validation import ConfigError
+
+if TYPE_CHECKING:  # the catalogue imports this module; import it lazily (see spec())
+    from exocore.catalogue import ControllerSpec
 
 NAME = "antsmc"
 INTERNALS = ("s1", "s2", "beta_hat0", "beta_hat1", "beta_hat2", "tau_delta1", "tau_delta2")
@@ -63,6 +101,18 @@ class AntsmcGains:
                                              "initial estimate of β = [b0, b1, b2]")
     qd_floor: float = gain(1e-6, 1e-12, 1e-2, "rad/s",
                            "floor on |q̃̇| inside D so the direction is defined")
+    # Clinical additions (module docstring, "On a real leg"); 0 = off = paper 001's law.
+    velocity_layer: float = gain(0.0, 0.0, 10.0, "rad/s",
+                                 "below this |q̃̇| the terms q̃̇^[2−r] of (11b) and D of (11c) "
+                                 "are linear/constant (0: the paper's powers)")
+    leakage: float = gain(0.0, 0.0, 100.0, "1/s",
+                          "σ-modification of (20): β̂̇ −= σ (β̂ − β̂(0)) (0: none)")
+    layer_pole: float = gain(0.0, 0.0, 2.0, "",
+                             "widen the layer η so that its loop's pole × dt stays below this "
+                             "(0: η fixed, the paper's)")
+    beta_max: tuple[float, float, float] = gain((0.0, 0.0, 0.0), 0.0, 1e3, "N·m",
+                                                "projection of β̂ onto [0, beta_max] per "
+                                                "component (0: unbounded, the paper's)")
 
     def __post_init__(self) -> None:
         validate_gains(self)
@@ -76,10 +126,18 @@ class AntsmcGains:
 
 
 EXPERIMENT_GAINS = AntsmcGains(K=(3.0, 1.0), eta=0.2, mu1=3.0)
+#: The clinical set (module docstring, "On a real leg"): the catalogue's default outside the
+#: paper's conditions.
+CLINICAL_GAINS = AntsmcGains(K=(0.27, 0.09), eta=0.011, mu1=0.023, dead_zone=1e-3,
+                             velocity_layer=0.06, layer_pole=0.065, leakage=0.02)
+SUMMARY = ("adaptive nonsingular terminal sliding mode (paper 001, eq. 10–20); outside the "
+           "paper's conditions with a velocity layer, a sampled-pole boundary layer, a "
+           "noise-scaled dead zone and leakage")
 
 
 def pack_gains(g: AntsmcGains) -> np.ndarray:
-    return np.array([g.a, g.b, *g.K, g.eta, g.mu1, g.dead_zone, g.qd_floor])
+    return np.array([g.a, g.b, *g.K, g.eta, g.mu1, g.dead_zone, g.qd_floor,
+                     g.velocity_layer, g.leakage, *g.beta_max, *g.beta0, g.layer_pole])
 
 
 def make_state(g: AntsmcGains) -> np.ndarray:
@@ -91,6 +149,7 @@ def antsmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
     a, b = gains[0], gains[1]
     k1, k2 = gains[2], gains[3]
     eta, mu1, dead, floor = gains[4], gains[5], gains[6], gains[7]
+    vlayer, sigma = gains[8], gains[9]
     r = a / b
     e1, e2 = q[0] - ref[0], q[1] - ref[1]
     ed1, ed2 = qd[0] - ref[2], qd[1] - ref[3]
@@ -105,8 +164,20 @@ def antsmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
 
     m11, m12, m22, h, g1, g2 = model_entries(q[0], q[1], nominal)
     # τ_eq (11b): the last term cancels q̃̇ in ṡ, leaving ṡ = C1 D M0⁻¹ (τ_Δ + ρ).
-    v1 = ref[4] - (b / a) * sg1 * math.exp((2.0 - r) * l1) / k1
-    v2 = ref[5] - (b / a) * sg2 * math.exp((2.0 - r) * l2) / k2
+    p1 = sg1 * math.exp((2.0 - r) * l1)
+    p2 = sg2 * math.exp((2.0 - r) * l2)
+    if vlayer > 0.0:
+        # Clinical: |q̃̇|^(2−r) has an infinite slope at 0, so the ESO's velocity noise
+        # (≈ 0.01 rad/s) is amplified without bound; below the layer it is the chord
+        # q̃̇ · δ^(1−r), continuous at |q̃̇| = δ.
+        lv = math.log(vlayer)
+        if abs(ed1) < vlayer:
+            p1 = ed1 * math.exp((1.0 - r) * lv)
+        if abs(ed2) < vlayer:
+            p2 = ed2 * math.exp((1.0 - r) * lv)
+        lf = max(lf, lv)
+    v1 = ref[4] - (b / a) * p1 / k1
+    v2 = ref[5] - (b / a) * p2 / k2
     teq1 = h * qd[1] * qd[0] + h * (qd[0] + qd[1]) * qd[1] + g1 + m11 * v1 + m12 * v2
     teq2 = -h * qd[0] * qd[0] + g2 + m12 * v1 + m22 * v2
 
@@ -127,6 +198,14 @@ def antsmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
     rho = state[0] + state[1] * nq + state[2] * nqd2  # Q β̂
     td1 = 0.0
     td2 = 0.0
+    if gains[16] > 0.0:
+        # Clinical: inside the layer ṡ ≈ −A Aᵀ s ρ/(η‖Aᵀs‖)‖s‖, A = C1 D M0⁻¹, a loop whose
+        # fastest pole is ≤ ρ‖A‖/η (‖A‖_F bounds the spectral norm). Sampled at dt it rings
+        # for pole·dt ≳ 1 — the torque reverses every period (chattering) as β̂ grows; the
+        # layer widens with ρ so that pole·dt ≤ layer_pole whatever β̂ becomes.
+        c1, c2 = r * k1 * d1, r * k2 * d2
+        na = math.sqrt((c1 * i11) ** 2 + (c1 * i12) ** 2 + (c2 * i12) ** 2 + (c2 * i22) ** 2)
+        eta = max(eta, rho * na * dt / gains[16])
     if nw > 0.0:
         layer = 1.0 if ns > eta else ns / eta
         td1 = -w1 / nw * rho * layer
@@ -140,6 +219,15 @@ def antsmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
         state[0] += dt * rate
         state[1] += dt * rate * nq
         state[2] += dt * rate * nqd2
+    if sigma > 0.0:
+        # Clinical σ-modification: β̂ relaxes towards β̂(0), so noise that keeps ‖s‖ above
+        # the dead zone cannot ratchet the estimate up without bound.
+        for i in range(3):
+            state[i] -= dt * sigma * (state[i] - gains[13 + i])
+    for i in range(3):
+        # Clinical projection onto [0, beta_max]: a bounded gain whatever the run's length.
+        if gains[10 + i] > 0.0 and state[i] > gains[10 + i]:
+            state[i] = gains[10 + i]
 
     internals[0], internals[1] = s1, s2
     internals[2], internals[3], internals[4] = state[0], state[1], state[2]
@@ -149,3 +237,15 @@ def antsmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
 def make(gains: AntsmcGains, nominal: TwoLinkParams) -> CompiledController:
     return CompiledController(NAME, gains, nominal, antsmc_kernel, INTERNALS, pack_gains,
                               make_state)
+
+
+def default_gains(paper: bool) -> AntsmcGains:
+    """Paper 001 §5's set under the paper's conditions, :data:`CLINICAL_GAINS` otherwise."""
+    return AntsmcGains() if paper else CLINICAL_GAINS
+
+
+def spec() -> ControllerSpec:
+    """The catalogue entry (imported here, not at module level: the catalogue imports us)."""
+    from exocore.catalogue import ControllerSpec
+
+    return ControllerSpec(NAME, AntsmcGains, make, SUMMARY, defaults=default_gains)

@@ -1,0 +1,74 @@
+"""ANTSMC on the clinical plant (issue 12): the clinical additions, and the paper's law kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from exocore.controllers import antsmc
+from exocore.session import SessionConfig, default_gains, paper_config, run_session
+from exocore.validation import ConfigError
+
+
+def _joints(cfg: SessionConfig) -> dict[str, dict[str, float]]:
+    return run_session(cfg).metrics["joints"]
+
+
+def test_clinical_gait_session_tracks_without_chattering() -> None:
+    # The default clinical gait session (20 % model error, 12-bit encoder + ESO).
+    joints = _joints(SessionConfig(routine="gait", controller="antsmc"))
+    for name, m in joints.items():
+        assert m["mae_deg"] <= 0.5, (name, m["mae_deg"])
+        assert m["chattering"] <= 250.0, (name, m["chattering"])
+        assert m["saturation_fraction"] == 0.0
+
+
+def test_paper_law_alone_chatters_on_the_clinical_plant() -> None:
+    # The reason for the additions: paper 001's own set on the same session.
+    joints = _joints(SessionConfig(routine="gait", controller="antsmc",
+                                   gains={"K": (0.3, 0.2), "eta": 0.02, "mu1": 0.1,
+                                          "dead_zone": 0.06, "velocity_layer": 0.0,
+                                          "layer_pole": 0.0, "leakage": 0.0}))
+    assert joints["hip"]["mae_deg"] > 1.0
+    assert joints["knee"]["chattering"] > 1000.0
+
+
+def test_paper_conditions_keep_the_paper_gains() -> None:
+    assert default_gains("antsmc", paper=True) == antsmc.AntsmcGains()
+    assert default_gains("antsmc") == antsmc.CLINICAL_GAINS
+    plan_gains = run_session(paper_config("gait", "antsmc")).plan.legs[0].controller.gains
+    assert plan_gains == antsmc.AntsmcGains()
+
+
+def test_additions_off_are_the_paper_law_bit_for_bit() -> None:
+    # Explicit zeros and the dataclass defaults give the same kernel output sample by sample.
+    a = run_session(paper_config("gait", "antsmc", duration=4.0)).results["right"]
+    b = run_session(paper_config("gait", "antsmc", duration=4.0,
+                                 gains={"velocity_layer": 0.0, "layer_pole": 0.0,
+                                        "leakage": 0.0, "beta_max": (0.0, 0.0, 0.0)})
+                    ).results["right"]
+    assert np.array_equal(a.tau_cmd, b.tau_cmd)
+
+
+def test_leakage_bounds_the_estimate_over_a_long_session() -> None:
+    base = dict(routine="gait", controller="antsmc", repetitions=12)
+    with_leak = run_session(SessionConfig(**base)).results["right"]
+    no_leak = run_session(SessionConfig(**base, gains={"leakage": 0.0})).results["right"]
+    i = list(with_leak.internal_names).index("beta_hat0")
+    assert with_leak.internals[-1, i] < 0.6 * no_leak.internals[-1, i]
+
+
+def test_projection_caps_the_estimate() -> None:
+    res = run_session(SessionConfig(routine="gait", controller="antsmc", duration=6.0,
+                                    gains={"beta_max": (1.0, 0.5, 0.2), "leakage": 0.0})
+                      ).results["right"]
+    names = list(res.internal_names)
+    for k, cap in enumerate((1.0, 0.5, 0.2)):
+        assert res.internals[:, names.index(f"beta_hat{k}")].max() <= cap
+
+
+def test_clinical_gains_are_validated() -> None:
+    with pytest.raises(ConfigError, match="velocity_layer"):
+        antsmc.AntsmcGains(velocity_layer=-1.0)
+    with pytest.raises(ConfigError, match="layer_pole"):
+        antsmc.AntsmcGains(layer_pole=5.0)
