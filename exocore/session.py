@@ -174,7 +174,11 @@ SENSOR_PRESETS: dict[str, SensorConfig] = {
 }
 
 ROUTINE_DEVICES: dict[str, DeviceSpec] = {"acl": knee_ankle.DEVICE, "gait": gait_hip_knee.DEVICE}
-DEFAULT_CONTROLLER = {"acl": "thosmc", "gait": "antsmc"}
+#: Each routine's default controller: the first of its report card by the rule of
+#: :mod:`exocore.lab.report_card` (why: ``DEFAULT_REASONS`` there, ``exoconsole controllers``).
+DEFAULT_CONTROLLER = {"acl": "hybrid", "gait": "antsmc"}
+#: The controller of each paper's own experiment (``paper_config``'s default).
+PAPER_CONTROLLER = {"acl": "thosmc", "gait": "antsmc"}
 
 #: The conditions each paper leaves open, fixed once (the "paper protocol").
 PAPER_PROTOCOLS: dict[str, dict[str, Any]] = {
@@ -472,7 +476,7 @@ def paper_config(routine: Literal["acl", "gait"], controller: str | None = None,
     """The configuration of the paper's own experiment for ``routine``."""
     proto = PAPER_PROTOCOLS[routine]
     base: dict[str, Any] = {
-        "routine": routine, "controller": controller or DEFAULT_CONTROLLER[routine],
+        "routine": routine, "controller": controller or PAPER_CONTROLLER[routine],
         "paper_conditions": True, "sensor": SensorConfig(), "lead_in": 0.0, "lead_out": 0.0,
     }
     if routine == "acl":

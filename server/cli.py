@@ -459,7 +459,10 @@ def cmd_faults(args: argparse.Namespace) -> int:
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
-    json.dump(controller_catalogue(), sys.stdout, indent=2)
+    from exocore.lab.report_card import default_choices
+
+    # "_defaults" cannot be a controller's name (names start with a letter).
+    json.dump({**controller_catalogue(), "_defaults": default_choices()}, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0
 
@@ -471,7 +474,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a simulated session and print its metrics")
     sim.add_argument("--routine", choices=ROUTINES, default="acl")
     sim.add_argument("--controller", choices=default_catalogue().names, default=None,
-                     help="default: thosmc for acl, antsmc for gait")
+                     help=f"default: {DEFAULT_CONTROLLER['acl']} for acl, "
+                        f"{DEFAULT_CONTROLLER['gait']} for gait (the report card's choice)")
     group = sim.add_mutually_exclusive_group()
     group.add_argument("--duration", type=float, default=None, help="routine duration [s]")
     group.add_argument("--repetitions", type=int, default=None, help="routine cycles")

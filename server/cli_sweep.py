@@ -2,6 +2,13 @@
 
     exoconsole sweep --routine gait --controller antsmc --patients 64 --uncertainty-max 0.3 \\
         --workers N --seed S --out DIR [--json]
+    exoconsole sweep --controllers all --routine acl|gait [--scheduler tcp://HOST:8786] …
+
+``--controllers all`` (or a comma list) prints and saves the *report card*
+(:mod:`exocore.lab.report_card`): every controller at its default gains over the same
+patients (gait: both legs), one table, and which default the rule picks.
+``--scheduler ADDRESS`` runs the patients on that Dask cluster instead of local workers
+(the same CSV bit for bit).
 
 Runs the patients on ``--workers`` processes (default: every core) with a progress bar on
 stderr (shown only on a terminal; ``--no-progress`` hides it), writes ``sweep.csv``,
@@ -16,6 +23,7 @@ patients are findings and leave the status 0.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import sys
@@ -25,6 +33,7 @@ from typing import Any
 from tqdm import tqdm
 
 from exocore.catalogue import default_catalogue
+from exocore.lab.report_card import run_report_card
 from exocore.lab.sweep import (
     LINK_SOURCES,
     MAX_UNCERTAINTY,
@@ -75,6 +84,8 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         "include_corners": args.corners, "disturbance": args.disturbance,
         "duration": args.duration, "lead_in": args.lead_in, "lead_out": args.lead_out,
         "sensor": args.sensors,
+        "legs": args.legs or ("both" if args.controllers and args.routine == "gait"
+                              else "right"),
     }
     if args.repetitions is not None:
         kw["repetitions"] = args.repetitions
@@ -90,8 +101,31 @@ def _prepare_out(folder: str) -> None:
         raise ConfigError("out", f"--out: cannot write into {folder!r}")
 
 
+def _controllers(text: str | None) -> tuple[str, ...] | None:
+    """``--controllers all`` or a comma list → the names (checked); None without the flag."""
+    if text is None:
+        return None
+    names = default_catalogue().names
+    if text == "all":
+        return names
+    chosen = tuple(p.strip() for p in text.split(",") if p.strip())
+    for name in chosen:
+        default_catalogue().get(name)  # refuses an unknown name, listing the known ones
+    if not chosen:
+        raise ConfigError("controllers", f"--controllers: 'all' or a comma list of "
+                                         f"{', '.join(names)}")
+    return chosen
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
+    controllers = _controllers(args.controllers)
+    if controllers is not None and (args.controller is not None or args.gain):
+        raise ConfigError("controllers", "--controllers runs each controller at its default "
+                                         "gains: it does not combine with --controller or "
+                                         "--gain")
     spec = spec_from_args(args)
+    if controllers is not None:
+        return _report_card(args, spec, controllers)
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise ConfigError("workers", f"workers = {args.workers} is outside the allowed range "
                                      "1 to 1024")
@@ -104,10 +138,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     with tqdm(total=total, desc="sweep", unit="patient", file=sys.stderr,
               disable=not show) as bar:
         result = run_sweep(spec, workers=workers,
-                           progress=lambda done, _total: bar.update(done - bar.n))
+                           progress=lambda done, _total: bar.update(done - bar.n),
+                           scheduler=args.scheduler)
     wall = time.perf_counter() - t0
     counts = result.counts()
-    sys.stderr.write(f"sweep: {total} patients in {wall:.2f} s on {workers} worker(s): "
+    where = f"scheduler {args.scheduler}" if args.scheduler else f"{workers} worker(s)"
+    sys.stderr.write(f"sweep: {total} patients in {wall:.2f} s on {where}: "
                      f"{counts['ok']} completed, {counts['diverged']} diverged, "
                      f"{counts['refused']} refused, {counts['failed']} failed\n")
     if args.out is not None:
@@ -120,6 +156,36 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if counts["failed"] else 0
 
 
+def _report_card(args: argparse.Namespace, spec: SweepSpec,
+                 controllers: tuple[str, ...]) -> int:
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise ConfigError("workers", f"workers = {args.workers} is outside the allowed range "
+                                     "1 to 1024")
+    if args.out is not None:
+        _prepare_out(args.out)
+    total = spec.total_patients * len(controllers)
+    workers = min(args.workers or os.cpu_count() or 1, total)
+    show = not args.no_progress and sys.stderr.isatty()
+    t0 = time.perf_counter()
+    with tqdm(total=total, desc="report card", unit="run", file=sys.stderr,
+              disable=not show) as bar:
+        card = run_report_card(spec, controllers, workers=workers, scheduler=args.scheduler,
+                               progress=lambda done, _total: bar.update(done - bar.n))
+    wall = time.perf_counter() - t0
+    where = f"scheduler {args.scheduler}" if args.scheduler else f"{workers} worker(s)"
+    sys.stderr.write(f"report card: {len(controllers)} controllers × {spec.total_patients} "
+                     f"patients in {wall:.2f} s on {where}\n")
+    if args.out is not None:
+        for path in card.write(args.out):
+            sys.stderr.write(f"wrote {path}\n")
+    if args.json:
+        sys.stdout.write(json.dumps(card.to_dict(), indent=2, ensure_ascii=False) + "\n")
+    else:
+        sys.stdout.write(card.to_markdown())
+    failed = sum(1 for s in card.sweeps for r in s.rows if r.status == "failed")
+    return 1 if failed else 0
+
+
 def add_parser(subparsers: Any) -> None:
     """Add ``sweep`` to the ``exoconsole`` subcommands (``func`` returns the exit code)."""
     defaults = SweepSpec()
@@ -128,7 +194,16 @@ def add_parser(subparsers: Any) -> None:
         description=(__doc__ or "").split("\n")[0])
     p.add_argument("--routine", choices=ROUTINES, default=defaults.routine)
     p.add_argument("--controller", choices=default_catalogue().names, default=None,
-                   help="default: thosmc for acl, antsmc for gait")
+                   help=f"default: {DEFAULT_CONTROLLER['acl']} for acl, "
+                        f"{DEFAULT_CONTROLLER['gait']} for gait (the report card's choice)")
+    p.add_argument("--controllers", default=None, metavar="all|NAME,NAME",
+                   help="the report card: these controllers (or all) at their default gains "
+                        "over the same patients, one table")
+    p.add_argument("--legs", choices=("left", "right", "both"), default=None,
+                   help="default: both for a gait report card, else right")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on this Dask scheduler (tcp://host:8786) instead of local "
+                        "workers; the same rows bit for bit")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE[,VALUE]",
                    help="override a controller gain for every patient")
     p.add_argument("--patients", type=int, default=defaults.patients,

@@ -177,7 +177,8 @@ def test_diverged_patients_are_counted_not_averaged() -> None:
     draws = spec.sample()
 
     def row(d: PatientDraw, status: Any, rmse: float) -> SweepRow:
-        m = {"rmse": rmse, "max_abs": rmse, "torque_peak": 1.0, "saturation_fraction": 0.0}
+        m = {"mae": rmse, "rmse": rmse, "max_abs": rmse, "torque_peak": 1.0,
+             "saturation_fraction": 0.0, "chattering": 1.0, "rom_depth": 0.0}
         return SweepRow(d, (0.35, 0.45), status, "", {"hip": dict(m), "knee": dict(m)})
 
     result = SweepResult(spec, (row(draws[0], "ok", 0.01), row(draws[1], "diverged", 9.0),

@@ -79,11 +79,14 @@ import numpy as np
 
 from exocore.anthropometry import BodyMeasurements
 from exocore.catalogue import default_catalogue
+from exocore.metrics import window_mask
+from exocore.preview import LimitViolation, preview_plan
 from exocore.session import (
     ROUTINE_DEVICES,
     SENSOR_PRESETS,
     Patient,
     SessionConfig,
+    SessionResult,
     _default_lengths,
     build_session,
     run_session,
@@ -102,19 +105,33 @@ MAX_WORKERS = 1024
 
 Status = Literal["ok", "diverged", "refused", "failed"]
 
-#: Per-joint metrics a row keeps (names of :mod:`exocore.metrics`), SI.
-ROW_METRICS = ("rmse", "max_abs", "torque_peak", "saturation_fraction")
-METRIC_UNITS = {"rmse": "rad", "max_abs": "rad", "torque_peak": "N·m",
-                "saturation_fraction": "1"}
+#: Per-joint metrics a row keeps (names of :mod:`exocore.metrics`, and ``rom_depth``: how
+#: far the joint went into the braking margin at each ROM end, 0 if never), SI. With both
+#: legs a row keeps, per joint, the worse leg of each metric.
+ROW_METRICS = ("mae", "rmse", "max_abs", "torque_peak", "saturation_fraction", "chattering",
+               "rom_depth")
+METRIC_UNITS = {"mae": "rad", "rmse": "rad", "max_abs": "rad", "torque_peak": "N·m",
+                "saturation_fraction": "1", "chattering": "N·m/s", "rom_depth": "rad"}
 #: How the tables show each metric: column stem, display unit (for the header), SI → display.
 _DISPLAY: dict[str, tuple[str, str, Callable[[float], float]]] = {
+    "mae": ("mae", "deg", math.degrees),
     "rmse": ("rmse", "deg", math.degrees),
     "max_abs": ("max_error", "deg", math.degrees),
     "torque_peak": ("peak_torque", "Nm", float),
     "saturation_fraction": ("saturated", "pct", lambda x: 100.0 * x),
+    "chattering": ("chattering", "Nm_per_s", float),
+    "rom_depth": ("rom_depth", "deg", math.degrees),
 }
-_LABEL = {"rmse": "RMSE [°]", "max_abs": "max error [°]", "torque_peak": "peak torque [N·m]",
-          "saturation_fraction": "saturated [%]"}
+_LABEL = {"mae": "MAE [°]", "rmse": "RMSE [°]", "max_abs": "max error [°]",
+          "torque_peak": "peak torque [N·m]", "saturation_fraction": "saturated [%]",
+          "chattering": "chattering [N·m/s]", "rom_depth": "into ROM margin [°]"}
+#: A run fails its ROM margin when a joint goes deeper than this share of the braking margin
+#: into it. The reference stops at the margin's edge (the routine is fitted inside it), so
+#: any tracking error near an end touches it; beyond half of it the supervisor's braking
+#: distance is no longer there.
+ROM_DEPTH_FRACTION = 0.5
+#: Why a patient failed, in the order reported.
+FAILURES = ("refused", "divergence", "saturation", "rom_margin")
 
 #: Which anthropometric length each device adjustment is set to (see
 #: :mod:`exocore.models.patient`): the knee–ankle device's calf and foot, the gait device's
@@ -184,6 +201,7 @@ class SweepSpec:
     lead_in: float | None = None  # [s] None: the session's default
     lead_out: float | None = None  # [s]
     sensor: str = "encoder"  # a name in SENSOR_PRESETS
+    legs: Literal["left", "right", "both"] = "right"  # "both": per joint, the worse leg
 
     def __post_init__(self) -> None:
         check_choice("routine", self.routine, tuple(ROUTINE_DEVICES))
@@ -210,6 +228,7 @@ class SweepSpec:
             raise ConfigError("include_corners", "include_corners must be true or false")
         check_choice("disturbance", self.disturbance, SWEEP_DISTURBANCES)
         check_choice("sensor", self.sensor, tuple(SENSOR_PRESETS))
+        check_choice("legs", self.legs, ("left", "right", "both"))
         for name in ("lead_in", "lead_out"):
             v = getattr(self, name)
             if v is not None:
@@ -313,6 +332,7 @@ class SweepSpec:
             "lead_in": self.lead_in, "lead_out": self.lead_out,
             "uncertainty": draw.uncertainty, "seed": draw.seed,
             "disturbance": self.disturbance, "sensor": SENSOR_PRESETS[self.sensor],
+            "legs": self.legs,
         }
         return SessionConfig(**kw)
 
@@ -332,25 +352,60 @@ class SweepSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class PatientOutcome:
+    """What one patient's run gives back (from a worker): the run's status and metrics, and
+    the limits :func:`exocore.preview.preview_plan` predicted it would violate."""
+
+    status: Status
+    message: str
+    metrics: dict[str, dict[str, float]]
+    limits: tuple[LimitViolation, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
 class SweepRow:
     """One patient's outcome. ``metrics[joint][name]`` is SI (:data:`METRIC_UNITS`); it is
-    empty for a refused or failed patient, and for a run that diverged before the window."""
+    empty for a refused or failed patient, and for a run that diverged before the window.
+    ``limits`` are the violations the preview predicted before the run."""
 
     patient: PatientDraw
     link_lengths: tuple[float, float]  # [m] as fitted (estimated from height if not drawn)
     status: Status
     message: str
     metrics: dict[str, dict[str, float]]
+    limits: tuple[LimitViolation, ...] = ()
+    rom_margin: float = math.radians(5.0)  # [rad] the session's braking margin
 
     @property
     def diverged(self) -> bool:
         return self.status == "diverged"
 
+    @property
+    def failures(self) -> tuple[str, ...]:
+        """Why this patient failed (:data:`FAILURES`; empty: it did not): refused by the
+        session, diverged, saturated (in the run, or predicted by the preview), or went
+        more than :data:`ROM_DEPTH_FRACTION` of the braking margin into it (in the run, or
+        a reference the preview found inside the margin)."""
+        predicted = {v.kind for v in self.limits if v.severity == "violation"}
+        out = set()
+        if self.status == "refused" or "refused" in predicted:
+            out.add("refused")
+        if self.status == "diverged":
+            out.add("divergence")
+        m = self.metrics.values()
+        if "saturation" in predicted or any(j["saturation_fraction"] > 0.0 for j in m):
+            out.add("saturation")
+        if "rom_margin" in predicted or any(
+                j["rom_depth"] > ROM_DEPTH_FRACTION * self.rom_margin for j in m):
+            out.add("rom_margin")
+        return tuple(f for f in FAILURES if f in out)
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self.patient)
         d["link_lengths"] = list(self.link_lengths)
         d.update(status=self.status, diverged=self.diverged, message=self.message,
-                 metrics=self.metrics)
+                 metrics=self.metrics, failures=list(self.failures),
+                 limits=[v.to_dict() for v in self.limits])
         return d
 
 
@@ -360,31 +415,63 @@ def _named(err: ConfigError) -> str:
     return text if err.field in text else f"{err.field}: {text}"
 
 
-def _run_patient(config: SessionConfig) -> tuple[Status, str, dict[str, dict[str, float]]]:
-    """Run one patient's session (in a worker): (status, message, per-joint metrics)."""
+def _rom_depth(result: SessionResult) -> np.ndarray:
+    """[rad] per joint: the deepest any leg went into the braking margin over the window."""
+    plan = result.plan
+    lo, hi = plan.device.model_rom()
+    margin = plan.config.rom_margin
+    depth = np.zeros(2)
+    for r in result.results.values():
+        upto = max(r.completed, 2)
+        m = window_mask(r.t[:upto], *plan.window)
+        q = r.q[:upto][m]
+        if q.size:
+            depth = np.maximum(depth, np.maximum(lo + margin - q.min(axis=0),
+                                                 q.max(axis=0) - (hi - margin)))
+    return np.maximum(depth, 0.0)
+
+
+def _joint_metrics(result: SessionResult) -> dict[str, dict[str, float]]:
+    """Per device joint, each of :data:`ROW_METRICS`; with both legs the worse leg's."""
+    names = result.plan.device.joint_names
+    depth = _rom_depth(result)
+    out: dict[str, dict[str, float]] = {}
+    for j, name in enumerate(names):
+        legs = [m for key, m in result.metrics["joints"].items()
+                if key == name or key.endswith(f"_{name}")]
+        out[name] = {k: max(float(m[k]) for m in legs) for k in ROW_METRICS if k != "rom_depth"}
+        out[name]["rom_depth"] = float(depth[j])
+    return {name: {k: out[name][k] for k in ROW_METRICS} for name in names}
+
+
+def _run_patient(config: SessionConfig) -> PatientOutcome:
+    """Run one patient's session (in a worker): status, message, per-joint metrics, and the
+    limits the preview predicted for its configuration."""
     try:
         plan = build_session(config)
     except ConfigError as err:
-        return "refused", _named(err), {}
+        return PatientOutcome("refused", _named(err), {})
+    limits = tuple(v for v in preview_plan(plan).violations if v.severity == "violation")
     try:
         result = run_session(plan)
     except ConfigError as err:
         # The window was checked when the plan was built, so it can only have come up empty
         # because the run stopped (a non-finite state) before the window began.
         if err.field == "window":
-            return "diverged", "diverged before the metrics window began", {}
-        return "failed", _named(err), {}
+            return PatientOutcome("diverged", "diverged before the metrics window began", {},
+                                  limits)
+        return PatientOutcome("failed", _named(err), {}, limits)
     except Exception as err:  # one patient's crash must not lose the other patients' rows
         log.warning("patient run failed: %s: %s", type(err).__name__, err)
-        return "failed", f"{type(err).__name__}: {err}", {}
-    metrics = {j: {k: float(m[k]) for k in ROW_METRICS}
-               for j, m in result.metrics["joints"].items()}
+        return PatientOutcome("failed", f"{type(err).__name__}: {err}", {}, limits)
+    metrics = _joint_metrics(result)
     stopped = [(leg, r.t[max(r.completed - 1, 0)]) for leg, r in result.results.items()
                if r.diverged]
     if stopped:
         leg, t = stopped[0]
-        return "diverged", f"leg {leg} diverged at t = {float(t):.3f} s", metrics
-    return "ok", "", metrics
+        return PatientOutcome("diverged", f"leg {leg} diverged at t = {float(t):.3f} s",
+                              metrics, limits)
+    return PatientOutcome("ok", "", metrics, limits)
 
 
 @contextlib.contextmanager
@@ -400,12 +487,96 @@ def _single_threaded_blas() -> Iterator[None]:
             os.environ.pop(key, None)
 
 
+def run_outcomes(configs: list[SessionConfig], workers: int | None = None,
+                 scheduler: str | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> list[PatientOutcome]:
+    """Every configuration's :class:`PatientOutcome`, in input order.
+
+    Without ``scheduler``: ``workers`` local processes (default ``os.cpu_count()``, at most
+    one per configuration; 1 runs here). With ``scheduler`` (a Dask scheduler's address,
+    ``tcp://host:8786``) the runs go to that Dask cluster (:mod:`distributed`): each is a
+    task of the pure function :func:`_run_patient`, results are gathered by index, so the
+    rows — and the CSV — are the same bit for bit as a local run (each patient's result
+    depends only on its configuration). ``workers`` is then ignored: the cluster decides.
+    """
+    total = len(configs)
+    outcomes: list[PatientOutcome | None] = [None] * total
+    if scheduler is not None:
+        _run_on_dask(configs, scheduler, outcomes, progress)
+    else:
+        n = (os.cpu_count() or 1) if workers is None else workers
+        _check_int("workers", n, 1, MAX_WORKERS)
+        n = max(1, min(n, total))
+        if n == 1:
+            for i, cfg in enumerate(configs):
+                outcomes[i] = _run_patient(cfg)
+                if progress is not None:
+                    progress(i + 1, total)
+        else:
+            _run_on_pool(configs, n, outcomes, progress)
+    done = [o for o in outcomes if o is not None]
+    assert len(done) == total
+    return done
+
+
+def _run_on_pool(configs: list[SessionConfig], n: int, outcomes: list[PatientOutcome | None],
+                 progress: Callable[[int, int], None] | None) -> None:
+    ctx = multiprocessing.get_context("spawn")
+    total = len(configs)
+    with _single_threaded_blas(), ProcessPoolExecutor(max_workers=n, mp_context=ctx) as ex:
+        futures: dict[Future[PatientOutcome], int] = {
+            ex.submit(_run_patient, cfg): i for i, cfg in enumerate(configs)}
+        try:
+            for done, fut in enumerate(as_completed(futures), start=1):
+                outcomes[futures[fut]] = fut.result()
+                if progress is not None:
+                    progress(done, total)
+        except BaseException:
+            # Interrupted (Ctrl-C) or a worker died: drop the queued patients rather than
+            # let the pool's exit run them all first.
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def _run_on_dask(configs: list[SessionConfig], scheduler: str,
+                 outcomes: list[PatientOutcome | None],
+                 progress: Callable[[int, int], None] | None) -> None:
+    # Imported here: a local sweep must not pay for (or need) the distributed stack.
+    from distributed import Client
+    from distributed import as_completed as dask_completed
+
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise ConfigError("scheduler", "scheduler must be a Dask scheduler address such as "
+                                       "tcp://127.0.0.1:8786")
+    total = len(configs)
+    try:
+        client = Client(scheduler, timeout=30, set_as_default=False)
+    except OSError as err:
+        raise ConfigError("scheduler", f"cannot reach the Dask scheduler at {scheduler!r}: "
+                                       f"{err}") from err
+    with client:
+        # pure=False: two patients with equal configurations are still two tasks.
+        futures = client.map(_run_patient, configs, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for done, fut in enumerate(dask_completed(futures, loop=client.loop), start=1):
+                outcomes[index[fut.key]] = fut.result()
+                if progress is not None:
+                    progress(done, total)
+        except BaseException:
+            client.cancel(futures)
+            raise
+
+
 def run_sweep(spec: SweepSpec, workers: int | None = None,
-              progress: Callable[[int, int], None] | None = None) -> SweepResult:
+              progress: Callable[[int, int], None] | None = None,
+              scheduler: str | None = None) -> SweepResult:
     """Run every patient of ``spec``; rows come back in input order.
 
     ``workers`` (default ``os.cpu_count()``, at most one per patient) processes run the
-    sessions; ``progress(done, total)`` is called in this process after each patient. The
+    sessions, or the Dask cluster at ``scheduler`` (:func:`run_outcomes`);
+    ``progress(done, total)`` is called in this process after each patient. The local
     workers are *spawned*, so a script calling this with ``workers > 1`` needs the usual
     ``if __name__ == "__main__":`` guard (each worker imports the main module).
     A refused configuration becomes a ``"refused"`` row with its message; an unexpected
@@ -413,40 +584,18 @@ def run_sweep(spec: SweepSpec, workers: int | None = None,
     """
     draws = spec.sample()
     configs = [spec.session_config(d) for d in draws]
-    total = len(configs)
-    n = (os.cpu_count() or 1) if workers is None else workers
-    _check_int("workers", n, 1, MAX_WORKERS)
-    n = min(n, total)
-    log.info("sweep: %d patients (%s, %s), %d worker(s)", total, spec.routine,
-             spec.controller, n)
-    outcomes: list[tuple[Status, str, dict[str, dict[str, float]]] | None] = [None] * total
-    if n == 1:
-        for i, cfg in enumerate(configs):
-            outcomes[i] = _run_patient(cfg)
-            if progress is not None:
-                progress(i + 1, total)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with _single_threaded_blas(), ProcessPoolExecutor(max_workers=n, mp_context=ctx) as ex:
-            futures: dict[Future[tuple[Status, str, dict[str, dict[str, float]]]], int] = {
-                ex.submit(_run_patient, cfg): i for i, cfg in enumerate(configs)}
-            try:
-                for done, fut in enumerate(as_completed(futures), start=1):
-                    outcomes[futures[fut]] = fut.result()
-                    if progress is not None:
-                        progress(done, total)
-            except BaseException:
-                # Interrupted (Ctrl-C) or a worker died: drop the queued patients rather than
-                # let the pool's exit run them all first.
-                for f in futures:
-                    f.cancel()
-                raise
+    log.info("sweep: %d patients (%s, %s), %s", len(configs), spec.routine, spec.controller,
+             f"scheduler {scheduler}" if scheduler else f"{workers or os.cpu_count()} worker(s)")
+    outcomes = run_outcomes(configs, workers, scheduler, progress)
+    return _result(spec, draws, configs, outcomes)
+
+
+def _result(spec: SweepSpec, draws: tuple[PatientDraw, ...], configs: list[SessionConfig],
+            outcomes: list[PatientOutcome]) -> SweepResult:
     rows = []
     for d, cfg, out in zip(draws, configs, outcomes, strict=True):
-        assert out is not None
-        status, message, metrics = out
-        rows.append(SweepRow(d, _default_lengths(spec.routine, cfg.patient), status, message,
-                             metrics))
+        rows.append(SweepRow(d, _default_lengths(spec.routine, cfg.patient), out.status,
+                             out.message, out.metrics, out.limits, cfg.rom_margin))
     return SweepResult(spec, tuple(rows))
 
 
@@ -509,7 +658,7 @@ class SweepResult:
                 f"{a}_m", f"{b}_m", "uncertainty_pct"]
         for j in self.joints:
             head += [f"{_DISPLAY[k][0]}_{j}_{_DISPLAY[k][1]}" for k in ROW_METRICS]
-        return [*head, "diverged", "message"]
+        return [*head, "diverged", "failures", "message"]
 
     def _csv_rows(self) -> Iterator[list[Any]]:
         for r in self.rows:
@@ -520,7 +669,7 @@ class SweepResult:
             for j in self.joints:
                 m = r.metrics.get(j)
                 row += [_DISPLAY[k][2](m[k]) if m else "" for k in ROW_METRICS]
-            yield [*row, int(r.diverged), r.message]
+            yield [*row, int(r.diverged), ";".join(r.failures), r.message]
 
     def to_csv(self, path: str | os.PathLike[str] | None = None) -> str:
         """One row per patient (degrees, N·m, percent; units in the header); written to

@@ -1,0 +1,99 @@
+"""The report card (every controller over the same patients), the default rule, and the sweep
+on a Dask cluster giving the same CSV bit for bit as a local run (issue 12)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from typing import Any
+
+import pytest
+
+from exocore.lab.report_card import (
+    CHATTER_TARGET,
+    MAE_TARGET,
+    ControllerGrade,
+    default_choices,
+    run_report_card,
+)
+from exocore.lab.sweep import SweepSpec, run_sweep
+from exocore.session import DEFAULT_CONTROLLER
+from exocore.validation import ConfigError
+
+SHORT: dict[str, Any] = {"duration": 3.0, "lead_in": 0.5, "lead_out": 0.5}
+
+
+def _grade(name: str, smooth: bool, accurate: bool, failed: int, off: int = 0,
+           chatter: float = 100.0) -> ControllerGrade:
+    mae = 0.5 * MAE_TARGET if accurate else 2.0 * MAE_TARGET
+    ch = chatter if smooth else 2.0 * CHATTER_TARGET
+    return ControllerGrade(name, 10, 10, (mae, mae), (mae, mae), (ch, ch), (ch, ch),
+                           (1.0, 1.0), (1.0, 1.0), (20.0, 20.0), 0, 0.0, failed,
+                           {"refused": 0, "divergence": 0, "saturation": failed,
+                            "rom_margin": 0}, off)
+
+
+def test_rule_is_smooth_first_then_accurate_then_fewest_failed() -> None:
+    grades = [_grade("rough_accurate", False, True, 0), _grade("smooth_sloppy", True, False, 0),
+              _grade("smooth_accurate_3", True, True, 3),
+              _grade("smooth_accurate_1", True, True, 1, off=5),
+              _grade("smooth_accurate_1b", True, True, 1, off=2, chatter=200.0),
+              _grade("smooth_accurate_1c", True, True, 1, off=2, chatter=150.0)]
+    ranked = [g.controller for g in sorted(grades, key=lambda g: g.rank_key())]
+    assert ranked == ["smooth_accurate_1c", "smooth_accurate_1b", "smooth_accurate_1",
+                      "smooth_accurate_3", "smooth_sloppy", "rough_accurate"]
+
+
+def test_report_card_one_row_per_controller_same_patients() -> None:
+    spec = SweepSpec(routine="gait", patients=3, seed=3, legs="both", **SHORT)
+    card = run_report_card(spec, ("antsmc", "smc", "pd"), workers=1)
+    assert [s.spec.controller for s in card.sweeps] == ["antsmc", "smc", "pd"]
+    draws = [tuple(r.patient for r in s.rows) for s in card.sweeps]
+    assert draws[0] == draws[1] == draws[2]
+    rows = list(csv.DictReader(io.StringIO(card.to_csv())))
+    assert [r["controller"] for r in rows] == ["antsmc", "smc", "pd"]
+    for r, g in zip(rows, card.grades, strict=True):
+        assert math.isclose(float(r["mae_median_hip_deg"]), math.degrees(g.mae_median[0]))
+        assert float(r["mae_worst_knee_deg"]) >= float(r["mae_median_knee_deg"])
+        assert float(r["torque_limit_hip_Nm"]) == 20.0
+        assert int(r["failed"]) <= int(r["patients"]) == 3
+    assert sorted(int(r["rank"]) for r in rows) == [1, 2, 3]
+    assert "Default by the rule" in card.to_markdown()
+    # Patients' rows: one per controller and patient, with the failures column.
+    patients = list(csv.DictReader(io.StringIO(card.patients_csv())))
+    assert len(patients) == 9 and "failures" in patients[0]
+
+
+def test_report_card_refuses_gain_overrides_and_unknown_controllers() -> None:
+    with pytest.raises(ConfigError, match="gains"):
+        run_report_card(SweepSpec(patients=2, gains={"eta": 0.1}, **SHORT), ("antsmc",))
+    with pytest.raises(ConfigError, match="controller"):
+        run_report_card(SweepSpec(patients=2, **SHORT), ("nope",))
+
+
+@pytest.mark.parametrize("routine", ["acl", "gait"])
+def test_the_rule_picks_the_defaults(routine: str) -> None:
+    # A smaller card than the README's 64 patients; the rule must still pick each default.
+    spec = SweepSpec(routine=routine, patients=12, seed=0,
+                     legs="both" if routine == "gait" else "right")
+    card = run_report_card(spec, workers=2)
+    best = card.best()
+    assert best.controller == DEFAULT_CONTROLLER[routine]
+    assert best.smooth and best.accurate
+    assert default_choices()[routine]["controller"] == best.controller
+
+
+def test_dask_cluster_gives_the_local_csv_bit_for_bit() -> None:
+    from distributed import LocalCluster
+
+    spec = SweepSpec(routine="gait", controller="antsmc", patients=4, seed=11, **SHORT)
+    local = run_sweep(spec, workers=1).to_csv()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        remote = run_sweep(spec, scheduler=cluster.scheduler_address).to_csv()
+        card_local = run_report_card(spec, ("antsmc", "pd"), workers=1).to_csv()
+        card_remote = run_report_card(spec, ("antsmc", "pd"),
+                                      scheduler=cluster.scheduler_address).to_csv()
+    assert remote == local
+    assert card_remote == card_local
