@@ -47,6 +47,7 @@ from typing import Any, Literal
 import numpy as np
 
 from exocore.models.two_link import TwoLinkParams
+from exocore.routines.compiled import session_reference
 from exocore.session import SessionConfig, SessionPlan, build_session
 from exocore.validation import ConfigError, check_pair
 
@@ -168,7 +169,7 @@ def preview_plan(plan: SessionPlan,
     clearance = np.full(2, np.inf)
     rom_lo, rom_hi = _patient_rom(cfg, plan)
     for lp in plan.legs:
-        ref = lp.trajectory.evaluate(t)
+        ref = session_reference(lp.trajectory, t)
         # The actuator acts against the disturbance's worst sign: add its bound.
         tau = np.abs(inverse_dynamics(lp.plant, ref)).max(axis=0) + dist_peak
         peaks = np.maximum(peaks, tau)

@@ -115,6 +115,7 @@ from exocore.routines.base import (
     fit_into_rom,
     transition_duration,
 )
+from exocore.routines.compiled import session_reference
 from exocore.routines.force_reference import (
     ForceReference,
     GaitInteractionProfile,
@@ -940,7 +941,10 @@ def simulate_plan(plan: SessionPlan) -> dict[str, SimulationResult]:
     for i, lp in enumerate(plan.legs):
         n = round(lp.trajectory.duration / cfg.dt) + 1
         t = np.arange(n) * cfg.dt
-        ref = lp.trajectory.evaluate(t)
+        # One compiled pass (routines/compiled.py); the papers' runs keep the NumPy reference
+        # bit for bit (the two differ by an ulp during the gait's ramp, see there).
+        ref = (lp.trajectory.evaluate(t) if cfg.paper_conditions
+               else session_reference(lp.trajectory, t))
         aux = None if lp.force_reference is None else aux_reference(lp.force_reference, t)
         # Each leg's sensor noise is its own seeded stream. A controller modelling the
         # exoskeleton's own links has the ESO told the measured interaction torque (the

@@ -272,6 +272,8 @@ def bench_cases() -> tuple[tuple[str, str], ...]:
 
 
 def bench_sim(duration: float, runs: int) -> dict[str, Any]:
+    from server.bench_stages import stage_breakdown
+
     """Real-time factor of whole simulated sessions, per controller (median of ``runs``)."""
     cases = []
     for controller, routine in bench_cases():
@@ -298,13 +300,18 @@ def bench_sim(duration: float, runs: int) -> dict[str, Any]:
             "real_time_factor_median": statistics.median(rtf),
             "real_time_factor_min": min(rtf), "real_time_factor_max": max(rtf),
             "metrics_s_median": statistics.median(metric_times),
+            # Per stage of one leg (server/bench_stages.py): reference, controller, sensor and
+            # observer, plant, recording; reference_numpy_s is the path the compiled
+            # reference replaced, timed in the same run.
+            "stages": stage_breakdown(plan, runs),
         })
     return {
         "benchmark": "sim",
         "what": "simulated seconds per wall second of whole simulated sessions: reference "
                 "generation, controller, sensor model, RK4 plant, saturation and the "
                 "recording of every sample, at 1 kHz on one core; metrics_s_median is the "
-                "extra time the metrics take afterwards",
+                "extra time the metrics take afterwards; stages: seconds per stage of one "
+                "leg (reference, controller, sensor and observer, plant, recording)",
         "cases": cases,
     }
 
