@@ -33,8 +33,6 @@ def test_compiled_reference_is_the_numpy_one(config: SessionConfig) -> None:
         a, b = lp.trajectory.evaluate(t), session_reference(lp.trajectory, t)
         assert a.shape == b.shape
         assert np.abs(a - b).max() <= 1e-12
-        if config.routine == "acl":
-            assert np.array_equal(a, b)  # no ramp: the same roundings, bit for bit
 
 
 def test_unknown_routine_takes_the_numpy_path() -> None:

@@ -14,11 +14,13 @@ same maths is one numba loop that writes each sample's six values once:
 
 :func:`session_reference` compiles the trajectories the sessions build (those routines, fitted
 or not, truncated or not); any other routine — a virtual user's intention, a plug-in — takes
-the NumPy path unchanged. The series is the same compiled recurrence as ``_fourier_eval`` and
-everything around it is compiled without fused multiply-adds, in NumPy's order, so the ACL
-reference is the NumPy one bit for bit; the gait's differs by an ulp or two (≤ 1e-15 rad,
-tested ≤ 1e-12) during the amplitude ramp, because NumPy's vectorised ``x**3`` rounds unlike
-both libm's ``pow`` and x·x·x. Decision: the paper's conditions keep the NumPy reference
+the NumPy path unchanged. The series is ``_fourier_eval``'s recurrence with the samples of a
+block as the inner loop (so many samples' recurrences run side by side in SIMD lanes instead
+of one serial chain per sample), everything around it is compiled without fused
+multiply-adds in NumPy's order. The result differs from the NumPy path by an ulp or two
+(≤ 1e-15 rad, tested ≤ 1e-12): the vectorised series contracts its products differently, and
+NumPy's vectorised ``x**3`` in the gait's ramp rounds unlike both libm's ``pow`` and x·x·x.
+Decision: the paper's conditions keep the NumPy reference
 (:func:`exocore.session.simulate_plan`) — paper 001's ANTSMC switches discontinuously outside
 its layer, and an ulp in q_d moved its chattering figure by 3 % — so Table III and every paper
 figure stay bit for bit; clinical sessions take the compiled one.
@@ -72,28 +74,44 @@ def _quintic_row(t: float, T: float, start: np.ndarray, end: np.ndarray,
         out[4 + j] = (2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))) / (T * T)
 
 
-@nb.njit(types.void(types.float64, types.float64, types.float64[::1], types.float64[:, ::1],
-                    types.float64[:, ::1], types.float64[:, ::1]), **KERNEL_OPTIONS)
-def _series_row(x: float, omega: float, c0: np.ndarray, a: np.ndarray, b: np.ndarray,
-                out: np.ndarray) -> None:
-    """(f, f', f'') of both series at x into out[j, 0:3]: _fourier_eval's recurrence."""
-    c1 = math.cos(omega * x)
-    s1 = math.sin(omega * x)
-    m, n = a.shape
-    for j in range(m):
-        ck, sk = c1, s1
-        f, f1, f2 = c0[j], 0.0, 0.0
+_BLOCK = 256  # samples whose series are evaluated together (independent chains)
+
+
+@nb.njit(types.void(types.float64[::1], types.int64, types.float64, types.float64[::1],
+                    types.float64[:, ::1], types.float64[:, ::1], types.float64[:, :, ::1],
+                    types.float64[:, ::1]), **KERNEL_OPTIONS)
+def _series_block(x: np.ndarray, m: int, omega: float, c0: np.ndarray, a: np.ndarray,
+                  b: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
+    """(f, f', f'') of every series at x[0:m] into out[j, 0:3, i]: per sample exactly
+    the operations of ``_fourier_eval`` in its order, but with the samples as the inner loop, so the
+    harmonic recurrences of many samples run side by side (SIMD) instead of as one serial
+    chain. ``work`` (4, ≥ m): cos, sin of the current harmonic and of the first."""
+    ns, n = a.shape
+    ck, sk, c1, s1 = work[0], work[1], work[2], work[3]
+    for i in range(m):
+        c1[i] = math.cos(omega * x[i])
+        s1[i] = math.sin(omega * x[i])
+    for j in range(ns):
+        f0 = out[j, 0]
+        f1 = out[j, 1]
+        f2 = out[j, 2]
+        for i in range(m):
+            ck[i] = c1[i]
+            sk[i] = s1[i]
+            f0[i] = c0[j]
+            f1[i] = 0.0
+            f2[i] = 0.0
         for k in range(1, n + 1):
             kw = k * omega
             ak, bk = a[j, k - 1], b[j, k - 1]
-            val = ak * ck + bk * sk
-            f += val
-            f1 += kw * (bk * ck - ak * sk)
-            f2 -= kw * kw * val
-            ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
-        out[j, 0] = f
-        out[j, 1] = f1
-        out[j, 2] = f2
+            for i in range(m):
+                c, sn = ck[i], sk[i]
+                val = ak * c + bk * sn
+                f0[i] += val
+                f1[i] += kw * (bk * c - ak * sn)
+                f2[i] -= kw * kw * val
+                ck[i] = c * c1[i] - sn * s1[i]
+                sk[i] = sn * c1[i] + c * s1[i]
 
 
 @nb.njit(types.void(types.float64, types.float64[::1], types.float64[::1],
@@ -101,10 +119,9 @@ def _series_row(x: float, omega: float, c0: np.ndarray, a: np.ndarray, b: np.nda
                     types.float64[::1]), **_EXACT)
 def _routine_row(t: float, p: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.ndarray,
                  fs: np.ndarray, out: np.ndarray) -> None:
-    """The fitted routine at routine time t (the routine's own evaluate, then the map)."""
+    """The fitted routine at routine time t from its series values ``fs`` (the routine's own
+    evaluate, then the map)."""
     kind = int(p[_KIND])
-    x = p[_PHASE] + p[_PDOT] * t if kind == KIND_GAIT else t
-    _series_row(x, p[_OMEGA], c0, a, b, fs)
     # Gait amplitude A(t) with its derivatives (the quintic smoothstep ramp).
     A, A1, A2 = p[_AMP], 0.0, 0.0
     if kind == KIND_GAIT and p[_RAMP] > 0.0:
@@ -149,12 +166,34 @@ def _fill(t: np.ndarray, p: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.nda
     end = p[_END:_END + REF_WIDTH].copy()
     rest[0], rest[1] = p[_REST], p[_REST + 1]
     t0, t1, lead_out = p[_LEAD_IN], p[_T1], p[_LEAD_OUT]
-    for i in range(t.shape[0]):
+    gait = int(p[_KIND]) == KIND_GAIT
+    xs = np.empty(_BLOCK)
+    ts = np.empty(_BLOCK)
+    block = np.empty((a.shape[0], 3, _BLOCK))
+    work = np.empty((4, _BLOCK))
+    n = t.shape[0]
+    i = 0
+    while i < n:
         ti = t[i]
+        if t0 <= ti <= t1 + 1e-9:
+            # A run of routine samples, up to a block: their series together.
+            m = 0
+            while m < _BLOCK and i + m < n and t0 <= t[i + m] <= t1 + 1e-9:
+                tr = t[i + m] - t0
+                ts[m] = tr
+                xs[m] = p[_PHASE] + p[_PDOT] * tr if gait else tr
+                m += 1
+            _series_block(xs, m, p[_OMEGA], c0, a, b, block, work)
+            for r in range(m):
+                for j in range(a.shape[0]):
+                    fs[j, 0], fs[j, 1], fs[j, 2] = block[j, 0, r], block[j, 1, r], block[j, 2, r]
+                _routine_row(ts[r], p, c0, a, b, fs, row)
+                for j in range(REF_WIDTH):
+                    out[i + r, j] = row[j]
+            i += m
+            continue
         if ti < t0:
             _quintic_row(ti, t0, start, first, row)
-        elif ti <= t1 + 1e-9:
-            _routine_row(ti - t0, p, c0, a, b, fs, row)
         elif lead_out > 0.0:
             _quintic_row(ti - t1, lead_out, last, end, row)
         else:
@@ -162,6 +201,7 @@ def _fill(t: np.ndarray, p: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.nda
                 row[j] = last[j]
         for j in range(REF_WIDTH):
             out[i, j] = row[j]
+        i += 1
 
 
 def _unwrap(routine: Any) -> tuple[Any, tuple[float, float], tuple[float, float]]:
