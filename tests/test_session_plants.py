@@ -23,6 +23,7 @@ from exocore.controllers.hybrid import (
 from exocore.models.joint_effects import BacklashParams, Delays, FrictionParams, JointEffects
 from exocore.models.sea import SeaParams
 from exocore.models.virtual_user import CuffParams
+from exocore.routines.compiled import session_reference
 from exocore.routines.force_reference import GaitInteractionProfile, aux_reference
 from exocore.session import (
     SENSOR_PRESETS,
@@ -90,7 +91,8 @@ def test_default_session_is_the_original_rigid_run_bit_for_bit() -> None:
     assert lp.compiled is None and lp.user is None and lp.force_reference is None
     assert lp.x0.shape == (4,)
     n = result.results["right"].t.size
-    ref = lp.trajectory.evaluate(np.arange(n) * cfg.dt)
+    # The session's reference (compiled, exocore/routines/compiled.py).
+    ref = session_reference(lp.trajectory, np.arange(n) * cfg.dt)
     old = simulate(lp.plant, lp.controller, ref, np.array([*lp.trajectory.start_pose, 0, 0]),
                    result.plan.device.torque_limits,
                    SimulationConfig(dt=cfg.dt, substeps=cfg.substeps, seed=cfg.seed,
@@ -429,7 +431,8 @@ def test_session_tells_the_eso_the_interaction_only_for_the_exoskeleton_model(
         n = result.results["right"].t.size
         t = np.arange(n) * cfg.dt
         aux = None if lp.force_reference is None else aux_reference(lp.force_reference, t)
-        return simulate(lp.simulated_plant, lp.controller, lp.trajectory.evaluate(t), lp.x0,
+        return simulate(lp.simulated_plant, lp.controller, session_reference(lp.trajectory, t),
+                        lp.x0,
                         result.plan.device.torque_limits,
                         SimulationConfig(dt=cfg.dt, substeps=cfg.substeps, seed=cfg.seed,
                                          sensor=cfg.sensor, delays=cfg.delays),
