@@ -97,3 +97,23 @@ def test_dask_cluster_gives_the_local_csv_bit_for_bit() -> None:
                                       scheduler=cluster.scheduler_address).to_csv()
     assert remote == local
     assert card_remote == card_local
+
+
+def test_cli_report_card_writes_one_table(tmp_path: Any, capsys: pytest.CaptureFixture[str]
+                                          ) -> None:
+    from server.cli import main
+
+    out = tmp_path / "card"
+    argv = ["sweep", "--controllers", "pd,smc", "--routine", "gait", "--patients", "2",
+            "--duration", "2", "--lead-in", "0.5", "--lead-out", "0.5", "--workers", "1",
+            "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("# Report card: gait") and "| pd |" in text and "| smc |" in text
+    rows = list(csv.DictReader(io.StringIO((out / "report_card.csv").read_text())))
+    assert [r["controller"] for r in rows] == ["pd", "smc"]
+    assert (out / "patients.csv").exists() and (out / "report_card.json").exists()
+    # --controllers does not combine with --controller or --gain; unknown names are refused.
+    assert main([*argv[:3], "--controller", "pd", *argv[3:]]) == 2
+    assert main(["sweep", "--controllers", "pd,nope", "--patients", "2"]) == 2
+    assert "nope" in capsys.readouterr().err
