@@ -17,7 +17,7 @@ from exocore.lab.report_card import (
     default_choices,
     run_report_card,
 )
-from exocore.lab.sweep import SweepSpec, run_sweep
+from exocore.lab.sweep import RUNAWAY_FACTOR, SweepRow, SweepSpec, run_sweep
 from exocore.session import DEFAULT_CONTROLLER
 from exocore.validation import ConfigError
 
@@ -25,12 +25,12 @@ SHORT: dict[str, Any] = {"duration": 3.0, "lead_in": 0.5, "lead_out": 0.5}
 
 
 def _grade(name: str, smooth: bool, accurate: bool, failed: int, off: int = 0,
-           chatter: float = 100.0) -> ControllerGrade:
+           chatter: float = 100.0, diverged: int = 0) -> ControllerGrade:
     mae = 0.5 * MAE_TARGET if accurate else 2.0 * MAE_TARGET
     ch = chatter if smooth else 2.0 * CHATTER_TARGET
     return ControllerGrade(name, 10, 10, (mae, mae), (mae, mae), (ch, ch), (ch, ch),
                            (1.0, 1.0), (1.0, 1.0), (20.0, 20.0), 0, 0.0, failed,
-                           {"refused": 0, "divergence": 0, "saturation": failed,
+                           {"refused": 0, "divergence": diverged, "saturation": failed,
                             "rom_margin": 0}, off)
 
 
@@ -43,6 +43,33 @@ def test_rule_is_smooth_first_then_accurate_then_fewest_failed() -> None:
     ranked = [g.controller for g in sorted(grades, key=lambda g: g.rank_key())]
     assert ranked == ["smooth_accurate_1c", "smooth_accurate_1b", "smooth_accurate_1",
                       "smooth_accurate_3", "smooth_sloppy", "rough_accurate"]
+
+
+def test_rule_ranks_fewer_runaways_before_fewer_failures_among_smooth_and_accurate() -> None:
+    grades = [_grade("runs_away_once", True, True, 1, diverged=1, chatter=50.0),
+              _grade("saturates_more_never_runs_away", True, True, 4),
+              _grade("rough_never_runs_away", False, True, 0)]
+    ranked = [g.controller for g in sorted(grades, key=lambda g: g.rank_key())]
+    assert ranked == ["saturates_more_never_runs_away", "runs_away_once",
+                      "rough_never_runs_away"]
+
+
+def _row(peak: float) -> SweepRow:
+    from exocore.lab.sweep import PatientDraw
+
+    def joint(p: float) -> dict[str, float]:
+        return {"torque_peak": p, "saturation_fraction": 0.1, "rom_depth": 0.0}
+
+    draw = PatientDraw(0, 80.0, 1.75, "male", None, 0.1, 0)
+    return SweepRow(draw, (0.45, 0.45), "ok", "", {"knee": joint(peak), "ankle": joint(1.0)},
+                    torque_limits=(20.0, 5.6))
+
+
+def test_a_command_beyond_twice_the_limit_counts_as_divergence() -> None:
+    # Saturating at 1.5× the knee's 20 N·m is the leg's weight (saturation); 2× and more is
+    # the law running away (divergence as well).
+    assert _row(RUNAWAY_FACTOR * 20.0 * 0.75).failures == ("saturation",)
+    assert _row(RUNAWAY_FACTOR * 20.0 * 1.01).failures == ("divergence", "saturation")
 
 
 def test_report_card_one_row_per_controller_same_patients() -> None:

@@ -66,7 +66,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -78,11 +77,9 @@ from exocore.controllers.base import (
     gain,
     validate_gains,
 )
+from exocore.controllers.spec import ControllerSpec
 from exocore.models.two_link import TwoLinkParams, model_entries
 from exocore.validation import ConfigError
-
-if TYPE_CHECKING:  # the catalogue imports this module; import it lazily (see spec())
-    from exocore.catalogue import ControllerSpec
 
 NAME = "antsmc"
 INTERNALS = ("s1", "s2", "beta_hat0", "beta_hat1", "beta_hat2", "tau_delta1", "tau_delta2")
@@ -245,7 +242,6 @@ def default_gains(paper: bool) -> AntsmcGains:
 
 
 def spec() -> ControllerSpec:
-    """The catalogue entry (imported here, not at module level: the catalogue imports us)."""
-    from exocore.catalogue import ControllerSpec
+    """The catalogue entry."""
 
     return ControllerSpec(NAME, AntsmcGains, make, SUMMARY, defaults=default_gains)

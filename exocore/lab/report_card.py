@@ -10,15 +10,22 @@ the actuator's limit, how many patients saturated, and how many *failed*
 predicted to by :func:`exocore.preview.preview_plan`, or deeper than half the braking
 margin into it).
 
-The default rule (:func:`rank`) — smooth first, then accurate, not which paper a law
-came from:
+The default rule (:func:`rank`) — smooth first, then accurate, then safe, not which paper
+a law came from:
 
 1. *smooth*: the median patient's chattering ≤ :data:`CHATTER_TARGET` on every joint;
 2. *accurate*: the median patient's MAE ≤ :data:`MAE_TARGET` on every joint;
-3. fewer failed patients;
-4. fewer patients *off target*: completed, not failed, yet above a target on some joint
+3. fewer patients on whom the run diverged or *ran away* (a commanded torque above
+   :data:`~exocore.lab.sweep.RUNAWAY_FACTOR` × the actuator limit): saturating near the
+   limit on a leg too heavy for the device is the patient's limit (the preview flags it);
+   a command many times the limit is the law's own state growing, and among the laws that
+   track and are smooth a clinical default must do that on the fewest patients. Why not
+   before 1–2: "safe" first ranks a law that does not track at all (PD, 24° median knee
+   MAE on the ACL card, never commands much) above every one that does the therapy;
+4. fewer failed patients;
+5. fewer patients *off target*: completed, not failed, yet above a target on some joint
    (the worst patient must meet the targets or be one the preview flags);
-5. lower median chattering (worst joint), then lower median MAE (worst joint).
+6. lower median chattering (worst joint), then lower median MAE (worst joint).
 
 A controller that is smooth comes before one that is not, whatever its accuracy; among the
 smooth, the accurate ones first; then the fewest patients failed or off target; then the
@@ -58,8 +65,8 @@ CHATTER_TARGET = 250.0  # [N·m/s]
 DEFAULT_REASONS: dict[str, str] = {
     "acl": "hybrid: first of the ACL report card (64 patients, seed 0) by the rule — smooth "
            "and accurate on the median patient (knee 0.031° MAE at 66 N·m/s, ankle 0.143° at "
-           "6 N·m/s) with the fewest failed patients (15 of 64, all heavy legs the 20 N·m "
-           "knee cannot carry; THOSMC, also smooth and accurate, failed 21)",
+           "6 N·m/s), running away on the fewest patients (6 of 64, THOSMC 14; all heavy legs "
+           "the 20 N·m knee cannot carry) and failing the fewest (15, THOSMC 22)",
     "gait": "antsmc: first of the gait report card (64 patients, both legs, seed 0) by the "
             "rule — smooth and accurate on the median patient (hip 0.156° MAE at 186 N·m/s, "
             "knee 0.173° at 134 N·m/s) with the fewest failed patients (1 of 64; the hybrid "
@@ -98,7 +105,8 @@ class ControllerGrade:
     def rank_key(self) -> tuple[Any, ...]:
         """The default rule (module docstring): smaller is better."""
         inf = float("inf")
-        return (not self.smooth, not self.accurate, self.failed, self.off_target,
+        return (not self.smooth, not self.accurate, self.failed_by["divergence"], self.failed,
+                self.off_target,
                 max(self.chattering_median, default=inf), max(self.mae_median, default=inf))
 
     def to_dict(self) -> dict[str, Any]:
@@ -254,8 +262,9 @@ class ReportCard:
                      f"{g.off_target} |")
             lines.append(line)
         best = self.best()
-        lines += ["", f"Default by the rule (smooth first, then accurate, then fewest failed): "
-                      f"**{best.controller}** — {self.verdict(best)}.", ""]
+        lines += ["", "Default by the rule (smooth first, then accurate, then fewest diverged or "
+                      f"run away, then fewest failed): **{best.controller}** — "
+                      f"{self.verdict(best)}.", ""]
         return "\n".join(lines)
 
     def to_dict(self) -> dict[str, Any]:

@@ -60,7 +60,6 @@ Markdown tables are in degrees, N·m and percent, the unit in every column name.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import itertools
@@ -91,6 +90,7 @@ from exocore.session import (
     build_session,
     run_session,
 )
+from exocore.spawn import single_threaded_blas
 from exocore.validation import ConfigError, check_choice, check_known_fields, check_range
 
 log = logging.getLogger(__name__)
@@ -130,6 +130,14 @@ _LABEL = {"mae": "MAE [°]", "rmse": "RMSE [°]", "max_abs": "max error [°]",
 #: any tracking error near an end touches it; beyond half of it the supervisor's braking
 #: distance is no longer there.
 ROM_DEPTH_FRACTION = 0.5
+#: A run *runs away* — counted as divergence — when a joint's commanded torque peaks above
+#: this multiple of its actuator limit. A controller that tracks a leg it cannot carry asks
+#: for the limit and somewhat more (a bounded law saturates at its gains times the error it
+#: cannot remove: THOSMC and SMC peak within ~1.5× on the ACL card's heaviest legs); a
+#: command many times the limit is the law's own state growing without bound (the hybrid's
+#: integral before its anti-windup: 3e6 N·m against 20 N·m), which no actuator, patient
+#: or next session should inherit. 2× sits between the two.
+RUNAWAY_FACTOR = 2.0
 #: Why a patient failed, in the order reported.
 FAILURES = ("refused", "divergence", "saturation", "rom_margin")
 
@@ -375,22 +383,30 @@ class SweepRow:
     metrics: dict[str, dict[str, float]]
     limits: tuple[LimitViolation, ...] = ()
     rom_margin: float = math.radians(5.0)  # [rad] the session's braking margin
+    torque_limits: tuple[float, ...] = ()  # [N·m] the device's actuator limits, per joint
 
     @property
     def diverged(self) -> bool:
         return self.status == "diverged"
 
     @property
+    def runaway(self) -> bool:
+        """A joint's commanded torque peaked above :data:`RUNAWAY_FACTOR` × its limit."""
+        return any(j["torque_peak"] > RUNAWAY_FACTOR * lim for j, lim in
+                   zip(self.metrics.values(), self.torque_limits, strict=False))
+
+    @property
     def failures(self) -> tuple[str, ...]:
         """Why this patient failed (:data:`FAILURES`; empty: it did not): refused by the
-        session, diverged, saturated (in the run, or predicted by the preview), or went
-        more than :data:`ROM_DEPTH_FRACTION` of the braking margin into it (in the run, or
-        a reference the preview found inside the margin)."""
+        session, diverged or ran away (a commanded torque above :data:`RUNAWAY_FACTOR`
+        times the actuator limit), saturated (in the run, or predicted by the preview), or
+        went more than :data:`ROM_DEPTH_FRACTION` of the braking margin into it (in the
+        run, or a reference the preview found inside the margin)."""
         predicted = {v.kind for v in self.limits if v.severity == "violation"}
         out = set()
         if self.status == "refused" or "refused" in predicted:
             out.add("refused")
-        if self.status == "diverged":
+        if self.status == "diverged" or self.runaway:
             out.add("divergence")
         m = self.metrics.values()
         if "saturation" in predicted or any(j["saturation_fraction"] > 0.0 for j in m):
@@ -474,19 +490,6 @@ def _run_patient(config: SessionConfig) -> PatientOutcome:
     return PatientOutcome("ok", "", metrics, limits)
 
 
-@contextlib.contextmanager
-def _single_threaded_blas() -> Iterator[None]:
-    """``OPENBLAS_NUM_THREADS`` = 1 (unless set) for the workers spawned inside, then restored."""
-    key = "OPENBLAS_NUM_THREADS"
-    before = os.environ.get(key)
-    os.environ.setdefault(key, "1")
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop(key, None)
-
-
 def run_outcomes(configs: list[SessionConfig], workers: int | None = None,
                  scheduler: str | None = None,
                  progress: Callable[[int, int], None] | None = None) -> list[PatientOutcome]:
@@ -523,7 +526,7 @@ def _run_on_pool(configs: list[SessionConfig], n: int, outcomes: list[PatientOut
                  progress: Callable[[int, int], None] | None) -> None:
     ctx = multiprocessing.get_context("spawn")
     total = len(configs)
-    with _single_threaded_blas(), ProcessPoolExecutor(max_workers=n, mp_context=ctx) as ex:
+    with single_threaded_blas(), ProcessPoolExecutor(max_workers=n, mp_context=ctx) as ex:
         futures: dict[Future[PatientOutcome], int] = {
             ex.submit(_run_patient, cfg): i for i, cfg in enumerate(configs)}
         try:
@@ -595,7 +598,9 @@ def _result(spec: SweepSpec, draws: tuple[PatientDraw, ...], configs: list[Sessi
     rows = []
     for d, cfg, out in zip(draws, configs, outcomes, strict=True):
         rows.append(SweepRow(d, _default_lengths(spec.routine, cfg.patient), out.status,
-                             out.message, out.metrics, out.limits, cfg.rom_margin))
+                             out.message, out.metrics, out.limits, cfg.rom_margin,
+                             tuple(float(x) for x in
+                                   ROUTINE_DEVICES[spec.routine].torque_limits)))
     return SweepResult(spec, tuple(rows))
 
 

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from exocore.clock import ManualClock, MonotonicClock
 from exocore.runtime.channels import (
     ALIVE,
     EXITED,
@@ -42,8 +43,7 @@ from exocore.runtime.channels import (
     SampleRing,
     StatusBlock,
 )
-from exocore.runtime.clock import ManualClock, MonotonicClock
-from exocore.runtime.loop import ControlLoop, LoopOutcome, run_loop
+from exocore.runtime.loop import ControlLoop, run_loop
 from exocore.runtime.session_runtime import (
     RuntimeConfig,
     build_parts,
@@ -51,6 +51,7 @@ from exocore.runtime.session_runtime import (
     make_bridge,
 )
 from exocore.runtime.states import STATES, Command, Fault, SessionState
+from exocore.spawn import single_threaded_blas
 
 logger = logging.getLogger(__name__)
 
@@ -197,7 +198,8 @@ class SessionProcess:
             target=_loop_main, name="exocore-loop",
             args=(self.config.to_dict(), self.ring, self.latest_slot, self.status, self.flight,
                   recv_cmd, send_res, self._cpu, self._rt), daemon=True)
-        self._proc.start()
+        with single_threaded_blas():  # the loop's core is its own (exocore.spawn)
+            self._proc.start()
         recv_cmd.close()  # the child holds the only read end: its EOF means we are gone
         send_res.close()
         self._watchdog = _CTX.Process(
@@ -250,23 +252,33 @@ class SessionProcess:
     def alive(self) -> bool:
         return self._proc is not None and self._proc.is_alive()
 
-    def wait(self, timeout: float | None = None, heartbeat: float | None = 0.2,
-             on_samples: Callable[[np.ndarray], None] | None = None) -> dict[str, Any] | None:
-        """Until the loop exits: drain samples (to ``on_samples``), send heartbeats."""
+    def pump(self, until: Callable[[], bool] | None = None, timeout: float | None = None,
+             on_samples: Callable[[np.ndarray], None] | None = None,
+             heartbeat: float | None = 0.2, period: float = 0.01) -> None:
+        """The one drain-and-heartbeat loop: drain the samples (to ``on_samples``) and send a
+        heartbeat every ``heartbeat`` seconds, until ``until()`` is true, the loop process has
+        exited, or ``timeout`` has passed; the samples left are drained at the end."""
         deadline = math.inf if timeout is None else time.monotonic() + timeout
-        last_hb = 0.0
-        while self._proc.is_alive() and time.monotonic() < deadline:
+        last_hb = -math.inf
+        while self.alive() and time.monotonic() < deadline:
+            chunk = self.drain()
+            if on_samples is not None and chunk.size:
+                on_samples(chunk)
+            if until is not None and until():
+                break
             if heartbeat is not None and time.monotonic() - last_hb > heartbeat:
                 with contextlib.suppress(BrokenPipeError, OSError):
                     self.heartbeat()
                 last_hb = time.monotonic()
-            chunk = self.drain()
-            if on_samples is not None and chunk.size:
-                on_samples(chunk)
-            time.sleep(0.01)
+            time.sleep(period)
         chunk = self.drain()
         if on_samples is not None and chunk.size:
             on_samples(chunk)
+
+    def wait(self, timeout: float | None = None, heartbeat: float | None = 0.2,
+             on_samples: Callable[[np.ndarray], None] | None = None) -> dict[str, Any] | None:
+        """Until the loop exits: drain samples (to ``on_samples``), send heartbeats."""
+        self.pump(timeout=timeout, on_samples=on_samples, heartbeat=heartbeat)
         return self.result(0.5)
 
     def result(self, timeout: float = 0.0) -> dict[str, Any] | None:
@@ -303,9 +315,3 @@ class SessionProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def loop_outcome_from_dict(d: dict[str, Any]) -> LoopOutcome:
-    return LoopOutcome(SessionState(d["state"]), Fault[d["fault"].upper()], d["message"],
-                       d["periods"], d["missed_deadlines"],
-                       tuple((a, b) for a, b in d["refusals"]))
