@@ -678,3 +678,21 @@ def test_csv_unreadable_files(tmp_path: Path) -> None:
     with pytest.raises(TableError) as exc:
         load_force_table(path)
     assert exc.value.line == 3
+
+
+def test_integral_anti_windup_keeps_a_leg_the_knee_cannot_carry_bounded() -> None:
+    # Patient 0 of the ACL report card (seed 0): ~100 kg on the 20 N·m knee. Without the
+    # anti-windup the integral of (11) winds up (1039 N·m commanded, the 5.6 N·m ankle lost);
+    # with the device's limits (the session's default) the command stays within 5x.
+    from dataclasses import replace as dc_replace
+
+    from exocore.lab.sweep import SweepSpec, _run_patient
+
+    spec = SweepSpec(routine="acl", controller="hybrid", patients=64, seed=0, legs="right")
+    cfg = spec.session_config(spec.sample()[0])
+    wound = _run_patient(dc_replace(cfg, gains={"torque_limit": (0.0, 0.0)})).metrics
+    held = _run_patient(cfg).metrics
+    assert wound["knee"]["torque_peak"] > 10 * 20.0
+    assert held["knee"]["torque_peak"] < 5 * 20.0
+    assert held["ankle"]["torque_peak"] < 2 * 5.6
+    assert held["ankle"]["mae"] < 0.25 * wound["ankle"]["mae"]
