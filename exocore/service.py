@@ -36,7 +36,14 @@ from exocore.runtime.process import SessionProcess
 from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts
 from exocore.runtime.states import STATES, Command
-from exocore.session import SessionConfig, SessionResult, build_session, run_session, simulate_plan
+from exocore.session import (
+    SessionConfig,
+    SessionPlan,
+    SessionResult,
+    build_session,
+    run_session,
+    simulate_plan,
+)
 
 # --- simulation -------------------------------------------------------------------------------
 
@@ -247,9 +254,15 @@ def bench_cases(catalogue: Catalogue | None = None) -> tuple[tuple[str, str], ..
     return tuple((name, BENCH_ROUTINE.get(name, "gait")) for name in names)
 
 
-def bench_sim(duration: float, runs: int, catalogue: Catalogue | None = None
+def bench_sim(duration: float, runs: int, catalogue: Catalogue | None = None,
+              stages: Callable[[SessionPlan, int], dict[str, float]] | None = None
               ) -> dict[str, Any]:
-    """Real-time factor of whole simulated sessions, per controller (median of ``runs``)."""
+    """Real-time factor of whole simulated sessions, per controller (median of ``runs``).
+
+    ``stages`` (the CLI passes ``server.bench_stages.stage_breakdown``) adds each case's
+    per-stage seconds of one leg under ``"stages"``: reference, controller, sensor and
+    observer, plant, recording, with the NumPy reference the compiled one replaced.
+    """
     cases = []
     for controller, routine in bench_cases(catalogue):
         config = session_config({"routine": routine, "controller": controller,
@@ -268,19 +281,24 @@ def bench_sim(duration: float, runs: int, catalogue: Catalogue | None = None
             metric_times.append((t2 - t1) - (t1 - t0))
         simulated = plan.duration
         rtf = [simulated / t for t in times]
-        cases.append({
+        case: dict[str, Any] = {
             "controller": controller, "routine": routine, "rate_hz": 1.0 / config.dt,
             "simulated_s": simulated, "runs": runs,
             "wall_s_median": statistics.median(times),
             "real_time_factor_median": statistics.median(rtf),
             "real_time_factor_min": min(rtf), "real_time_factor_max": max(rtf),
             "metrics_s_median": statistics.median(metric_times),
-        })
+        }
+        if stages is not None:
+            case["stages"] = stages(plan, runs)
+        cases.append(case)
     return {
         "benchmark": "sim",
         "what": "simulated seconds per wall second of whole simulated sessions: reference "
                 "generation, controller, sensor model, RK4 plant, saturation and the "
                 "recording of every sample, at 1 kHz on one core; metrics_s_median is the "
-                "extra time the metrics take afterwards",
+                "extra time the metrics take afterwards"
+                + ("; stages: seconds per stage of one leg (reference, controller, sensor and "
+                   "observer, plant, recording)" if stages is not None else ""),
         "cases": cases,
     }

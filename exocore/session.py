@@ -120,6 +120,7 @@ from exocore.routines.base import (
     fit_into_rom,
     transition_duration,
 )
+from exocore.routines.compiled import session_reference
 from exocore.routines.force_reference import (
     ForceReference,
     GaitInteractionProfile,
@@ -178,7 +179,11 @@ SENSOR_PRESETS: dict[str, SensorConfig] = {
 ROUTINE_DEVICES: dict[str, DeviceSpec] = {"acl": knee_ankle.DEVICE, "gait": gait_hip_knee.DEVICE}
 #: [s] the gait period when the configuration gives none.
 GAIT_PERIOD = 6.0
-DEFAULT_CONTROLLER = {"acl": "thosmc", "gait": "antsmc"}
+#: Each routine's default controller: the first of its report card by the rule of
+#: :mod:`exocore.lab.report_card` (why: ``DEFAULT_REASONS`` there, ``exoconsole controllers``).
+DEFAULT_CONTROLLER = {"acl": "hybrid", "gait": "antsmc"}
+#: The controller of each paper's own experiment (``paper_config``'s default).
+PAPER_CONTROLLER = {"acl": "thosmc", "gait": "antsmc"}
 
 #: The conditions each paper leaves open, fixed once (the "paper protocol").
 PAPER_PROTOCOLS: dict[str, dict[str, Any]] = {
@@ -448,7 +453,7 @@ def paper_config(routine: Literal["acl", "gait"], controller: str | None = None,
     """The configuration of the paper's own experiment for ``routine``."""
     proto = PAPER_PROTOCOLS[routine]
     base: dict[str, Any] = {
-        "routine": routine, "controller": controller or DEFAULT_CONTROLLER[routine],
+        "routine": routine, "controller": controller or PAPER_CONTROLLER[routine],
         "paper_conditions": True, "sensor": SensorConfig(), "lead_in": 0.0, "lead_out": 0.0,
     }
     if routine == "acl":
@@ -710,13 +715,22 @@ def _coupled_gains(config: SessionConfig,
     """The gain overrides, with the cuffs' joint damping for a controller whose gains have a
     ``coupling_damping`` (the hybrid's force-rate condition c·K2·B_n ≤ κ*) when a user is
     strapped in and the configuration does not set it: the controller knows the cuffs the
-    session straps on (:func:`exocore.controllers.hybrid.cuff_joint_damping`)."""
-    if split is None or "coupling_damping" in config.gains:
-        return config.gains
-    if "coupling_damping" not in {f.name for f in fields(default_gains(config.controller))}:
-        return config.gains
-    damping = hybrid.cuff_joint_damping(_session_cuffs(config), split[0].l1)
-    return {**config.gains, "coupling_damping": damping}
+    session straps on (:func:`exocore.controllers.hybrid.cuff_joint_damping`); and, outside
+    paper conditions, the device's actuator limits as ``torque_limit`` (the hybrid's
+    anti-windup)."""
+    declared = {f.name for f in fields(default_gains(config.controller))}
+    gains = dict(config.gains)
+    if (split is not None and "coupling_damping" in declared
+            and "coupling_damping" not in gains):
+        gains["coupling_damping"] = hybrid.cuff_joint_damping(_session_cuffs(config),
+                                                              split[0].l1)
+    # The hybrid's anti-windup (its docstring) stops the integral at the device's limits;
+    # paper conditions keep paper 002's law as printed (no limit).
+    if ("torque_limit" in declared and "torque_limit" not in gains
+            and not config.paper_conditions):
+        gains["torque_limit"] = tuple(float(x) for x in
+                                      ROUTINE_DEVICES[config.routine].torque_limits)
+    return gains
 
 
 def _leg_plant(config: SessionConfig, link: TwoLinkParams,
@@ -912,7 +926,10 @@ def simulate_plan(plan: SessionPlan) -> dict[str, SimulationResult]:
     for i, lp in enumerate(plan.legs):
         n = round(lp.trajectory.duration / cfg.dt) + 1
         t = np.arange(n) * cfg.dt
-        ref = lp.trajectory.evaluate(t)
+        # One compiled pass (routines/compiled.py); the papers' runs keep the NumPy reference
+        # bit for bit (the two differ by an ulp during the gait's ramp, see there).
+        ref = (lp.trajectory.evaluate(t) if cfg.paper_conditions
+               else session_reference(lp.trajectory, t))
         aux = None if lp.force_reference is None else aux_reference(lp.force_reference, t)
         # Each leg's sensor noise is its own seeded stream. A controller modelling the
         # exoskeleton's own links has the ESO told the measured interaction torque (the

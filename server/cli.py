@@ -248,7 +248,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 0.5, 3600.0, "s")
         check_range("--runs", args.runs, 1, 1000)
-        report = bench_sim(duration, args.runs, default_catalogue())
+        from server.bench_stages import stage_breakdown
+
+        report = bench_sim(duration, args.runs, default_catalogue(), stages=stage_breakdown)
         text = "".join(f"{c['controller']:<8}{c['routine']:<6} real-time factor "
                        f"{c['real_time_factor_median']:8.0f}× (median of {c['runs']})\n"
                        for c in report["cases"])
@@ -437,7 +439,10 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
-    json.dump(controller_catalogue(), sys.stdout, indent=2)
+    from exocore.lab.report_card import default_choices
+
+    # "_defaults" cannot be a controller's name (names start with a letter).
+    json.dump({**controller_catalogue(), "_defaults": default_choices()}, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0
 
@@ -449,7 +454,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a simulated session and print its metrics")
     sim.add_argument("--routine", choices=ROUTINES, default="acl")
     sim.add_argument("--controller", choices=default_catalogue().names, default=None,
-                     help="default: thosmc for acl, antsmc for gait")
+                     help=f"default: {DEFAULT_CONTROLLER['acl']} for acl, "
+                        f"{DEFAULT_CONTROLLER['gait']} for gait (the report card's choice)")
     group = sim.add_mutually_exclusive_group()
     group.add_argument("--duration", type=float, default=None, help="routine duration [s]")
     group.add_argument("--repetitions", type=int, default=None, help="routine cycles")

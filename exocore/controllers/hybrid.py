@@ -84,6 +84,19 @@ reset to K* at every handover into force mode. Defaults: K1* = 225 1/s², K2* = 
 ρ = 1 1/s, σ_s = 1 N·m, k_max_ratio = 4; K2* is bounded by the force-rate condition above
 (K̄2* replaces it in ζ and P̂).
 
+Anti-windup of (11) (the paper is silent). The integral k_i ∫e has no bound in (11): on a
+leg the actuator cannot carry (a heavy patient on a 20 N·m knee) the error persists, ∫e
+grows without end and the command with it — measured on the 256-patient ACL report card,
+up to 3e6 N·m commanded against 20 N·m, and a leg that cannot recover when the load eases
+because the integral must first unwind. Decision: conditional integration (clamping)
+against the actuator limit ``torque_limit`` τ̄_j: ∫e_j holds while |τ_j| > τ̄_j and e_j
+would drive τ_j further beyond it; it integrates as before otherwise (so a saturated joint
+can still unwind). Chosen over back-calculation because it adds no gain (no tracking time
+constant to tune per patient) and changes nothing while the command stays inside the
+limits — the paper conditions, and every session that does not saturate, run bit for bit
+as before. A session with a user strapped in gives the controller its device's limits;
+0 (the default) turns it off.
+
 γ(t), (18): γ_j = (F⁺_j − F_j)/F⁺_j · (F⁻_j − F_j)/F⁻_j, positive inside (F⁻, F⁺) with
 F⁻ < 0 < F⁺ (12), 1 at F = 0, 0 on either bound; floored at ``gamma_min`` (0.05) in (16)
 so K̇ stays finite.
@@ -200,7 +213,8 @@ S_RE_POS = 24  # [rad] δ at the last return to position mode (re-entry start)
 S_RE_VEL = 26  # [rad/s] δ̇ at that instant
 S_RE_ACC = 28  # [rad/s²] δ̈ at that instant
 S_RE_TIME = 30  # [s] time since that instant
-N_STATE = 32
+S_E_NEXT = 32  # [rad] e of this sample, integrated into S_INT once τ is known (0 in force mode)
+N_STATE = 34
 
 # --- packed gains layout ----------------------------------------------------------------------
 G_KP, G_KD, G_KI = 0, 2, 4
@@ -212,7 +226,8 @@ G_FUP, G_FLO = 17, 19
 G_MARGIN, G_BAND, G_HYST, G_GON, G_GMIN, G_TB, G_TF, G_TR, G_AGREE = range(21, 30)
 G_P12, G_P22, G_WN = 30, 32, 34
 G_K2MAX = 36  # [1/s] upper bound of K2(t) per joint: min(k_max·K̄2*, κ*/(c·B_n))
-N_GAINS = 38
+G_TLIM = 38  # [N·m] actuator limit per joint for the integral's anti-windup (0: none)
+N_GAINS = 40
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,6 +240,11 @@ class HybridGains:
     ki: tuple[float, float] = gain((1000.0, 1000.0), 0.0, 1e6, "1/s³",
                                    "integral gain of (11) per joint (k_d k_p > k_i)")
     printed_sign: bool = False  # True: (11) as printed (positive feedback; demonstration only)
+    torque_limit: tuple[float, float] = gain(
+        (0.0, 0.0), 0.0, 1e4, "N·m",
+        "actuator limit per joint: the integral of (11) stops while the command is beyond it "
+        "and the error would push it further (anti-windup; 0: none, paper 002 as printed; a "
+        "session with a user strapped in gives its device's limits)")
     # Force law (14) and its gain adaptation (16)–(17).
     compliance: tuple[float, float] = gain((1.0 / 80.0, 1.0 / 50.0), 1e-4, 1.0, "rad/(N·m)",
                                            "user's nominal compliance c mapping force error "
@@ -364,6 +384,7 @@ def pack_gains(g: HybridGains) -> np.ndarray:
     out[G_GON], out[G_GMIN] = g.gamma_on, g.gamma_min
     out[G_TB], out[G_TF], out[G_TR] = g.blend_time, g.force_filter, g.reentry_time
     out[G_AGREE] = g.agree_margin
+    out[G_TLIM:G_TLIM + 2] = g.torque_limit
     for j in range(2):
         p = lyapunov_p(g.K1_star[j], k2[j])
         out[G_P12 + j], out[G_P22 + j] = p[0, 1], p[1, 1]
@@ -507,8 +528,10 @@ def _joint(j, dt, qj, qdj, qref, qdref, qddref, f, fref, fref_rate, gains, state
         k2 = k2s + (k2 - k2s) * decay + dt * drive * k2s * e2
         state[S_K1 + j] = min(max(k1, k1s), gains[G_KMAX] * k1s)
         state[S_K2 + j] = min(max(k2, k2s), gains[G_K2MAX + j])
+        state[S_E_NEXT + j] = 0.0
     else:
-        state[S_INT + j] += e * dt
+        # ∫e dt is advanced by the kernel once τ is known (anti-windup, module docstring).
+        state[S_E_NEXT + j] = e
         state[S_RE_TIME + j] += dt
     state[S_GAMMA + j] = gamma
     if tb > 0.0:
@@ -550,6 +573,17 @@ def hybrid_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
               + nominal[P_B1] * qd[0] - aux[AUX_FORCE])
     tau[1] = (m12 * a1 + m22 * a2 - h * qd[0] * qd[0] + g2 + nominal[P_B2] * qd[1]
               - aux[AUX_FORCE + 1])
+    # The integral of (11), with conditional integration against the actuator limit: while
+    # |τ_j| exceeds it and e_j would push τ_j further out, ∫e_j holds (module docstring).
+    # The integral enters a_j with the law's sign, and τ_j grows with a_j (M0 is positive
+    # definite, m_jj > 0), so "further out" is sign(e_j)·sign(law) = sign(τ_j).
+    law = -1.0 if gains[G_SIGN] != 0.0 else 1.0
+    for j in range(2):
+        e = state[S_E_NEXT + j]
+        lim = gains[G_TLIM + j]
+        if lim > 0.0 and abs(tau[j]) > lim and law * e * tau[j] > 0.0:
+            continue
+        state[S_INT + j] += e * dt
 
 
 def make(gains: HybridGains, nominal: TwoLinkParams) -> CompiledController:
