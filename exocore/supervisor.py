@@ -305,7 +305,10 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         return hold(Fault.STALL)
     if overruns > limits.overrun_budget:
         return hold(Fault.OVERRUN)
-    if u.heartbeat_required and not u.heartbeat_age <= limits.heartbeat_timeout:
+    # An age that is not a finite number (NaN, or ±inf from a broken clock) is no heartbeat:
+    # −inf would pass a plain comparison (found by the property test).
+    if u.heartbeat_required and not (math.isfinite(u.heartbeat_age)
+                                     and u.heartbeat_age <= limits.heartbeat_timeout):
         return hold(Fault.HEARTBEAT)
     if not u.bridge_ok or not u.calibrated:
         # No fresh reading this period, or none in model coordinates (an unhomed device,

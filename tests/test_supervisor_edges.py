@@ -690,3 +690,12 @@ def test_acknowledge_sizes_its_timers_to_the_joints() -> None:
     a = acknowledge(s)
     for name in ("changed_at", "predicted_speed", "predicted_travel", "model_bias"):
         assert len(getattr(a, name)) == 4 and all(math.isnan(x) for x in getattr(a, name))
+
+
+def test_a_heartbeat_age_of_minus_infinity_is_no_heartbeat() -> None:
+    # Found by test_a_non_finite_value_anywhere_latches: −inf passed `not age <= timeout`.
+    x = SupervisorInput(t=0.0, dt=0.001, q=(0.0, 0.0), qd=(0.0, 0.0), q_ref=(0.0, 0.0),
+                        qd_ref=(0.0, 0.0), tau_cmd=(0.0, 0.0), heartbeat_age=-math.inf,
+                        heartbeat_required=True, bridge_ok=False)
+    _, new = supervise(LIM, SupervisorState(), x)
+    assert new.fault is Fault.HEARTBEAT

@@ -93,6 +93,7 @@ class LiveSession:
         self.ended = threading.Event()
         self.final_status: str | None = None
         self._seq: dict[str, int] = {}
+        self._last_write: Any = None  # the newest queued chunk write (awaited at the end)
         self._started_sent = False
 
     # -- life -------------------------------------------------------------------------------
@@ -163,14 +164,19 @@ class LiveSession:
             return {self.legs[0]: arr}
         return {leg: arr[arr["leg"] == LEG_CODES[leg]] for leg in self.legs}
 
-    def _flush(self, leg: str, arr: np.ndarray) -> None:
+    def _flush(self, leg: str, arr: np.ndarray) -> list[Any]:
+        """Queue ``arr`` as chunks on the writer; the writes' futures (not awaited here)."""
+        writes = []
         for start in range(0, arr.size, self.chunk_samples):
             chunk = arr[start:start + self.chunk_samples]
             seq = self._seq.get(leg, 0)
-            self.store.add_chunk(self.session_id, leg, seq, float(chunk["t"][0]),
-                                 float(chunk["t"][-1]), int(chunk.size), SAMPLE_CODEC,
-                                 encode_chunk(chunk))
+            writes.append(self.store.add_chunk(self.session_id, leg, seq, float(chunk["t"][0]),
+                                               float(chunk["t"][-1]), int(chunk.size),
+                                               SAMPLE_CODEC, encode_chunk(chunk)))
             self._seq[leg] = seq + 1
+        if writes:
+            self._last_write = writes[-1]  # one writer thread, in order: the newest suffices
+        return writes
 
     def _live(self, leg: str, arr: np.ndarray) -> None:
         picked = recordings.decimate(arr, self.live_every)
@@ -244,6 +250,11 @@ class LiveSession:
             for leg, parts in pending.items():
                 if parts:
                     self._flush(leg, np.concatenate(parts))
+            # The session's end is read back from the database (stop category, skipped
+            # periods, metrics): the last chunk must be written first, not merely queued
+            # (the writer thread writes in order, so the newest write stands for them all).
+            if self._last_write is not None:
+                self._last_write.result(30.0)
         except Exception:  # the recording must end cleanly whatever happened
             logger.exception("session %d: the drain thread failed", self.session_id)
         finally:
