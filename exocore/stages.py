@@ -21,6 +21,7 @@ from numba import types
 from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import CONTROLLER_FN, N_AUX
 from exocore.models.joint_effects import U_ACTUATOR, U_INPUT, U_JOINT
+from exocore.models.rk4 import rk4_step
 from exocore.simulator import PLANT_FN, observer_update
 
 _a1 = types.float64[::1]
@@ -92,19 +93,8 @@ def replay_plant(plant, params, x0, tau, dt, n_input):  # type: ignore[no-untype
         for j in range(2):
             u[U_ACTUATOR + j] = tau[k, j]
             u[U_JOINT + j] = tau[k, j]
-        t = k * dt
-        plant(t, x, u, params, k1)
-        for j in range(nx):
-            xs[j] = x[j] + 0.5 * dt * k1[j]
-        plant(t + 0.5 * dt, xs, u, params, k2)
-        for j in range(nx):
-            xs[j] = x[j] + 0.5 * dt * k2[j]
-        plant(t + 0.5 * dt, xs, u, params, k3)
-        for j in range(nx):
-            xs[j] = x[j] + dt * k3[j]
-        plant(t + dt, xs, u, params, k4)
-        for j in range(nx):
-            x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        # The same RK4 step as the simulator and the simulator bridge (torque held).
+        rk4_step(plant, k * dt, dt, x, u, u, u, params, k1, k2, k3, k4, xs)
     return x[0]
 
 
