@@ -127,6 +127,9 @@ def test_live_websocket_viewers_estop_and_refusals(tmp_path: Path) -> None:
             assert r.status_code == 200, r.text
             for th in threads:
                 th.join(30)
+            ended = [m for msgs in received for m in msgs if m["type"] == "end"]
+            assert not ended or ended[0]["outcome"]["state"] == "estopped", (
+                ended[0], api.get(f"/api/v1/sessions/{sid}/events").json())
             for msgs in received:
                 samples = [m for m in msgs if m["type"] == "samples"]
                 t = [x for m in samples for x in m["t"]]
@@ -142,7 +145,8 @@ def test_live_websocket_viewers_estop_and_refusals(tmp_path: Path) -> None:
                 assert time.monotonic() < deadline
                 time.sleep(0.2)
             done = api.get(f"/api/v1/sessions/{sid}").json()
-            assert done["status"] == "estopped" and done["stop_category"] in ("1", "1 then 0")
+            assert done["status"] == "estopped" and done["stop_category"] in ("1", "1 then 0"), (
+                done, api.get(f"/api/v1/sessions/{sid}/events").json())
             audit = api.get("/api/v1/audit", params={"object_type": "session"}).json()
             assert {"estop", "start"} <= {a["action"] for a in audit["items"]}
 

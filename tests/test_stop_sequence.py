@@ -217,6 +217,9 @@ def test_an_estop_during_a_faults_hold_keeps_the_stop_going_unchanged() -> None:
     s = r.samples
     assert r.outcome.state is SessionState.ESTOPPED
     assert r.outcome.fault is ref.outcome.fault  # the first fault stays latched
+    # ... and so does its message: the e-stop is named after it, not instead of it.
+    assert r.outcome.message.startswith(ref.outcome.message), r.outcome.message
+    assert r.outcome.message.endswith("then emergency stop commanded"), r.outcome.message
     np.testing.assert_array_equal(r.loop.hold_pose, ref.loop.hold_pose)
     # The same stop, period for period: the e-stop changed the state shown, nothing else.
     n = min(s.size, ref.samples.size)

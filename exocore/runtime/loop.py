@@ -332,7 +332,7 @@ class ControlLoop:
         elif command is Command.ESTOP and tr.state is SessionState.ESTOPPED \
                 and self.state is not SessionState.ESTOPPED:
             self.status[ESTOP_SEEN] = self.k
-            self.fault_message = FAULT_MESSAGES[Fault.ESTOP_COMMAND]
+            self._note_estop(Fault.ESTOP_COMMAND)
             self._enter_stop(SessionState.ESTOPPED, Fault.ESTOP_COMMAND)
             return
         elif command is Command.ACKNOWLEDGE:
@@ -340,6 +340,16 @@ class ControlLoop:
             self.stop_phase = STOP_NONE
             self.fault_message = ""
         self.state = tr.state
+
+    def _note_estop(self, cause: Fault) -> None:
+        """The session's message for an e-stop. An e-stop during a fault's stop keeps the
+        fault's message first: the fault is what stopped the leg, and what the therapist
+        must read (the e-stop is added after it)."""
+        text = FAULT_MESSAGES[cause]
+        if self.state in LATCHED and self.fault_message:
+            self.fault_message = f"{self.fault_message}; then {text}"
+        else:
+            self.fault_message = text
 
     def _stop_in_progress(self) -> str:
         """The phase of a stop that still drives the leg ("" once torque is off)."""
@@ -554,7 +564,7 @@ class ControlLoop:
             if reading.estop_pressed and self.state is not SessionState.ESTOPPED \
                     and self.state not in TERMINAL:
                 self.status[ESTOP_SEEN] = self.k
-                self.fault_message = FAULT_MESSAGES[Fault.ESTOP_INPUT]
+                self._note_estop(Fault.ESTOP_INPUT)
                 self._enter_stop(SessionState.ESTOPPED, Fault.ESTOP_INPUT)
             self.y[:] = reading.q
             self.tau_meas[:] = reading.tau
