@@ -5,7 +5,9 @@ Per joint, over an evaluation window [t_start, t_end] (stated in the output):
 * ``mae``, ``rmse``, ``std``, ``max_abs`` of the tracking error e = q_d − q [rad]
   (``std`` is the population standard deviation of e, as the papers report it);
 * ``torque_peak``, ``torque_rms`` of the *commanded* torque, before saturation [N·m];
-* ``saturation_fraction``: share of samples whose command exceeded the actuator limit [-];
+* ``saturation_fraction``: share of samples whose command reached or exceeded the actuator
+  limit [-] (*reached* counts: a law that clips its own command at the limit — the
+  hybrid — is saturated there, not within it);
 * ``chattering``: total variation of the commanded torque per second, Σ|Δτ| / T [N·m/s];
 * ``rom_margin_time``: time the joint spent within ``rom_margin`` of a ROM end [s].
 
@@ -61,7 +63,7 @@ def joint_metrics(t: np.ndarray, error: np.ndarray, tau_cmd: np.ndarray, torque_
         max_abs=float(ae.max()),
         torque_peak=float(np.abs(tau_cmd).max()),
         torque_rms=float(math.sqrt(float(np.mean(tau_cmd**2)))),
-        saturation_fraction=float(np.mean(np.abs(tau_cmd) > torque_limit)),
+        saturation_fraction=float(np.mean(np.abs(tau_cmd) >= torque_limit)),
         chattering=float(np.abs(np.diff(tau_cmd)).sum() / span),
         rom_margin_time=float(in_margin.sum() * dt),
     )

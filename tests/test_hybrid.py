@@ -696,3 +696,25 @@ def test_integral_anti_windup_keeps_a_leg_the_knee_cannot_carry_bounded() -> Non
     assert held["knee"]["torque_peak"] < 5 * 20.0
     assert held["ankle"]["torque_peak"] < 2 * 5.6
     assert held["ankle"]["mae"] < 0.25 * wound["ankle"]["mae"]
+
+
+def test_with_the_actuator_limits_known_the_command_is_clipped_to_them() -> None:
+    # Patient 0 of the ACL report card again: the P/D terms of (11) asked for 92 N·m on the
+    # 20 N·m knee. Clipped, the command is the limit; the leg is still saturated (a command
+    # at the limit counts), and what the plant received is the command, as before.
+    from exocore.lab.sweep import SweepSpec
+    from exocore.session import run_session
+
+    spec = SweepSpec(routine="acl", controller="hybrid", patients=64, seed=0, legs="right")
+    cfg = spec.session_config(spec.sample()[0])
+    res = run_session(cfg)
+    r = res.results["right"]
+    assert np.all(np.abs(r.tau_cmd) <= np.array([20.0, 5.6]))
+    assert np.abs(r.tau_cmd[:, 0]).max() == 20.0
+    assert np.array_equal(r.tau_cmd, r.tau)
+    assert res.metrics["joints"]["knee"]["saturation_fraction"] > 0.1
+    # The paper's own law (no limits given) is not clipped.
+    from dataclasses import replace as dc_replace
+
+    free = run_session(dc_replace(cfg, gains={"torque_limit": (0.0, 0.0)})).results["right"]
+    assert np.abs(free.tau_cmd[:, 0]).max() > 2 * 20.0

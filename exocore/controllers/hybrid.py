@@ -97,6 +97,16 @@ limits — the paper conditions, and every session that does not saturate, run b
 as before. A session with a user strapped in gives the controller its device's limits;
 0 (the default) turns it off.
 
+With those limits known the command is also clipped to them (the paper is silent).
+Without it, on a leg the actuator cannot carry at all, the P and D terms of (11) asked for
+up to 4.6× the 20 N·m knee limit on the error they cannot remove (the ACL report card's
+heaviest legs) — a command no drive delivers, which a safety supervisor's torque check then
+reads as a runaway law. The simulator and every bridge saturate at the same limit, so the
+torque applied, the motion and the integral's condition (judged on the unclipped demand) are
+unchanged bit for bit; only the recorded command differs. Such a leg still counts as
+saturated: a command *at* the limit is saturation (:mod:`exocore.metrics`), and the preview
+flags it from the inverse dynamics before it runs.
+
 γ(t), (18): γ_j = (F⁺_j − F_j)/F⁺_j · (F⁻_j − F_j)/F⁻_j, positive inside (F⁻, F⁺) with
 F⁻ < 0 < F⁺ (12), 1 at F = 0, 0 on either bound; floored at ``gamma_min`` (0.05) in (16)
 so K̇ stays finite.
@@ -584,6 +594,13 @@ def hybrid_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
         if lim > 0.0 and abs(tau[j]) > lim and law * e * tau[j] > 0.0:
             continue
         state[S_INT + j] += e * dt
+    # Saturation-aware command: with the actuator's limits known the law asks for no more
+    # than the actuator gives (module docstring, "Anti-windup of (11)"); the integral's
+    # condition above was judged on the law's own demand.
+    for j in range(2):
+        lim = gains[G_TLIM + j]
+        if lim > 0.0:
+            tau[j] = min(max(tau[j], -lim), lim)
 
 
 def make(gains: HybridGains, nominal: TwoLinkParams) -> CompiledController:
