@@ -108,6 +108,18 @@ def test_the_rule_picks_the_defaults(routine: str) -> None:
     best = card.best()
     assert best.controller == DEFAULT_CONTROLLER[routine]
     assert best.smooth and best.accurate
+    # Issue 12's "worst patient: the same or flagged by the preview": every patient of every
+    # controller above a target was flagged before its run.
+    for g, sweep in zip(card.grades, card.sweeps, strict=True):
+        assert g.unflagged_off_target == 0, g.controller
+        assert g.flagged >= g.off_target
+        for row in (r for r in sweep.rows if r.status == "ok"):
+            flags = {(v.kind, v.field) for v in row.limits}
+            for j in sweep.joints:
+                m = row.metrics[j]
+                assert (m["mae"] > MAE_TARGET) == (("tracking", f"mae.{j}") in flags)
+                assert ((m["chattering"] > CHATTER_TARGET)
+                        == (("chattering", f"chattering.{j}") in flags))
     assert default_choices()[routine]["controller"] == best.controller
 
 

@@ -24,7 +24,10 @@ a law came from:
    MAE on the ACL card, never commands much) above every one that does the therapy;
 4. fewer failed patients;
 5. fewer patients *off target*: completed, not failed, yet above a target on some joint
-   (the worst patient must meet the targets or be one the preview flags);
+   (the worst patient must meet the targets or be one the preview flags: the card counts
+   ``flagged`` — any violation :func:`exocore.preview.preview_plan` reported, its
+   closed-loop rehearsal included — and ``unflagged_off_target``, off target yet not
+   flagged, which the preview's tracking and chattering checks keep at 0);
 6. lower median chattering (worst joint), then lower median MAE (worst joint).
 
 A controller that is smooth comes before one that is not, whatever its accuracy; among the
@@ -51,12 +54,9 @@ import numpy as np
 
 from exocore.catalogue import default_catalogue
 from exocore.lab.sweep import SweepResult, SweepSpec, _result, run_outcomes
+from exocore.preview import CHATTER_TARGET, MAE_TARGET  # the clinical targets (issue 12)
 from exocore.session import ROUTINE_DEVICES
 from exocore.validation import ConfigError
-
-#: The clinical targets the rule checks on the median patient (issue 12).
-MAE_TARGET = math.radians(0.5)  # [rad]
-CHATTER_TARGET = 250.0  # [N·m/s]
 
 #: Why each routine's default controller is what it is: the rule's verdict on the report
 #: card of 64 patients (seed 0), recorded from ``exoconsole sweep --controllers all
@@ -64,13 +64,16 @@ CHATTER_TARGET = 250.0  # [N·m/s]
 #: smaller card and checks the rule still picks these.
 DEFAULT_REASONS: dict[str, str] = {
     "acl": "hybrid: first of the ACL report card (64 patients, seed 0) by the rule — smooth "
-           "and accurate on the median patient (knee 0.031° MAE at 66 N·m/s, ankle 0.143° at "
-           "6 N·m/s), running away on the fewest patients (6 of 64, THOSMC 14; all heavy legs "
-           "the 20 N·m knee cannot carry) and failing the fewest (15, THOSMC 22)",
+           "and accurate on the median patient (knee 0.031° MAE at 63 N·m/s, ankle 0.143° at "
+           "6 N·m/s), running away on no patient (THOSMC 14: its command on heavy legs the "
+           "20 N·m knee cannot carry; the hybrid clips its command at the actuator limit) and "
+           "failing the fewest (15 saturated, all flagged by the preview; THOSMC 22)",
     "gait": "antsmc: first of the gait report card (64 patients, both legs, seed 0) by the "
             "rule — smooth and accurate on the median patient (hip 0.156° MAE at 186 N·m/s, "
             "knee 0.173° at 134 N·m/s) with the fewest failed patients (1 of 64; the hybrid "
-            "also failed 1 but its median hip chatters at 272 N·m/s)",
+            "also failed 1 but its median hip chatters at 272 N·m/s); the 8 patients above "
+            "a target — heavy or tall legs (chattering up to 576 N·m/s) or ≥ 20 % model error "
+            "(MAE up to 0.81°) — are flagged by the preview's rehearsal",
 }
 
 
@@ -93,6 +96,13 @@ class ControllerGrade:
     failed: int
     failed_by: dict[str, int]  # refused, divergence, saturation, rom_margin
     off_target: int  # completed, not failed, but above MAE_TARGET or CHATTER_TARGET somewhere
+    #: Patients the preview flagged before the run (any violation of
+    #: :func:`exocore.preview.preview_plan`, its rehearsal included: tracking or chattering
+    #: above a target, saturation, ROM margin, divergence, refusal).
+    flagged: int = 0
+    #: Completed patients above a target on some joint whom the preview did not flag — the
+    #: issue's "worst patient: the same or flagged by the preview" wants none.
+    unflagged_off_target: int = 0
 
     @property
     def smooth(self) -> bool:
@@ -136,6 +146,10 @@ def grade(result: SweepResult) -> ControllerGrade:
     off = [r for r in ok if not r.failures and any(
         r.metrics[j]["mae"] > MAE_TARGET or r.metrics[j]["chattering"] > CHATTER_TARGET
         for j in joints)]
+    flagged = [r for r in result.rows if r.limits]
+    unflagged = [r for r in ok if not r.limits and any(
+        r.metrics[j]["mae"] > MAE_TARGET or r.metrics[j]["chattering"] > CHATTER_TARGET
+        for j in joints)]
     limits = tuple(float(x) for x in ROUTINE_DEVICES[result.spec.routine].torque_limits)
     return ControllerGrade(
         result.spec.controller, len(result.rows), len(ok),
@@ -144,7 +158,7 @@ def grade(result: SweepResult) -> ControllerGrade:
         stat("torque_peak", np.median), stat("torque_peak", np.max), limits,
         len(saturated),
         max((r.metrics[j]["saturation_fraction"] for r in ok for j in joints), default=0.0),
-        failed, failed_by, len(off))
+        failed, failed_by, len(off), len(flagged), len(unflagged))
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,7 +181,8 @@ class ReportCard:
         """Why a controller sits where it does, in words."""
         parts = ["smooth" if g.smooth else "not smooth", "accurate" if g.accurate
                  else "not accurate", f"{g.failed} of {g.patients} patients failed",
-                 f"{g.off_target} off target"]
+                 f"{g.off_target} off target", f"{g.flagged} flagged by the preview",
+                 f"{g.unflagged_off_target} off target unflagged"]
         return ", ".join(parts)
 
     def csv_header(self) -> list[str]:
@@ -179,7 +194,7 @@ class ReportCard:
                      f"torque_limit_{j}_Nm"]
         return [*head, "saturated_patients", "saturated_worst_pct", "failed",
                 "failed_refused", "failed_divergence", "failed_saturation", "failed_rom_margin",
-                "off_target", "smooth", "accurate", "rank"]
+                "off_target", "flagged", "off_target_unflagged", "smooth", "accurate", "rank"]
 
     def to_csv(self, path: str | os.PathLike[str] | None = None) -> str:
         """One row per controller (degrees, N·m, percent; units in the header)."""
@@ -200,7 +215,8 @@ class ReportCard:
             row += [g.saturated_patients, 100.0 * g.saturation_worst, g.failed,
                     *(g.failed_by[k] for k in ("refused", "divergence", "saturation",
                                                "rom_margin")),
-                    g.off_target, int(g.smooth), int(g.accurate), order[g.controller]]
+                    g.off_target, g.flagged, g.unflagged_off_target, int(g.smooth),
+                    int(g.accurate), order[g.controller]]
             w.writerow(row)
         text = buf.getvalue()
         if path is not None:
@@ -232,7 +248,10 @@ class ReportCard:
             f"{s.height[1]:.2f} m, model error {100 * s.uncertainty[0]:.0f}–"
             f"{100 * s.uncertainty[1]:.0f} %, {legs}, sensor {s.sensor}, each controller at its "
             "default gains. Median and worst over the completed runs; failed = refused, "
-            "diverged, saturated (run or preview) or > half the braking margin into it.",
+            "diverged, saturated (run or preview) or > half the braking margin into it; "
+            "off target = not failed but above 0.5° MAE or 250 N·m/s on a joint; flagged = "
+            "the preview (its rehearsal included) reported a violation before the run, "
+            "unflagged = off target yet not flagged.",
             "",
         ]
         head = "| rank | controller |"
@@ -241,8 +260,8 @@ class ReportCard:
             head += f" MAE {j} med / worst [°] | chatter {j} med / worst [N·m/s] |"
             rule += "---:|---:|"
         head += (" peak τ worst [N·m] (limit) | saturated | failed (sat / ROM / div / refused) "
-                 "| off target |")
-        rule += "---:|---:|---:|---:|"
+                 "| off target | flagged (unflagged) |")
+        rule += "---:|---:|---:|---:|---:|"
         lines += [head, rule]
         for i, g in enumerate(self.ranking(), start=1):
             line = f"| {i} | {g.controller} |"
@@ -259,7 +278,7 @@ class ReportCard:
             fb = g.failed_by
             line += (f" {peaks} | {g.saturated_patients} | {g.failed} ({fb['saturation']} / "
                      f"{fb['rom_margin']} / {fb['divergence']} / {fb['refused']}) | "
-                     f"{g.off_target} |")
+                     f"{g.off_target} | {g.flagged} ({g.unflagged_off_target}) |")
             lines.append(line)
         best = self.best()
         lines += ["", "Default by the rule (smooth first, then accurate, then fewest diverged or "

@@ -78,8 +78,7 @@ import numpy as np
 
 from exocore.anthropometry import BodyMeasurements
 from exocore.catalogue import default_catalogue
-from exocore.metrics import window_mask
-from exocore.preview import LimitViolation, preview_plan
+from exocore.preview import ROM_DEPTH_FRACTION, LimitViolation, preview_plan, rehearsal_figures
 from exocore.session import (
     ROUTINE_DEVICES,
     SENSOR_PRESETS,
@@ -125,11 +124,6 @@ _DISPLAY: dict[str, tuple[str, str, Callable[[float], float]]] = {
 _LABEL = {"mae": "MAE [°]", "rmse": "RMSE [°]", "max_abs": "max error [°]",
           "torque_peak": "peak torque [N·m]", "saturation_fraction": "saturated [%]",
           "chattering": "chattering [N·m/s]", "rom_depth": "into ROM margin [°]"}
-#: A run fails its ROM margin when a joint goes deeper than this share of the braking margin
-#: into it. The reference stops at the margin's edge (the routine is fitted inside it), so
-#: any tracking error near an end touches it; beyond half of it the supervisor's braking
-#: distance is no longer there.
-ROM_DEPTH_FRACTION = 0.5
 #: A run *runs away* — counted as divergence — when a joint's commanded torque peaks above
 #: this multiple of its actuator limit. A controller that tracks a leg it cannot carry asks
 #: for the limit and somewhat more (a bounded law saturates at its gains times the error it
@@ -431,33 +425,11 @@ def _named(err: ConfigError) -> str:
     return text if err.field in text else f"{err.field}: {text}"
 
 
-def _rom_depth(result: SessionResult) -> np.ndarray:
-    """[rad] per joint: the deepest any leg went into the braking margin over the window."""
-    plan = result.plan
-    lo, hi = plan.device.model_rom()
-    margin = plan.config.rom_margin
-    depth = np.zeros(2)
-    for r in result.results.values():
-        upto = max(r.completed, 2)
-        m = window_mask(r.t[:upto], *plan.window)
-        q = r.q[:upto][m]
-        if q.size:
-            depth = np.maximum(depth, np.maximum(lo + margin - q.min(axis=0),
-                                                 q.max(axis=0) - (hi - margin)))
-    return np.maximum(depth, 0.0)
-
-
 def _joint_metrics(result: SessionResult) -> dict[str, dict[str, float]]:
-    """Per device joint, each of :data:`ROW_METRICS`; with both legs the worse leg's."""
-    names = result.plan.device.joint_names
-    depth = _rom_depth(result)
-    out: dict[str, dict[str, float]] = {}
-    for j, name in enumerate(names):
-        legs = [m for key, m in result.metrics["joints"].items()
-                if key == name or key.endswith(f"_{name}")]
-        out[name] = {k: max(float(m[k]) for m in legs) for k in ROW_METRICS if k != "rom_depth"}
-        out[name]["rom_depth"] = float(depth[j])
-    return {name: {k: out[name][k] for k in ROW_METRICS} for name in names}
+    """Per device joint, each of :data:`ROW_METRICS`; with both legs the worse leg's (the
+    figures the preview's rehearsal is judged on, :func:`exocore.preview.rehearsal_figures`)."""
+    fig = rehearsal_figures(result)
+    return {name: {k: fig[name][k] for k in ROW_METRICS} for name in result.plan.device.joint_names}
 
 
 def _run_patient(config: SessionConfig) -> PatientOutcome:
@@ -467,6 +439,7 @@ def _run_patient(config: SessionConfig) -> PatientOutcome:
         plan = build_session(config)
     except ConfigError as err:
         return PatientOutcome("refused", _named(err), {})
+    # The static preview first: a run that crashes still has its predicted limits.
     limits = tuple(v for v in preview_plan(plan).violations if v.severity == "violation")
     try:
         result = run_session(plan)
@@ -481,6 +454,10 @@ def _run_patient(config: SessionConfig) -> PatientOutcome:
         log.warning("patient run failed: %s: %s", type(err).__name__, err)
         return PatientOutcome("failed", f"{type(err).__name__}: {err}", {}, limits)
     metrics = _joint_metrics(result)
+    # The run is the preview's rehearsal of this configuration (the same simulation
+    # preview_limits would run): its limits are what the server's preview would report.
+    limits = tuple(v for v in preview_plan(plan, rehearsal=result).violations
+                   if v.severity == "violation")
     stopped = [(leg, r.t[max(r.completed - 1, 0)]) for leg, r in result.results.items()
                if r.diverged]
     if stopped:
