@@ -48,13 +48,13 @@ window, per joint the worse leg:
 * **tracking** — MAE above :data:`MAE_TARGET` (0.5°), **chattering** — the commanded
   torque's total variation per second above :data:`CHATTER_TARGET` (250 N·m/s): the clinical
   targets of issue 12. Decision: these are violations, not warnings. A default controller
-  cannot meet them on every plausible patient — the clinical ANTSMC misses them on heavy legs
-  with ≥ 20 % model error, where its noise-driven torque (∝ the leg's inertia) and the gain
-  its adaptation needs for the model error trade off against each other (README, "Report
-  card") — and a patient the controller cannot track smoothly must be known before the
-  session, not found out by the patient. Neither is a safety limit (the supervisor's
-  tracking-error limit is far wider): :attr:`PreviewResult.safe` is true when only
-  these are violated, and the caller decides whether they block a start.
+  cannot meet them on every plausible patient — the clinical ANTSMC misses them on legs
+  with ≥ 20 % model error, where the gain its adaptation would need to track the error
+  makes its torque chatter (README, "Report card") — and a patient the controller cannot
+  track smoothly must be known before the session, not found out by the patient. Neither
+  is a safety limit (the supervisor's tracking-error limit is far wider):
+  :attr:`PreviewResult.safe` is true when only these are violated, and the caller decides
+  whether they block a start.
 * **saturation** / **patient_cap** — the rehearsal's peak *commanded* torque reaching the
   actuator limit (or the patient's cap), reported when the static prediction did not
   already flag that joint: the controller's transients come on top of the inverse dynamics.

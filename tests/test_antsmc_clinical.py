@@ -72,3 +72,37 @@ def test_clinical_gains_are_validated() -> None:
         antsmc.AntsmcGains(velocity_layer=-1.0)
     with pytest.raises(ConfigError, match="layer_pole"):
         antsmc.AntsmcGains(layer_pole=5.0)
+
+
+def test_a_heavy_leg_gets_a_wider_velocity_layer_and_stops_chattering() -> None:
+    # Gait report-card patient 21 (105 kg, 1.77 m, 12 % model error, both legs): with the
+    # layer fixed at the tuned 0.06 rad/s its torque chattered at ~330 N·m/s on the hip; the
+    # inertia-scaled layer brings it inside both clinical targets.
+    from dataclasses import replace
+
+    from exocore.lab.sweep import SweepSpec, _run_patient
+
+    spec = SweepSpec(routine="gait", controller="antsmc", patients=64, seed=0, legs="both")
+    cfg = spec.session_config(spec.sample()[21])
+    scaled = _run_patient(cfg).metrics
+    fixed = _run_patient(replace(cfg, gains={"layer_inertia": (0.0, 0.0)})).metrics
+    assert fixed["hip"]["chattering"] > 300.0
+    for joint in ("hip", "knee"):
+        assert scaled[joint]["chattering"] <= 250.0, joint
+        assert np.degrees(scaled[joint]["mae"]) <= 0.5, joint
+
+
+def test_a_lighter_leg_keeps_the_tuned_layer_bit_for_bit() -> None:
+    # 50 kg, 1.65 m: nominal inertia (1.83, 0.18) kg·m², below the reference (2.3, 0.22) on
+    # both joints, so the layer is never narrowed: the same commands as a fixed layer.
+    from exocore.session import Patient
+
+    base = dict(routine="gait", controller="antsmc", duration=3.0, lead_in=0.5, lead_out=0.5,
+                patient=Patient(body_mass=50.0, height=1.65))
+    a = run_session(SessionConfig(**base)).results["right"]
+    b = run_session(SessionConfig(**base, gains={"layer_inertia": (0.0, 0.0)})).results["right"]
+    assert np.array_equal(a.tau_cmd, b.tau_cmd)
+    heavy = dict(base, patient=Patient(body_mass=100.0, height=1.75))
+    c = run_session(SessionConfig(**heavy)).results["right"]
+    d = run_session(SessionConfig(**heavy, gains={"layer_inertia": (0.0, 0.0)})).results["right"]
+    assert not np.array_equal(c.tau_cmd, d.tau_cmd)

@@ -41,6 +41,19 @@ one is off at its default 0, so the paper's law is unchanged bit for bit):
   δ^(r−1) for the same reason. δ = 0.06 rad/s ≈ 6 σ of that velocity error: noise alone
   rarely leaves the linear region. Near the manifold the law is then a PD-like loop whose
   damping is (b/a) K⁻¹ δ^(1−r) M0.
+* ``layer_inertia`` m_ref (per joint). The chord's torque is (b/a) M0 K⁻¹ δ^(1−r) q̃̇, so
+  its noise grows with the leg's inertia: on the gait report card the 8 patients above a
+  target were mostly heavy or tall legs chattering at 253–576 N·m/s, while the 75 kg default
+  leg chattered at 183 / 213. Each joint's layer is widened to
+  δ_j = δ · max(1, m_jj / m_ref,j)^(1/(r−1)) with m_jj the nominal inertia at β = 0 — the
+  reference leg's noise torque on any heavier leg; a lighter leg keeps δ (its lower noise is
+  margin, and narrowing would raise the gain beyond the tuned set). D of (11c) keeps δ as its
+  floor: it shapes the boundary layer's loop, which ``layer_pole`` already bounds, and
+  widening it as well cost the worst patient's tracking (hip MAE 0.60° → 1.85°).
+  m_ref = (2.3, 0.22) kg·m², 0.77 × the default leg's nominal (2.99, 0.292), from the gait
+  card (64 patients, seed 0): m_ref = 1.0 / 0.87 / 0.77 / 0.67 × the default leg's left 7 /
+  5 / 4 / 4 patients off target or failed (9 without); on a second card (seed 1, not used
+  to choose) 10 → 6, the median MAE unchanged.
 * ``layer_pole`` κ. Inside the boundary layer τ_Δ is a linear feedback on s of gain ρ/η, and
   ṡ = A τ_Δ with A = C1 D M0⁻¹, so the loop's fastest pole is ≤ ρ‖A‖/η. Sampled at dt it
   rings (the torque reverses every period) once pole·dt approaches 1, and ρ = Q β̂ grows as
@@ -78,7 +91,19 @@ from exocore.controllers.base import (
     validate_gains,
 )
 from exocore.controllers.spec import ControllerSpec
-from exocore.models.two_link import TwoLinkParams, model_entries
+from exocore.models.two_link import (
+    P_I1,
+    P_I2,
+    P_JR1,
+    P_JR2,
+    P_L1,
+    P_LC1,
+    P_LC2,
+    P_M1,
+    P_M2,
+    TwoLinkParams,
+    model_entries,
+)
 from exocore.validation import ConfigError
 
 NAME = "antsmc"
@@ -107,6 +132,10 @@ class AntsmcGains:
     layer_pole: float = gain(0.0, 0.0, 2.0, "",
                              "widen the layer η so that its loop's pole × dt stays below this "
                              "(0: η fixed, the paper's)")
+    layer_inertia: tuple[float, float] = gain((0.0, 0.0), 0.0, 100.0, "kg·m²",
+                                              "reference inertia per joint: the velocity "
+                                              "layer of (11b) widens as (nominal inertia / "
+                                              "this)^(1/(r−1)) (0: fixed layer)")
     beta_max: tuple[float, float, float] = gain((0.0, 0.0, 0.0), 0.0, 1e3, "N·m",
                                                 "projection of β̂ onto [0, beta_max] per "
                                                 "component (0: unbounded, the paper's)")
@@ -126,15 +155,17 @@ EXPERIMENT_GAINS = AntsmcGains(K=(3.0, 1.0), eta=0.2, mu1=3.0)
 #: The clinical set (module docstring, "On a real leg"): the catalogue's default outside the
 #: paper's conditions.
 CLINICAL_GAINS = AntsmcGains(K=(0.27, 0.09), eta=0.011, mu1=0.023, dead_zone=1e-3,
-                             velocity_layer=0.06, layer_pole=0.065, leakage=0.02)
+                             velocity_layer=0.06, layer_pole=0.065, leakage=0.02,
+                             layer_inertia=(2.3, 0.22))
 SUMMARY = ("adaptive nonsingular terminal sliding mode (paper 001, eq. 10–20); outside the "
-           "paper's conditions with a velocity layer, a sampled-pole boundary layer, a "
-           "noise-scaled dead zone and leakage")
+           "paper's conditions with an inertia-scaled velocity layer, a sampled-pole boundary "
+           "layer, a noise-scaled dead zone and leakage")
 
 
 def pack_gains(g: AntsmcGains) -> np.ndarray:
     return np.array([g.a, g.b, *g.K, g.eta, g.mu1, g.dead_zone, g.qd_floor,
-                     g.velocity_layer, g.leakage, *g.beta_max, *g.beta0, g.layer_pole])
+                     g.velocity_layer, g.leakage, *g.beta_max, *g.beta0, g.layer_pole,
+                     *g.layer_inertia])
 
 
 def make_state(g: AntsmcGains) -> np.ndarray:
@@ -168,10 +199,25 @@ def antsmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
         # (≈ 0.01 rad/s) is amplified without bound; below the layer it is the chord
         # q̃̇ · δ^(1−r), continuous at |q̃̇| = δ.
         lv = math.log(vlayer)
-        if abs(ed1) < vlayer:
-            p1 = ed1 * math.exp((1.0 - r) * lv)
-        if abs(ed2) < vlayer:
-            p2 = ed2 * math.exp((1.0 - r) * lv)
+        lv1 = lv
+        lv2 = lv
+        if gains[17] > 0.0 and gains[18] > 0.0:
+            # Clinical, inertia-scaled: the chord's torque noise is m_jj δ^(1−r) times the
+            # velocity error's, so a leg heavier than the reference gets δ_j = δ (m_jj /
+            # m_ref,j)^(1/(r−1)) — the reference leg's noise torque — and a lighter one keeps
+            # δ. m_jj: the nominal inertia at β = 0 (its largest), a constant of the leg.
+            # D of (11c) keeps the floor δ: it sets the boundary layer's loop, not the noise.
+            pm2, pl1, plc2 = nominal[P_M2], nominal[P_L1], nominal[P_LC2]
+            mm22 = nominal[P_I2] + pm2 * plc2 * plc2
+            mm11 = (nominal[P_I1] + nominal[P_M1] * nominal[P_LC1] * nominal[P_LC1] + mm22
+                    + pm2 * pl1 * pl1 + 2.0 * pm2 * pl1 * plc2 + nominal[P_JR1])
+            mm22 += nominal[P_JR2]
+            lv1 += max(0.0, math.log(mm11 / gains[17])) / (r - 1.0)
+            lv2 += max(0.0, math.log(mm22 / gains[18])) / (r - 1.0)
+        if abs(ed1) < math.exp(lv1):
+            p1 = ed1 * math.exp((1.0 - r) * lv1)
+        if abs(ed2) < math.exp(lv2):
+            p2 = ed2 * math.exp((1.0 - r) * lv2)
         lf = max(lf, lv)
     v1 = ref[4] - (b / a) * p1 / k1
     v2 = ref[5] - (b / a) * p2 / k2

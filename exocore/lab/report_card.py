@@ -69,11 +69,11 @@ DEFAULT_REASONS: dict[str, str] = {
            "20 N·m knee cannot carry; the hybrid clips its command at the actuator limit) and "
            "failing the fewest (15 saturated, all flagged by the preview; THOSMC 22)",
     "gait": "antsmc: first of the gait report card (64 patients, both legs, seed 0) by the "
-            "rule — smooth and accurate on the median patient (hip 0.156° MAE at 186 N·m/s, "
-            "knee 0.173° at 134 N·m/s) with the fewest failed patients (1 of 64; the hybrid "
-            "also failed 1 but its median hip chatters at 272 N·m/s); the 8 patients above "
-            "a target — heavy or tall legs (chattering up to 576 N·m/s) or ≥ 20 % model error "
-            "(MAE up to 0.81°) — are flagged by the preview's rehearsal",
+            "rule — smooth and accurate on the median patient (hip 0.156° MAE at 133 N·m/s, "
+            "knee 0.173° at 117 N·m/s) with the fewest failed patients (1 of 64, saturating "
+            "the knee; the hybrid also failed 1 but its median hip chatters at 272 N·m/s); "
+            "the 3 patients above a target (≥ 23 % model error, knee MAE up to 0.82°) and the "
+            "saturating one are flagged by the preview before they run",
 }
 
 
