@@ -48,7 +48,8 @@ import numpy as np
 
 from exocore.models.two_link import TwoLinkParams
 from exocore.routines.compiled import session_reference
-from exocore.session import SessionConfig, SessionPlan, build_session
+from exocore.session.config import SessionConfig
+from exocore.session.plan import SessionPlan, build_session
 from exocore.validation import ConfigError, check_pair
 
 PREVIEW_STEP = 5e-3  # [s] reference sampling of the preview

@@ -36,14 +36,9 @@ from exocore.runtime.process import SessionProcess
 from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts
 from exocore.runtime.states import STATES, Command
-from exocore.session import (
-    SessionConfig,
-    SessionPlan,
-    SessionResult,
-    build_session,
-    run_session,
-    simulate_plan,
-)
+from exocore.session.config import SessionConfig
+from exocore.session.plan import SessionPlan, build_session
+from exocore.session.result import SessionResult, run_session, simulate_plan
 
 # --- simulation -------------------------------------------------------------------------------
 

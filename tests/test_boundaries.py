@@ -20,7 +20,7 @@ FORBIDDEN_IN_EXOCORE = {"fastapi", "uvicorn", "starlette", "viser", "sqlite3", "
 ALLOWED_LAZY = {("config.py", "pydantic_core"), ("config.py", "pydantic_core.core_schema")}
 # The maths: no clock, environment or file access (time and configuration are passed in).
 MATHS = ["models", "routines", "controllers", "simulator.py", "metrics.py", "disturbances.py",
-         "anthropometry.py", "session.py", "validation.py", "compiled.py", "supervisor.py",
+         "anthropometry.py", "session", "validation.py", "compiled.py", "supervisor.py",
          "runtime/states.py", "runtime/samples.py"]
 FORBIDDEN_IN_MATHS = {"time", "datetime", "os", "pathlib", "io", "socket", "subprocess",
                       "random", "threading", "logging.handlers"}

@@ -51,7 +51,7 @@ import numpy as np
 
 from exocore.catalogue import default_catalogue
 from exocore.lab.sweep import SweepResult, SweepSpec, _result, run_outcomes
-from exocore.session import ROUTINE_DEVICES
+from exocore.session.config import ROUTINE_DEVICES
 from exocore.validation import ConfigError
 
 #: The clinical targets the rule checks on the median patient (issue 12).
@@ -318,7 +318,7 @@ def run_report_card(spec: SweepSpec, controllers: tuple[str, ...] | None = None,
 
 def default_choices() -> dict[str, dict[str, Any]]:
     """Each routine's default controller, why, and the rule (for ``exoconsole controllers``)."""
-    from exocore.session import DEFAULT_CONTROLLER
+    from exocore.session.config import DEFAULT_CONTROLLER
 
     rule = ("smooth first (median chattering ≤ 250 N·m/s every joint), then accurate (median "
             "MAE ≤ 0.5° every joint), then fewest failed patients, then fewest off target, "

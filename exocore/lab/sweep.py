@@ -80,16 +80,9 @@ from exocore.anthropometry import BodyMeasurements
 from exocore.catalogue import default_catalogue
 from exocore.metrics import window_mask
 from exocore.preview import LimitViolation, preview_plan
-from exocore.session import (
-    ROUTINE_DEVICES,
-    SENSOR_PRESETS,
-    Patient,
-    SessionConfig,
-    SessionResult,
-    _default_lengths,
-    build_session,
-    run_session,
-)
+from exocore.session.config import ROUTINE_DEVICES, SENSOR_PRESETS, Patient, SessionConfig
+from exocore.session.plan import build_session, default_lengths
+from exocore.session.result import SessionResult, run_session
 from exocore.spawn import single_threaded_blas
 from exocore.validation import ConfigError, check_choice, check_known_fields, check_range
 
@@ -597,7 +590,7 @@ def _result(spec: SweepSpec, draws: tuple[PatientDraw, ...], configs: list[Sessi
             outcomes: list[PatientOutcome]) -> SweepResult:
     rows = []
     for d, cfg, out in zip(draws, configs, outcomes, strict=True):
-        rows.append(SweepRow(d, _default_lengths(spec.routine, cfg.patient), out.status,
+        rows.append(SweepRow(d, default_lengths(spec.routine, cfg.patient), out.status,
                              out.message, out.metrics, out.limits, cfg.rom_margin,
                              tuple(float(x) for x in
                                    ROUTINE_DEVICES[spec.routine].torque_limits)))

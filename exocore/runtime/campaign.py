@@ -46,7 +46,7 @@ from exocore.runtime.session_runtime import (
     make_loop,
 )
 from exocore.runtime.states import Command, Fault
-from exocore.session import SessionConfig
+from exocore.session.config import SessionConfig
 from exocore.supervisor import SafetyLimits
 from exocore.validation import ConfigError
 

@@ -44,7 +44,8 @@ from exocore.runtime.loop import (
     StopSource,
 )
 from exocore.runtime.samples import LEG_CODES
-from exocore.session import SessionConfig, SessionPlan, build_session
+from exocore.session.config import SessionConfig
+from exocore.session.plan import SessionPlan, build_session
 from exocore.supervisor import SafetyLimits
 from exocore.validation import ConfigError, check_range
 

@@ -40,7 +40,7 @@ from exocore.runtime.clock import MonotonicClock
 from exocore.runtime.process import LAST_WORDS, SessionProcess
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
 from exocore.runtime.states import Fault
-from exocore.session import SessionConfig
+from exocore.session.config import SessionConfig
 
 logger = logging.getLogger(__name__)
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from exocore.lab.reproduce.comparison import controller_label, md_table
-from exocore.session import SessionResult
+from exocore.session.result import SessionResult
 from exocore.validation import ConfigError, check_range
 
 

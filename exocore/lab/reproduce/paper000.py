@@ -19,7 +19,8 @@ from exocore.lab.reproduce.experiment import (
     unstated_table,
 )
 from exocore.lab.reproduce.figures import FigureWriter, Line, Panel, figure_links
-from exocore.session import PAPER_PROTOCOLS, paper_config, run_session
+from exocore.session.config import PAPER_PROTOCOLS, paper_config
+from exocore.session.result import run_session
 
 log = logging.getLogger(__name__)
 

@@ -34,14 +34,9 @@ from exocore.lab.reproduce.experiment import (
     unstated_table,
 )
 from exocore.lab.reproduce.figures import FigureWriter, Line, Panel, figure_links
-from exocore.session import (
-    PAPER_PROTOCOLS,
-    SessionPlan,
-    SessionResult,
-    build_session,
-    paper_config,
-    run_session,
-)
+from exocore.session.config import PAPER_PROTOCOLS, paper_config
+from exocore.session.plan import SessionPlan, build_session
+from exocore.session.result import SessionResult, run_session
 from exocore.validation import ConfigError, check_range
 
 log = logging.getLogger(__name__)

@@ -20,13 +20,9 @@ from exocore.models import gait_hip_knee
 from exocore.models.virtual_user import CuffParams, Resist
 from exocore.routines.force_reference import aux_reference
 from exocore.routines.gait import GaitTrajectory
-from exocore.session import (
-    SENSOR_PRESETS,
-    Patient,
-    SessionConfig,
-    build_session,
-    simulate_plan,
-)
+from exocore.session.config import SENSOR_PRESETS, Patient, SessionConfig
+from exocore.session.plan import build_session
+from exocore.session.result import simulate_plan
 from exocore.simulator import SensorConfig
 
 log = logging.getLogger(__name__)
