@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 
 from exocore.catalogue import Catalogue, builtin_catalogue
+from exocore.faults import STATES, Command
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts
-from exocore.runtime.states import STATES, Command
 from exocore.session.config import SessionConfig
 from exocore.session.plan import SessionPlan, build_session
 from exocore.session.result import SessionResult, run_session, simulate_plan

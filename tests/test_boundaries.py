@@ -21,7 +21,7 @@ ALLOWED_LAZY = {("config.py", "pydantic_core"), ("config.py", "pydantic_core.cor
 # The maths: no clock, environment or file access (time and configuration are passed in).
 MATHS = ["models", "routines", "controllers", "simulator.py", "metrics.py", "disturbances.py",
          "anthropometry.py", "session", "validation.py", "compiled.py", "supervisor.py",
-         "runtime/states.py", "runtime/samples.py"]
+         "faults.py", "runtime/states.py", "runtime/samples.py"]
 FORBIDDEN_IN_MATHS = {"time", "datetime", "os", "pathlib", "io", "socket", "subprocess",
                       "random", "threading", "logging.handlers"}
 FORBIDDEN_CALLS = {"open", "print", "input"}
@@ -74,11 +74,12 @@ def test_the_check_itself_catches_a_violation(tmp_path: Path) -> None:
 
 #: exocore's layers, lowest first; a module belongs to the first entry whose prefix names it
 #: (``pkg`` = the package and everything in it). A module may import its own layer and those
-#: below, never one above. The fault and state names (runtime/states.py) and the sample record
-#: (runtime/samples.py) import nothing, so they are base-layer names the supervisor may use,
-#: although they still sit in runtime/.
+#: below, never one above. The fault, state and command names are exocore/faults.py, in the
+#: foundation, so the supervisor names its faults without reaching into runtime/ (the state
+#: machine, runtime/states.py, is the runtime's). The sample record (runtime/samples.py)
+#: imports nothing, so it is a base-layer name, although it still sits in runtime/.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("foundation", ("validation", "config", "compiled", "clock", "spawn", "runtime.states",
+    ("foundation", ("validation", "config", "compiled", "clock", "spawn", "faults",
                     "runtime.samples")),
     ("body and signals", ("anthropometry", "models", "disturbances", "metrics")),
     ("controller interface", ("controllers.base", "controllers.spec")),
@@ -170,6 +171,24 @@ def test_the_layer_checks_catch_an_upward_import_and_a_cycle() -> None:
     assert _violations(graph) == ["exocore.validation (foundation) imports exocore.session "
                                   "(session)"]
     assert _cycle(graph) == ["session", "validation", "session"]
+
+
+def test_the_supervisor_reaches_into_no_runtime_module() -> None:
+    """Its fault names come from the foundation (exocore/faults.py), not runtime/states.py."""
+    deps = _graph()["supervisor"]
+    assert "faults" in deps
+    assert not [d for d in deps if d == "runtime" or d.startswith("runtime.")], deps
+
+
+def test_the_layers_are_listed_lowest_first() -> None:
+    """The layer list the other checks apply (printed with ``pytest -s``), and each module
+    of exocore in exactly the first layer that names it."""
+    names = [name for name, _ in LAYERS]
+    assert names[0] == "foundation" and names[-1] == "service"
+    print("\nexocore's layers, lowest first:\n" + "\n".join(
+        f"  {i}. {name}: {', '.join(prefixes)}" for i, (name, prefixes) in enumerate(LAYERS)))
+    assert _layer("faults") == 0 and _layer("runtime.states") == names.index("runtime")
+    assert _layer("supervisor") < _layer("runtime.loop")
 
 
 def test_a_hardware_bridge_imports_no_emulator() -> None:

@@ -28,9 +28,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from exocore.faults import LATCHED, Command, SessionState
 from exocore.runtime.channels import FAULT, STATE, TORQUE_ON
 from exocore.runtime.loop import ControlLoop, QueueCommands
-from exocore.runtime.states import LATCHED, Command, SessionState
 from exocore.supervisor import SupervisorState
 
 LEG_NAMES = ("left", "right")

@@ -27,6 +27,7 @@ from exocore.bridges.simulated import (
     SimulatorBridgeConfig,
 )
 from exocore.clock import ManualClock, MonotonicClock
+from exocore.faults import Command, Fault
 from exocore.runtime.bilateral import BilateralLoop
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.loop import (
@@ -45,7 +46,6 @@ from exocore.runtime.session_runtime import (
     make_bridges,
     make_loop,
 )
-from exocore.runtime.states import Command, Fault
 from exocore.session.config import SessionConfig
 from exocore.supervisor import SafetyLimits
 from exocore.validation import ConfigError

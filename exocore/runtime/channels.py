@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from exocore.faults import Fault
 from exocore.runtime.samples import SAMPLE_DTYPE
-from exocore.runtime.states import Fault
 
 _HEADER = 8  # int64 slots before the records
 

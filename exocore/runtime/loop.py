@@ -38,6 +38,16 @@ from exocore.bridges.base import Bridge, exception_text
 from exocore.clock import Clock, ManualClock
 from exocore.config import check_fields, param
 from exocore.controllers.base import N_AUX, CompiledController
+from exocore.faults import (
+    ACTIVE,
+    CATEGORY_0,
+    FAULT_MESSAGES,
+    LATCHED,
+    TERMINAL,
+    Command,
+    Fault,
+    SessionState,
+)
 from exocore.models.two_link import acceleration, gravity_entries
 from exocore.routines.base import SessionTrajectory, quintic, transition_duration
 from exocore.runtime.channels import (
@@ -59,17 +69,7 @@ from exocore.runtime.channels import (
     StatusBlock,
 )
 from exocore.runtime.samples import N_INTERNALS, SAMPLE_DTYPE
-from exocore.runtime.states import (
-    ACTIVE,
-    CATEGORY_0,
-    FAULT_MESSAGES,
-    LATCHED,
-    TERMINAL,
-    Command,
-    Fault,
-    SessionState,
-    apply_command,
-)
+from exocore.runtime.states import apply_command
 from exocore.simulator import observer_gains, observer_update
 from exocore.supervisor import (
     SafetyLimits,

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from exocore.clock import ManualClock, MonotonicClock
+from exocore.faults import FAULT_MESSAGES, STATES, Command, Fault, SessionState
 from exocore.runtime.channels import (
     ALIVE,
     EXITED,
@@ -76,7 +77,6 @@ from exocore.runtime.session_runtime import (
     make_bridges,
     make_loop,
 )
-from exocore.runtime.states import FAULT_MESSAGES, STATES, Command, Fault, SessionState
 from exocore.spawn import single_threaded_blas
 
 logger = logging.getLogger(__name__)

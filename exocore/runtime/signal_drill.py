@@ -35,11 +35,11 @@ from typing import Any
 from exocore.bridges.dynamixel import Mx106Config, P1Table, P2Table
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
 from exocore.emulators.mx106 import Mx106Emulator
+from exocore.faults import Fault
 from exocore.runtime.channels import TORQUE_ON
 from exocore.runtime.clock import MonotonicClock
 from exocore.runtime.process import LAST_WORDS, SessionProcess
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
-from exocore.runtime.states import Fault
 from exocore.session.config import SessionConfig
 
 logger = logging.getLogger(__name__)
