@@ -163,6 +163,10 @@ def test_fast_pace_is_refused_on_hardware() -> None:
 @pytest.mark.parametrize(("kw", "field"), [
     ({"limits": LimitOverrides(torque_cap=(25.0, 5.0))}, "limits.torque_cap[0]"),
     ({"session": session(legs="both"), "bridge": "knee_ankle"}, "session.legs"),
+    ({"session": session(legs="both"), "bridge": "emulated_rig"}, "session.legs"),
+    ({"pace": "fast", "bridge": "emulated_rig"}, "pace"),
+    ({"session": session(routine="gait", controller="antsmc"), "bridge": "emulated_rig"},
+     "bridge"),
     ({"ring_seconds": 0.0}, "ring_seconds"),
 ])
 def test_an_invalid_session_is_refused_before_it_starts(kw: dict[str, object], field: str

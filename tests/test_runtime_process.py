@@ -112,7 +112,7 @@ def test_the_watchdog_switches_the_servo_off_when_the_loop_process_is_killed(pro
         ankle = Mx106Config(port=emu.port, protocol=protocol, bus_watchdog=0.0,
                             zero_offset=emu.params.initial_position - math.radians(35.0),
                             safety_factor=5.0)
-        cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
+        cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
                             hardware=KneeAnkleHardwareConfig(ankle=ankle))
         # A Python emulator behind a pseudo-terminal answers in milliseconds, not the
         # microseconds of a real bus: the watchdog allows 0.5 s before it calls a stall.
@@ -134,7 +134,7 @@ def test_the_watchdog_switches_the_servo_off_when_the_loop_process_is_killed(pro
 def test_an_unhomed_servo_refuses_to_start_on_the_hardware_path() -> None:
     with Mx106Emulator(2, MonotonicClock()) as emu:
         ankle = Mx106Config(port=emu.port, protocol=2, zero_offset=None, safety_factor=5.0)
-        cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
+        cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
                             hardware=KneeAnkleHardwareConfig(ankle=ankle))
         sp = SessionProcess(cfg)
         try:

@@ -352,6 +352,9 @@ def test_catalogue_publishes_defaults_units_and_ranges(world: dict[str, Any]) ->
     devices = alice.get("/api/v1/devices").json()["devices"]
     knee_ankle = next(d for d in devices if d["name"] == "knee_ankle")
     assert knee_ankle["joints"][1]["torque_limit_nm"] == pytest.approx(5.6)
+    bridges = {b["name"]: b for b in alice.get("/api/v1/devices").json()["bridges"]}
+    assert set(bridges) == {"sim", "knee_ankle", "emulated_rig"}
+    assert bridges["emulated_rig"]["needs_passing_preview"] is True
     routines = alice.get("/api/v1/routines").json()["routines"]
     assert {r["name"] for r in routines} == {"acl", "gait"}
     schema = alice.get("/api/v1/schema").json()

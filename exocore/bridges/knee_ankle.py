@@ -3,7 +3,8 @@
 Knee: a Harmonic Drive FHA-14C-100 with an AMT203 12-bit encoder on SPI
 (:class:`~exocore.bridges.harmonic_drive.HarmonicDriveJoint`). Ankle: a Dynamixel MX-106T in
 torque mode on a serial bus (:class:`~exocore.bridges.dynamixel.Mx106`). Together they are an
-:class:`~exocore.bridges.base.ActuatorBridge`; the loop runs at the slower joint's rate.
+:class:`~exocore.bridges.base.ActuatorBridge` (:func:`knee_ankle_bridge`); the loop runs at the
+slower joint's rate.
 
 What is real and what still needs hardware:
 
@@ -11,17 +12,20 @@ What is real and what still needs hardware:
   against an emulated MX-106 on a pseudo-terminal; the AMT203 SPI protocol, tested against
   an emulated encoder; the failsafe that switches the MX-106's torque off from another
   process;
-* needs hardware: the knee's SPI link (``knee.spi = "spidev"`` uses Linux spidev, untested
-  here) and the knee's motor amplifier — there is no amplifier integration yet, so a real
-  knee is refused with that reason. ``knee.spi = "emulated"`` runs the knee's whole protocol
-  against the emulated encoder, amplifier and a 1-DOF link, in the loop process — a
-  hardware-in-the-loop rehearsal with a real (or emulated) MX-106 at the ankle.
+* needs hardware: the knee's SPI link (Linux spidev, ``knee.spi_bus`` / ``knee.spi_device``,
+  untested here) and the knee's motor amplifier — there is no amplifier integration yet, so
+  the hardware bridge (``bridge = "knee_ankle"``) is refused with that reason
+  (:func:`build_knee_ankle_bridge`).
+
+The rehearsal rig is its own bridge kind, chosen explicitly: ``bridge = "emulated_rig"``
+(:func:`exocore.emulators.rig.build_emulated_rig`) runs this bridge's knee protocol against
+an emulated encoder, amplifier and 1-DOF link in the loop process, with a real (or emulated)
+MX-106 at the ankle. This module, like every hardware bridge, imports no emulator.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 from exocore.bridges.base import ActuatorBridge, CombinedFailsafe, JointActuator
 from exocore.bridges.dynamixel import Mx106Config, Mx106Failsafe, mx106_on_port
@@ -29,13 +33,9 @@ from exocore.clock import Clock
 from exocore.config import Section, check_fields, param
 from exocore.validation import ConfigError
 
-KNEE_SPI = ("emulated", "spidev")
-
 
 @dataclass(frozen=True, slots=True)
 class KneeConfig:
-    spi: Literal["emulated", "spidev"] = param(
-        "emulated", doc="emulated (in-process encoder + amplifier + link) or spidev")
     spi_bus: int = param(0, 0, 255, "", "Linux spidev bus")
     spi_device: int = param(0, 0, 255, "", "Linux spidev chip select")
     assume_homed: bool = param(True, doc="the encoder zero comes from an earlier calibration")
@@ -53,8 +53,6 @@ class KneeAnkleHardwareConfig(Section):
     def __post_init__(self) -> None:
         check_fields(self)
 
-
-
     def failsafe(self) -> CombinedFailsafe:
         """What the watchdog runs from outside the loop process: the MX-106's torque off over
         its own connection. (The knee's failsafe is its amplifier's enable line.)"""
@@ -63,20 +61,17 @@ class KneeAnkleHardwareConfig(Section):
                                                a.reply_timeout),))
 
 
-def build_knee_ankle_bridge(config: KneeAnkleHardwareConfig, clock: Clock,
-                            knee: JointActuator | None = None) -> ActuatorBridge:
-    """Open nothing yet: the loop opens the bridge (and so each transport) itself.
+def knee_ankle_bridge(knee: JointActuator, config: KneeAnkleHardwareConfig,
+                      clock: Clock) -> ActuatorBridge:
+    """The knee–ankle bridge around ``knee`` with the MX-106 ankle on ``config.ankle``'s port.
+    Opens nothing yet: the loop opens the bridge (and so each transport) itself."""
+    return ActuatorBridge((knee, mx106_on_port(config.ankle, clock)))
 
-    ``knee``: the knee joint when it is not this hardware's own — the emulated rig
-    (``knee.spi = "emulated"``), which the runtime builds from :mod:`exocore.emulators` and
-    passes in: a hardware bridge imports no emulator.
-    """
-    if config.knee.spi == "spidev":
-        raise ConfigError("knee.spi", "no motor-amplifier integration exists yet for the "
-                                      "FHA-14C knee; run the knee emulated (knee.spi = "
-                                      "'emulated') until one is written")
-    if knee is None:
-        raise ConfigError("knee.spi", "knee.spi = 'emulated' needs the emulated knee rig "
-                                      "(exocore.emulators.amt203.emulated_knee)")
-    ankle = mx106_on_port(config.ankle, clock)
-    return ActuatorBridge((knee, ankle))
+
+def build_knee_ankle_bridge(config: KneeAnkleHardwareConfig, clock: Clock) -> ActuatorBridge:
+    """The hardware bridge: refused until a motor amplifier for the FHA-14C knee is
+    integrated (the knee's torque path does not exist yet)."""
+    raise ConfigError("bridge", "bridge = 'knee_ankle': no motor-amplifier integration exists "
+                                "yet for the FHA-14C knee; rehearse on bridge = "
+                                "'emulated_rig' (emulated knee, the MX-106 on "
+                                "hardware.ankle.port) until one is written")

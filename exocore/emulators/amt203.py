@@ -416,9 +416,9 @@ def emulated_harmonic_joint(clock: Clock, name: str = "knee", *,
 
 
 def emulated_knee(clock: Clock, assume_homed: bool = True) -> HarmonicDriveJoint:
-    """The knee–ankle device's emulated knee (``knee.spi = "emulated"``): the FHA-14C
-    joint on an emulated AMT203, amplifier and 1-DOF link, for the runtime to hand to
-    :func:`exocore.bridges.knee_ankle.build_knee_ankle_bridge`."""
+    """The knee–ankle device's emulated knee (the ``emulated_rig`` bridge,
+    :func:`exocore.emulators.rig.build_emulated_rig`): the FHA-14C joint on an emulated
+    AMT203, amplifier and 1-DOF link."""
     rig = emulated_harmonic_joint(clock, "knee",
                                   joint_config=HarmonicJointConfig(assume_homed=assume_homed))
     return rig.joint

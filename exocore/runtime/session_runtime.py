@@ -49,7 +49,11 @@ from exocore.session.plan import SessionPlan, build_session
 from exocore.supervisor import SafetyLimits
 from exocore.validation import ConfigError, check_range
 
-BRIDGE_KINDS = ("simulator", "knee_ankle")
+#: The bridge kinds: the simulated leg; the knee–ankle hardware; the emulated knee–ankle rig
+#: (the hardware bridge's protocols with an emulated knee, the MX-106 on ``hardware.ankle``).
+BRIDGE_KINDS = ("simulator", "knee_ankle", "emulated_rig")
+#: The kinds that drive the knee–ankle device (one leg, the ACL routine, real time).
+KNEE_ANKLE_BRIDGES = ("knee_ankle", "emulated_rig")
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,12 +91,14 @@ class RuntimeConfig(Document):
     # The pace is stored here only; the loop's own copy (LoopConfig.pace) is set from it.
     pace: Pace = param("realtime", doc="realtime (the wall clock) or fast (as fast as it "
                                        "computes; simulator only)")
-    bridge: Literal["simulator", "knee_ankle"] = param(
-        "simulator", doc="the device: the simulated leg, or the knee–ankle hardware")
+    bridge: Literal["simulator", "knee_ankle", "emulated_rig"] = param(
+        "simulator", doc="the device: the simulated leg, the knee–ankle hardware, or the "
+                         "emulated rig (an emulated knee, the MX-106 on hardware.ankle.port)")
     simulator: SimulatorBridgeConfig = param(factory=SimulatorBridgeConfig,
                                              doc="the simulated device (bridge = simulator)")
     hardware: KneeAnkleHardwareConfig = param(factory=KneeAnkleHardwareConfig,
-                                              doc="the hardware (bridge = knee_ankle)")
+                                              doc="the knee–ankle device (bridge = knee_ankle "
+                                                  "or emulated_rig)")
     limits: LimitOverrides = param(factory=LimitOverrides, doc="per-patient safety limits")
     loop: LoopConfig = param(factory=LoopConfig, doc="the control loop")
     ring_seconds: float = param(10.0, 0.01, 600.0, "s",
@@ -154,9 +160,9 @@ def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], Sessi
                                           "on the simulator bridge)")
     if config.pace == "fast" and config.bridge != "simulator":
         raise ConfigError("pace", "the 'fast' pace runs only on the simulator")
-    if config.bridge == "knee_ankle" and config.session.routine != "acl":
-        raise ConfigError("bridge", "the knee_ankle bridge is the knee–ankle device: its "
-                                    "routine is 'acl'")
+    if config.bridge in KNEE_ANKLE_BRIDGES and config.session.routine != "acl":
+        raise ConfigError("bridge", f"the {config.bridge} bridge is the knee–ankle device: "
+                                    "its routine is 'acl'")
     sess = config.session
     if config.bridge == "simulator":
         # The simulator bridge runs the rigid leg; the lab's other plants are the offline
@@ -214,19 +220,19 @@ def _leg_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock, i: int) 
                                (float(limits[0]), float(limits[1])), clock, sim,
                                plan.disturbance, stops=stops)
     if config.bridge == "knee_ankle":
-        knee = None
-        if config.hardware.knee.spi == "emulated":  # the rig is chosen here, explicitly
-            from exocore.emulators.amt203 import emulated_knee
+        return build_knee_ankle_bridge(config.hardware, clock)
+    if config.bridge == "emulated_rig":
+        # Imported here: only a session on the rig loads emulator code.
+        from exocore.emulators.rig import build_emulated_rig
 
-            knee = emulated_knee(clock, config.hardware.knee.assume_homed)
-        return build_knee_ankle_bridge(config.hardware, clock, knee)
+        return build_emulated_rig(config.hardware, clock)
     raise ConfigError("bridge", f"unknown bridge {config.bridge!r}")  # pragma: no cover
 
 
 def failsafe_for(config: RuntimeConfig) -> Callable[[], None] | None:
     """The action the watchdog runs from outside the loop process, built without opening
     anything (None: the device dies with the loop, as the simulator does)."""
-    if config.bridge == "knee_ankle":
+    if config.bridge in KNEE_ANKLE_BRIDGES:
         return config.hardware.failsafe()
     return None
 

@@ -65,7 +65,7 @@ def drill_config(port: str, protocol: int, initial_position: float) -> RuntimeCo
     ankle = Mx106Config(port=port, protocol=protocol, bus_watchdog=0.0,
                         zero_offset=initial_position - math.radians(35.0), safety_factor=5.0,
                         reply_timeout=0.05)
-    return RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
+    return RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
                          hardware=KneeAnkleHardwareConfig(ankle=ankle),
                          limits=LimitOverrides(overrun_budget=50, stall_time=0.25))
 

@@ -212,13 +212,16 @@ class SessionIn(Strict):
     gains: dict[str, float | bool | list[float]] = Field(default_factory=dict)
     legs: Literal["left", "right", "both"] | None = Field(
         None, description="default: the patient's affected side")
-    device: Literal["sim", "knee_ankle"] = "sim"
+    device: Literal["sim", "knee_ankle", "emulated_rig"] = Field(
+        "sim", description="sim (the simulated leg), knee_ankle (the hardware) or "
+                           "emulated_rig (an emulated knee, the MX-106 on hardware.ankle.port)")
     pace: Literal["realtime", "fast"] = "realtime"
     duration_s: float | None = Field(None, gt=0.0, le=36000.0,
                                      description="[s] routine duration (else repetitions)")
     repetitions: int | None = Field(None, ge=1, le=1000)
     simulator: SimulatorIn = Field(default_factory=lambda: SimulatorIn())
-    hardware: dict[str, Any] | None = Field(None, description="the knee_ankle bridge's "
+    hardware: dict[str, Any] | None = Field(None, description="the knee_ankle or "
+                                                              "emulated_rig bridge's "
                                                               "configuration")
     options: dict[str, Any] = Field(default_factory=dict,
                                     description="further SessionConfig fields (advanced)")

@@ -96,7 +96,10 @@ def devices(who: UserDep) -> dict[str, Any]:
     return {"devices": [describe_device(d) for d in ROUTINE_DEVICES.values()],
             "bridges": [{"name": "sim", "kind": "simulator", "paces": ["realtime", "fast"]},
                         {"name": "knee_ankle", "kind": "hardware", "paces": ["realtime"],
-                         "routines": ["acl"], "needs_passing_preview": True}]}
+                         "routines": ["acl"], "needs_passing_preview": True},
+                        {"name": "emulated_rig", "kind": "emulated knee + MX-106",
+                         "paces": ["realtime"], "routines": ["acl"],
+                         "needs_passing_preview": True}]}
 
 
 @router.get("/schema")
