@@ -84,7 +84,7 @@ from exocore.models.two_link import (
     acceleration,
     rigid_deriv,
 )
-from exocore.validation import ConfigError, check_range
+from exocore.validation import ConfigError
 
 #: Estimator names; the compiled loop takes the index (0 ideal, 1 observer, 2 eso).
 ESTIMATORS = ("ideal", "observer", "eso")
@@ -125,18 +125,14 @@ class SensorConfig:
 
 @dataclass(frozen=True, slots=True)
 class SimulationConfig:
-    dt: float = 1e-3  # [s] control period (1 kHz)
-    substeps: int = 1  # RK4 steps per control period
-    seed: int = 0
-    sensor: SensorConfig = field(default_factory=SensorConfig)
-    delays: Delays = field(default_factory=Delays)  # sensing / actuation, whole periods
+    dt: float = param(1e-3, 1e-5, 0.02, "s", "control period (1 kHz)")
+    substeps: int = param(1, 1, 100, "", "RK4 steps per control period")
+    seed: int = param(0, 0, 2**63 - 1, "", "seed of the sensor noise")
+    sensor: SensorConfig = param(factory=SensorConfig, doc="how the controller sees the plant")
+    delays: Delays = param(factory=Delays, doc="sensing / actuation, whole periods")
 
     def __post_init__(self) -> None:
-        check_range("dt", self.dt, 1e-5, 0.02, "s")
-        check_range("substeps", self.substeps, 1, 100)
-        check_range("seed", self.seed, 0, 2**63 - 1)
-        if not isinstance(self.delays, Delays):
-            raise ConfigError("delays", "delays must be a Delays(sensing, actuation)")
+        check_fields(self)
 
 
 class Disturbance(Protocol):

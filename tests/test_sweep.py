@@ -93,7 +93,7 @@ def test_spec_round_trips_through_json() -> None:
 
 @pytest.mark.parametrize(("kw", "field", "says"), [
     ({"patients": 0}, "patients", "1 to 100000"),
-    ({"patients": 2.5}, "patients", "integer"),
+    ({"patients": 2.5}, "patients", "whole number"),
     ({"uncertainty": (0.0, 0.31)}, "uncertainty[1]", "0 to 0.3"),
     ({"body_mass": (10.0, 80.0)}, "body_mass[0]", "20 to 250 kg"),
     ({"height": (2.0, 1.8)}, "height", "low end is above"),

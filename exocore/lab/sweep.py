@@ -70,7 +70,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
 
@@ -78,6 +78,7 @@ import numpy as np
 
 from exocore.anthropometry import BodyMeasurements
 from exocore.catalogue import default_catalogue
+from exocore.config import check_fields, param
 from exocore.metrics import window_mask
 from exocore.preview import LimitViolation, preview_plan
 from exocore.session.config import ROUTINE_DEVICES, SENSOR_PRESETS, Patient, SessionConfig
@@ -143,22 +144,18 @@ _LINK_MEASURE = {"acl": ("shank_length", "foot_length"),
 Range = tuple[float, float]
 
 
-def _check_pair(name: str, value: Any, lo: float, hi: float, unit: str) -> Range:
-    """A (low, high) range with lo ≤ low ≤ high ≤ hi, as a tuple of floats."""
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
-        raise ConfigError(name, f"{name} must be a (low, high) pair, got {value!r}")
-    a, b = value
-    check_range(f"{name}[0]", a, lo, hi, unit)
-    check_range(f"{name}[1]", b, lo, hi, unit)
-    if a > b:
-        raise ConfigError(name, f"{name} = ({a:g}, {b:g}): the low end is above the high end")
-    return float(a), float(b)
-
-
 def _check_int(name: str, value: Any, lo: int, hi: int) -> None:
+    """A whole-number argument (not a configuration field: those are declared) in [lo, hi]."""
     if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
         raise ConfigError(name, f"{name} must be an integer, got {value!r}")
     check_range(name, int(value), lo, hi)
+
+
+def _ordered(name: str, pair: Range) -> None:
+    """A (low, high) range whose ends are each already checked: low ≤ high."""
+    if pair[0] > pair[1]:
+        raise ConfigError(name, f"{name} = ({pair[0]:g}, {pair[1]:g}): the low end is above "
+                                "the high end")
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,56 +181,46 @@ class SweepSpec:
     docstring for the sampling and the decisions behind it.
     """
 
-    routine: Literal["acl", "gait"] = "gait"
-    controller: str = "antsmc"
-    gains: dict[str, Any] = field(default_factory=dict)  # overrides of the defaults
-    patients: int = 64  # N, Latin-hypercube patients (corners come on top)
-    seed: int = 0
-    body_mass: Range = (50.0, 110.0)  # [kg]
-    height: Range = (1.50, 1.95)  # [m]
-    female_fraction: float = 0.5  # [-] share of female patients
-    link_source: Literal["sampled", "height"] = "sampled"
-    link_ranges: tuple[Range, Range] | None = None  # [m] per device link; None: the device's
-    uncertainty: Range = (0.0, MAX_UNCERTAINTY)  # [-] model error fraction
-    include_corners: bool = False
-    disturbance: Literal["none", "paper", "spasm"] = "none"
-    repetitions: int = 3
-    duration: float | None = None  # [s]
-    lead_in: float | None = None  # [s] None: the session's default
-    lead_out: float | None = None  # [s]
-    sensor: str = "encoder"  # a name in SENSOR_PRESETS
-    legs: Literal["left", "right", "both"] = "right"  # "both": per joint, the worse leg
+    routine: Literal["acl", "gait"] = param("gait", doc="the routine every patient runs")
+    controller: str = param("antsmc", doc="a name in the controller catalogue")
+    gains: dict[str, Any] = param(factory=dict, doc="overrides of the controller's defaults")
+    patients: int = param(64, 1, MAX_PATIENTS, "", "N, Latin-hypercube patients (corners come "
+                                                   "on top)")
+    seed: int = param(0, 0, 2**63 - 1, "", "seed of the sampling and of every session")
+    body_mass: Range = param((50.0, 110.0), 20.0, 250.0, "kg", "(low, high) body mass")
+    height: Range = param((1.50, 1.95), 1.0, 2.3, "m", "(low, high) stature")
+    female_fraction: float = param(0.5, 0.0, 1.0, "", "share of female patients")
+    link_source: Literal["sampled", "height"] = param(
+        "sampled", doc="device links sampled in link_ranges, or estimated from the height")
+    link_ranges: tuple[Range, Range] | None = param(
+        None, 0.0, 10.0, "m", "(low, high) per device link; null: the device's adjustment "
+                              "ranges")
+    uncertainty: Range = param((0.0, MAX_UNCERTAINTY), 0.0, MAX_UNCERTAINTY, "",
+                               "(low, high) nominal-model error fraction")
+    include_corners: bool = param(False, doc="add the 2^k corners of the varied ranges")
+    disturbance: Literal["none", "paper", "spasm"] = param("none", doc="external torque")
+    # The session's own fields: checked by the session itself (on the middle patient).
+    repetitions: int = param(3, doc="as the session's repetitions")
+    duration: float | None = param(None, doc="[s] as the session's duration")
+    lead_in: float | None = param(None, 0.0, 60.0, "s", "null: the session's default")
+    lead_out: float | None = param(None, 0.0, 60.0, "s", "null: the session's default")
+    sensor: str = param("encoder", doc="a name in SENSOR_PRESETS")
+    legs: Literal["left", "right", "both"] = param(
+        "right", doc="both: per joint, the worse leg")
 
     def __post_init__(self) -> None:
-        check_choice("routine", self.routine, tuple(ROUTINE_DEVICES))
+        # Types, ranges (per end of each range) and choices from the declarations above.
+        check_fields(self)
         default_catalogue().get(self.controller)  # names the field and the choices
-        _check_int("patients", self.patients, 1, MAX_PATIENTS)
-        _check_int("seed", self.seed, 0, 2**63 - 1)
-        object.__setattr__(self, "body_mass",
-                           _check_pair("body_mass", self.body_mass, 20.0, 250.0, "kg"))
-        object.__setattr__(self, "height", _check_pair("height", self.height, 1.0, 2.3, "m"))
-        check_range("female_fraction", self.female_fraction, 0.0, 1.0)
-        check_choice("link_source", self.link_source, LINK_SOURCES)
+        for name in ("body_mass", "height", "uncertainty"):
+            _ordered(name, getattr(self, name))
         if self.link_ranges is not None:
             if self.link_source != "sampled":
                 raise ConfigError("link_ranges", "link_ranges apply to link_source = "
                                                  "'sampled' only")
-            if len(self.link_ranges) != 2:
-                raise ConfigError("link_ranges", "link_ranges needs one (low, high) range per "
-                                                 f"device link (2), got {len(self.link_ranges)}")
-            object.__setattr__(self, "link_ranges", tuple(
-                self._check_link_range(i, r) for i, r in enumerate(self.link_ranges)))
-        object.__setattr__(self, "uncertainty", _check_pair(
-            "uncertainty", self.uncertainty, 0.0, MAX_UNCERTAINTY, ""))
-        if not isinstance(self.include_corners, bool):
-            raise ConfigError("include_corners", "include_corners must be true or false")
-        check_choice("disturbance", self.disturbance, SWEEP_DISTURBANCES)
+            for i, r in enumerate(self.link_ranges):
+                self._check_link_range(i, r)
         check_choice("sensor", self.sensor, tuple(SENSOR_PRESETS))
-        check_choice("legs", self.legs, ("left", "right", "both"))
-        for name in ("lead_in", "lead_out"):
-            v = getattr(self, name)
-            if v is not None:
-                check_range(name, v, 0.0, 60.0, "s")
         object.__setattr__(self, "gains", {
             k: tuple(float(x) for x in v) if isinstance(v, (list, tuple)) else v
             for k, v in self.gains.items()})
@@ -245,9 +232,10 @@ class SweepSpec:
                           sum(self.uncertainty) / 2, 0)
         self.session_config(mid)
 
-    def _check_link_range(self, i: int, value: Any) -> Range:
+    def _check_link_range(self, i: int, pair: Range) -> None:
+        """One device link's (low, high): ordered, and each end a plausible body length."""
         name = f"link_ranges[{i}]"
-        pair = _check_pair(name, value, 0.0, 10.0, "m")
+        _ordered(name, pair)
         measure = _LINK_MEASURE[self.routine][i]
         link = ROUTINE_DEVICES[self.routine].links[i]
         for end, v in enumerate(pair):
@@ -256,7 +244,6 @@ class SweepSpec:
             except ConfigError as err:
                 raise ConfigError(f"{name}[{end}]",
                                   f"{name}[{end}] ({link.name}): {err}") from None
-        return pair
 
     def link_bounds(self) -> tuple[Range, Range]:
         """The (low, high) range of each device link [m] the patients are drawn from."""
@@ -343,13 +330,7 @@ class SweepSpec:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SweepSpec:
         check_known_fields((f.name for f in fields(cls)), data, "sweep")
-        kw = dict(data)
-        for name in ("body_mass", "height", "uncertainty"):
-            if kw.get(name) is not None:
-                kw[name] = tuple(kw[name])
-        if kw.get("link_ranges") is not None:
-            kw["link_ranges"] = tuple(tuple(r) for r in kw["link_ranges"])
-        return cls(**kw)
+        return cls(**data)  # check_fields turns the JSON lists into tuples
 
 
 @dataclass(frozen=True, slots=True)

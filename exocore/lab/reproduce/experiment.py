@@ -6,9 +6,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from exocore.config import check_fields, param
 from exocore.lab.reproduce.comparison import controller_label, md_table
 from exocore.session.result import SessionResult
-from exocore.validation import ConfigError, check_range
 
 
 @dataclass(frozen=True, slots=True)
@@ -20,14 +20,14 @@ class ExperimentOutcome:
 
 @dataclass(frozen=True, slots=True)
 class ReproduceOptions:
-    quick: bool = False  # one routine cycle per run (tests); not comparable with the papers
-    dpi: int = 100  # [dots per inch] of the PNG figures
-    command: str = "exoconsole reproduce --out reproduce-out"  # as written into the report
+    quick: bool = param(False, doc="one routine cycle per run (tests); not comparable with "
+                                   "the papers")
+    dpi: int = param(100, 30, 600, "dots per inch", "of the PNG figures")
+    command: str = param("exoconsole reproduce --out reproduce-out",
+                         doc="as written into the report")
 
     def __post_init__(self) -> None:
-        check_range("dpi", self.dpi, 30, 600)
-        if self.dpi != int(self.dpi):
-            raise ConfigError("dpi", "dpi must be a whole number")
+        check_fields(self)
 
 
 def run_document(result: SessionResult) -> dict[str, Any]:
