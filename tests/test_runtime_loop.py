@@ -65,7 +65,7 @@ def test_stop_ramps_down_to_rest_and_ends_stopped() -> None:
     r = run([(0.0, "start"), (6.0, "stop")])
     assert r.outcome.state is SessionState.STOPPED
     assert _states(r.samples)[-2:] == ["lead_out", "stopped"]
-    rest = np.array(r.loop.parts.rest_pose)
+    rest = np.array(r.loop.parts.trajectory.rest_pose)
     assert np.abs(r.samples["q"][-1] - rest).max() < math.radians(2.0)
     assert not r.bridge.torque_on
 

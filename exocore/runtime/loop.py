@@ -212,9 +212,8 @@ class LoopParts:
     """What one leg's loop runs (built by :mod:`exocore.runtime.session_runtime`)."""
 
     controller: CompiledController
-    trajectory: SessionTrajectory
+    trajectory: SessionTrajectory  # its rest_pose is where a stop ramps to
     limits: SafetyLimits
-    rest_pose: tuple[float, float]  # [rad]
 
 
 class ControlLoop:
@@ -407,7 +406,7 @@ class ControlLoop:
     def _begin_stop_ramp(self) -> None:
         """Stop: a quintic from the current reference to rest, then STOPPED."""
         end = np.zeros(6)
-        end[0:2] = self.parts.rest_pose
+        end[0:2] = self.parts.trajectory.rest_pose
         start = self.ref.copy()
         dur = transition_duration(start, end, self.cfg.max_lead_speed, 1.0)
         self.trajectory = _Ramp(start, end, dur)

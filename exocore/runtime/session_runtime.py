@@ -180,8 +180,7 @@ def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], Sessi
     plan = build_session(sess)
     parts = tuple(
         LoopParts(controller=lp.controller, trajectory=lp.trajectory,
-                  limits=safety_limits(plan, config.limits, i),
-                  rest_pose=lp.trajectory.rest_pose)
+                  limits=safety_limits(plan, config.limits, i))
         for i, lp in enumerate(plan.legs))
     return parts, plan
 
