@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -51,7 +51,8 @@ from exocore.validation import ConfigError, check_range
 
 #: The bridge kinds: the simulated leg; the knee–ankle hardware; the emulated knee–ankle rig
 #: (the hardware bridge's protocols with an emulated knee, the MX-106 on ``hardware.ankle``).
-BRIDGE_KINDS = ("simulator", "knee_ankle", "emulated_rig")
+BridgeKind = Literal["simulator", "knee_ankle", "emulated_rig"]
+BRIDGE_KINDS: tuple[str, ...] = get_args(BridgeKind)
 #: The kinds that drive the knee–ankle device (one leg, the ACL routine, real time).
 KNEE_ANKLE_BRIDGES = ("knee_ankle", "emulated_rig")
 
@@ -91,7 +92,7 @@ class RuntimeConfig(Document):
     # The pace is stored here only; the loop's own copy (LoopConfig.pace) is set from it.
     pace: Pace = param("realtime", doc="realtime (the wall clock) or fast (as fast as it "
                                        "computes; simulator only)")
-    bridge: Literal["simulator", "knee_ankle", "emulated_rig"] = param(
+    bridge: BridgeKind = param(
         "simulator", doc="the device: the simulated leg, the knee–ankle hardware, or the "
                          "emulated rig (an emulated knee, the MX-106 on hardware.ankle.port)")
     simulator: SimulatorBridgeConfig = param(factory=SimulatorBridgeConfig,
