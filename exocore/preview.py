@@ -81,7 +81,9 @@ import numpy as np
 from exocore.metrics import window_mask
 from exocore.models.two_link import TwoLinkParams
 from exocore.routines.compiled import session_reference
-from exocore.session import SessionConfig, SessionPlan, SessionResult, build_session, run_session
+from exocore.session.config import SessionConfig
+from exocore.session.plan import SessionPlan, build_session
+from exocore.session.result import SessionResult, run_session
 from exocore.validation import ConfigError, check_pair
 
 PREVIEW_STEP = 5e-3  # [s] reference sampling of the preview

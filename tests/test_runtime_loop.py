@@ -65,7 +65,7 @@ def test_stop_ramps_down_to_rest_and_ends_stopped() -> None:
     r = run([(0.0, "start"), (6.0, "stop")])
     assert r.outcome.state is SessionState.STOPPED
     assert _states(r.samples)[-2:] == ["lead_out", "stopped"]
-    rest = np.array(r.loop.parts.rest_pose)
+    rest = np.array(r.loop.parts.trajectory.rest_pose)
     assert np.abs(r.samples["q"][-1] - rest).max() < math.radians(2.0)
     assert not r.bridge.torque_on
 
@@ -163,6 +163,10 @@ def test_fast_pace_is_refused_on_hardware() -> None:
 @pytest.mark.parametrize(("kw", "field"), [
     ({"limits": LimitOverrides(torque_cap=(25.0, 5.0))}, "limits.torque_cap[0]"),
     ({"session": session(legs="both"), "bridge": "knee_ankle"}, "session.legs"),
+    ({"session": session(legs="both"), "bridge": "emulated_rig"}, "session.legs"),
+    ({"pace": "fast", "bridge": "emulated_rig"}, "pace"),
+    ({"session": session(routine="gait", controller="antsmc"), "bridge": "emulated_rig"},
+     "bridge"),
     ({"ring_seconds": 0.0}, "ring_seconds"),
 ])
 def test_an_invalid_session_is_refused_before_it_starts(kw: dict[str, object], field: str

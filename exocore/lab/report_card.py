@@ -55,7 +55,7 @@ import numpy as np
 from exocore.catalogue import default_catalogue
 from exocore.lab.sweep import SweepResult, SweepSpec, _result, run_outcomes
 from exocore.preview import CHATTER_TARGET, MAE_TARGET  # the clinical targets (issue 12)
-from exocore.session import ROUTINE_DEVICES
+from exocore.session.config import ROUTINE_DEVICES
 from exocore.validation import ConfigError
 
 #: Why each routine's default controller is what it is: the rule's verdict on the report
@@ -337,7 +337,7 @@ def run_report_card(spec: SweepSpec, controllers: tuple[str, ...] | None = None,
 
 def default_choices() -> dict[str, dict[str, Any]]:
     """Each routine's default controller, why, and the rule (for ``exoconsole controllers``)."""
-    from exocore.session import DEFAULT_CONTROLLER
+    from exocore.session.config import DEFAULT_CONTROLLER
 
     rule = ("smooth first (median chattering ≤ 250 N·m/s every joint), then accurate (median "
             "MAE ≤ 0.5° every joint), then fewest failed patients, then fewest off target, "

@@ -38,6 +38,16 @@ from exocore.bridges.base import Bridge, exception_text
 from exocore.clock import Clock, ManualClock
 from exocore.config import check_fields, param
 from exocore.controllers.base import N_AUX, CompiledController
+from exocore.faults import (
+    ACTIVE,
+    CATEGORY_0,
+    FAULT_MESSAGES,
+    LATCHED,
+    TERMINAL,
+    Command,
+    Fault,
+    SessionState,
+)
 from exocore.models.two_link import acceleration, gravity_entries
 from exocore.routines.base import SessionTrajectory, quintic, transition_duration
 from exocore.runtime.channels import (
@@ -59,17 +69,7 @@ from exocore.runtime.channels import (
     StatusBlock,
 )
 from exocore.runtime.samples import N_INTERNALS, SAMPLE_DTYPE
-from exocore.runtime.states import (
-    ACTIVE,
-    CATEGORY_0,
-    FAULT_MESSAGES,
-    LATCHED,
-    TERMINAL,
-    Command,
-    Fault,
-    SessionState,
-    apply_command,
-)
+from exocore.runtime.states import apply_command
 from exocore.simulator import observer_gains, observer_update
 from exocore.supervisor import (
     SafetyLimits,
@@ -212,9 +212,8 @@ class LoopParts:
     """What one leg's loop runs (built by :mod:`exocore.runtime.session_runtime`)."""
 
     controller: CompiledController
-    trajectory: SessionTrajectory
+    trajectory: SessionTrajectory  # its rest_pose is where a stop ramps to
     limits: SafetyLimits
-    rest_pose: tuple[float, float]  # [rad]
 
 
 class ControlLoop:
@@ -417,7 +416,7 @@ class ControlLoop:
     def _begin_stop_ramp(self) -> None:
         """Stop: a quintic from the current reference to rest, then STOPPED."""
         end = np.zeros(6)
-        end[0:2] = self.parts.rest_pose
+        end[0:2] = self.parts.trajectory.rest_pose
         start = self.ref.copy()
         dur = transition_duration(start, end, self.cfg.max_lead_speed, 1.0)
         self.trajectory = _Ramp(start, end, dur)

@@ -35,12 +35,12 @@ from typing import Any
 from exocore.bridges.dynamixel import Mx106Config, P1Table, P2Table
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
 from exocore.emulators.mx106 import Mx106Emulator
+from exocore.faults import Fault
 from exocore.runtime.channels import TORQUE_ON
 from exocore.runtime.clock import MonotonicClock
 from exocore.runtime.process import LAST_WORDS, SessionProcess
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
-from exocore.runtime.states import Fault
-from exocore.session import SessionConfig
+from exocore.session.config import SessionConfig
 
 logger = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ def drill_config(port: str, protocol: int, initial_position: float) -> RuntimeCo
     ankle = Mx106Config(port=port, protocol=protocol, bus_watchdog=0.0,
                         zero_offset=initial_position - math.radians(35.0), safety_factor=5.0,
                         reply_timeout=0.05)
-    return RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
+    return RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
                          hardware=KneeAnkleHardwareConfig(ankle=ankle),
                          limits=LimitOverrides(overrun_budget=50, stall_time=0.25))
 
