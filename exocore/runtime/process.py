@@ -323,7 +323,12 @@ class SessionProcess:
             time.sleep(0.01)
 
     def send(self, command: Command | str) -> None:
-        self._cmd.send((Command(command).value, time.perf_counter()))
+        """Send a command to the loop; :class:`BrokenPipeError` once the pipe is closed (by
+        :meth:`close`, or never opened): the loop has ended or is ending, nothing reads it."""
+        cmd = self._cmd
+        if cmd is None:
+            raise BrokenPipeError("the loop's command pipe is closed: the loop has ended")
+        cmd.send((Command(command).value, time.perf_counter()))
 
     def heartbeat(self) -> None:
         self.send(Command.HEARTBEAT)

@@ -51,6 +51,10 @@ LATCHED = frozenset({SessionState.FAULTED, SessionState.ESTOPPED})
 IDLE_OR_LATCHED = LATCHED | {SessionState.IDLE}
 
 
+class SessionEndedError(RuntimeError):
+    """A command for a session whose loop has ended (the API answers 409)."""
+
+
 @dataclass(eq=False)
 class Viewer:
     loop: asyncio.AbstractEventLoop
@@ -104,13 +108,35 @@ class LiveSession:
                                         daemon=True)
         self._thread.start()
 
+    def has_ended(self) -> bool:
+        """The loop takes no more commands: it has exited, or the session is being closed
+        (its command pipe is, or is about to be, gone)."""
+        return (self.ended.is_set() or self._closing.is_set()
+                or (self._thread is not None and not self.process.alive()))
+
+    def _check_running(self) -> None:
+        if self.has_ended():
+            status = self.final_status or "ending"
+            raise SessionEndedError(f"session {self.session_id} has ended (status {status}); "
+                                    "its loop takes no more commands")
+
     def command(self, command: Command) -> None:
+        """Forward ``command`` to the loop; :class:`SessionEndedError` once it has ended."""
+        self._check_running()
         if command is Command.START and not self._started_sent:
             self._started_sent = True
             self.store.update_session(self.session_id, started_at=time.time())
-        self.process.send(command)
+        try:
+            self.process.send(command)
+        except (BrokenPipeError, OSError) as exc:  # it ended between the check and the send
+            raise SessionEndedError(f"session {self.session_id} has ended: {exc}") from None
 
     def heartbeat(self) -> None:
+        """A client's heartbeat, forwarded; :class:`SessionEndedError` once it has ended."""
+        self.command(Command.HEARTBEAT)
+
+    def _own_heartbeat(self) -> None:
+        """The drain thread's heartbeat at the fast pace (an ended loop needs none)."""
         with contextlib.suppress(BrokenPipeError, OSError):
             self.process.heartbeat()
 
@@ -125,7 +151,7 @@ class LiveSession:
                 self.process.send(Command.STOP)
             deadline = time.monotonic() + timeout / 2
             while self.process.alive() and time.monotonic() < deadline:
-                self.heartbeat()
+                self._own_heartbeat()
                 time.sleep(0.05)
         self._closing.set()
         self.ended.wait(timeout)
@@ -244,7 +270,7 @@ class LiveSession:
                 if not alive:
                     break
                 if fast and now - last_hb > FAST_HEARTBEAT:
-                    self.heartbeat()
+                    self._own_heartbeat()
                     last_hb = now
                 time.sleep(DRAIN_INTERVAL)
             for leg, parts in pending.items():

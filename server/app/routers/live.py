@@ -22,6 +22,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from server.app.access import websocket_principal
 from server.app.console import Console
+from server.app.live_sessions import SessionEndedError
 
 router = APIRouter(tags=["live"])
 POLICY_VIOLATION = 1008
@@ -58,7 +59,9 @@ async def live(ws: WebSocket, session_id: int) -> None:
         with contextlib.suppress(WebSocketDisconnect):
             while True:
                 text = await ws.receive_text()
-                with contextlib.suppress(ValueError, TypeError, AttributeError):
+                # A heartbeat after the loop ended is dropped: the "end" message follows.
+                with contextlib.suppress(ValueError, TypeError, AttributeError,
+                                         SessionEndedError):
                     if json.loads(text).get("type") == "heartbeat":
                         session.heartbeat()
 

@@ -23,6 +23,7 @@ from server.app import exports, recordings
 from server.app.access import ConsoleDep, Principal, UserDep, patient_for, session_for
 from server.app.console import Console
 from server.app.errors import from_config_error, unprocessable
+from server.app.live_sessions import SessionEndedError
 from server.app.preview import preview
 from server.app.schemas import (
     CommandOut,
@@ -176,15 +177,20 @@ def _command(session_id: int, command: Command, who: Principal, console: Console
     if live is None:
         raise HTTPException(status.HTTP_409_CONFLICT,
                             f"session {session_id} is not running (status {row['status']})")
+    # Between the loop's exit and the session leaving the running set, every command
+    # (heartbeat included) is the same 409: the loop takes no more.
     try:
         if command is Command.HEARTBEAT:
             live.heartbeat()
         elif command is Command.STOP and live.state.value in ("idle", "faulted", "estopped"):
+            if live.has_ended():
+                raise SessionEndedError(f"session {session_id} has ended; its loop takes no "
+                                        "more commands")
             live.close()  # nothing moves: end the session (the loop makes itself safe)
         else:
             live.command(command)
-    except (BrokenPipeError, OSError) as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"the loop has ended: {exc}") from None
+    except SessionEndedError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
     if command is not Command.HEARTBEAT:
         console.store.add_event(session_id, "command", {"command": command.value},
                                 t=live.last_t, user_id=who.user_id)
