@@ -15,7 +15,9 @@ import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
+from exocore.preview import preview_limits
 from server.app.security import Passwords
+from server.app.session_configs import plan_session
 from server.storage import Database, DatabaseTooNewError
 from tests._server import PASSWORD, PATIENT, bearer, build_app, do_setup, login
 
@@ -268,6 +270,21 @@ def test_preview_lists_the_limits_it_would_violate(world: dict[str, Any]) -> Non
     torque = [v for v in pre["violations"] if v["limit"] == "torque"]
     assert torque and torque[0]["joint"] == "knee" and torque[0]["allowed"] == 2.0
     assert torque[0]["value"] > 2.0
+    # The verdict is the core's preview_limits on the exact planned configuration: the same
+    # violations, values and limits (not a second opinion of the server's).
+    profile = world["app"].state.console.store.get_patient(pid)["profile"]
+    planned = plan_session(profile, {"routine": "acl", "duration_s": 5.0})
+    core = preview_limits(planned.runtime.session, planned.runtime.limits.torque_cap)
+    assert not core.ok
+    served = [(v["kind"], v["field"], v["value"], v["allowed"])
+              for v in pre["violations"] if v["source"] == "core"]
+    expected = [(v.kind, v.field, v.value, v.limit) for v in core.violations
+                if v.severity == "violation"
+                and not (v.kind == "patient_cap" and v.field.endswith("[1]"))]
+    assert served == expected and ("patient_cap", "patient_torque_caps[0]") in [
+        s[:2] for s in served]
+    assert pre["joints"]["knee"]["predicted_peak_torque_nm"] == pytest.approx(
+        core.predicted_peak_torque[0])
 
 
 def _path_for(route: APIRoute, ids: dict[str, int]) -> str:

@@ -1,51 +1,105 @@
-"""A session's preview: the exact configuration simulated on the patient's model, judged.
+"""A session's preview: the limits the core says the configuration would violate, and the
+exact configuration simulated on the patient's model.
 
-The offline simulator (:func:`exocore.session.run_session`) runs the same session the
-runtime would run (patient model, routine fitted into the effective ROM, controller and
-gains, sensor model); the preview then sets what it predicts against the limits the
-runtime's supervisor will enforce (:func:`exocore.runtime.session_runtime.safety_limits`:
-the stricter of actuator and patient torque caps, the effective ROM plus its braking zone,
-the tracking-error limit):
+Two sources, each for what it can know:
 
-* peak |commanded torque| per joint against the actuator's limit and the patient's cap;
-* the angles reached (clinical degrees) against the effective ROM, and the share of it used;
-* predicted tracking (RMS and max error), and the session's metrics in the core's schema.
+* **the core's limits** — :func:`exocore.preview.preview_limits` (the one definition of
+  "the limits a configuration would violate", shared with the CLI and the controller lab):
+  a refused configuration, the predicted peak torque per joint (inverse dynamics of the
+  patient's true model along the whole session trajectory, plus the disturbance's bound)
+  against the actuator (``saturation``) and the patient's caps (``patient_cap``), and the
+  reference's clearance from the ROM ends against the braking margin (``rom_margin``).
+  Its warnings (within 90 % of a limit) are listed apart and do not fail the preview;
+* **the closed loop** — :func:`exocore.session.run_session` runs what the runtime would run
+  (controller and gains, sensor model, nominal-model error) and shows what only a closed
+  loop shows: the simulated commanded torque, the angles reached (clinical degrees) and the
+  share of the effective ROM used, the tracking error (RMS and max) and the session's
+  metrics. It adds a violation where the runtime's supervisor
+  (:func:`exocore.runtime.session_runtime.safety_limits`) would stop the session and the
+  core's preview cannot say so: a tracking error beyond the supervisor's limit, motion
+  beyond the hard ROM ends, a diverging simulation.
 
-Every exceeded limit is listed; the preview passes when none is. Why judge the command
-(before saturation) rather than the applied torque: the simulator saturates at the
-actuator, so a plan that needs more than the cap would look compliant after saturation
-while in fact it cannot track — or, with the supervisor's torque limit, would fault.
-
-This module is the one place to delegate to a core preview function once the controller
-lab provides one.
+Decision (README "Server and REST API"): torque and ROM-margin verdicts are the core's
+alone, so the server and ``exoconsole`` never disagree on them; the simulated commanded
+peak is reported beside the core's predicted peak (``peak_torque_nm`` and
+``predicted_peak_torque_nm``), not judged a second time. A patient cap no stricter than
+the actuator's is the actuator's limit (already ``saturation``), so the core's duplicate
+``patient_cap`` verdict for it is dropped. The preview passes when no violation is listed.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
 
+from exocore.preview import LimitViolation, PreviewResult, preview_limits
 from exocore.runtime.session_runtime import RuntimeConfig, safety_limits
 from exocore.session import run_session
 
-#: A command within this fraction above a limit is rounding, not a violation.
-_TOLERANCE = 1e-9
+#: The core's kinds under the ``limit`` names the API has always used.
+_LIMIT_OF_KIND = {"saturation": "torque", "patient_cap": "torque", "rom_margin": "rom",
+                  "refused": "refused"}
+
+
+def _joint_of(v: LimitViolation, joints: tuple[str, ...]) -> str | None:
+    """The joint a core verdict concerns (``torque.knee``, ``rom.ankle``,
+    ``patient_torque_caps[1]``), or None."""
+    m = re.fullmatch(r"(?:torque|rom)\.(\w+)", v.field)
+    if m and m.group(1) in joints:
+        return m.group(1)
+    m = re.fullmatch(r"patient_torque_caps\[(\d)\]", v.field)
+    if m and int(m.group(1)) < len(joints):
+        return joints[int(m.group(1))]
+    return None
+
+
+def _core_item(v: LimitViolation, joints: tuple[str, ...]) -> dict[str, Any]:
+    d = v.to_dict()
+    # The core's ``limit`` (the number) is the API's ``allowed``; ``limit`` names the kind.
+    return {"source": "core", **d, "allowed": d["limit"], "limit": _LIMIT_OF_KIND[v.kind],
+            "joint": _joint_of(v, joints)}
+
+
+def core_limits(runtime: RuntimeConfig) -> tuple[PreviewResult, list[dict[str, Any]],
+                                                 list[dict[str, Any]]]:
+    """The core's verdict on ``runtime``'s session and the patient's caps: (result,
+    violations, warnings) as API items."""
+    caps = runtime.limits.torque_cap
+    result = preview_limits(runtime.session, caps)
+    joints = result.joints
+    violations: list[dict[str, Any]] = []
+    warnings: list[dict[str, Any]] = []
+    for v in result.violations:
+        if v.kind == "patient_cap" and caps is not None and result.torque_limits:
+            j = joints.index(_joint_of(v, joints) or joints[0])
+            if caps[j] >= result.torque_limits[j]:
+                continue  # the actuator's own limit: reported as saturation
+        (violations if v.severity == "violation" else warnings).append(_core_item(v, joints))
+    return result, violations, warnings
 
 
 def preview(runtime: RuntimeConfig) -> dict[str, Any]:
+    core, violations, warnings = core_limits(runtime)
+    base: dict[str, Any] = {"warnings": warnings, "not_predicted": list(core.not_predicted),
+                            "joints": {}, "duration_s": 0.0, "metrics": {}}
+    if "refused" in core.kinds():
+        return {"passed": False, "violations": violations, **base}
     result = run_session(runtime.session)
     plan = result.plan
     device = plan.device
     limits = safety_limits(plan, runtime.limits)
+    predicted = dict(zip(core.joints, core.predicted_peak_torque, strict=True))
+    clearance = dict(zip(core.joints, core.rom_clearance, strict=True))
     joints: dict[str, dict[str, Any]] = {}
-    violations: list[dict[str, Any]] = []
     for lp in plan.legs:
         res = result.results[lp.leg]
         upto = max(res.completed, 2)
         if res.diverged:
-            violations.append({"leg": lp.leg, "limit": "simulation",
+            violations.append({"source": "simulation", "leg": lp.leg, "joint": None,
+                               "limit": "simulation",
                                "message": f"the simulated {lp.leg} leg diverged at "
                                           f"t = {res.t[min(res.completed, res.t.size - 1)]:.3f} s"})
         q_clin = np.degrees(device.to_clinical(res.x[:upto, 0:2]))
@@ -63,30 +117,30 @@ def preview(runtime: RuntimeConfig) -> dict[str, Any]:
             reached = (float(q_clin[:, j].min()), float(q_clin[:, j].max()))
             rms = math.degrees(float(np.sqrt(np.mean(res.error[:upto, j] ** 2))))
             worst = math.degrees(float(err[:, j].max()))
+            pred = predicted.get(spec.name, math.nan)
             joints[name] = {
                 "leg": lp.leg, "joint": spec.name,
-                "peak_torque_nm": peak, "actuator_limit_nm": spec.torque_limit,
-                "patient_cap_nm": cap, "torque_use": peak / cap if cap > 0 else math.inf,
+                "peak_torque_nm": peak, "predicted_peak_torque_nm": pred,
+                "actuator_limit_nm": spec.torque_limit,
+                "patient_cap_nm": cap, "torque_use": pred / cap if cap > 0 else math.inf,
                 "reached_deg": list(reached), "effective_rom_deg": [lo, hi],
                 "hard_limits_deg": [hlo, hhi],
+                "rom_clearance_deg": math.degrees(clearance.get(spec.name, math.nan)),
                 "rom_use": (reached[1] - reached[0]) / (hi - lo) if hi > lo else 0.0,
                 "tracking_rms_deg": rms, "tracking_max_deg": worst,
             }
-            if peak > cap * (1 + _TOLERANCE):
-                violations.append({"leg": lp.leg, "joint": spec.name, "limit": "torque",
-                                   "value": peak, "allowed": cap, "unit": "N·m",
-                                   "message": f"{name}: predicted peak torque {peak:.2f} N·m "
-                                              f"exceeds the cap {cap:.2f} N·m"})
             if reached[0] < hlo - 1e-6 or reached[1] > hhi + 1e-6:
-                violations.append({"leg": lp.leg, "joint": spec.name, "limit": "rom",
-                                   "value": list(reached), "allowed": [hlo, hhi], "unit": "°",
-                                   "message": f"{name}: predicted motion {reached[0]:.1f}…"
+                violations.append({"source": "simulation", "leg": lp.leg, "joint": spec.name,
+                                   "limit": "rom", "value": list(reached),
+                                   "allowed": [hlo, hhi], "unit": "°",
+                                   "message": f"{name}: simulated motion {reached[0]:.1f}…"
                                               f"{reached[1]:.1f}° leaves {hlo:.1f}…{hhi:.1f}°"})
             allowed_err = math.degrees(limits.tracking_error)
             if worst > allowed_err:
-                violations.append({"leg": lp.leg, "joint": spec.name, "limit": "tracking",
-                                   "value": worst, "allowed": allowed_err, "unit": "°",
-                                   "message": f"{name}: predicted tracking error {worst:.1f}° "
+                violations.append({"source": "simulation", "leg": lp.leg, "joint": spec.name,
+                                   "limit": "tracking", "value": worst,
+                                   "allowed": allowed_err, "unit": "°",
+                                   "message": f"{name}: simulated tracking error {worst:.1f}° "
                                               f"exceeds the supervisor's {allowed_err:.1f}°"})
-    return {"passed": not violations, "violations": violations, "joints": joints,
+    return {"passed": not violations, "violations": violations, **base, "joints": joints,
             "duration_s": float(plan.duration), "metrics": result.metrics}

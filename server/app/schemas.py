@@ -231,7 +231,13 @@ class PreviewOut(BaseModel):
     config_hash: str
     legs_run: list[str]
     bilateral_note: str | None
-    violations: list[dict[str, Any]]
+    violations: list[dict[str, Any]] = Field(
+        description="every limit broken: the core's (exocore.preview.preview_limits, "
+                    "source 'core') and the closed loop's (source 'simulation')")
+    warnings: list[dict[str, Any]] = Field(
+        default_factory=list, description="the core's near-limit predictions (do not fail)")
+    not_predicted: list[str] = Field(default_factory=list,
+                                     description="what the core's prediction leaves out")
     joints: dict[str, dict[str, Any]]
     duration_s: float
     metrics: dict[str, Any]
