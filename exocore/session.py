@@ -128,6 +128,7 @@ from exocore.routines.force_reference import (
     aux_reference,
 )
 from exocore.routines.gait import GaitTrajectory
+from exocore.routines.table import TabulatedRoutine, check_table
 from exocore.simulator import (
     Disturbance,
     SensorConfig,
@@ -328,6 +329,12 @@ class SessionConfig(Document):
         None, doc="rows (t [s] from the session start, F1 [N·m], F2 [N·m]) for "
                   "force_reference = 'table', human on exoskeleton, model coordinates")
     force_participation: float = param(0.08, 0.0, 1.0, "", "κ of the gait interaction profile")
+    routine_table: _TABLE | None = param(
+        None, doc="a custom routine played instead of the routine's own on its device: rows "
+                  "(t [s], q1 [rad], q2 [rad]) of clinical angles sampled uniformly at 20–500 "
+                  "Hz (exocore.routines.table); played as recorded (never scaled), "
+                  "repetitions times (a repeated table must end where it starts); it must "
+                  "fit the effective ROM")
     nominal_model: Literal["auto", "lumped", "exoskeleton"] = param(
         "auto", doc="the controller's nominal model: lumped (exoskeleton + patient), "
                     "exoskeleton (its own links; needs a user), or auto (the exoskeleton's "
@@ -345,6 +352,33 @@ class SessionConfig(Document):
             self.tabulated_disturbance()  # validates times and torques
         self._check_plant()
         self._check_gains()
+        if self.routine_table is not None:
+            self._check_table()
+
+    def _check_table(self) -> None:
+        """A custom routine's table (:func:`exocore.routines.table.check_table`) and the
+        options it leaves no meaning to."""
+        assert self.routine_table is not None
+        if self.paper_conditions:
+            raise ConfigError("routine_table", "the paper's conditions run the paper's "
+                                               "routine: routine_table must be null")
+        if self.duration is not None:
+            raise ConfigError("duration", "a custom routine lasts as long as its table "
+                                          "(times repetitions): duration must be null")
+        if self.legs == "both":
+            raise ConfigError("legs", "a custom routine's table drives one leg: legs must "
+                                      "be 'left' or 'right'")
+        check_table(self.routine_table, ROUTINE_DEVICES[self.routine].joint_names,
+                    self.repetitions)
+
+    def tabulated_routine(self) -> TabulatedRoutine | None:
+        """The custom routine of ``routine_table`` on the session's device (None without)."""
+        if self.routine_table is None:
+            return None
+        device = ROUTINE_DEVICES[self.routine]
+        times, clinical = check_table(self.routine_table, device.joint_names,
+                                      self.repetitions)
+        return TabulatedRoutine(times, device.to_model(clinical), self.repetitions)
 
     def _check_gains(self) -> None:
         """Each gain override is a number, a bool or a list of numbers; a built-in controller's
@@ -540,6 +574,9 @@ def _default_lengths(routine: str, patient: Patient) -> tuple[float, float]:
 
 
 def _routine(config: SessionConfig, phase: float) -> Routine:
+    table = config.tabulated_routine()
+    if table is not None:
+        return table
     if config.routine == "acl":
         cycle = _cycle(config)
         reps = config.repetitions
@@ -594,6 +631,25 @@ def _effective_rom(device: DeviceSpec, patient: Patient, margin: float
         lo.append(a)
         hi.append(b)
     return np.array(lo), np.array(hi)
+
+
+def _check_table_fits(routine: TabulatedRoutine, device: DeviceSpec, rom_low: np.ndarray,
+                      rom_high: np.ndarray, margin: float) -> None:
+    """A custom routine inside the effective ROM (model coordinates, margin removed), or a
+    :class:`ConfigError` naming the first row outside, in clinical degrees."""
+    outside = routine.first_outside(rom_low, rom_high)
+    if outside is None:
+        return
+    row, j, t, q = outside
+    spec = device.joints[j]
+    lo, hi = sorted(float(spec.to_clinical(x)) for x in (rom_low[j], rom_high[j]))
+    raise ConfigError(
+        f"routine_table[{row}][{j + 1}]",
+        f"routine_table[{row}][{j + 1}] (t = {t:.3f} s): the custom routine takes the "
+        f"{spec.name} to {math.degrees(float(spec.to_clinical(q))):.1f}°, outside the "
+        f"effective ROM {math.degrees(lo):.1f}° to {math.degrees(hi):.1f}° (the patient's ∩ the "
+        f"device's, minus the {math.degrees(margin):.1f}° braking margin at each end); a "
+        "custom routine is played as recorded, never scaled")
 
 
 def _rest_and_start(config: SessionConfig, device: DeviceSpec, routine: Routine,
@@ -799,7 +855,11 @@ def build_session(config: SessionConfig) -> SessionPlan:
                                   f"{config.patient.height:.2f} m; measure the limbs and set "
                                   "patient.link_lengths)") from err
             rom_low, rom_high = _effective_rom(device, config.patient, config.rom_margin)
-            fitted = fit_into_rom(routine, rom_low, rom_high, device.joint_names)
+            if isinstance(routine, TabulatedRoutine):
+                _check_table_fits(routine, device, rom_low, rom_high, config.rom_margin)
+                fitted = routine  # played as recorded (exocore.routines.table)
+            else:
+                fitted = fit_into_rom(routine, rom_low, rom_high, device.joint_names)
         split = _split(config) if config.user != "none" else None
         exo_nominal = split is not None and nominal_is_exoskeleton(config)
         model_of = split[0] if split is not None and exo_nominal else plant

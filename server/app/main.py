@@ -36,6 +36,7 @@ from server.app.routers import (
     health,
     live,
     patients,
+    routines,
     sessions,
     setup,
     users,
@@ -140,7 +141,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                    "type": str(e.get("type", ""))} for e in exc.errors()]
         return JSONResponse({"detail": detail}, status_code=422)
 
-    for module in (health, setup, auth, users, audit, patients, catalogue, sessions, live,
+    for module in (health, setup, auth, users, audit, patients, routines, catalogue, sessions,
+                   live,
                    console_views):
         app.include_router(module.router)
 

@@ -207,7 +207,10 @@ class SimulatorIn(Strict):
 
 class SessionIn(Strict):
     patient_id: int = Field(ge=1)
-    routine: Literal["acl", "gait"] = "acl"
+    routine: Literal["acl", "gait", "custom"] = "acl"
+    custom_routine_id: int | None = Field(
+        None, ge=1, le=2**62, description="routine 'custom': one of the patient's uploaded "
+                                          "routines (GET /patients/{id}/routines)")
     controller: str | None = Field(None, max_length=32, description="default: the routine's")
     gains: dict[str, float | bool | list[float]] = Field(default_factory=dict)
     legs: Literal["left", "right", "both"] | None = Field(

@@ -38,7 +38,7 @@ from exocore.validation import ConfigError
 
 #: The fields the request itself sets; ``options`` may not set them again.
 MANAGED_FIELDS = frozenset({"routine", "controller", "gains", "legs", "patient", "repetitions",
-                            "duration", "cycle_duration", "amplitude"})
+                            "duration", "cycle_duration", "amplitude", "routine_table"})
 #: [s] of samples the ring holds at the fast pace, which outruns the drain thread's reads.
 FAST_RING_SECONDS = 120.0
 ROUTINE_JOINTS = {"acl": ("knee", "ankle"), "gait": ("hip", "knee")}
@@ -120,8 +120,26 @@ def _one_leg(profile: dict[str, Any]) -> str:
 def plan_session(profile: dict[str, Any], request: dict[str, Any],
                  catalogue: Catalogue | None = None) -> PlannedSession:
     """The exact runtime configuration (raises :class:`ConfigError` naming the field); the
-    controller is resolved against ``catalogue`` (the server's, plug-ins included)."""
+    controller is resolved against ``catalogue`` (the server's, plug-ins included).
+
+    ``routine = "custom"``: ``request["custom_routine"]`` is the stored custom routine (the
+    router resolves ``custom_routine_id`` for the patient); its table is the core's
+    ``routine_table`` on its device's routine, played once unless ``repetitions`` says
+    otherwise, on one leg."""
     routine = request["routine"]
+    custom = request.get("custom_routine")
+    if routine == "custom":
+        if custom is None:
+            raise ConfigError("custom_routine_id", "routine 'custom' needs custom_routine_id: "
+                                                   "a routine uploaded for this patient "
+                                                   "(POST /api/v1/patients/{id}/routines)")
+        if request.get("duration_s") is not None:
+            raise ConfigError("duration_s", "a custom routine lasts as long as its table "
+                                            "(times repetitions): duration_s must be null")
+        routine = str(custom["routine"])
+    elif request.get("custom_routine_id") is not None:
+        raise ConfigError("custom_routine_id", "custom_routine_id is given only with "
+                                               "routine 'custom'")
     options = dict(request.get("options") or {})
     for key in options:
         if key in MANAGED_FIELDS:
@@ -131,7 +149,8 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
     patient = {"body_mass": profile["mass_kg"], "height": profile["height_m"],
                "sex": profile["sex"], "link_lengths": _pair(profile, ROUTINE_LINKS[routine]),
                "rom_min": rom_min, "rom_max": rom_max}
-    legs_requested = request.get("legs") or profile.get("affected_side", "right")
+    legs_requested = request.get("legs") or (_one_leg(profile) if custom is not None
+                                             else profile.get("affected_side", "right"))
     session: dict[str, Any] = {
         "routine": routine,
         "controller": request.get("controller") or DEFAULT_CONTROLLER[routine],
@@ -144,7 +163,11 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
         "cycle_duration": profile.get("acl_cycle_s" if routine == "acl" else "gait_period_s"),
         **options,
     }
-    if routine == "gait":
+    if custom is not None:
+        session["routine_table"] = custom["angle_table"]
+        session["repetitions"] = request.get("repetitions") or 1
+        del session["cycle_duration"], session["duration"]
+    elif routine == "gait":
         session["amplitude"] = profile.get("gait_amplitude", 0.6)
     device = request.get("device", "sim")
     pace = request.get("pace", "realtime")

@@ -15,7 +15,7 @@ from typing import Any
 from server.storage.db import Database
 
 _JSON_COLUMNS = frozenset({"profile", "result", "config", "internal_names", "outcome",
-                           "metrics", "detail"})
+                           "metrics", "detail", "source_columns", "angle_table"})
 #: Session statuses after which nothing runs any more.
 FINAL_STATUSES = ("finished", "stopped", "faulted", "estopped", "interrupted", "failed")
 
@@ -218,6 +218,31 @@ class Store:
             "WHERE patient_id = ? ORDER BY version", (patient_id,)).fetchall()))
 
     # -- previews ---------------------------------------------------------------------------
+    # -- custom routines --------------------------------------------------------------------
+    def add_custom_routine(self, *, clinic_id: int, patient_id: int, name: str, device: str,
+                           routine: str, source_format: str, source_columns: list[str],
+                           rate_hz: float, n_samples: int, duration_s: float,
+                           angle_table: list[list[float]], user_id: int | None) -> int:
+        return int(self.db.write(lambda c: c.execute(
+            "INSERT INTO custom_routines (clinic_id, patient_id, name, device, routine, "
+            "source_format, source_columns, rate_hz, n_samples, duration_s, angle_table, "
+            "created_by, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (clinic_id, patient_id, name, device, routine, source_format,
+             _dump(source_columns), rate_hz, n_samples, duration_s, _dump(angle_table),
+             user_id, time.time())).lastrowid or 0))
+
+    def custom_routines(self, patient_id: int) -> list[dict[str, Any]]:
+        """A patient's custom routines, oldest first, without their tables."""
+        return _rows(self.db.read(lambda c: c.execute(
+            "SELECT id, clinic_id, patient_id, name, device, routine, source_format, "
+            "source_columns, rate_hz, n_samples, duration_s, created_by, created_at "
+            "FROM custom_routines WHERE patient_id = ? ORDER BY id", (patient_id,)
+        ).fetchall()))
+
+    def get_custom_routine(self, routine_id: int) -> dict[str, Any] | None:
+        return _row(self.db.read(lambda c: c.execute(
+            "SELECT * FROM custom_routines WHERE id = ?", (routine_id,)).fetchone()))
+
     def add_preview(self, patient_id: int, config_hash: str, passed: bool,
                     result: dict[str, Any], user_id: int | None) -> int:
         return int(self.db.write(lambda c: c.execute(

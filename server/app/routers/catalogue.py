@@ -15,6 +15,7 @@ from fastapi import APIRouter
 
 from exocore.config import json_schema
 from exocore.models.device import DeviceSpec
+from exocore.routines import table
 from exocore.routines.acl import PAPER_CYCLE
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
@@ -77,10 +78,35 @@ def describe_device(device: DeviceSpec) -> dict[str, Any]:
     }
 
 
+CUSTOM: dict[str, Any] = {
+    "name": "custom", "title": "A custom routine: the patient's uploaded CSV or OpenSim .mot, "
+                               "played as recorded",
+    "devices": [ROUTINE_DEVICES[r].name for r in ("acl", "gait")],
+    "upload": "POST /api/v1/patients/{patient_id}/routines?name=…&device=…&format=csv|mot",
+    "session": "routine 'custom' with custom_routine_id",
+    "parameters": [
+        _param("sample_rate", None, table.MIN_RATE, table.MAX_RATE, "Hz",
+               f"uniform (each step within {100 * table.RATE_JITTER:g} % of the mean)"),
+        _param("samples", None, table.MIN_SAMPLES, table.MAX_SAMPLES, "", "rows"),
+        _param("duration", None, table.MIN_DURATION, None, "s", "one play of the table"),
+        _param("max_speed", None, 0.0, math.degrees(table.MAX_SPEED), "°/s",
+               "smoothness: the spline's joint speed"),
+        _param("max_acceleration", None, 0.0, math.degrees(table.MAX_ACCELERATION), "°/s²",
+               "smoothness: the spline's joint acceleration"),
+        _param("repetitions", 1, 1, 1000, "", "plays (a repeated table must end where it "
+                                              f"starts, within "
+                                              f"{math.degrees(table.CLOSE_TOLERANCE):g}°)"),
+        _param("rom", None, None, None, "°", "must fit the patient's effective ROM minus the "
+                                             "braking margin, unscaled"),
+    ],
+}
+
+
 @router.get("/routines")
 def routines(who: UserDep) -> dict[str, Any]:
-    return {"routines": list(ROUTINES.values()),
-            "custom": "not yet: an uploaded CSV or OpenSim .mot routine is refused"}
+    """The built-in routines (``routines``) and what a ``custom`` one must satisfy
+    (``custom``: uploaded per patient, so not a choice of its own here)."""
+    return {"routines": list(ROUTINES.values()), "custom": CUSTOM}
 
 
 @router.get("/controllers")

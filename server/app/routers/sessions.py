@@ -25,6 +25,7 @@ from server.app.console import Console
 from server.app.errors import from_config_error, unprocessable
 from server.app.live_sessions import SessionEndedError
 from server.app.preview import preview
+from server.app.routers.routines import custom_routine_for
 from server.app.schemas import (
     CommandOut,
     EventOut,
@@ -53,9 +54,15 @@ def _plan(console: Console, who: Principal, body: SessionIn
         raise unprocessable(["body", "controller"], "controller must be one of "
                             f"{', '.join(console.catalogue.names)}; got {body.controller!r}")
     request = body.model_dump(mode="json")
+    request["custom_routine"] = custom_routine_for(console, who, patient["id"],
+                                                   body.custom_routine_id)
     try:
         return patient, plan_session(patient["profile"], request, console.catalogue)
     except ConfigError as err:
+        if err.field.startswith("routine_table"):
+            # The stored routine no longer fits (the patient's ROM changed since the upload).
+            raise unprocessable(["body", "custom_routine_id"], f"custom routine "
+                                f"{body.custom_routine_id}: {err}", "config_error") from None
         raise from_config_error(err, {"options": body.options, "gains": body.gains}) from None
     except TypeError as err:  # a nested dict with a key the core's dataclass does not take
         raise unprocessable(["body", "simulator" if "Injection" in str(err) else "options"],
@@ -110,7 +117,8 @@ def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> Sessio
     sid = console.store.create_session(
         patient_id=patient["id"], clinic_id=who.clinic_id,
         patient_version=patient["version"], created_by=who.user_id, status="starting",
-        routine=cfg.session.routine, device=planned.device, pace=cfg.pace,
+        routine="custom" if body.routine == "custom" else cfg.session.routine,
+        device=planned.device, pace=cfg.pace,
         legs_requested=planned.legs_requested, legs_run=planned.legs_run,
         config=cfg.to_dict(), config_hash=planned.config_hash,
         software_version=version("exoconsole"), preview_id=preview_id,

@@ -1,0 +1,139 @@
+"""``/api/v1/patients/{id}/routines``: a patient's custom routines (uploaded CSV or .mot).
+
+An upload is accepted only once it passes the core's checks for that patient (sample rate,
+uniform steps, smoothness, and fitting the patient's effective ROM as recorded: the core
+plans a session of it); a refusal names the file's line and column and stores nothing.
+Accepted routines are listed, read (with their angles) and run as ``routine = "custom"``
+with ``custom_routine_id`` in ``POST /sessions`` and ``/sessions/preview``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, HTTPException, Query, Request, status
+from fastapi.concurrency import run_in_threadpool
+
+from exocore.routines.table import check_table
+from exocore.session import ROUTINE_DEVICES
+from exocore.validation import ConfigError
+from server.app import custom_routines as cr
+from server.app.access import ConsoleDep, Principal, UserDep, patient_for
+from server.app.console import Console
+from server.app.errors import unprocessable
+from server.app.session_configs import plan_session
+
+router = APIRouter(prefix="/api/v1/patients", tags=["routines"])
+
+_UPLOAD_BODY: dict[str, Any] = {
+    "requestBody": {"required": True, "content": {
+        "text/csv": {"schema": {"type": "string"}},
+        "text/plain": {"schema": {"type": "string"},
+                       "description": "an OpenSim .mot (format=mot) or a CSV"}}}}
+
+
+def _validate(console: Console, patient: dict[str, Any], body: bytes,
+              source_format: Literal["csv", "mot"], device: str,
+              side: Literal["r", "l"] | None) -> tuple[cr.ParsedRoutine, str]:
+    profile = patient["profile"]
+    affected = profile.get("affected_side", "right")
+    leg_side = side or ("l" if affected == "left" else "r")
+    try:
+        parsed = cr.parse_upload(body, source_format, device, leg_side)
+    except cr.UploadError as err:
+        raise unprocessable(err.loc(), str(err), "upload_error") from None
+    routine = cr.DEVICE_ROUTINES[device]
+    try:
+        check_table(parsed.rows, ROUTINE_DEVICES[routine].joint_names)
+        # The patient's effective ROM, unscaled: the core plans a session of it (the same
+        # planning a session of it will get; the ROM or the profile may change later, and
+        # a session is then refused naming custom_routine_id).
+        plan_session(profile, {"routine": "custom", "custom_routine": {
+            "routine": routine, "angle_table": parsed.rows}}, console.catalogue)
+    except ConfigError as err:
+        located = parsed.locate(err) if err.field.startswith("routine_table") else None
+        if located is None:
+            raise unprocessable(["body"], f"the routine cannot run for this patient: {err}",
+                                "config_error") from None
+        raise unprocessable(located.loc(), str(located), "config_error") from None
+    return parsed, routine
+
+
+def _routine_for(console: Console, who: Principal, patient_id: int, routine_id: int
+                 ) -> dict[str, Any]:
+    patient_for(console, who, patient_id)
+    row = console.store.get_custom_routine(routine_id)
+    if row is None or row["patient_id"] != patient_id:
+        raise HTTPException(status.HTTP_404_NOT_FOUND,
+                            f"no custom routine {routine_id} for patient {patient_id}")
+    return row
+
+
+@router.post("/{patient_id}/routines", status_code=201, openapi_extra=_UPLOAD_BODY,
+             responses={422: {"description": "refused: the line, column and allowed range"}})
+async def upload_routine(
+        patient_id: int, request: Request, who: UserDep, console: ConsoleDep,
+        name: Annotated[str | None, Query(min_length=1, max_length=120,
+                                          description="required")] = None,
+        device: Annotated[Literal["knee_ankle", "gait_hip_knee"] | None, Query(
+            description="required: the device whose two joints the file gives")] = None,
+        format_: Annotated[Literal["csv", "mot"], Query(alias="format")] = "csv",
+        side: Annotated[Literal["r", "l"] | None, Query(
+            description=".mot: the side's columns (default: the affected side)")] = None
+        ) -> dict[str, Any]:
+    """Upload a custom routine (the body is the file): validated for this patient before
+    it is stored."""
+    # The patient first (another clinic's is a 404 whatever else is wrong), then the rest.
+    patient = await run_in_threadpool(patient_for, console, who, patient_id)
+    if patient["archived"]:
+        raise unprocessable(["path", "patient_id"], f"patient {patient_id} is archived")
+    if name is None:
+        raise unprocessable(["query", "name"], "name is required (1 to 120 characters)")
+    if device is None:
+        raise unprocessable(["query", "device"], "device is required: one of "
+                            f"{', '.join(cr.DEVICE_ROUTINES)}")
+    body = await request.body()
+    parsed, routine = await run_in_threadpool(_validate, console, patient, body, format_,
+                                              device, side)
+    t = [r[0] for r in parsed.rows]
+    duration = t[-1] - t[0]
+    rid = console.store.add_custom_routine(
+        clinic_id=who.clinic_id, patient_id=patient_id, name=name, device=device,
+        routine=routine, source_format=format_, source_columns=parsed.columns,
+        rate_hz=(len(t) - 1) / duration, n_samples=len(t), duration_s=duration,
+        angle_table=[[r[0] - t[0], r[1], r[2]] for r in parsed.rows], user_id=who.user_id)
+    console.store.audit(who.user_id, "create", "custom_routine", rid,
+                        {"patient_id": patient_id, "n_samples": len(t)})
+    row = console.store.get_custom_routine(rid)
+    assert row is not None
+    return cr.describe(row)
+
+
+@router.get("/{patient_id}/routines")
+def list_routines(patient_id: int, who: UserDep, console: ConsoleDep) -> dict[str, Any]:
+    patient_for(console, who, patient_id)
+    rows = console.store.custom_routines(patient_id)
+    console.store.audit(who.user_id, "list", "custom_routine", None,
+                        {"patient_id": patient_id, "ids": [r["id"] for r in rows]})
+    return {"items": [cr.describe(r) for r in rows]}
+
+
+@router.get("/{patient_id}/routines/{routine_id}")
+def read_routine(patient_id: int, routine_id: int, who: UserDep, console: ConsoleDep
+                 ) -> dict[str, Any]:
+    row = _routine_for(console, who, patient_id, routine_id)
+    console.store.audit(who.user_id, "read", "custom_routine", routine_id)
+    return cr.describe(row, with_table=True)
+
+
+def custom_routine_for(console: Console, who: Principal, patient_id: int,
+                       routine_id: int | None) -> dict[str, Any] | None:
+    """The stored routine a session request names (None without one); 422 at
+    ``custom_routine_id`` when it is not this patient's."""
+    if routine_id is None:
+        return None
+    row = console.store.get_custom_routine(routine_id)
+    if row is None or row["patient_id"] != patient_id or row["clinic_id"] != who.clinic_id:
+        raise unprocessable(["body", "custom_routine_id"],
+                            f"no custom routine {routine_id} for patient {patient_id}")
+    return row

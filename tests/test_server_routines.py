@@ -1,0 +1,192 @@
+"""Custom routines through the API: a CSV or OpenSim .mot upload validated for the patient
+(rate, smoothness, the effective ROM) before it is stored, listed, read, previewed and run;
+bad uploads refused naming the file's line and column and the allowed range, storing
+nothing."""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from tests._server import PATIENT, build_app, do_setup, login
+
+RATE = 100.0
+
+
+def _angles(seconds: float = 6.0) -> tuple[np.ndarray, ...]:
+    """A 3 s knee extension from near the seated rest pose (knee 90°, where gravity leaves
+    the idle leg still, so the loop accepts its start) and back, twice."""
+    t = np.arange(round(seconds * RATE) + 1) / RATE
+    lift = 1.0 - np.cos(2 * np.pi * t / 3.0)
+    return t, 90.0 - 30.0 * lift, 35.0 - 10.0 * lift
+
+
+def _csv(t: np.ndarray, knee: np.ndarray, ankle: np.ndarray) -> str:
+    lines = ["# a knee–ankle routine", "time [s],knee [deg],ankle [deg],note"]
+    lines += [f"{a:.4f},{b:.6f},{c:.6f},x" for a, b, c in zip(t, knee, ankle, strict=True)]
+    return "\n".join(lines) + "\n"
+
+
+def _mot(t: np.ndarray, knee: np.ndarray, ankle: np.ndarray) -> str:
+    # gait2392: knee_angle = −knee flexion, ankle_angle = our ankle − 90°.
+    head = (f"custom\nversion=1\nnRows={t.size}\nnColumns=3\ninDegrees=yes\nendheader\n"
+            "time\tknee_angle_r\tankle_angle_r\n")
+    return head + "".join(f"{a:.4f}\t{-b:.6f}\t{c - 90.0:.6f}\n"
+                          for a, b, c in zip(t, knee, ankle, strict=True))
+
+
+@pytest.fixture
+def api(tmp_path: Path) -> Iterator[dict[str, Any]]:
+    app = build_app(tmp_path)
+    with TestClient(app) as c:
+        do_setup(c, app)
+        h = login(c, "admin")
+        pid = c.post("/api/v1/patients", json=PATIENT, headers=h).json()["id"]
+        yield {"c": c, "h": h, "pid": pid, "db": tmp_path / "exoconsole.sqlite3", "app": app}
+
+
+def _upload(api: dict[str, Any], text: str, fmt: str = "csv", pid: int | None = None,
+            name: str = "sine") -> Any:
+    return api["c"].post(f"/api/v1/patients/{pid or api['pid']}/routines",
+                         params={"name": name, "device": "knee_ankle", "format": fmt},
+                         content=text.encode(), headers={**api["h"], "Content-Type":
+                                                         "text/csv"})
+
+
+def _count(db: Path) -> int:
+    conn = sqlite3.connect(db)
+    try:
+        return int(conn.execute("SELECT COUNT(*) FROM custom_routines").fetchone()[0])
+    finally:
+        conn.close()
+
+
+def test_a_csv_and_a_mot_of_the_same_motion_are_stored_alike_and_listed(
+        api: dict[str, Any]) -> None:
+    t, knee, ankle = _angles()
+    r = _upload(api, _csv(t, knee, ankle))
+    assert r.status_code == 201, r.text
+    got = r.json()
+    assert got["rate_hz"] == pytest.approx(RATE) and got["n_samples"] == t.size
+    assert got["source_columns"] == ["time [s]", "knee [deg]", "ankle [deg]"]
+    r = _upload(api, _mot(t, knee, ankle), fmt="mot", name="sine (mot)")
+    assert r.status_code == 201, r.text
+    items = api["c"].get(f"/api/v1/patients/{api['pid']}/routines").json()["items"]
+    assert [i["name"] for i in items] == ["sine", "sine (mot)"]
+    tables = [api["c"].get(f"/api/v1/patients/{api['pid']}/routines/{i['id']}").json()
+              for i in items]
+    for tab in tables:
+        np.testing.assert_allclose(tab["angles_deg"]["knee"], knee, atol=1e-5)
+        np.testing.assert_allclose(tab["angles_deg"]["ankle"], ankle, atol=1e-5)
+
+
+def _loc_and_msg(r: Any) -> tuple[list[Any], str]:
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    return d["loc"], d["msg"]
+
+
+def test_bad_uploads_are_refused_naming_line_column_and_range_and_store_nothing(
+        api: dict[str, Any]) -> None:
+    t, knee, ankle = _angles()
+    good = _csv(t, knee, ankle).splitlines()  # line 1 comment, 2 header, row i at i + 3
+    cells = good[9].split(",")
+    cells[1] = "abc"
+    bad_number = "\n".join([*good[:9], ",".join(cells), *good[10:]])
+    stepped = [*good[:2], *(
+        f"{a:.4f},{b + (15.0 if i >= 200 else 0.0):.6f},{c:.6f},x"
+        for i, (a, b, c) in enumerate(zip(t, knee, ankle, strict=True)))]
+    jitter = [*good[:2], *(f"{a + (0.004 if i == 50 else 0.0):.4f},{b:.6f},{c:.6f},x"
+                           for i, (a, b, c) in enumerate(zip(t, knee, ankle, strict=True)))]
+    slow = [*good[:2], *(f"{10 * a:.4f},{b:.6f},{c:.6f},x"
+                         for a, b, c in zip(t, knee, ankle, strict=True))]
+    cases: list[tuple[str, str, list[Any], str]] = [
+        (bad_number, "csv", ["body", "line", 10, "knee [deg]"], "not a number"),
+        ("time [s],knee,ankle [deg]\n0,1,2\n", "csv", ["body", "line", 1], "knee [deg]"),
+        ("\n".join(stepped), "csv", ["body", "line", 203, "knee [deg]"], "at most 172"),
+        ("\n".join(jitter), "csv", ["body", "line", 53, "time [s]"], "within 1 %"),
+        ("\n".join(slow), "csv", ["body"], "outside 20 to 500 Hz"),
+        (_mot(t, knee, ankle).replace("inDegrees=yes\n", ""), "mot", ["body", "line", 5],
+         "inDegrees"),
+        (_mot(t, knee, ankle).replace("knee_angle_r", "knee_angle_l"), "mot",
+         ["body", "line", 7], "knee_angle_r"),
+        ("\x00\x01binary", "csv", ["body"], "not text"),
+    ]
+    before = _count(api["db"])
+    for text, fmt, loc, words in cases:
+        got_loc, msg = _loc_and_msg(_upload(api, text, fmt))
+        assert got_loc[:len(loc)] == loc and words in msg, (loc, got_loc, msg)
+    assert _count(api["db"]) == before == 0
+
+
+def test_a_routine_beyond_the_patients_rom_is_refused_at_its_first_line_outside(
+        api: dict[str, Any]) -> None:
+    c, h = api["c"], api["h"]
+    tight = c.post("/api/v1/patients", json={
+        **PATIENT, "code": "TIGHT", "rom": {"knee": {"min_deg": 40.0, "max_deg": 110.0},
+                                            "ankle": {"min_deg": 0.0, "max_deg": 65.0}}},
+        headers=h).json()["id"]
+    t, knee, ankle = _angles()  # knee 90°…30°: beyond 40° + 5° of braking margin
+    loc, msg = _loc_and_msg(_upload(api, _csv(t, knee, ankle), pid=tight))
+    first_out = int(np.argmax(knee < 45.0))
+    assert loc == ["body", "line", first_out + 3, "knee [deg]"], (loc, msg)
+    assert "effective ROM 45.0° to 105.0°" in msg and "never scaled" in msg
+    assert _count(api["db"]) == 0
+    # Another patient's routine cannot be used for this one.
+    rid = _upload(api, _csv(t, knee, ankle)).json()["id"]
+    r = c.post("/api/v1/sessions/preview", json={"patient_id": tight, "routine": "custom",
+                                                 "custom_routine_id": rid}, headers=h)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body",
+                                                                     "custom_routine_id"]
+
+
+def test_a_custom_routine_is_previewed_and_run_as_recorded(api: dict[str, Any]) -> None:
+    c, h, pid = api["c"], api["h"], api["pid"]
+    t, knee, ankle = _angles()
+    rid = _upload(api, _csv(t, knee, ankle)).json()["id"]
+    body = {"patient_id": pid, "routine": "custom", "custom_routine_id": rid,
+            "controller": "hybrid", "pace": "fast", "repetitions": 2}
+    r = c.post("/api/v1/sessions/preview", json=body, headers=h)
+    assert r.status_code == 200, r.text
+    pre = r.json()
+    assert pre["passed"] is True, pre["violations"]
+    knee_j = pre["joints"]["knee"]
+    assert knee_j["reached_deg"][0] == pytest.approx(30.0, abs=1.5)  # unscaled
+    # Refusals name the request's field.
+    for bad, loc in (({"custom_routine_id": None}, ["body", "custom_routine_id"]),
+                     ({"duration_s": 5.0}, ["body", "duration_s"]),
+                     ({"legs": "both"}, ["body", "legs"]),
+                     ({"custom_routine_id": 999}, ["body", "custom_routine_id"])):
+        r = c.post("/api/v1/sessions/preview", json={**body, **bad}, headers=h)
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][:len(loc)] == loc, r.text
+    r = c.post("/api/v1/sessions", json=body, headers=h)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    assert r.json()["routine"] == "custom"
+    deadline = time.monotonic() + 120
+    while (s := c.get(f"/api/v1/sessions/{sid}").json())["ended_at"] is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    assert s["status"] == "finished", s
+    got = c.get(f"/api/v1/sessions/{sid}/samples",
+                params={"channels": "t,state,q_ref_deg", "every": 1}).json()["legs"]["right"]
+    running = np.asarray(got["state"]) == 2  # STATES: idle, lead_in, running, …
+    q_ref = np.asarray(got["q_ref_deg"])[running]
+    t_run = np.asarray(got["t"])[running]
+    # The reference is the table itself (played twice, never scaled): sampled at the
+    # table's own times it gives the table's angles.
+    assert t_run[-1] - t_run[0] == pytest.approx(2 * 6.0, abs=0.01)
+    every = round(1000.0 / RATE)  # 1 kHz loop periods per table row
+    # (within a period's motion: the first running sample is at the routine's start or
+    # one period after it)
+    for rep in range(2):
+        part = q_ref[rep * 6000:(rep + 1) * 6000:every]
+        np.testing.assert_allclose(part[:, 0], knee[:part.shape[0]], atol=0.1)
+        np.testing.assert_allclose(part[:, 1], ankle[:part.shape[0]], atol=0.1)
