@@ -4,19 +4,25 @@ Starts ``exoconsole serve`` in its own process on a loopback port with a fresh d
 then measures
 
 * p50/p99 latency of the main read endpoints under 20 concurrent clients (API token);
-* the time to read back a whole recorded 60 s session at full rate (1 kHz), as the
-  compact binary form and as JSON columns (the runtime runs one leg today, so the session
-  is one leg: a bilateral one holds twice the samples);
+* the time to read back a whole recorded 60 s bilateral gait session at full rate (1 kHz,
+  both legs: every sample of the routine, its lead-in and lead-out), as the stored LZ4
+  chunks (``format=lz4``, decoded to records by the client) and as the raw records
+  (``format=binary``): the client's whole time (request, transfer, decode) and, from the
+  ``Server-Timing`` header, the part spent in the server; JSON columns for comparison;
 * while a 1 kHz real-time session runs: sample-to-client latency over the live WebSocket
   with 3 viewers (client receive time minus the sample's loop timestamp, both on this
   machine's monotonic clock, every sample), with the loop's lateness in that window beside
   its lateness in the same session's window without viewers.
+
+The machine's load average is reported at the start and the end: the figures of a shared
+machine say as much about its other work as about the server.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import os
 import re
 import statistics
 import subprocess
@@ -30,6 +36,7 @@ from typing import Any
 import httpx
 import numpy as np
 
+from exocore.runtime.samples import SAMPLE_DTYPE
 from server.app.exports import read_lz4_stream
 
 CLIENTS = 20
@@ -119,7 +126,7 @@ def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
     from websockets.sync.client import connect
 
     s = api.post("/api/v1/sessions", json={"patient_id": pid, "routine": "acl",
-                                           "pace": "realtime",
+                                           "legs": "right", "pace": "realtime",
                                            "duration_s": quiet + watched + 20}
                  ).raise_for_status().json()
     sid = s["id"]
@@ -180,6 +187,54 @@ def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
     }
 
 
+READBACK_SECONDS = 60.0
+READBACK_RUNS = 7
+
+
+def _server_ms(r: httpx.Response) -> float:
+    m = re.search(r"dur=([0-9.]+)", r.headers.get("server-timing", ""))
+    return float(m.group(1)) if m else float("nan")
+
+
+def _readback(api: httpx.Client, sid: int, session: dict[str, Any]) -> dict[str, Any]:
+    """Read the whole recording back READBACK_RUNS times in each form (medians)."""
+    lz4_ms, lz4_server, raw_ms, raw_server, js = [], [], [], [], []
+    counts: dict[str, int] = {}
+    nbytes = {"lz4": 0, "binary": 0}
+    for _ in range(READBACK_RUNS):
+        t0 = time.perf_counter()
+        r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "lz4"})
+        legs = read_lz4_stream(r.content)
+        lz4_ms.append(time.perf_counter() - t0)
+        lz4_server.append(_server_ms(r))
+        counts = {leg: int(a.size) for leg, a in legs.items()}
+        nbytes["lz4"] = len(r.content)
+        t0 = time.perf_counter()
+        r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "binary"})
+        records = np.frombuffer(r.content, dtype=SAMPLE_DTYPE.newbyteorder("<"))
+        raw_ms.append(time.perf_counter() - t0)
+        raw_server.append(_server_ms(r))
+        nbytes["binary"] = len(r.content)
+        assert records.size == sum(counts.values())
+    for _ in range(2):
+        t0 = time.perf_counter()
+        api.get(f"/api/v1/sessions/{sid}/samples",
+                params={"channels": "t,q_deg,q_ref_deg,tau"}).raise_for_status()
+        js.append(time.perf_counter() - t0)
+    med = statistics.median
+    return {"session_status": session["status"], "legs": sorted(counts),
+            "samples_per_leg": counts, "samples": sum(counts.values()),
+            "seconds_recorded_per_leg": max(counts.values(), default=0) / 1000.0,
+            "bytes": nbytes, "runs": READBACK_RUNS,
+            "lz4_ms_median": med(lz4_ms) * 1e3, "lz4_ms_min": min(lz4_ms) * 1e3,
+            "lz4_server_ms_median": med(lz4_server),
+            "lz4_what": "request, transfer and client decode to records",
+            "binary_ms_median": med(raw_ms) * 1e3, "binary_ms_min": min(raw_ms) * 1e3,
+            "binary_server_ms_median": med(raw_server),
+            "json_4_channels_ms_median": med(js) * 1e3,
+            "target_ms": 100.0}
+
+
 def bench_api(port: int | None = None) -> dict[str, Any]:
     import socket
 
@@ -187,6 +242,7 @@ def bench_api(port: int | None = None) -> dict[str, Any]:
         with socket.socket() as sock:
             sock.bind(("127.0.0.1", 0))
             port = int(sock.getsockname()[1])
+    load_start = list(os.getloadavg())
     with tempfile.TemporaryDirectory() as tmp:
         server = _Server(Path(tmp) / "data", port)
         try:
@@ -194,40 +250,26 @@ def bench_api(port: int | None = None) -> dict[str, Any]:
             headers = {"Authorization": f"Bearer {token}"}
             with httpx.Client(base_url=server.url, headers=headers, timeout=300) as api:
                 pid = api.post("/api/v1/patients", json={
-                    "code": "BENCH-1", "height_m": 1.75, "mass_kg": 75.0}
-                               ).raise_for_status().json()["id"]
-                s = api.post("/api/v1/sessions", json={"patient_id": pid, "routine": "acl",
-                                                       "pace": "fast", "duration_s": 60.0}
-                             ).raise_for_status().json()
+                    "code": "BENCH-1", "height_m": 1.75, "mass_kg": 75.0,
+                    "affected_side": "both"}).raise_for_status().json()["id"]
+                s = api.post("/api/v1/sessions", json={
+                    "patient_id": pid, "routine": "gait", "legs": "both", "pace": "fast",
+                    "duration_s": READBACK_SECONDS}).raise_for_status().json()
                 session = _wait_end(api, s["id"])
                 sid = session["id"]
                 paths = {"health": "/api/v1/health", "patients": "/api/v1/patients",
                          "patient": f"/api/v1/patients/{pid}", "sessions": "/api/v1/sessions",
                          "session": f"/api/v1/sessions/{sid}",
                          "events": f"/api/v1/sessions/{sid}/events",
+                         "samples_every_100": f"/api/v1/sessions/{sid}/samples?every=100"
+                                              "&channels=t,q_deg",
                          "controllers": "/api/v1/controllers"}
                 latency = asyncio.run(_latency(server.url, headers, paths))
-                binary, compact, js = [], [], []
-                for _ in range(5):
-                    t0 = time.perf_counter()
-                    r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "lz4"})
-                    n = sum(a.size for a in read_lz4_stream(r.content).values())
-                    compact.append(time.perf_counter() - t0)
-                    t0 = time.perf_counter()
-                    r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "binary"})
-                    binary.append(time.perf_counter() - t0)
-                    t0 = time.perf_counter()
-                    api.get(f"/api/v1/sessions/{sid}/samples",
-                            params={"channels": "t,q_deg,q_ref_deg,tau"}).raise_for_status()
-                    js.append(time.perf_counter() - t0)
-                readback = {"samples": n, "seconds_recorded": n / 1000.0, "legs": 1,
-                            "lz4_ms_median": statistics.median(compact) * 1e3,
-                            "lz4_what": "request, transfer and client decode to records",
-                            "binary_ms_median": statistics.median(binary) * 1e3,
-                            "json_4_channels_ms_median": statistics.median(js) * 1e3,
-                            "target_ms": 100.0}
+                readback = _readback(api, sid, session)
                 live = _live_latency(server, api, token, pid, quiet=8.0, watched=8.0)
         finally:
             server.stop()
-    return {"clients": CLIENTS, "requests_per_client": REQUESTS_PER_CLIENT,
-            "latency": latency, "readback_60s": readback, "live_websocket": live}
+    return {"load_average_1_5_15": {"start": load_start, "end": list(os.getloadavg())},
+            "cpus": os.cpu_count(),
+            "clients": CLIENTS, "requests_per_client": REQUESTS_PER_CLIENT,
+            "latency": latency, "readback_60s_bilateral": readback, "live_websocket": live}

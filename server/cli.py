@@ -242,8 +242,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         ws = report["live_websocket"]["sample_to_client_ms"]
         text = "".join(f"{name:<12} p50 {v['p50_ms']:6.1f} ms  p99 {v['p99_ms']:6.1f} ms\n"
                        for name, v in report["latency"].items())
-        text += (f"60 s readback {report['readback_60s']['lz4_ms_median']:.0f} ms "
-                 f"(lz4); live WebSocket p99 {ws['p99']:.1f} ms with 3 viewers\n")
+        rb = report["readback_60s_bilateral"]
+        text += (f"60 s bilateral readback ({rb['samples']} samples) "
+                 f"{rb['lz4_ms_median']:.0f} ms lz4 ({rb['lz4_server_ms_median']:.0f} ms in "
+                 f"the server), {rb['binary_ms_median']:.0f} ms binary; live WebSocket p99 "
+                 f"{ws['p99']:.1f} ms with 3 viewers; load average "
+                 f"{report['load_average_1_5_15']['start'][0]:.1f}\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 0.5, 3600.0, "s")

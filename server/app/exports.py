@@ -48,14 +48,21 @@ def json_bytes(doc: Any) -> bytes:
     return json.dumps(clean(doc), separators=(",", ":")).encode()
 
 
-def binary_samples(legs: dict[str, np.ndarray] | dict[str, bytes]
+def binary_samples(legs: dict[str, np.ndarray] | dict[str, list[bytes]]
                    ) -> tuple[bytes, dict[str, str]]:
-    """The sample records, legs one after another; the headers say how to read them."""
+    """The sample records, legs one after another; the headers say how to read them.
+    A leg is an array of records or its raw chunks (:func:`recordings.read_raw`), which
+    are joined once, all legs together."""
     le = SAMPLE_DTYPE.newbyteorder("<")
-    parts = [a if isinstance(a, bytes) else np.ascontiguousarray(a, dtype=le).tobytes()
-             for a in legs.values()]
-    counts = {leg: (len(a) // le.itemsize if isinstance(a, bytes) else a.size)
-              for leg, a in legs.items()}
+    parts: list[bytes] = []
+    counts: dict[str, int] = {}
+    for leg, a in legs.items():
+        if isinstance(a, np.ndarray):
+            parts.append(np.ascontiguousarray(a, dtype=le).tobytes())
+            counts[leg] = int(a.size)
+        else:
+            parts.extend(a)
+            counts[leg] = sum(len(p) for p in a) // le.itemsize
     headers = {"X-Sample-Dtype": json.dumps(le.descr),
                "X-Leg-Counts": ",".join(f"{leg}:{n}" for leg, n in counts.items())}
     return (parts[0] if len(parts) == 1 else b"".join(parts)), headers
@@ -68,12 +75,18 @@ def binary_samples(legs: dict[str, np.ndarray] | dict[str, bytes]
 LEG_BYTE = {"left": 0, "right": 1}
 
 
-def lz4_stream(rows: list[dict[str, Any]]) -> bytes:
-    out = bytearray()
+def lz4_frames(rows: list[dict[str, Any]]) -> list[bytes]:
+    """The pieces of :func:`lz4_stream` (frame header, stored chunk, …): the server sends
+    them as they are, without joining (copying) the recording."""
+    parts: list[bytes] = []
     for row in rows:
-        out += struct.pack("<IB", len(row["data"]), LEG_BYTE[row["leg"]])
-        out += row["data"]
-    return bytes(out)
+        parts.append(struct.pack("<IB", len(row["data"]), LEG_BYTE[row["leg"]]))
+        parts.append(row["data"])
+    return parts
+
+
+def lz4_stream(rows: list[dict[str, Any]]) -> bytes:
+    return b"".join(lz4_frames(rows))
 
 
 def read_lz4_stream(body: bytes) -> dict[str, np.ndarray]:
@@ -83,11 +96,12 @@ def read_lz4_stream(body: bytes) -> dict[str, np.ndarray]:
     le = SAMPLE_DTYPE.newbyteorder("<")
     names = {v: k for k, v in LEG_BYTE.items()}
     parts: dict[str, list[bytes]] = {}
+    view = memoryview(body)  # slices without copying the compressed bytes
     pos = 0
     while pos < len(body):
         size, leg = struct.unpack_from("<IB", body, pos)
         pos += 5
-        parts.setdefault(names[leg], []).append(lz4.frame.decompress(body[pos:pos + size]))
+        parts.setdefault(names[leg], []).append(lz4.frame.decompress(view[pos:pos + size]))
         pos += size
     return {leg: np.frombuffer(b"".join(p), dtype=le) for leg, p in parts.items()}
 

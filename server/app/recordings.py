@@ -44,13 +44,14 @@ def read_samples(store: Store, session_id: int, leg: str | None = None,
     return out
 
 
-def read_raw(store: Store, session_id: int) -> dict[str, bytes]:
-    """Every stored sample record of each leg as the raw little-endian bytes (no array is
-    built: the fastest way to hand a whole recording to a client)."""
+def read_raw(store: Store, session_id: int) -> dict[str, list[bytes]]:
+    """Every stored sample record of each leg as the raw little-endian bytes, chunk by
+    chunk (no array is built and nothing joined: the caller joins every leg's chunks once,
+    the fastest way to hand a whole recording to a client)."""
     parts: dict[str, list[bytes]] = {}
     for row in store.chunks(session_id, None, None, None):
         parts.setdefault(row["leg"], []).append(decode_chunk_bytes(row["codec"], row["data"]))
-    return {leg: b"".join(p) for leg, p in parts.items()}
+    return parts
 
 
 def decimate(samples: np.ndarray, every: int) -> np.ndarray:

@@ -10,11 +10,14 @@ machine).
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import AsyncIterator
 from importlib.metadata import version
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
 
 from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.states import Command
@@ -242,6 +245,12 @@ def events(session_id: int, who: UserDep, console: ConsoleDep,
     return [EventOut(**e) for e in console.store.events(session_id, after_id)]
 
 
+def _server_timing(began: float) -> str:
+    """The ``Server-Timing`` header: the time spent reading and framing the recording in
+    the server (what ``exoconsole bench api`` reports beside the client's whole time)."""
+    return f"read;dur={1e3 * (time.perf_counter() - began):.2f}"
+
+
 @router.get("/{session_id}/samples",
             responses={200: {"content": {"application/json": {},
                                          "application/octet-stream": {}},
@@ -267,16 +276,26 @@ def samples(session_id: int, who: UserDep, console: ConsoleDep,
         if t0 is not None or t1 is not None or every != 1:
             raise unprocessable(["query", "format"], "format=lz4 is the whole recording as "
                                 "stored: no t0, t1 or every")
+        began = time.perf_counter()
         rows = console.store.chunks(session_id, None, None, None)
         if any(r["codec"] != SAMPLE_CODEC for r in rows):
             raise HTTPException(status.HTTP_409_CONFLICT, "this recording has chunks in an "
                                 "older codec: use format=binary")
-        return Response(exports.lz4_stream(rows), media_type="application/octet-stream",
-                        headers={"X-Sample-Dtype": json.dumps(
-                            SAMPLE_DTYPE.newbyteorder("<").descr)})
+        frames = exports.lz4_frames(rows)
+
+        async def send() -> AsyncIterator[bytes]:
+            # The stored chunks as they are: nothing is decompressed or joined here.
+            for piece in frames:
+                yield piece
+        return StreamingResponse(send(), media_type="application/octet-stream", headers={
+            "X-Sample-Dtype": json.dumps(SAMPLE_DTYPE.newbyteorder("<").descr),
+            "Content-Length": str(sum(len(p) for p in frames)),
+            "Server-Timing": _server_timing(began)})
     if format_ == "binary" and t0 is None and t1 is None and every == 1:
+        began = time.perf_counter()
         body, headers = exports.binary_samples(recordings.read_raw(console.store, session_id))
-        return Response(body, media_type="application/octet-stream", headers=headers)
+        return Response(body, media_type="application/octet-stream",
+                        headers={**headers, "Server-Timing": _server_timing(began)})
     legs = {leg: recordings.decimate(arr, every) for leg, arr in
             recordings.read_samples(console.store, session_id, None, t0, t1).items()}
     if format_ == "binary":
