@@ -28,11 +28,15 @@ ANGLE_CHANNELS = ("q", "q_ref")
 
 
 def read_samples(store: Store, session_id: int, leg: str | None = None,
-                 t0: float | None = None, t1: float | None = None) -> dict[str, np.ndarray]:
-    """Every stored sample of each leg (in ``[t0, t1]`` when given), by leg."""
+                 t0: float | None = None, t1: float | None = None,
+                 every: int = 1) -> dict[str, np.ndarray]:
+    """Every stored sample of each leg (in ``[t0, t1]`` when given; every ``every``-th
+    period, see :func:`decimate`), by leg. Decimated chunk by chunk, so a decimated read
+    never joins the whole recording."""
     by_leg: dict[str, list[np.ndarray]] = {}
     for row in store.chunks(session_id, leg, t0, t1):
-        by_leg.setdefault(row["leg"], []).append(decode_chunk(row["codec"], row["data"]))
+        by_leg.setdefault(row["leg"], []).append(
+            decimate(decode_chunk(row["codec"], row["data"]), every))
     out: dict[str, np.ndarray] = {}
     for name, parts in by_leg.items():
         arr = np.concatenate(parts) if len(parts) > 1 else parts[0]

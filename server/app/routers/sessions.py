@@ -141,9 +141,16 @@ def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> Sessio
     console.store.add_event(sid, "ready", {"note": planned.bilateral_note} if
                             planned.bilateral_note else {}, user_id=who.user_id)
     if body.start:
-        live.command(Command.START)
-        console.store.add_event(sid, "command", {"command": "start"}, user_id=who.user_id)
-        console.store.audit(who.user_id, "start", "session", sid)
+        try:
+            live.command(Command.START)
+        except SessionEndedError as exc:  # the loop ended at once: the session says how
+            console.store.add_event(sid, "command_refused",
+                                    {"command": "start", "reason": str(exc)},
+                                    user_id=who.user_id)
+        else:
+            console.store.add_event(sid, "command", {"command": "start"},
+                                    user_id=who.user_id)
+            console.store.audit(who.user_id, "start", "session", sid)
     row = session_for(console, who, sid)
     return session_out(row, console)
 
@@ -296,8 +303,7 @@ def samples(session_id: int, who: UserDep, console: ConsoleDep,
         body, headers = exports.binary_samples(recordings.read_raw(console.store, session_id))
         return Response(body, media_type="application/octet-stream",
                         headers={**headers, "Server-Timing": _server_timing(began)})
-    legs = {leg: recordings.decimate(arr, every) for leg, arr in
-            recordings.read_samples(console.store, session_id, None, t0, t1).items()}
+    legs = recordings.read_samples(console.store, session_id, None, t0, t1, every)
     if format_ == "binary":
         body, headers = exports.binary_samples(legs)
         return Response(body, media_type="application/octet-stream", headers=headers)
