@@ -21,6 +21,7 @@ machine say as much about its other work as about the server.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import re
@@ -123,6 +124,7 @@ def _wait_end(api: httpx.Client, sid: int, timeout: float = 300) -> dict[str, An
 
 def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
                   quiet: float, watched: float) -> dict[str, Any]:
+    from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
 
     s = api.post("/api/v1/sessions", json={"patient_id": pid, "routine": "acl",
@@ -146,11 +148,12 @@ def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
         url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/live"
         with connect(url, additional_headers={"Authorization": f"Bearer {token}"}) as ws:
             end = time.monotonic() + watched
-            while time.monotonic() < end:
-                msg = json.loads(ws.recv(timeout=5))
-                now = time.monotonic()
-                if msg["type"] == "samples":
-                    latencies[k].extend(now - w for w in msg["wall"])
+            with contextlib.suppress(ConnectionClosed, TimeoutError):  # the session ended
+                while time.monotonic() < end:
+                    msg = json.loads(ws.recv(timeout=5))
+                    now = time.monotonic()
+                    if msg["type"] == "samples":
+                        latencies[k].extend(now - w for w in msg["wall"])
     w0 = time.monotonic()
     viewers = [threading.Thread(target=watch, args=(k,)) for k in range(3)]
     for v in viewers:
@@ -188,6 +191,8 @@ def _live_latency(server: _Server, api: httpx.Client, token: str, pid: int,
 
 
 READBACK_SECONDS = 60.0
+#: Tries of a session a loaded machine's stall may fault (each failure is reported).
+ATTEMPTS = 3
 READBACK_RUNS = 7
 
 
@@ -252,10 +257,17 @@ def bench_api(port: int | None = None) -> dict[str, Any]:
                 pid = api.post("/api/v1/patients", json={
                     "code": "BENCH-1", "height_m": 1.75, "mass_kg": 75.0,
                     "affected_side": "both"}).raise_for_status().json()["id"]
-                s = api.post("/api/v1/sessions", json={
-                    "patient_id": pid, "routine": "gait", "legs": "both", "pace": "fast",
-                    "duration_s": READBACK_SECONDS}).raise_for_status().json()
-                session = _wait_end(api, s["id"])
+                # A loaded machine can stall even a fast-paced loop (a fault ends it early):
+                # only a whole recording is a read-back figure, so try again (reported).
+                failed: list[dict[str, Any]] = []
+                for _ in range(ATTEMPTS):
+                    s = api.post("/api/v1/sessions", json={
+                        "patient_id": pid, "routine": "gait", "legs": "both", "pace": "fast",
+                        "duration_s": READBACK_SECONDS}).raise_for_status().json()
+                    session = _wait_end(api, s["id"])
+                    if session["status"] == "finished":
+                        break
+                    failed.append({"status": session["status"], "fault": session["fault"]})
                 sid = session["id"]
                 paths = {"health": "/api/v1/health", "patients": "/api/v1/patients",
                          "patient": f"/api/v1/patients/{pid}", "sessions": "/api/v1/sessions",
@@ -265,8 +277,15 @@ def bench_api(port: int | None = None) -> dict[str, Any]:
                                               "&channels=t,q_deg",
                          "controllers": "/api/v1/controllers"}
                 latency = asyncio.run(_latency(server.url, headers, paths))
-                readback = _readback(api, sid, session)
-                live = _live_latency(server, api, token, pid, quiet=8.0, watched=8.0)
+                readback = {**_readback(api, sid, session), "failed_attempts": failed}
+                live_failed: list[dict[str, Any]] = []
+                for _ in range(ATTEMPTS):
+                    live = _live_latency(server, api, token, pid, quiet=8.0, watched=8.0)
+                    if live["session_status"] == "stopped" and live["samples_received"]:
+                        break  # ran through both windows and was stopped by us
+                    live_failed.append({"status": live["session_status"],
+                                        "fault": live["session_fault"]})
+                live["failed_attempts"] = live_failed
         finally:
             server.stop()
     return {"load_average_1_5_15": {"start": load_start, "end": list(os.getloadavg())},
