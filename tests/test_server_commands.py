@@ -39,6 +39,12 @@ def test_every_command_after_the_loop_ended_is_409(tmp_path: Path) -> None:
         live = app.state.console.sessions.get(sid)
         assert live is not None
         live.process.kill()  # the loop dies; the session is still in the running set
+        deadline = time.monotonic() + 10.0
+        while live.process.alive():  # SIGKILL is delivered asynchronously
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        # (The drain thread then waits up to 2 s for an outcome the killed loop never
+        # sends, so the session stays registered a while: the window of the old 500s.)
         seen_registered = False
         deadline = time.monotonic() + 30.0
         # Hammer it through the whole window: loop dead → pipe closed → session removed.
