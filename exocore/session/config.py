@@ -41,6 +41,7 @@ from exocore.routines.acl import PAPER_CYCLE
 from exocore.routines.force_reference import (
     TabulatedProfile,
 )
+from exocore.routines.table import TabulatedRoutine, check_table
 from exocore.simulator import (
     SensorConfig,
 )
@@ -231,6 +232,12 @@ class SessionConfig(Document):
         None, doc="rows (t [s] from the session start, F1 [N·m], F2 [N·m]) for "
                   "force_reference = 'table', human on exoskeleton, model coordinates")
     force_participation: float = param(0.08, 0.0, 1.0, "", "κ of the gait interaction profile")
+    routine_table: _TABLE | None = param(
+        None, doc="a custom routine played instead of the routine's own on its device: rows "
+                  "(t [s], q1 [rad], q2 [rad]) of clinical angles sampled uniformly at 20–500 "
+                  "Hz (exocore.routines.table); played as recorded (never scaled), "
+                  "repetitions times (a repeated table must end where it starts); it must "
+                  "fit the effective ROM")
     nominal_model: Literal["auto", "lumped", "exoskeleton"] = param(
         "auto", doc="the controller's nominal model: lumped (exoskeleton + patient), "
                     "exoskeleton (its own links; needs a user), or auto (the exoskeleton's "
@@ -248,6 +255,33 @@ class SessionConfig(Document):
             self.tabulated_disturbance()  # validates times and torques
         self._check_plant()
         self._check_gains()
+        if self.routine_table is not None:
+            self._check_table()
+
+    def _check_table(self) -> None:
+        """A custom routine's table (:func:`exocore.routines.table.check_table`) and the
+        options it leaves no meaning to."""
+        assert self.routine_table is not None
+        if self.paper_conditions:
+            raise ConfigError("routine_table", "the paper's conditions run the paper's "
+                                               "routine: routine_table must be null")
+        if self.duration is not None:
+            raise ConfigError("duration", "a custom routine lasts as long as its table "
+                                          "(times repetitions): duration must be null")
+        if self.legs == "both":
+            raise ConfigError("legs", "a custom routine's table drives one leg: legs must "
+                                      "be 'left' or 'right'")
+        check_table(self.routine_table, ROUTINE_DEVICES[self.routine].joint_names,
+                    self.repetitions)
+
+    def tabulated_routine(self) -> TabulatedRoutine | None:
+        """The custom routine of ``routine_table`` on the session's device (None without)."""
+        if self.routine_table is None:
+            return None
+        device = ROUTINE_DEVICES[self.routine]
+        times, clinical = check_table(self.routine_table, device.joint_names,
+                                      self.repetitions)
+        return TabulatedRoutine(times, device.to_model(clinical), self.repetitions)
 
     def _check_gains(self) -> None:
         """Each gain override is a number, a bool or a list of numbers; a built-in controller's

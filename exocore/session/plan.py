@@ -103,6 +103,7 @@ from exocore.routines.force_reference import (
     GaitInteractionProfile,
 )
 from exocore.routines.gait import GaitTrajectory
+from exocore.routines.table import TabulatedRoutine
 from exocore.session.config import (
     GAIT_PERIOD,
     PAPER_PROTOCOLS,
@@ -199,6 +200,9 @@ def default_lengths(routine: str, patient: Patient) -> tuple[float, float]:
 
 
 def _routine(config: SessionConfig, phase: float) -> Routine:
+    table = config.tabulated_routine()
+    if table is not None:
+        return table
     if config.routine == "acl":
         cycle = _cycle(config)
         reps = config.repetitions
@@ -253,6 +257,25 @@ def _effective_rom(device: DeviceSpec, patient: Patient, margin: float
         lo.append(a)
         hi.append(b)
     return np.array(lo), np.array(hi)
+
+
+def _check_table_fits(routine: TabulatedRoutine, device: DeviceSpec, rom_low: np.ndarray,
+                      rom_high: np.ndarray, margin: float) -> None:
+    """A custom routine inside the effective ROM (model coordinates, margin removed), or a
+    :class:`ConfigError` naming the first row outside, in clinical degrees."""
+    outside = routine.first_outside(rom_low, rom_high)
+    if outside is None:
+        return
+    row, j, t, q = outside
+    spec = device.joints[j]
+    lo, hi = sorted(float(spec.to_clinical(x)) for x in (rom_low[j], rom_high[j]))
+    raise ConfigError(
+        f"routine_table[{row}][{j + 1}]",
+        f"routine_table[{row}][{j + 1}] (t = {t:.3f} s): the custom routine takes the "
+        f"{spec.name} to {math.degrees(float(spec.to_clinical(q))):.1f}°, outside the "
+        f"effective ROM {math.degrees(lo):.1f}° to {math.degrees(hi):.1f}° (the patient's ∩ the "
+        f"device's, minus the {math.degrees(margin):.1f}° braking margin at each end); a "
+        "custom routine is played as recorded, never scaled")
 
 
 def _rest_and_start(config: SessionConfig, device: DeviceSpec, routine: Routine,
@@ -449,7 +472,11 @@ def build_session(config: SessionConfig) -> SessionPlan:
                                   f"{config.patient.height:.2f} m; measure the limbs and set "
                                   "patient.link_lengths)") from err
             rom_low, rom_high = _effective_rom(device, config.patient, config.rom_margin)
-            fitted = fit_into_rom(routine, rom_low, rom_high, device.joint_names)
+            if isinstance(routine, TabulatedRoutine):
+                _check_table_fits(routine, device, rom_low, rom_high, config.rom_margin)
+                fitted = routine  # played as recorded (exocore.routines.table)
+            else:
+                fitted = fit_into_rom(routine, rom_low, rom_high, device.joint_names)
         split = _split(config) if config.user != "none" else None
         exo_nominal = split is not None and nominal_is_exoskeleton(config)
         model_of = split[0] if split is not None and exo_nominal else plant

@@ -207,7 +207,10 @@ class SimulatorIn(Strict):
 
 class SessionIn(Strict):
     patient_id: int = Field(ge=1)
-    routine: Literal["acl", "gait"] = "acl"
+    routine: Literal["acl", "gait", "custom"] = "acl"
+    custom_routine_id: int | None = Field(
+        None, ge=1, le=2**62, description="routine 'custom': one of the patient's uploaded "
+                                          "routines (GET /patients/{id}/routines)")
     controller: str | None = Field(None, max_length=32, description="default: the routine's")
     gains: dict[str, float | bool | list[float]] = Field(default_factory=dict)
     legs: Literal["left", "right", "both"] | None = Field(
@@ -234,7 +237,13 @@ class PreviewOut(BaseModel):
     config_hash: str
     legs_run: list[str]
     bilateral_note: str | None
-    violations: list[dict[str, Any]]
+    violations: list[dict[str, Any]] = Field(
+        description="every limit broken: the core's (exocore.preview.preview_limits, "
+                    "source 'core') and the closed loop's (source 'simulation')")
+    warnings: list[dict[str, Any]] = Field(
+        default_factory=list, description="the core's near-limit predictions (do not fail)")
+    not_predicted: list[str] = Field(default_factory=list,
+                                     description="what the core's prediction leaves out")
     joints: dict[str, dict[str, Any]]
     duration_s: float
     metrics: dict[str, Any]

@@ -10,11 +10,14 @@ machine).
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import AsyncIterator
 from importlib.metadata import version
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
 
 from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.states import Command
@@ -23,7 +26,9 @@ from server.app import exports, recordings
 from server.app.access import ConsoleDep, Principal, UserDep, patient_for, session_for
 from server.app.console import Console
 from server.app.errors import from_config_error, unprocessable
+from server.app.live_sessions import SessionEndedError
 from server.app.preview import preview
+from server.app.routers.routines import custom_routine_for
 from server.app.schemas import (
     CommandOut,
     EventOut,
@@ -52,9 +57,15 @@ def _plan(console: Console, who: Principal, body: SessionIn
         raise unprocessable(["body", "controller"], "controller must be one of "
                             f"{', '.join(console.catalogue.names)}; got {body.controller!r}")
     request = body.model_dump(mode="json")
+    request["custom_routine"] = custom_routine_for(console, who, patient["id"],
+                                                   body.custom_routine_id)
     try:
         return patient, plan_session(patient["profile"], request, console.catalogue)
     except ConfigError as err:
+        if err.field.startswith("routine_table"):
+            # The stored routine no longer fits (the patient's ROM changed since the upload).
+            raise unprocessable(["body", "custom_routine_id"], f"custom routine "
+                                f"{body.custom_routine_id}: {err}", "config_error") from None
         raise from_config_error(err, {"options": body.options, "gains": body.gains}) from None
     except TypeError as err:  # a nested dict with a key the core's dataclass does not take
         raise unprocessable(["body", "simulator" if "Injection" in str(err) else "options"],
@@ -109,7 +120,8 @@ def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> Sessio
     sid = console.store.create_session(
         patient_id=patient["id"], clinic_id=who.clinic_id,
         patient_version=patient["version"], created_by=who.user_id, status="starting",
-        routine=cfg.session.routine, device=planned.device, pace=cfg.pace,
+        routine="custom" if body.routine == "custom" else cfg.session.routine,
+        device=planned.device, pace=cfg.pace,
         legs_requested=planned.legs_requested, legs_run=planned.legs_run,
         config=cfg.to_dict(), config_hash=planned.config_hash,
         software_version=version("exoconsole"), preview_id=preview_id,
@@ -129,9 +141,16 @@ def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> Sessio
     console.store.add_event(sid, "ready", {"note": planned.bilateral_note} if
                             planned.bilateral_note else {}, user_id=who.user_id)
     if body.start:
-        live.command(Command.START)
-        console.store.add_event(sid, "command", {"command": "start"}, user_id=who.user_id)
-        console.store.audit(who.user_id, "start", "session", sid)
+        try:
+            live.command(Command.START)
+        except SessionEndedError as exc:  # the loop ended at once: the session says how
+            console.store.add_event(sid, "command_refused",
+                                    {"command": "start", "reason": str(exc)},
+                                    user_id=who.user_id)
+        else:
+            console.store.add_event(sid, "command", {"command": "start"},
+                                    user_id=who.user_id)
+            console.store.audit(who.user_id, "start", "session", sid)
     row = session_for(console, who, sid)
     return session_out(row, console)
 
@@ -176,15 +195,20 @@ def _command(session_id: int, command: Command, who: Principal, console: Console
     if live is None:
         raise HTTPException(status.HTTP_409_CONFLICT,
                             f"session {session_id} is not running (status {row['status']})")
+    # Between the loop's exit and the session leaving the running set, every command
+    # (heartbeat included) is the same 409: the loop takes no more.
     try:
         if command is Command.HEARTBEAT:
             live.heartbeat()
         elif command is Command.STOP and live.state.value in ("idle", "faulted", "estopped"):
+            if live.has_ended():
+                raise SessionEndedError(f"session {session_id} has ended; its loop takes no "
+                                        "more commands")
             live.close()  # nothing moves: end the session (the loop makes itself safe)
         else:
             live.command(command)
-    except (BrokenPipeError, OSError) as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"the loop has ended: {exc}") from None
+    except SessionEndedError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
     if command is not Command.HEARTBEAT:
         console.store.add_event(session_id, "command", {"command": command.value},
                                 t=live.last_t, user_id=who.user_id)
@@ -228,6 +252,12 @@ def events(session_id: int, who: UserDep, console: ConsoleDep,
     return [EventOut(**e) for e in console.store.events(session_id, after_id)]
 
 
+def _server_timing(began: float) -> str:
+    """The ``Server-Timing`` header: the time spent reading and framing the recording in
+    the server (what ``exoconsole bench api`` reports beside the client's whole time)."""
+    return f"read;dur={1e3 * (time.perf_counter() - began):.2f}"
+
+
 @router.get("/{session_id}/samples",
             responses={200: {"content": {"application/json": {},
                                          "application/octet-stream": {}},
@@ -253,18 +283,27 @@ def samples(session_id: int, who: UserDep, console: ConsoleDep,
         if t0 is not None or t1 is not None or every != 1:
             raise unprocessable(["query", "format"], "format=lz4 is the whole recording as "
                                 "stored: no t0, t1 or every")
+        began = time.perf_counter()
         rows = console.store.chunks(session_id, None, None, None)
         if any(r["codec"] != SAMPLE_CODEC for r in rows):
             raise HTTPException(status.HTTP_409_CONFLICT, "this recording has chunks in an "
                                 "older codec: use format=binary")
-        return Response(exports.lz4_stream(rows), media_type="application/octet-stream",
-                        headers={"X-Sample-Dtype": json.dumps(
-                            SAMPLE_DTYPE.newbyteorder("<").descr)})
+        frames = exports.lz4_frames(rows)
+
+        async def send() -> AsyncIterator[bytes]:
+            # The stored chunks as they are: nothing is decompressed or joined here.
+            for piece in frames:
+                yield piece
+        return StreamingResponse(send(), media_type="application/octet-stream", headers={
+            "X-Sample-Dtype": json.dumps(SAMPLE_DTYPE.newbyteorder("<").descr),
+            "Content-Length": str(sum(len(p) for p in frames)),
+            "Server-Timing": _server_timing(began)})
     if format_ == "binary" and t0 is None and t1 is None and every == 1:
+        began = time.perf_counter()
         body, headers = exports.binary_samples(recordings.read_raw(console.store, session_id))
-        return Response(body, media_type="application/octet-stream", headers=headers)
-    legs = {leg: recordings.decimate(arr, every) for leg, arr in
-            recordings.read_samples(console.store, session_id, None, t0, t1).items()}
+        return Response(body, media_type="application/octet-stream",
+                        headers={**headers, "Server-Timing": _server_timing(began)})
+    legs = recordings.read_samples(console.store, session_id, None, t0, t1, every)
     if format_ == "binary":
         body, headers = exports.binary_samples(legs)
         return Response(body, media_type="application/octet-stream", headers=headers)
