@@ -98,7 +98,7 @@ def test_a_session_plays_the_table_unscaled_inside_the_effective_rom() -> None:
     ref = lp.trajectory.evaluate(t0 + np.array([r[0] for r in rows]))
     clinical = plan.device.to_clinical(ref[:, 0:2])
     np.testing.assert_allclose(clinical, [r[1:] for r in rows], atol=1e-9)  # never scaled
-    assert preview_limits(cfg).ok
+    assert preview_limits(cfg).safe  # fits the ROM; clinical targets are judged apart
 
 
 def test_a_table_outside_the_patients_rom_is_refused_not_scaled() -> None:
