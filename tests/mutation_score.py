@@ -26,15 +26,26 @@ def _selected(name: str) -> bool:
     return any(f"ǁControlLoopǁ{m}__mutmut_" in name for m in STOP_SEQUENCE)
 
 
+def _rank(status: str) -> int:
+    return 3 if status in KILLED else 0 if status == "not checked" else 1 if status == "no tests" \
+        else 2
+
+
 def main() -> int:
     listed = Path(__file__).with_name("mutation_equivalents.md").read_text(encoding="utf-8")
     equivalent = set(re.findall(r"^- `([^`]+)`", listed, flags=re.M))
     counts: dict[str, Counter[str]] = defaultdict(Counter)
     survivors: list[str] = []
+    # Results of several runs may be concatenated (a file checked in parts, each in its own
+    # copy of the tree): a mutant counts as killed if any run killed it.
+    best: dict[str, str] = {}
     for line in sys.stdin:
         name, _, status = line.strip().rpartition(": ")
         if "__mutmut_" not in name:
             continue
+        if _rank(status) > _rank(best.get(name, "not checked")) or name not in best:
+            best[name] = status
+    for name, status in best.items():
         module = next((m for m in FILES if name.startswith(m + ".")), None)
         if module is None or not _selected(name):
             continue

@@ -699,3 +699,77 @@ def test_a_heartbeat_age_of_minus_infinity_is_no_heartbeat() -> None:
                         heartbeat_required=True, bridge_ok=False)
     _, new = supervise(LIM, SupervisorState(), x)
     assert new.fault is Fault.HEARTBEAT
+
+
+# ------------------------------------------------------------------ found by `make mutate`
+def test_a_reading_frozen_late_in_a_session_is_judged_like_an_early_one() -> None:
+    """The window is measured from the reading's last change, whatever the session time."""
+    t0 = 5.0
+    s = fault_of(u(t0, q=(-1.01, 0.5)))
+    for k in range(1, 60):
+        x = u(t0 + k * DT, q=(-1.0, 0.5), qd=(0.5 if k == 1 else 0.0, 0.0),
+              qdd_model=(0.0, 0.0), qdd_bias=(0.0, 0.0))
+        _, s = supervise(LIM, s, x)
+        if s.fault is not Fault.NONE:
+            break
+    assert s.fault is Fault.SENSOR_STUCK and s.fault_joint == 0 and k == 21
+
+
+def test_a_joint_at_rest_past_its_window_does_not_keep_the_next_one_from_being_judged(
+) -> None:
+    # Joint 0 unchanged since 0 s (past its window: at rest); joint 1 changed 10 ms ago at
+    # 1 rad/s and has 9.9 mrad of predicted travel: this period takes it over 10 mrad.
+    s = SupervisorState(q_prev=(-1.0, 0.5), changed_at=(0.0, 0.2),
+                        predicted_speed=(math.nan, 1.0), predicted_travel=(math.nan, 0.0099),
+                        model_bias=(0.0, 0.0))
+    new = _judged(s, 0.21)
+    assert new.fault is Fault.SENSOR_STUCK and new.fault_joint == 1
+    assert math.isnan(new.predicted_travel[0])
+    assert new.predicted_travel[1] == pytest.approx(0.0099 + 1.0 * DT)
+
+
+def test_a_period_without_a_reading_keeps_the_tracking_and_stuck_timers_running() -> None:
+    """A failed bridge transaction is no evidence the error or the freeze went away."""
+    lim = replace(LIM, tracking_error=0.1, tracking_time=0.5, bridge_error_budget=3)
+    far = dict(q_ref=(-0.8, 0.5))
+    s = fault_of(u(0.0, **far), u(0.25, bridge_ok=False, **far), lim=lim)
+    assert s.fault is Fault.NONE and s.tracking_since == 0.0
+    s = fault_of(u(0.5, **far), lim=lim, state=s)
+    assert s.fault is Fault.TRACKING
+    lim = replace(LIM, stuck_time=0.25, stuck_speed=0.125)
+    moving = dict(qd_ref=(0.0, -0.125))
+    s = fault_of(u(0.0, **moving), u(0.125, **moving), u(0.25, bridge_ok=False, **moving),
+                 lim=lim)
+    assert s.fault is Fault.NONE and s.stuck_since == 0.125
+    s = fault_of(u(0.375, **moving), lim=lim, state=s)
+    assert s.fault is Fault.SENSOR_STUCK and s.fault_joint == 1
+
+
+def test_actuator_limits_of_the_wrong_length_are_refused_with_the_joint_count() -> None:
+    with pytest.raises(ConfigError, match=r"torque_limits needs one value per joint \(2\)"):
+        LIM.within_actuators((1.0, 2.0, 3.0))
+
+
+@pytest.mark.parametrize(("kw", "joint"), [
+    ({"qd": (0.0, math.nan)}, 1), ({"qd": (-INF, 0.0)}, 0), ({"q": (-1.0, INF)}, 1),
+    ({"q": (math.nan, 0.5)}, 0), ({"q_ref": (math.nan, 0.5)}, 0), ({"qd_ref": (0.0, INF)}, 1),
+    ({"tau_cmd": (0.0, math.nan)}, 1),
+    # The model's acceleration is no joint's reading: not joint-specific.
+    ({"qdd_model": (math.nan, 0.0)}, -1), ({"qdd_model": (0.0, 0.0), "qdd_bias": (0.0, INF)}, -1),
+])
+def test_a_non_finite_input_names_its_joint(kw: dict[str, object], joint: int) -> None:
+    s = fault_of(u(**kw))
+    assert s.fault is not Fault.NONE and s.fault_joint == joint
+
+
+@pytest.mark.parametrize("j", [0, 1])
+def test_the_braking_zone_scales_the_commanded_torque_not_a_unit_one(j: int) -> None:
+    """d/w multiplies the command: 4 N·m a quarter of the zone from an end is 1 N·m."""
+    w = LIM.braking_zone
+    for end, sign in ((LIM.rom_high[j], 1.0), (LIM.rom_low[j], -1.0)):
+        q = [-1.0, 0.5]
+        q[j] = end - sign * w / 4
+        cmd = [0.0, 0.0]
+        cmd[j] = sign * 4.0
+        out = shape((q[0], q[1]), (cmd[0], cmd[1]))
+        assert out[j] == pytest.approx(sign * 1.0, rel=1e-12)

@@ -14,7 +14,7 @@ hold that brakes but never gets still (a tremor during an e-stop), and a NaN spe
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -309,12 +309,45 @@ def peak_speed_toward_rom_end(session: SessionConfig, joint: int = 0) -> float:
     return float(t[int(np.argmax(np.abs(ref[:, 2 + joint])))])
 
 
+def soonest_at_rom_end(session: SessionConfig) -> tuple[float, int]:
+    """([s], joint) when a joint of the routine's reference, heading for a ROM end, would
+    reach it soonest at its speed then (distance to that end / speed toward it).
+
+    Issue 13: the worst moment for an encoder to freeze is at speed *near* the end the
+    motion goes to. At the ACL knee's peak speed (:func:`peak_speed_toward_rom_end`) the
+    knee is mid-range, 65° from its end; here the least time to an end wins, whichever
+    joint it is (ACL: the knee 10° from full extension at 0.25 rad/s; gait: the knee 16°
+    from full extension at 0.51 rad/s).
+    """
+    parts, _ = build_leg_parts(RuntimeConfig(session=session, pace="fast"))
+    traj, lim = parts[0].trajectory, parts[0].limits
+    t0, t1 = traj.routine_window
+    t = np.arange(t0, t1, session.dt)
+    ref = traj.evaluate(t)
+    best = (math.inf, 0.0, 0)
+    for j in range(lim.n_joints):
+        q, v = ref[:, j], ref[:, 2 + j]
+        to_end = np.where(v > 0.0, lim.rom_high[j] - q, q - lim.rom_low[j])
+        speed = np.abs(v)
+        moving = speed > 1e-3  # [rad/s] a reference at rest heads nowhere
+        if not moving.any():
+            continue
+        time_to_end = np.full(t.size, math.inf)
+        time_to_end[moving] = to_end[moving] / speed[moving]
+        k = int(np.argmin(time_to_end))
+        if time_to_end[k] < best[0]:
+            best = (float(time_to_end[k]), float(t[k]), j)
+    return best[1], best[2]
+
+
 def supervisor_cases(session: SessionConfig, at: float = 8.0
                      ) -> list[tuple[str, FaultInjection, tuple[FaultInjection, ...], bool]]:
     """(label, fault, faults injected with it, NaN speed) of the supervisor's cases."""
     peak = peak_speed_toward_rom_end(session, 0)
+    near, _ = soonest_at_rom_end(session)
     return [
         ("frozen at peak speed", FaultInjection("encoder_freeze", peak), (), False),
+        ("frozen near ROM end", FaultInjection("encoder_freeze", near), (), False),
         # 2 rad past a knee that spans 1.9 rad: far outside the plausible range.
         ("out-of-range reading", FaultInjection("reading_offset", at, magnitude=2.0), (),
          False),
@@ -334,6 +367,13 @@ def run_supervisor_cases(session: SessionConfig | None = None,
     rows = []
     for label, fault, also, nan_speed in supervisor_cases(sess, at):
         rows.append(run_fault(fault, sess, also=also, label=label, nan_speed=nan_speed).row())
+    # The same worst case on a gait leg (THOSMC, as the bilateral rows): its knee swings
+    # into full extension twice as fast as the ACL knee extends.
+    gait = replace(sess, routine="gait", controller="thosmc")
+    near, _ = soonest_at_rom_end(gait)
+    rows.append(run_fault(FaultInjection("encoder_freeze", near), gait,
+                          label="frozen near ROM end, gait").row()
+                | {"session": "gait"})
     return rows
 
 
