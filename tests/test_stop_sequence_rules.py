@@ -527,3 +527,14 @@ def test_the_other_leg_of_a_bilateral_session_holds_in_the_faults_own_period() -
                         tuple(good["tau_cmd"][k]), tuple(good["tau"][k - 1]), DT)
     np.testing.assert_array_equal(good["tau"][k], sent)
     assert good["torque_on"][k] == 1
+
+
+def test_a_start_the_leg_cannot_take_is_refused_with_its_reason_and_logged(
+        caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="exocore.runtime.loop")
+    r = short([(0.0, "start")], sim={"homed": False}, max_periods=200)
+    why = "the device is not homed: zero its joints before starting"
+    assert r.outcome.refusals == (("start", why),)
+    assert f"refused start: {why}" in caplog.text
+    assert r.outcome.state is SessionState.IDLE
+    assert np.all(r.samples["torque_on"] == 0) and not r.bridge.torque_on
