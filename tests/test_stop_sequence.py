@@ -314,3 +314,20 @@ def test_a_release_of_zero_time_switches_torque_off_at_once() -> None:
                                s["qd"][off[0]], atol=1e-12)
     assert s["torque_on"][off[0]] == 0
     assert not r.bridge.torque_on
+
+
+def test_a_second_estop_after_an_acknowledgement_is_stamped_from_its_own_command() -> None:
+    """Decision (loop._note_estop): the e-stop stamps describe the latest e-stop. Before,
+    SEEN was rewritten by the second e-stop while HELD and OFF kept the first one's, so the
+    second e-stop's torque-off read as earlier than its command."""
+    from exocore.runtime.channels import ESTOP_HELD, ESTOP_OFF, ESTOP_SEEN
+
+    r = run([(0.0, "start"), (3.0, "estop"), (7.0, "acknowledge"), (7.5, "start"),
+             (10.5, "estop")], max_periods=16_000, exit_when_latched=False)
+    assert r.outcome.state is SessionState.ESTOPPED
+    seen, held, off = (int(r.status[i]) for i in (ESTOP_SEEN, ESTOP_HELD, ESTOP_OFF))
+    assert abs(seen - 10_500) <= 2, seen
+    assert seen <= held <= seen + 2, (seen, held)  # the hold went out within two periods
+    assert off > held, (held, off)
+    s = r.samples
+    assert s["torque_on"][off] == 0 and s["torque_on"][off - 1] == 1

@@ -345,6 +345,11 @@ class ControlLoop:
         fault's message first: the fault is what stopped the leg, and what the therapist
         must read (the e-stop is added after it)."""
         text = FAULT_MESSAGES[cause]
+        # Decision: the status block's e-stop stamps describe the latest e-stop, so a second
+        # e-stop (after an acknowledgement) is timed from its own command, never from the
+        # first one's hold or torque-off (SEEN was rewritten, HELD and OFF were not).
+        self.status[ESTOP_HELD] = -1
+        self.status[ESTOP_OFF] = -1
         if self.state in LATCHED and self.fault_message:
             self.fault_message = f"{self.fault_message}; then {text}"
         else:
