@@ -538,3 +538,16 @@ def test_a_start_the_leg_cannot_take_is_refused_with_its_reason_and_logged(
     assert f"refused start: {why}" in caplog.text
     assert r.outcome.state is SessionState.IDLE
     assert np.all(r.samples["torque_on"] == 0) and not r.bridge.torque_on
+
+
+def test_a_resume_continues_a_paused_lead_in_and_does_not_restart_it() -> None:
+    """A resume into a paused lead-in goes on where the lead-in paused: RUNNING comes later
+    by the pause's length, not by a fresh lead-in from the leg's pose (the mutant that
+    restarted it on any command into LEAD_IN came 0.19 s later still)."""
+    def running_at(schedule: list[tuple[float, str]]) -> float:
+        s = run(schedule, max_periods=12_000).samples
+        return float(s["t"][int(np.argmax(s["state"] == SessionState.RUNNING.code))])
+
+    plain = running_at([(0.0, "start")])
+    paused = running_at([(0.0, "start"), (0.5, "pause"), (2.0, "resume")])
+    assert abs((paused - plain) - 1.5) < 0.05, (plain, paused)
