@@ -167,6 +167,22 @@ def _pin(cpu: int | None) -> None:
         logger.warning("could not pin to CPU %d: %s", cpu, exc)
 
 
+def realtime_priority_wanted(pace: str, allowed: bool) -> bool:
+    """Whether a loop asks for SCHED_FIFO: at the real-time pace only, and only once its
+    start-up is done (``_loop_main`` asks after building the legs and warming the kernels).
+
+    Decision (found on the shared 2-core development machine, where loops from several
+    sessions are pinned to the same last CPU): a FIFO task runs until it blocks, and other
+    tasks of the same priority wait for it. A fast-pace loop never blocks (simulated time,
+    no sleeping), so at FIFO it held that CPU for up to the kernel's real-time throttling
+    limit (950 ms of every second), and a loop's start-up (building the plants, loading the
+    compiled kernels) held it for about 350 ms: every real-time loop sharing the CPU then
+    stalled (``stall`` faults, skipped periods) and everything else on it waited. The fast
+    pace has no deadline to keep, and start-up work has none either.
+    """
+    return allowed and pace == "realtime"
+
+
 def _try_realtime_priority() -> bool:
     """SCHED_FIFO when the process may have it (CAP_SYS_NICE); False otherwise."""
     if not hasattr(os, "sched_setscheduler"):
@@ -184,7 +200,6 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     _own_session_and_stop_handlers(status)
     logging.basicConfig(level=logging.WARNING)
     _pin(cpu)
-    rt = _try_realtime_priority() if realtime_priority else False
     cfg = RuntimeConfig.from_dict(config)
     parts, plan = build_leg_parts(cfg)
     clock = ManualClock() if cfg.pace == "fast" else MonotonicClock()
@@ -196,6 +211,9 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     for leg in parts:
         leg.controller.step(leg.controller.initial_state(), 0.0, loop.period, np.zeros(2),
                             np.zeros(2), np.zeros(2), np.zeros(6))
+    # SCHED_FIFO only now, and only at the real-time pace (see realtime_priority_wanted).
+    rt = _try_realtime_priority() if realtime_priority_wanted(cfg.pace, realtime_priority) \
+        else False
     outcome = run_loop(loop)
     report = {"state": outcome.state.value, "fault": outcome.fault.slug,
               "message": outcome.message, "periods": outcome.periods,
