@@ -34,6 +34,7 @@ from server.app.routers import (
     auth,
     catalogue,
     health,
+    heartbeat,
     live,
     patients,
     sessions,
@@ -141,7 +142,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": detail}, status_code=422)
 
     for module in (health, setup, auth, users, audit, patients, catalogue, sessions, live,
-                   console_views):
+                   heartbeat, console_views):
         app.include_router(module.router)
 
     web_dir = settings.web_dir or REPO_WEB_DIR

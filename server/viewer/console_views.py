@@ -9,7 +9,8 @@ Routes (included by ``create_app`` before the static pages):
 * ``POST /viewer/replay/{session}``: open a replay view of a recorded session (its own
   viser server: two browsers can replay different sessions, or the same one at different
   moments); ``POST /viewer/{view}/seek`` poses it at session time ``t``;
-  ``POST /viewer/{view}/close`` closes it;
+  ``POST /viewer/{view}/close`` closes it; ``GET /viewer/{view}/stats``: its pose updates
+  and clients so far (``exoconsole bench live``);
 * ``GET /setup``: the console page (the server prints its one-time link as ``/setup``).
 """
 
@@ -114,35 +115,74 @@ def _to_model(device: DeviceSpec, q_deg: list[list[float | None]]) -> np.ndarray
     return np.asarray(device.to_model(np.radians(arr)))
 
 
+class _Poser:
+    """Poses a live scene on a thread of its own, the newest pose only, at most
+    :data:`POSE_RATE_HZ`.
+
+    Why not on the event loop: posing both legs (measured and ghost) costs about 13 ms of
+    Python (viser's URDF forward kinematics) per update on the 2-core test machine; at 30 Hz
+    on the event loop that held it for 40 % of the time, and the heartbeats it relays to
+    the loop then arrived up to 2 s apart (the loop stops the leg after 1 s without one).
+    On a thread the event loop keeps running between the interpreter's switches (5 ms).
+    """
+
+    def __init__(self, scene: SessionScene, device: DeviceSpec, name: str) -> None:
+        self.scene = scene
+        self.device = device
+        self._latest: dict[str, tuple[list[float | None], list[float | None]]] = {}
+        self._wake = threading.Event()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, leg: str, q_deg: list[float | None], q_ref_deg: list[float | None]) -> None:
+        self._latest[leg] = (q_deg, q_ref_deg)  # one dict store: atomic under the GIL
+        self._wake.set()
+
+    def close(self) -> None:
+        self._closed = True
+        self._wake.set()
+
+    def _run(self) -> None:
+        shown: dict[str, tuple[list[float | None], list[float | None]]] = {}
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            if self._closed:
+                return
+            latest = dict(self._latest)
+            if set(latest) != set(self.scene.legs) or latest == shown:
+                continue  # a leg that does not move is not redrawn (each update re-renders)
+            q = {leg: _to_model(self.device, [v[0]])[-1] for leg, v in latest.items()}
+            q_ref = {leg: _to_model(self.device, [v[1]])[-1] for leg, v in latest.items()}
+            if all(np.all(np.isfinite(q[leg])) and np.all(np.isfinite(q_ref[leg]))
+                   for leg in q):
+                shown = latest
+                try:
+                    self.scene.show(q, q_ref)
+                except Exception:  # a closed scene: the feed ends it
+                    log.debug("pose update failed", exc_info=True)
+            time.sleep(1.0 / POSE_RATE_HZ)
+
+
 async def _feed(views: ConsoleViews, view_id: str, console: Console, session_id: int,
                 scene: SessionScene, device: DeviceSpec) -> None:
-    """Pose the live scene from the session's live stream, at most POSE_RATE_HZ."""
+    """Pose the live scene from the session's live stream (on a :class:`_Poser`)."""
     live = console.sessions.get(session_id)
     if live is None:
         return
     viewer = live.add_viewer(asyncio.get_running_loop())
-    latest: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    last = 0.0
+    poser = _Poser(scene, device, f"pose-{view_id}")
     try:
         while True:
             message = await viewer.queue.get()
             kind = message.get("type")
             if kind == "end":
                 break
-            if kind != "samples" or not message.get("t"):
-                continue
-            q = _to_model(device, message["q_deg"])[-1]
-            q_ref = _to_model(device, message["q_ref_deg"])[-1]
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(q_ref))):
-                continue
-            latest[message["leg"]] = (q, q_ref)
-            now = time.monotonic()
-            if now - last < 1.0 / POSE_RATE_HZ or set(latest) != set(scene.legs):
-                continue
-            last = now
-            scene.show({leg: v[0] for leg, v in latest.items()},
-                       {leg: v[1] for leg, v in latest.items()})
+            if kind == "samples" and message.get("t"):
+                poser.offer(message["leg"], message["q_deg"][-1], message["q_ref_deg"][-1])
     finally:
+        poser.close()
         live.remove_viewer(viewer)
         views.feeders.pop(view_id, None)
 
@@ -227,6 +267,18 @@ async def socket(websocket: WebSocket, view_id: str) -> None:
         await refuse(websocket, f"no open 3D view {view_id!r}")
         return
     await proxy_socket(websocket, scene)
+
+
+@router.get("/viewer/{view_id}/stats", include_in_schema=False)
+async def view_stats(view_id: str, request: Request, who: UserDep) -> dict[str, Any]:
+    """How many pose updates the view has sent and to how many clients (bench live)."""
+    console: Console = request.app.state.console
+    views = views_of(request.app)
+    scene = views.registry.get(view_id)
+    if scene is None or not await run_in_threadpool(_clinic_may_watch, console, request,
+                                                     view_id, views):
+        raise HTTPException(status_code=404, detail=f"no open 3D view {view_id!r}")
+    return {"view": view_id, "pose_updates": scene.pose_updates, "clients": scene.clients}
 
 
 class ReplayOut(BaseModel):

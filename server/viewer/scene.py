@@ -100,6 +100,10 @@ class SessionScene:
         # The console draws its own controls around the view; viser's panel starts folded.
         self.server.gui.main_panel.minimize()
         self.server.scene.set_up_direction("+z")
+        # No shadows (viser casts them by default): a second render pass per frame and
+        # soft-shadow sampling per pixel, for nothing a therapist reads off the view; on a
+        # machine without a GPU (WebGL in software) they were most of the browser's work.
+        self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         self.server.scene.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1,
                                     position=(0.0, 0.0, 0.0))
         self.server.initial_camera.position = (0.6, -1.9, 1.0)

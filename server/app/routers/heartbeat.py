@@ -1,0 +1,54 @@
+"""``WS /api/v1/sessions/{id}/heartbeat``: the page's heartbeat on a socket of its own.
+
+The browser console sends it from a worker thread (``web/heartbeat-worker.js``), one text
+message per beat, alongside ``POST …/heartbeat``: each beat is forwarded to the loop like the
+REST one. Why a socket of its own and not the live socket: the live socket carries about
+200 sample messages a second to the page's main thread, which a software-rendered 3D view can
+hold for long stretches; a heartbeat behind that traffic, or sent from that thread, arrives
+late and a late heartbeat stops the leg. This socket carries nothing else, costs the server
+no HTTP parsing, login lookup or database read per beat, and the worker's timer does not
+wait for the page.
+
+Replies: none (the client learns that the session ended from the close, code 1000).
+Refusal as for the live socket: accepted and closed at once with 1008.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+
+from server.app.access import websocket_principal
+from server.app.console import Console
+
+router = APIRouter(tags=["live"])
+POLICY_VIOLATION = 1008
+#: [s] how often an idle socket checks that its session still runs.
+ENDED_CHECK = 0.5
+
+
+@router.websocket("/api/v1/sessions/{session_id}/heartbeat")
+async def heartbeat(ws: WebSocket, session_id: int) -> None:
+    console: Console = ws.app.state.console
+    who = await run_in_threadpool(websocket_principal, console, ws)
+    row = None if who is None else await run_in_threadpool(console.store.get_session,
+                                                           session_id)
+    await ws.accept()
+    if who is None or row is None or row["clinic_id"] != who.clinic_id:
+        await ws.close(POLICY_VIOLATION, "not allowed" if who is None else
+                       f"no session {session_id}")
+        return
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+        while True:
+            session = console.sessions.get(session_id)
+            if session is None:
+                await ws.close(1000, "the session is not running")
+                return
+            try:
+                await asyncio.wait_for(ws.receive_text(), ENDED_CHECK)
+            except TimeoutError:
+                continue
+            session.heartbeat()
