@@ -150,12 +150,55 @@ class PipeCommands:
         return out
 
 
+_PF_KTHREAD = 0x00200000  # /proc/<pid>/stat flags: a kernel thread
+_SCHED_FIFO_RR = (1, 2)
+
+
+def _cpus_held_by_realtime_tasks() -> set[int]:
+    """CPUs that another user process running at SCHED_FIFO/RR is pinned to (one CPU in
+    its affinity): another session's loop, this program's or anyone's. Kernel threads (one
+    per CPU by design) do not count. Linux only; empty elsewhere or when /proc is unreadable.
+    """
+    held: set[int] = set()
+    if not os.path.isdir("/proc"):
+        return held
+    me = os.getpid()
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == me:
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            # fields[0] is field 3 (state): flags is field 9, policy field 41
+            if int(fields[6]) & _PF_KTHREAD or int(fields[38]) not in _SCHED_FIFO_RR:
+                continue
+            cpus = os.sched_getaffinity(int(entry))
+        except (OSError, IndexError, ValueError):
+            continue
+        if len(cpus) == 1:
+            held |= cpus
+    return held
+
+
 def default_loop_cpu() -> int | None:
-    """The last CPU, for the loop, when there are at least two (None: do not pin)."""
+    """The CPU to pin the loop to, when there are at least two (None: do not pin): the last
+    one that no other real-time task is pinned to, else the last one.
+
+    Decision: every loop used to take the last CPU. Two SCHED_FIFO loops of the same
+    priority on one CPU wait for each other (each busy-waits up to ``spin`` before every
+    deadline, and a loop's burst holds the other off), so a second session — a server runs
+    up to four, a test machine runs several suites — made both late. The loop's CPU is
+    chosen when its process is set up, so two sessions started at the same instant may
+    still pick the same one.
+    """
     if not hasattr(os, "sched_getaffinity"):
         return None
     cpus = sorted(os.sched_getaffinity(0))
-    return cpus[-1] if len(cpus) >= 2 else None
+    if len(cpus) < 2:
+        return None
+    held = _cpus_held_by_realtime_tasks()
+    free = [c for c in cpus if c not in held]
+    return free[-1] if free else cpus[-1]
 
 
 def _pin(cpu: int | None) -> None:
