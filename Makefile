@@ -23,9 +23,9 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/python -m pytest
 
-# The live session in the browser (real-time loop, E-STOP within 1 s): needs a quiet machine.
+# The live session in the browser alone (real-time loop, E-STOP within 1 s; also in `make test`).
 test-live: $(STAMP)
-	$(BIN)/python -m pytest -m realtime tests/test_e2e_live.py
+	$(BIN)/python -m pytest tests/test_e2e_live.py
 
 bench: $(STAMP)
 	$(BIN)/exoconsole bench --json

@@ -10,13 +10,19 @@ import contextlib
 import io
 import os
 import shutil
+from collections.abc import Set as AbstractSet
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
 CHROMIUM = "/usr/bin/chromium"
+#: Playwright adds the anti-throttling switches itself; named here too, since the live test
+#: and `exoconsole bench live` rely on them (a throttled page's timers would starve the
+#: heartbeat; its heartbeat runs on a worker, web/heartbeat-worker.js).
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
+                 "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+                 "--disable-backgrounding-occluded-windows",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 #: Where the tests save their screenshots (gitignored).
@@ -70,18 +76,47 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-def children_at_priority(niceness: int) -> int:
-    """Every process this one has started so far (Playwright's driver, Chromium and its
-    zygote, which hands the niceness to the renderers it forks later) at ``niceness``: the
-    page sends the heartbeat, so it runs ahead of unrelated work, behind the server."""
+def child_processes() -> set[int]:
+    """Every process this one has started, directly or not, that is still running."""
     seen: set[int] = set()
     todo = _children(os.getpid())
+    while todo:
+        pid = todo.pop()
+        if pid not in seen:
+            seen.add(pid)
+            todo.extend(_children(pid))
+    return seen
+
+
+def children_at_priority(niceness: int, leave: AbstractSet[int] = frozenset()) -> int:
+    """Every process this one has started so far (Playwright's driver, Chromium and its
+    zygote, which hands the niceness to the renderers it forks later) at ``niceness``: the
+    page sends the heartbeat, so it runs ahead of unrelated work, behind the server.
+
+    ``leave``: processes started before the browser (the console server, at −10, and the
+    loops it spawned), left at their own priority. Without it the server was demoted to
+    the browser's −5 and shared its priority with the software WebGL renderer's threads:
+    heartbeats then reached the loop up to 2.6 s apart.
+    """
+    seen: set[int] = set(leave)
+    todo = [pid for pid in _children(os.getpid()) if pid not in leave]
     while todo:
         pid = todo.pop()
         if pid in seen:
             continue
         seen.add(pid)
         todo.extend(_children(pid))
-        with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, pid, niceness)
-    return len(seen)
+        for tid in _threads(pid):
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, tid, niceness)
+    return len(seen - set(leave))
+
+
+def _threads(pid: int) -> list[int]:
+    """A process's threads: on Linux niceness is per thread (``setpriority`` on a pid sets
+    only its main thread's), and Chromium sets its renderers' niceness itself (0 in the
+    foreground): the page's heartbeat worker is a thread of the renderer."""
+    try:
+        return [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return [pid]

@@ -23,6 +23,7 @@ from tests.e2e_browser import (
     CHROMIUM_ARGS,
     SCREENSHOTS,
     changed_fraction,
+    child_processes,
     children_at_priority,
     non_background_fraction,
     pixels,
@@ -84,10 +85,24 @@ def serve_console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         proc.wait(10.0)
 
 
+#: The console server and the loops it spawned: started before the browser, they keep
+#: their own priority when the browser's processes are reniced (browser_at_priority).
+_NOT_BROWSER: set[int] = set()
+
+
+def browser_at_priority() -> int:
+    """Every thread of the browser's processes (Playwright's driver, Chromium's, the
+    renderers it has forked so far) at niceness −5: the page sends the heartbeat, so it
+    runs ahead of unrelated work, behind the server. Called again once a page is open:
+    Chromium sets a renderer's niceness itself when it makes one."""
+    return children_at_priority(-5, leave=_NOT_BROWSER)
+
+
 def launch_browser() -> Iterator[Browser]:
+    _NOT_BROWSER.update(child_processes())
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=require_chromium(), args=CHROMIUM_ARGS)
-        assert children_at_priority(-5) >= 2  # Playwright's driver and the browser
+        assert browser_at_priority() >= 2  # Playwright's driver and the browser
         yield b
         b.close()
 
@@ -96,13 +111,18 @@ def open_page(browser: Browser) -> Iterator[Page]:
     SCREENSHOTS.mkdir(exist_ok=True)
     context = browser.new_context(viewport={"width": 1280, "height": 800})
     pg = context.new_page()
+    pg.goto("about:blank")
+    browser_at_priority()  # the renderer now exists
     pg.set_default_timeout(30_000)
     yield pg
     context.close()
 
 
-def shot(page: Page, name: str) -> None:
-    page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)
+def shot(page: Page, name: str, full_page: bool = True) -> None:
+    """A PNG of the screen. ``full_page=False`` for a live page: a full-page picture
+    resizes the view, which makes the 3D view's software WebGL redraw at the new size
+    while the session runs (it took over 30 s on the loaded 2-core machine)."""
+    page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=full_page)
 
 
 def serious_violations(page: Page) -> list[dict[str, Any]]:
@@ -215,6 +235,7 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
             session_form(page, legs, preview=False)
         page.click("#start-button")
         page.wait_for_url("**/#/sessions/*/live", timeout=60_000)
+        browser_at_priority()  # and any renderer made since (the 3D view's frame)
         wait_state(page, ("running", "faulted"), 60.0)
         sid = int(page.url.split("/sessions/")[1].split("/")[0])
         if page.text_content("#state") == "running":

@@ -170,6 +170,49 @@ def test_replay_and_scrub_moves_the_3d_pose(served: Served, page: Page) -> None:
     assert serious_violations(page) == []
 
 
+def test_compare_two_sessions_of_a_patient_overlaid_and_side_by_side(page: Page) -> None:
+    """A second recorded session of the same patient (smaller gait amplitude, through the
+    API as a script would make it), compared from the first one's replay screen."""
+    sid = RECORDED["fast"]
+    first = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+    made = api(page, "POST", "/sessions", {
+        "patient_id": first["patient_id"], "routine": "gait", "legs": "right", "pace": "fast",
+        "duration_s": 15, "options": {"amplitude": 0.3}})
+    assert made["status"] == 201, made
+    other = json.loads(made["body"])["id"]
+    deadline = time.monotonic() + 120.0
+    while json.loads(api(page, "GET", f"/sessions/{other}")["body"])["status"] != "finished":
+        assert time.monotonic() < deadline, "the second session did not finish"
+        time.sleep(0.5)
+    page.goto(page.url.split("#")[0] + f"#/sessions/{sid}/replay")
+    page.wait_for_selector("#compare")
+    assert page.evaluate("() => window.exoCharts[0].data[3].every((v) => v === null)")
+    page.select_option("#compare", str(other))
+    page.wait_for_selector("#compare-table")
+    headers = page.eval_on_selector_all("#compare-table thead th",
+                                        "els => els.map(e => e.textContent)")
+    assert headers == ["Figure", f"Session {sid}", f"Session {other}"]
+    # both sessions' tracking error side by side, each its own session's figure
+    second = json.loads(api(page, "GET", f"/sessions/{other}")["body"])
+    knee = next(k for k in first["metrics"]["joints"] if k.endswith("knee"))
+    row = page.evaluate("""(label) => [...document.querySelectorAll('#compare-table tbody tr')]
+        .filter((tr) => tr.querySelector('th').textContent === label)
+        .map((tr) => [...tr.querySelectorAll('td')].map((td) => td.textContent))[0]""",
+                        f"{knee} tracking RMS [°]")
+    assert row == [f"{first['metrics']['joints'][knee]['rmse_deg']:.2f}",
+                   f"{second['metrics']['joints'][knee]['rmse_deg']:.2f}"]
+    # the overlay: the other session's measured angle on this one's time axis, where both ran
+    overlay = page.evaluate("""() => { const d = window.exoCharts[0].data;
+        const pts = d[0].map((t, i) => [t, d[1][i], d[3][i]]).filter((p) => p[2] !== null);
+        return {n: pts.length, tmax: Math.max(...pts.map((p) => p[0])),
+                differ: pts.filter((p) => Math.abs(p[1] - p[2]) > 1).length}; }""")
+    assert overlay["n"] > 100
+    assert overlay["tmax"] <= second["outcome"]["periods"] / 1000.0 + 0.05  # only where it ran
+    assert overlay["differ"] > overlay["n"] // 10  # a smaller gait: visibly another curve
+    shot(page, "09b-replay-compare")
+    assert serious_violations(page) == []
+
+
 def test_export_csv_header_and_row_count(served: Served, page: Page) -> None:
     sid = RECORDED["fast"]
     page.goto(page.url.split("#")[0] + f"#/sessions/{sid}")

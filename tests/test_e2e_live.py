@@ -2,11 +2,28 @@
 runs: the charts' time axis advances, the 3D view draws the legs and they move, E-STOP by
 mouse and by keyboard shows `estopped` within one second of the press.
 
-The loop's stall (50 ms) and heartbeat (1 s) limits hold on a quiet machine; when the machine
-cannot keep them (a shared 2-core box running a software WebGL renderer), the session faults
-on timing and the test starts a fresh one, at most START_ATTEMPTS times, saying so. On the
-shared development machine (load 12–24 on 2 cores) that was not enough, so these tests are
-marked ``realtime`` and run by ``make test-live``, not ``make test``.
+In ``make test`` (and so in CI). It was once kept out (``make test-live``) because on the
+shared 2-core machine its sessions faulted on timing; the causes found and fixed:
+
+* heartbeats reached the loop up to 2.6 s apart (limit 1 s) because the server's event
+  loop, which relays them, spent 40 % of its time posing the 3D view (now on a thread of
+  its own, server/viewer/console_views.py), because the test harness had demoted the server
+  to the browser's priority (tests/e2e_browser.py), and because one of the page's two
+  heartbeat paths ran on the page's main thread (both now run on a worker, one over a socket
+  of their own: web/heartbeat-worker.js, server/app/routers/heartbeat.py);
+* loops stalled for 350–950 ms because fast-paced loops and loops starting up ran at
+  SCHED_FIFO on the CPU every loop is pinned to (exocore/runtime/process.py).
+
+* the charts painted on requestAnimationFrame, whose frames wait for the 3D view's software
+  WebGL (they now paint on a timer, web/charts.js), and the 3D view cast shadows.
+
+The E-STOP tests unload the 3D view first (see without_software_3d): with WebGL on the CPU
+the page's frames came seconds apart and Playwright's click waits for frames.
+
+Headless Chromium's timer throttling was not a cause: Playwright launches it with
+``--disable-background-timer-throttling`` and ``--disable-renderer-backgrounding``
+(tests/e2e_browser.py names them too). A session that still faults on timing (a machine
+busier than CI) is started afresh, at most START_ATTEMPTS times, with a warning.
 """
 
 from __future__ import annotations
@@ -37,8 +54,6 @@ from tests.e2e_console import (
     wait_drawn,
 )
 
-#: Not in `make test` (see the module docstring): `make test-live` runs it.
-pytestmark = pytest.mark.realtime
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
@@ -87,14 +102,16 @@ def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
     canvas = viewer_canvas(page)
     first = wait_drawn(canvas)
     wait_changed(canvas, first)
-    shot(page, "07-live-session")
+    shot(page, "07-live-session", full_page=False)
     assert serious_violations(page) == []
 
 
 def without_software_3d(page: Page) -> None:
-    """Unload the 3D view for the E-STOP timing: on the test machine its WebGL runs on the
-    CPU (SwiftShader) and competes with the loop and the page for 2 cores; a clinic's
-    machine draws it on a GPU. Its own test is the one above."""
+    """Unload the 3D view for the E-STOP timing. Without a GPU its WebGL runs on the CPU
+    (SwiftShader) and the page's frames wait for it: the live page then produced a frame
+    every few seconds on the loaded 2-core machine, and Playwright's click waits for two
+    frames in which the button stands still (30 s timeouts). A clinic's machine draws it on
+    a GPU; the 3D view's own test is the one above, with the charts."""
     page.evaluate("() => { document.querySelector('#view3d').src = 'about:blank'; }")
 
 
@@ -109,7 +126,7 @@ def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:
     time.sleep(1.0)
     page.click("#estop")
     assert estop_shown_after(page) < ESTOP_DEADLINE_S
-    shot(page, "08-live-estopped")
+    shot(page, "08-live-estopped", full_page=False)
 
 
 def test_estop_by_keyboard_shows_estopped_within_one_second(page: Page) -> None:

@@ -254,6 +254,7 @@ function collect(form) {
     else if (el.value === "") continue;
     else if (el.dataset.kind === "number") value = Number(el.value);
     else if (el.dataset.kind === "integer") value = Number.parseInt(el.value, 10);
+    else if (el.dataset.kind === "list") value = el.value.split(",").map((v) => Number(v.trim()));
     else value = el.value;
     const parts = el.dataset.path.split(".");
     let node = out;
@@ -367,11 +368,24 @@ async function newSession(patientId) {
     params.replaceChildren(h("p", { class: "hint" }, `Device: ${r.device}; joints ${r.joints.join(", ")}`));
     syncGains();
   }
+  // Advanced gains, editable: each starts at the catalogue's default and is sent only once
+  // edited (it then gets its data-path), so the server's own defaults (some set by rule
+  // from the patient) stand for every gain left alone.
   function syncGains() {
     const c = controllers.controllers.find((x) => x.name === controllerSel.value);
-    const list = h("dl", { class: "facts" });
-    for (const [name, g] of Object.entries((c && c.gains) || {})) {
-      list.append(h("dt", {}, name), h("dd", {}, JSON.stringify(g.default ?? g)));
+    const list = h("div", { class: "grid" });
+    for (const g of (c && c.gains) || []) {
+      const id = `f-gain-${g.name}`;
+      const many = Array.isArray(g.default);
+      const input = typeof g.default === "boolean"
+        ? h("input", { id, type: "checkbox", checked: g.default })
+        : h("input", { id, type: many ? "text" : "number", step: "any", min: many ? undefined : g.min, max: many ? undefined : g.max,
+          value: many ? g.default.join(", ") : g.default, inputmode: "decimal" });
+      const mark = () => { input.dataset.path = `gains.${g.name}`; input.dataset.kind = many ? "list" : (typeof g.default === "boolean" ? "" : "number"); };
+      input.addEventListener("input", mark);
+      input.addEventListener("change", mark);
+      const unit = g.unit ? ` [${g.unit}]` : "";
+      list.append(labelled(`${g.name}${unit}`, input, `${g.doc || ""}${g.min !== undefined ? ` · range ${g.min} … ${g.max}` : ""}${many ? " · one per joint, comma-separated" : ""}`));
     }
     gains.querySelector("#gains").replaceChildren(list);
   }
@@ -503,7 +517,7 @@ async function liveSession(id) {
   const controls = h("div", { class: "controls", role: "toolbar", "aria-label": "Session controls" }, estop, start, pause, resume, stop,
     h("a", { class: "button", href: `#/sessions/${id}` }, "Summary"));
   const view = h("iframe", { id: "view3d", title: "3D view: measured leg (solid) and desired pose (ghost)", src: `/viewer/live-${id}/` });
-  const charts = new LiveCharts(joints);
+  const charts = new LiveCharts(joints, s.legs_run === "both" ? ["left", "right"] : [s.legs_run || "right"]);
   show(controls, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
     s.bilateral_note ? h("p", { class: "hint" }, s.bilateral_note) : null,
     h("dl", { class: "facts status-line" }, h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Time left"), h("dd", {}, timeLeft),
@@ -511,16 +525,16 @@ async function liveSession(id) {
     h("div", { class: "live-grid" }, h("div", { class: "view" }, view), charts.element),
     h("section", { class: "card", "aria-labelledby": "alarms-h" }, h("h2", { id: "alarms-h" }, "Alarms and events"), alarms));
   charts.mount();
-  const duration = s.config && s.config.duration ? s.config.duration : null;
+  leaving.push(() => charts.stop());
+  const planned = s.config ? (s.config.session || s.config) : {};
+  // Session time runs from the loop's start: the routine plus its lead-in and lead-out.
+  const duration = planned.duration ? (planned.lead_in || 0) + planned.duration + (planned.lead_out || 0) : null;
   // The heartbeat keeps a real-time session running: closing the tab stops the leg safely.
-  // Two paths (REST and the live socket), so one slow path alone does not stop the leg.
+  // It runs on a worker thread over two paths of its own (see heartbeat-worker.js), not on
+  // this page's thread, which the 3D view and the charts can hold.
   const ws = new WebSocket(liveSocketUrl(id));
   startHeartbeat(id, (status) => { health.textContent = `heartbeat failing (HTTP ${status})`; });
   leaving.push(stopHeartbeat);
-  const beat = setInterval(() => {
-    if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "heartbeat" }));
-  }, 200);
-  leaving.push(() => clearInterval(beat));
   leaving.push(() => ws.close());
   setState(state.textContent);
   let worstLate = 0;
@@ -558,6 +572,7 @@ function startHeartbeat(id, onFailure) {
     heart.worker.postMessage({ sessionId: id, csrf: sessionStorage.getItem("exo_csrf"), periodMs: 200 });
   }
   heart.worker.onmessage = (ev) => {
+    window.exoStats.heartbeat = ev.data.stats;
     if (!ev.data.ok && ev.data.status !== 409 && onFailure) onFailure(ev.data.status);
   };
 }
@@ -668,16 +683,48 @@ async function replay(id) {
     }, 50);
   });
   leaving.push(() => timer && clearInterval(timer));
+  // Compare: the other session's measured angle overlaid on the charts (same session
+  // time, same leg when it has it), and both sessions' figures side by side.
+  const compareOut = h("section", { id: "compare-out", class: "card", "aria-live": "polite", hidden: true });
   compareSel.addEventListener("change", async () => {
-    if (!compareSel.value) { charts.compare(null); return; }
-    const other = await get(`/sessions/${compareSel.value}/samples?every=10&channels=t,q_deg,q_ref_deg,tau`);
-    charts.compare(Object.values(other.legs)[0]);
+    if (!compareSel.value) { charts.compare(null); compareOut.hidden = true; return; }
+    const otherId = Number(compareSel.value);
+    const [other, otherRow] = await Promise.all([
+      get(`/sessions/${otherId}/samples?every=10&channels=t,q_deg,q_ref_deg,tau`), get(`/sessions/${otherId}`)]);
+    const otherLeg = other.legs[legs[0]] ? legs[0] : Object.keys(other.legs)[0];
+    charts.compare(other.legs[otherLeg]);
+    compareOut.replaceChildren(h("h2", {}, `Session ${id} beside session ${otherId}`),
+      h("p", { class: "hint" }, `Charts: session ${otherId}'s measured ${otherLeg} leg overlaid (“compared session”) on session ${id}'s ${legs[0]} leg, at the same session time.`),
+      compareTable(joints, [s, otherRow]));
+    compareOut.hidden = false;
   });
   show(title(`Replay of session ${id}`),
     viewError ? h("p", { class: "error", role: "alert" }, `3D replay unavailable: ${viewError.message}`) : null,
     h("div", { class: "controls", role: "toolbar", "aria-label": "Replay controls" }, play, speed, scrub, clock, compareSel,
       h("a", { class: "button", href: `#/sessions/${id}` }, "Summary")),
-    h("div", { class: "live-grid" }, h("div", { class: "view" }, frame), charts.element));
+    h("div", { class: "live-grid" }, h("div", { class: "view" }, frame), charts.element), compareOut);
   charts.mount();
   leaving.push(() => view && viewerPost(`/viewer/${view.view}/close`).catch(() => null));
+}
+
+/** Two sessions' figures side by side: per joint (and leg) tracking error and peak torque,
+ * then the session's length and the patient's scores. */
+function compareTable(joints, sessions) {
+  const perJoint = sessions.map((x) => ((x.metrics || {}).joints) || {});
+  const keys = [...new Set(perJoint.flatMap((m) => Object.keys(m)))].sort();
+  const length = (x) => (x.started_at && x.ended_at ? `${((x.ended_at - x.started_at) / 60).toFixed(1)} min` : "—");
+  const rows = [
+    ["Routine", ...sessions.map((x) => `${x.routine} · ${x.legs_run}`)],
+    ["Status", ...sessions.map((x) => x.status)],
+    ["Length", ...sessions.map(length)],
+    ...keys.flatMap((k) => [
+      [`${k} tracking RMS [°]`, ...perJoint.map((m) => fmt(m[k] && m[k].rmse_deg))],
+      [`${k} max error [°]`, ...perJoint.map((m) => fmt(m[k] && m[k].max_abs_deg))],
+      [`${k} peak torque [N·m]`, ...perJoint.map((m) => fmt(m[k] && m[k].torque_peak))]]),
+    ["Pain (0–10)", ...sessions.map((x) => fmt(x.pain_score))],
+    ["Comfort (0–10)", ...sessions.map((x) => fmt(x.comfort_score))],
+  ];
+  return h("table", { class: "list", id: "compare-table" },
+    h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Figure"), ...sessions.map((x) => h("th", { scope: "col" }, `Session ${x.id}`)))),
+    h("tbody", {}, ...rows.map(([label, ...cells]) => h("tr", {}, h("th", { scope: "row" }, label), ...cells.map((c) => h("td", {}, c))))));
 }

@@ -11,9 +11,16 @@ const WINDOW_S = 10;
 const MAX_POINTS = 3000;
 
 // Paint statistics for the tests and `exoconsole bench live` (read-only for the page).
-export const stats = { paints: 0, samples: 0, lastSampleWall: null, lastPaintAt: null, latencies: [] };
+// samplePaint: [the newest painted sample's loop clock (s, CLOCK_MONOTONIC), the paint's
+// wall time (ms since the epoch)] per paint, the newest PAINT_LOG.
+export const stats = { paints: 0, samples: 0, lastSampleWall: null, lastPaintAt: null, latencies: [], samplePaint: [] };
 window.exoStats = stats;
 window.exoCharts = [];
+const PAINT_LOG = 2000;
+// Chart repaints per second at most: a chart read by eye needs no more, and each repaint
+// redraws every live chart on the page's main thread (in software without a GPU), which
+// the 3D view and the heartbeat's messages share.
+const PAINT_HZ = 30;
 
 function size(el) {
   const w = Math.max(280, Math.floor((el.clientWidth || 560) - 8));
@@ -32,55 +39,73 @@ function makePlot(container, title, series, data) {
   return plot;
 }
 
-/** Desired vs actual angle, tracking error and torque per joint, fed by the live socket. */
+// Per leg: the angle chart's and the error/torque chart's colours (3:1 on white).
+const LEG_STYLE = {
+  left: { measured: ACTUAL, desired: DESIRED, error: OTHER, torque: TORQUE },
+  right: { measured: TORQUE, desired: OTHER, error: ACTUAL, torque: DESIRED },
+};
+
+/** Desired vs actual angle, tracking error and torque per joint (both legs of a bilateral
+ * session on the same charts), fed by the live socket. */
 export class LiveCharts {
-  constructor(joints) {
+  constructor(joints, legs = ["left"]) {
     this.joints = joints;
+    this.legs = legs;
     this.element = h("div", { class: "charts", id: "live-charts" });
-    this.t = [];
-    this.q = joints.map(() => []);
-    this.qr = joints.map(() => []);
-    this.err = joints.map(() => []);
-    this.tau = joints.map(() => []);
+    this.buf = Object.fromEntries(legs.map((leg) => [leg, {
+      t: [], q: joints.map(() => []), qr: joints.map(() => []), err: joints.map(() => []), tau: joints.map(() => []), wall: [],
+    }]));
     this.plots = [];
     this.dirty = false;
   }
 
   mount() {
     window.exoCharts = [];
+    const both = this.legs.length > 1;
+    const name = (leg, what) => (both ? `${leg} ${what}` : what);
     this.joints.forEach((j, i) => {
-      const box = h("figure", { class: "chart", "aria-label": `${j}: desired and measured angle` });
+      const box = h("figure", { class: "chart", "aria-label": `${j}: desired and measured angle${both ? ", both legs" : ""}` });
       this.element.append(box);
-      this.plots.push(["angle", i, makePlot(box, `${j} angle`, [
-        { label: "measured [°]", stroke: ACTUAL, unit: "°" }, { label: "desired [°]", stroke: DESIRED, dash: [6, 4] }], [[], [], []])]);
-      const box2 = h("figure", { class: "chart", "aria-label": `${j}: tracking error and torque` });
+      const angle = this.legs.flatMap((leg) => [
+        { label: name(leg, "measured [°]"), stroke: LEG_STYLE[leg].measured, unit: "°" },
+        { label: name(leg, "desired [°]"), stroke: LEG_STYLE[leg].desired, dash: [6, 4] }]);
+      this.plots.push(["angle", i, makePlot(box, `${j} angle`, angle, [[], ...angle.map(() => [])])]);
+      const box2 = h("figure", { class: "chart", "aria-label": `${j}: tracking error and torque${both ? ", both legs" : ""}` });
       this.element.append(box2);
-      this.plots.push(["torque", i, makePlot(box2, `${j} error and torque`, [
-        { label: "error [°]", stroke: OTHER, unit: "° / N·m" }, { label: "torque [N·m]", stroke: TORQUE }], [[], [], []])]);
+      const torque = this.legs.flatMap((leg) => [
+        { label: name(leg, "error [°]"), stroke: LEG_STYLE[leg].error, unit: "° / N·m" },
+        { label: name(leg, "torque [N·m]"), stroke: LEG_STYLE[leg].torque, dash: both ? [2, 2] : undefined }]);
+      this.plots.push(["torque", i, makePlot(box2, `${j} error and torque`, torque, [[], ...torque.map(() => [])])]);
     });
-    const frame = () => {
-      if (this.dirty) this.paint();
-      this.raf = requestAnimationFrame(frame);
-    };
-    this.raf = requestAnimationFrame(frame);
+    // On a timer, not requestAnimationFrame: the page's frames wait for the 3D view's
+    // (same page, same compositor), which without a GPU renders on the CPU and can take
+    // seconds a frame on a busy machine; the charts' data and axes then still follow the
+    // session, and show on the next frame.
+    this.timer = setInterval(() => { if (this.dirty) this.paint(); }, 1000 / PAINT_HZ);
+  }
+
+  stop() {
+    clearInterval(this.timer);
   }
 
   push(msg) {
+    const b = this.buf[msg.leg] || this.buf[this.legs[0]];
     for (let k = 0; k < msg.t.length; k++) {
-      this.t.push(msg.t[k]);
+      b.t.push(msg.t[k]);
+      b.wall.push(msg.wall ? msg.wall[k] : null);
       this.joints.forEach((_, i) => {
         const q = msg.q_deg[k][i];
         const qr = msg.q_ref_deg[k][i];
-        this.q[i].push(q); this.qr[i].push(qr); this.err[i].push(qr - q);
-        this.tau[i].push(msg.tau[k][i]);
+        b.q[i].push(q); b.qr[i].push(qr); b.err[i].push(q === null || qr === null ? null : qr - q);
+        b.tau[i].push(msg.tau[k][i]);
       });
     }
-    const t1 = this.t.at(-1);
+    const t1 = b.t.at(-1);
     let cut = 0;
-    while (cut < this.t.length && (this.t[cut] < t1 - WINDOW_S || this.t.length - cut > MAX_POINTS)) cut++;
+    while (cut < b.t.length && (b.t[cut] < t1 - WINDOW_S || b.t.length - cut > MAX_POINTS)) cut++;
     if (cut) {
-      this.t.splice(0, cut);
-      for (const arr of [this.q, this.qr, this.err, this.tau]) arr.forEach((a) => a.splice(0, cut));
+      b.t.splice(0, cut); b.wall.splice(0, cut);
+      for (const arr of [b.q, b.qr, b.err, b.tau]) arr.forEach((a) => a.splice(0, cut));
     }
     stats.samples += msg.t.length;
     stats.lastSampleWall = msg.wall ? msg.wall.at(-1) : null;
@@ -88,15 +113,36 @@ export class LiveCharts {
     this.dirty = true;
   }
 
+  /** The legs' buffers cut to the samples every leg has (they arrive leg by leg, with the
+   * same periods: the decimation picks by period index). */
+  aligned() {
+    const bufs = this.legs.map((leg) => this.buf[leg]);
+    if (bufs.some((b) => !b.t.length)) return null;
+    const tEnd = Math.min(...bufs.map((b) => b.t.at(-1)));
+    const ends = bufs.map((b) => { let e = b.t.length - 1; while (e > 0 && b.t[e] > tEnd) e--; return e + 1; });
+    const n = Math.min(...ends);
+    return bufs.map((b, k) => {
+      const a = ends[k] - n;
+      const cut = (arr) => arr.slice(a, ends[k]);
+      return { t: cut(b.t), wall: b.wall[ends[k] - 1], q: b.q.map(cut), qr: b.qr.map(cut), err: b.err.map(cut), tau: b.tau.map(cut) };
+    });
+  }
+
   paint() {
-    for (const [kind, i, plot] of this.plots) {
-      plot.setData(kind === "angle" ? [this.t, this.q[i], this.qr[i]] : [this.t, this.err[i], this.tau[i]]);
-    }
+    const legs = this.aligned();
     this.dirty = false;
+    if (!legs) return;
+    for (const [kind, i, plot] of this.plots) {
+      const ys = legs.flatMap((b) => (kind === "angle" ? [b.q[i], b.qr[i]] : [b.err[i], b.tau[i]]));
+      plot.setData([legs[0].t, ...ys]);
+    }
     stats.paints += 1;
     stats.lastPaintAt = performance.now();
     if (stats.lastReceivedAt) stats.latencies.push(stats.lastPaintAt - stats.lastReceivedAt);
     if (stats.latencies.length > 1000) stats.latencies.splice(0, 500);
+    const wall = legs[0].wall;
+    if (wall !== null && wall !== undefined) stats.samplePaint.push([wall, performance.timeOrigin + stats.lastPaintAt]);
+    if (stats.samplePaint.length > PAINT_LOG) stats.samplePaint.splice(0, PAINT_LOG / 2);
   }
 }
 

@@ -30,13 +30,33 @@ export function resolveRef(root, prop) {
 }
 
 const UNIT = /\[([^\]]+)\]/;
+// SI suffixes of field names (the API's convention: the unit is in the name), for labels.
+const SUFFIX_UNITS = [["_deg", "°"], ["_nm", "N·m"], ["_kg", "kg"], ["_hz", "Hz"], ["_cm", "cm"], ["_m", "m"], ["_s", "s"]];
+
+/** A field's label: the schema's own title when it wrote one, else the field name in words
+ * without its unit suffix (pydantic's automatic "Height M" reads badly); the unit from the
+ * description's "[unit]", else from the suffix. */
+export function fieldLabel(name, p) {
+  const words = name.split("_").filter(Boolean);
+  const automatic = words.map((w) => w[0].toUpperCase() + w.slice(1)).join(" ");
+  const described = (p.description || "").match(UNIT);
+  let unit = described ? described[1] : null;
+  let text = p.title && p.title !== automatic ? p.title : null;
+  if (!text) {
+    let base = name;
+    const suffix = SUFFIX_UNITS.find(([suf]) => base.endsWith(suf) && base.length > suf.length);
+    if (suffix) { base = base.slice(0, -suffix[0].length); unit = unit || suffix[1]; }
+    text = base.replaceAll("_", " ").replace(/\brom\b/gi, "ROM");
+    text = text[0].toUpperCase() + text.slice(1);
+  }
+  return { text: unit ? `${text} [${unit}]` : text, unit };
+}
 
 /** One labelled input for a schema property: type, range, unit and help from the schema. */
 export function fieldFromSchema(root, path, name, prop, value) {
   const p = resolveRef(root, prop);
   const id = `f-${path.replaceAll(".", "-")}`;
-  const unit = (p.description || "").match(UNIT);
-  const label = `${p.title || name}${unit ? ` [${unit[1]}]` : ""}`;
+  const { text: label, unit } = fieldLabel(name, p);
   let input;
   if (p.enum) {
     input = h("select", { id, name: path, "data-path": path },
@@ -55,7 +75,7 @@ export function fieldFromSchema(root, path, name, prop, value) {
       const msg = input.value === "" ? "" :
         (lo !== undefined && (p.exclusiveMinimum !== undefined ? v <= lo : v < lo)) ||
         (hi !== undefined && (p.exclusiveMaximum !== undefined ? v >= hi : v > hi))
-          ? `allowed ${lo ?? "−∞"} … ${hi ?? "∞"}${unit ? ` ${unit[1]}` : ""}` : "";
+          ? `allowed ${lo ?? "−∞"} … ${hi ?? "∞"}${unit ? ` ${unit}` : ""}` : "";
       setFieldError(input, msg);
     });
   } else {
@@ -73,7 +93,7 @@ function rangeText(p, unit) {
   const lo = p.minimum ?? p.exclusiveMinimum;
   const hi = p.maximum ?? p.exclusiveMaximum;
   if (lo === undefined && hi === undefined) return "";
-  return `range ${lo ?? "−∞"} … ${hi ?? "∞"}${unit ? ` ${unit[1]}` : ""}`;
+  return `range ${lo ?? "−∞"} … ${hi ?? "∞"}${unit ? ` ${unit}` : ""}`;
 }
 
 export function setFieldError(input, message) {
