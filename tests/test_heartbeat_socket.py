@@ -55,3 +55,12 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
                     assert time.monotonic() < deadline, row
                     time.sleep(0.2)
                 assert (live.get("fault") or row.get("fault")) == "heartbeat"
+                # the page's E-STOP on the same socket: straight to the loop, then recorded
+                ws.send("estop")
+                deadline = time.monotonic() + 20.0
+                while (api.get(f"/api/v1/sessions/{sid}").json().get("live") or {}).get(
+                        "state") != "estopped":
+                    assert time.monotonic() < deadline, "the socket's estop did not land"
+                    time.sleep(0.1)
+            events = api.get(f"/api/v1/sessions/{sid}/events").raise_for_status().json()
+            assert {"command": "estop", "via": "socket"} in [e["detail"] for e in events]

@@ -506,6 +506,7 @@ async function liveSession(id) {
   const pressEstop = () => {
     window.exoStats.estopPressedAt = performance.now();
     window.exoStats.estopShownAfterMs = null;
+    if (heart.worker && heart.id === id) heart.worker.postMessage({ estop: true });
     send("estop");
   };
   pause.addEventListener("click", () => send("pause"));

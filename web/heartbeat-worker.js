@@ -17,6 +17,11 @@ function openSocket(sessionId) {
 }
 
 onmessage = (ev) => {
+  if (ev.data.estop) {
+    // The page's E-STOP, on this socket too (it also POSTs it): see routers/heartbeat.py.
+    if (socket && socket.readyState === WebSocket.OPEN) socket.send("estop");
+    return;
+  }
   const { sessionId, csrf, periodMs, stop } = ev.data;
   for (const t of timers) clearInterval(t);
   timers = [];

@@ -53,17 +53,35 @@ IDLE_OR_LATCHED = LATCHED | {SessionState.IDLE}
 
 @dataclass(eq=False)
 class Viewer:
+    """One viewer's outbox. Samples queue up to VIEWER_QUEUE and are dropped beyond it (a
+    slow viewer loses samples, not us); state changes, alarms and the end are never dropped
+    and overtake the samples waiting: a page that fell behind on samples must still show
+    ``estopped`` (or a fault) as soon as it reads its socket, not after the backlog — once
+    a state message was dropped, the page showed the old state for good."""
+
     loop: asyncio.AbstractEventLoop
-    queue: asyncio.Queue[dict[str, Any]] = field(
-        default_factory=lambda: asyncio.Queue(VIEWER_QUEUE))
+    queue: asyncio.PriorityQueue[tuple[int, int, dict[str, Any]]] = field(
+        default_factory=asyncio.PriorityQueue)
     dropped: int = 0
+    _seq: int = 0
+    _samples: int = 0
 
     def offer(self, message: dict[str, Any]) -> None:
         """Called on the viewer's event loop (scheduled from the drain thread)."""
-        try:
-            self.queue.put_nowait(message)
-        except asyncio.QueueFull:
+        is_samples = message.get("type") == "samples"
+        if is_samples and self._samples >= VIEWER_QUEUE:
             self.dropped += 1
+            return
+        self._seq += 1
+        self._samples += is_samples
+        self.queue.put_nowait((1 if is_samples else 0, self._seq, message))
+
+    async def get(self) -> dict[str, Any]:
+        """The next message: state, alarms and the end first, then samples in order."""
+        _, _, message = await self.queue.get()
+        if message.get("type") == "samples":
+            self._samples -= 1
+        return message
 
 
 class LiveSession:
@@ -142,7 +160,7 @@ class LiveSession:
         viewer = Viewer(loop)
         with self._lock:
             self._viewers.add(viewer)
-        viewer.queue.put_nowait({"type": "state", **self.snapshot()})
+        viewer.offer({"type": "state", **self.snapshot()})
         return viewer
 
     def remove_viewer(self, viewer: Viewer) -> None:

@@ -175,7 +175,7 @@ async def _feed(views: ConsoleViews, view_id: str, console: Console, session_id:
     poser = _Poser(scene, device, f"pose-{view_id}")
     try:
         while True:
-            message = await viewer.queue.get()
+            message = await viewer.get()
             kind = message.get("type")
             if kind == "end":
                 break

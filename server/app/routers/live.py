@@ -65,7 +65,7 @@ async def live(ws: WebSocket, session_id: int) -> None:
     receiver = asyncio.create_task(receive())
     try:
         while True:
-            getter = asyncio.create_task(viewer.queue.get())
+            getter = asyncio.create_task(viewer.get())
             done, _ = await asyncio.wait({getter, receiver},
                                          return_when=asyncio.FIRST_COMPLETED)
             if getter not in done:
