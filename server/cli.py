@@ -4,7 +4,7 @@
     exoconsole run --routine acl [--legs left|right|both] [--pace realtime|fast]
                    [--fault KIND@T[:MAG[:JOINT[:LEG]]]] [--json]
     exoconsole faults [--signals] [--fault KIND@T[:MAG] [--legs one|both]] [--json]
-    exoconsole bench [sim|loop|estop] [--legs one|both] [--json]
+    exoconsole bench [sim|loop|estop|api|live] [--legs one|both] [--json]
     exoconsole controllers
     exoconsole schema [--json]
     exoconsole reproduce [--out DIR] [--quick] [--json]
@@ -244,6 +244,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
                        for name, v in report["latency"].items())
         text += (f"60 s readback {report['readback_60s']['lz4_ms_median']:.0f} ms "
                  f"(lz4); live WebSocket p99 {ws['p99']:.1f} ms with 3 viewers\n")
+    elif args.which == "live":
+        from server.bench_live import bench_live
+
+        watched = 20.0 if args.duration is None else args.duration
+        check_range("--duration", watched, 5.0, 600.0, "s")
+        report = bench_live(watched=watched)
+        b, v = report["browser"], report["view3d"]
+        lw, lq = report["loop_lateness_us_with_viewers"], report["loop_lateness_us_without_viewers"]
+        text = (f"browser: {b['chart_paints_per_s']:.1f} chart paints/s, sample-to-paint p50 "
+                f"{b['sample_to_paint_ms']['p50']:.0f} ms p99 {b['sample_to_paint_ms']['p99']:.0f}"
+                f" ms; 3D view {v['pose_updates_per_s']:.1f} pose updates/s\n"
+                f"loop lateness p99 {lw['p99']:.0f} µs (max {lw['max']:.0f}) with viewers, "
+                f"{lq['p99']:.0f} µs (max {lq['max']:.0f}) without\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 0.5, 3600.0, "s")
@@ -510,14 +523,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
 
     bench = sub.add_parser("bench", help="benchmarks (figures explained in the README)")
-    bench.add_argument("which", nargs="?", choices=("sim", "loop", "estop", "api"),
+    bench.add_argument("which", nargs="?", choices=("sim", "loop", "estop", "api", "live"),
                        default="sim",
                        help="sim: simulator speed; loop: real-time loop lateness under load; "
                             "estop: periods from an e-stop to the hold torque; api: the "
-                            "server's latency, readback and live WebSocket")
+                            "server's latency, readback and live WebSocket; live: the "
+                            "browser console watching a real-time session")
     bench.add_argument("--duration", type=float, default=None,
                        help="sim: simulated seconds per run; loop: seconds of real time "
-                            "(default 60 for both)")
+                            "(default 60 for both); live: seconds watched (default 20)")
     bench.add_argument("--runs", type=int, default=5, help="sim: runs per controller")
     bench.add_argument("--trials", type=int, default=100, help="estop: e-stops")
     bench.add_argument("--legs", choices=("one", "both"), default="one",

@@ -212,15 +212,20 @@ def wait_state(page: Page, states: tuple[str, ...], timeout: float) -> float:
 #: WebGL renderer they happen; the test then starts a fresh session (at most
 #: START_ATTEMPTS) and says so. Any other fault fails the test at once.
 TIMING_FAULTS = ("stall", "heartbeat")
+#: [s] the live tests' sessions: still running when E-STOP is pressed (a 60 s one had
+#: finished before the 3D view's check on the loaded machine).
+LIVE_SESSION_S = 600.0
 START_ATTEMPTS = 3
 
 
-def session_form(page: Page, legs: str, preview: bool) -> None:
+def session_form(page: Page, legs: str, preview: bool, duration_s: float = 60.0) -> None:
+    """Fill the new-session form (the live tests ask for a long session: it must still run
+    when their checks are done, however slowly the machine lets them go)."""
     page.click("a:has-text('New session')")
     page.wait_for_selector("#session-form")
     page.select_option("#f-routine", "gait")
     page.select_option("#f-legs", legs)
-    page.fill("#f-duration_s", "60")  # long enough to still run when E-STOP is pressed
+    page.fill("#f-duration_s", f"{duration_s:g}")
     if preview:
         page.click("#preview-button")
         page.wait_for_selector("#preview-result", timeout=120_000)
@@ -232,7 +237,7 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         if attempt:
             page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
             page.wait_for_selector("a:has-text('New session')")
-            session_form(page, legs, preview=False)
+            session_form(page, legs, preview=False, duration_s=LIVE_SESSION_S)
         page.click("#start-button")
         page.wait_for_url("**/#/sessions/*/live", timeout=60_000)
         browser_at_priority()  # and any renderer made since (the 3D view's frame)

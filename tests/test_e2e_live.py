@@ -38,6 +38,7 @@ from playwright.sync_api import Browser, Page
 from tests.e2e_console import (
     ADMIN,
     ESTOP_DEADLINE_S,
+    LIVE_SESSION_S,
     Served,
     api,
     estop_shown_after,
@@ -90,7 +91,7 @@ def test_a_patient_to_treat(served: Served, page: Page) -> None:
 
 def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
     patient_id = int(page.url.split("/patients/")[1].split("/")[0])
-    session_form(page, "both", preview=False)
+    session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
     start_running(page, patient_id, "both")
     # the charts' time axis advances
     page.wait_for_function("() => window.exoCharts.length && window.exoCharts[0].scales.x.max > 0")
@@ -120,7 +121,7 @@ def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:
         patient_id = patient_of_page(page)
         page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
         page.wait_for_selector("h1:has-text('Patient L-001')")
-        session_form(page, "both", preview=False)
+        session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
         start_running(page, patient_id, "both")
     without_software_3d(page)
     time.sleep(1.0)
@@ -133,7 +134,7 @@ def test_estop_by_keyboard_shows_estopped_within_one_second(page: Page) -> None:
     patient_id = patient_of_page(page)
     page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
     page.wait_for_selector("h1:has-text('Patient L-001')")
-    session_form(page, "right", preview=False)
+    session_form(page, "right", preview=False, duration_s=LIVE_SESSION_S)
     start_running(page, patient_id, "right")
     without_software_3d(page)
     time.sleep(1.0)

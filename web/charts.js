@@ -197,7 +197,7 @@ export function replayCharts(joints, leg) {
 export function progressChart(progress) {
   const items = progress.sessions || [];
   if (!items.length) return null;
-  const box = h("figure", { class: "chart", "aria-label": "Tracking error and session length across sessions" });
+  const box = h("figure", { class: "chart", "aria-label": "Tracking error, session length, pain and comfort across sessions" });
   const x = items.map((_, i) => i + 1);
   const mean = (s, key) => {
     const v = Object.values(s.joints || {}).map((j) => j[key]).filter((y) => y !== null && y !== undefined);
@@ -206,14 +206,16 @@ export function progressChart(progress) {
   const rms = items.map((s) => mean(s, "tracking_rmse_deg"));
   const minutes = items.map((s) => (s.duration_s ? s.duration_s / 60 : null));
   const pain = items.map((s) => s.pain_score ?? null);
+  const comfort = items.map((s) => s.comfort_score ?? null);
   queueMicrotask(() => new uPlot({
-    title: `${items.length} sessions: tracking error, length and pain`, width: 560, height: 200,
+    title: `${items.length} sessions: tracking error, length, pain and comfort`, width: 560, height: 200,
     scales: { x: { time: false } },
     axes: [{ label: "session" }, { label: "° / min / 0–10" }],
     series: [{ label: "session" },
       { label: "tracking RMS [°]", stroke: ACTUAL, width: 2 },
       { label: "length [min]", stroke: DESIRED, width: 2 },
-      { label: "pain (0–10)", stroke: TORQUE, width: 2 }],
-  }, [x, rms, minutes, pain], box));
+      { label: "pain (0–10)", stroke: TORQUE, width: 2 },
+      { label: "comfort (0–10)", stroke: OTHER, width: 2, dash: [6, 4] }],
+  }, [x, rms, minutes, pain, comfort], box));
   return box;
 }
