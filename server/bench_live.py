@@ -46,7 +46,11 @@ CHROMIUM = "/usr/bin/chromium"
 #: As tests/e2e_browser.py launches it (Playwright adds its own anti-throttling switches).
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
                  "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
-                 "--disable-backgrounding-occluded-windows", "--disable-background-networking",
+                 "--disable-backgrounding-occluded-windows",
+                 # Without a GPU, 2D canvas (the charts) and page tiles raster faster on the
+                 # CPU than through SwiftShader, which is left to WebGL (the 3D view).
+                 "--disable-accelerated-2d-canvas", "--disable-gpu-rasterization",
+                 "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 EXTRA_VIEWERS = 2
 #: [s] the last window: the same page with its 3D view unloaded.

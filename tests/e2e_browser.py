@@ -23,6 +23,9 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
                  "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
                  "--disable-backgrounding-occluded-windows",
+                 # Without a GPU, 2D canvas (the charts) and page tiles raster faster on the
+                 # CPU than through SwiftShader, which is left to WebGL (the 3D view).
+                 "--disable-accelerated-2d-canvas", "--disable-gpu-rasterization",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 #: Where the tests save their screenshots (gitignored).
