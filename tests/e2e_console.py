@@ -253,6 +253,13 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
     raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
 
 
+def timing_fault(page: Page, sid: int) -> str | None:
+    """The session's fault when it is one of TIMING_FAULTS (else None)."""
+    row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+    fault = (row.get("live") or {}).get("fault") or row.get("fault")
+    return fault if fault in TIMING_FAULTS else None
+
+
 def estop_shown_after(page: Page) -> float:
     """[s] from the press (the page's own click/key handler) to 'estopped' on the page."""
     wait_state(page, ("estopped",), 10.0)

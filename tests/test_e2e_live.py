@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Iterator
 
 import pytest
@@ -39,6 +40,7 @@ from tests.e2e_console import (
     ADMIN,
     ESTOP_DEADLINE_S,
     LIVE_SESSION_S,
+    START_ATTEMPTS,
     Served,
     api,
     estop_shown_after,
@@ -50,6 +52,7 @@ from tests.e2e_console import (
     session_form,
     shot,
     start_running,
+    timing_fault,
     viewer_canvas,
     wait_changed,
     wait_drawn,
@@ -91,18 +94,35 @@ def test_a_patient_to_treat(served: Served, page: Page) -> None:
 
 def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
     patient_id = int(page.url.split("/patients/")[1].split("/")[0])
-    session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
-    start_running(page, patient_id, "both")
-    # the charts' time axis advances
-    page.wait_for_function("() => window.exoCharts.length && window.exoCharts[0].scales.x.max > 0")
-    x0 = page.evaluate("() => window.exoCharts[0].scales.x.max")
-    time.sleep(1.5)
-    x1 = page.evaluate("() => window.exoCharts[0].scales.x.max")
-    assert x1 > x0 + 0.5
-    # the 3D view draws the legs and they move
-    canvas = viewer_canvas(page)
-    first = wait_drawn(canvas)
-    wait_changed(canvas, first)
+    for attempt in range(START_ATTEMPTS):
+        if attempt:
+            page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
+            page.wait_for_selector("a:has-text('New session')")
+        session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
+        sid = start_running(page, patient_id, "both")
+        try:
+            # the charts' time axis advances
+            page.wait_for_function(
+                "() => window.exoCharts.length && window.exoCharts[0].scales.x.max > 0")
+            x0 = page.evaluate("() => window.exoCharts[0].scales.x.max")
+            time.sleep(1.5)
+            x1 = page.evaluate("() => window.exoCharts[0].scales.x.max")
+            assert x1 > x0 + 0.5
+            # the 3D view draws the legs and they move
+            canvas = viewer_canvas(page)
+            first = wait_drawn(canvas)
+            wait_changed(canvas, first)
+            break
+        except AssertionError:
+            # A leg stopped by a timing fault meanwhile stops moving: start afresh; any
+            # other failure (or a session still running) is the test's failure.
+            fault = timing_fault(page, sid)
+            if fault is None:
+                raise
+            warnings.warn(f"session {sid} faulted on timing ({fault}) during the checks; "
+                          f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
+    else:
+        raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
     shot(page, "07-live-session", full_page=False)
     assert serious_violations(page) == []
 

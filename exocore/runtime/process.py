@@ -384,6 +384,8 @@ class SessionProcess:
             time.sleep(0.01)
 
     def send(self, command: Command | str) -> None:
+        if self._cmd is None:  # never started, or closed: what a closed pipe would say
+            raise BrokenPipeError("the session's loop process is not running")
         self._cmd.send((Command(command).value, time.perf_counter()))
 
     def heartbeat(self) -> None:
