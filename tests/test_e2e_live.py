@@ -12,7 +12,14 @@ shared 2-core machine its sessions faulted on timing; the causes found and fixed
   heartbeat paths ran on the page's main thread (both now run on a worker, one over a socket
   of their own: web/heartbeat-worker.js, server/app/routers/heartbeat.py);
 * loops stalled for 350–950 ms because fast-paced loops and loops starting up ran at
-  SCHED_FIFO on the CPU every loop is pinned to (exocore/runtime/process.py).
+  SCHED_FIFO on the CPU every loop is pinned to, and every loop took the same CPU
+  (exocore/runtime/process.py: FIFO at the real-time pace after start-up only; the last
+  CPU no other real-time task is pinned to);
+* a state message dropped from a full viewer queue left the page showing ``running`` (state
+  changes now overtake queued samples and are never dropped), and the page's E-STOP now
+  also goes over the heartbeat socket, straight to the loop;
+* the browser rastered its 2D canvases through SwiftShader (now on the CPU:
+  ``--disable-accelerated-2d-canvas``, ``--disable-gpu-rasterization``).
 
 * the charts painted on requestAnimationFrame, whose frames wait for the 3D view's software
   WebGL (they now paint on a timer, web/charts.js), and the 3D view cast shadows.
