@@ -14,7 +14,12 @@ from typing import Any
 import pytest
 
 from exocore.runtime.loop import LoopConfig
-from exocore.runtime.process import SessionProcess, default_loop_cpu, realtime_priority_wanted
+from exocore.runtime.process import (
+    FAST_PACE_WATCHDOG_TIMEOUT,
+    SessionProcess,
+    default_loop_cpu,
+    realtime_priority_wanted,
+)
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.runtime.states import SessionState
 from exocore.session import SessionConfig
@@ -43,6 +48,11 @@ def test_a_fast_paced_loop_runs_at_normal_priority_while_it_simulates() -> None:
         result = sp.wait(timeout=20)
     assert result is not None and result["fault"] == "terminated"
     assert result["realtime_priority"] is False
+    # at normal priority a busy machine may hold it off its CPU: the watchdog looks for a
+    # dead loop, not a late period (a 0.1 s limit fired as watchdog_lost under load)
+    assert sp._watchdog_timeout >= FAST_PACE_WATCHDOG_TIMEOUT
+    assert SessionProcess(RuntimeConfig(session=SessionConfig(duration=10.0))
+                          )._watchdog_timeout == 0.1
 
 
 def _fifo_sleeper(cpu: int, ready: Any, stop: Any) -> None:  # pragma: no cover - a child

@@ -150,6 +150,8 @@ class PipeCommands:
         return out
 
 
+#: [s] the watchdog's stall limit at the fast pace (see SessionProcess.__init__).
+FAST_PACE_WATCHDOG_TIMEOUT = 5.0
 _PF_KTHREAD = 0x00200000  # /proc/<pid>/stat flags: a kernel thread
 _SCHED_FIFO_RR = (1, 2)
 
@@ -332,7 +334,12 @@ class SessionProcess:
         self.status = StatusBlock()
         self.flight = FlightRecorder(max(1, round(config.loop.flight_seconds * nominal_rate)),
                                      sections=self.n_legs)
-        self._watchdog_timeout = watchdog_timeout
+        # At the fast pace (simulator only, nothing attached to a patient) the loop runs at
+        # normal priority (realtime_priority_wanted) and a busy machine may hold it off its
+        # CPU for longer than a real-time stall limit: the watchdog then watches for a dead
+        # or hung loop, not for a late period.
+        self._watchdog_timeout = (max(watchdog_timeout, FAST_PACE_WATCHDOG_TIMEOUT)
+                                  if config.pace == "fast" else watchdog_timeout)
         self._cpu = default_loop_cpu() if cpu == "auto" else cpu if isinstance(cpu, int) else None
         self._rt = realtime_priority
         self._failsafe = failsafe if failsafe is not None else failsafe_for(config)
