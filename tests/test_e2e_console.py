@@ -170,30 +170,43 @@ def test_replay_and_scrub_moves_the_3d_pose(served: Served, page: Page) -> None:
     assert serious_violations(page) == []
 
 
+def ended(page: Page, sid: int, timeout: float = 120.0) -> dict[str, object]:
+    """The session's row once its end is written (status, outcome and metrics together;
+    the status alone reads "finished" a moment before)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        row: dict[str, object] = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+        if row["ended_at"] is not None:
+            return row
+        assert time.monotonic() < deadline, f"session {sid} did not end"
+        time.sleep(0.5)
+
+
 def test_compare_two_sessions_of_a_patient_overlaid_and_side_by_side(page: Page) -> None:
-    """A second recorded session of the same patient (smaller gait amplitude, through the
+    """A second recorded session of the same patient (its gait amplitude ramps up over 1 s,
+    not 9 s, through the
     API as a script would make it), compared from the first one's replay screen."""
     sid = RECORDED["fast"]
-    first = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+    first = ended(page, sid)
     made = api(page, "POST", "/sessions", {
         "patient_id": first["patient_id"], "routine": "gait", "legs": "right", "pace": "fast",
-        "duration_s": 15, "options": {"amplitude": 0.3}})
+        "duration_s": 15, "options": {"ramp_time": 1.0}})
     assert made["status"] == 201, made
     other = json.loads(made["body"])["id"]
-    deadline = time.monotonic() + 120.0
-    while json.loads(api(page, "GET", f"/sessions/{other}")["body"])["status"] != "finished":
-        assert time.monotonic() < deadline, "the second session did not finish"
-        time.sleep(0.5)
+    assert ended(page, other)["status"] == "finished"
     page.goto(page.url.split("#")[0] + f"#/sessions/{sid}/replay")
     page.wait_for_selector("#compare")
     assert page.evaluate("() => window.exoCharts[0].data[3].every((v) => v === null)")
-    page.select_option("#compare", str(other))
+    # Set from the page's side (as the scrubber is): with the 3D replay's WebGL in software
+    # the page's frames come slowly and Playwright's select waits for them.
+    page.eval_on_selector("#compare", f"""(el) => {{ el.value = '{other}';
+        el.dispatchEvent(new Event('change')); }}""")
     page.wait_for_selector("#compare-table")
     headers = page.eval_on_selector_all("#compare-table thead th",
                                         "els => els.map(e => e.textContent)")
     assert headers == ["Figure", f"Session {sid}", f"Session {other}"]
     # both sessions' tracking error side by side, each its own session's figure
-    second = json.loads(api(page, "GET", f"/sessions/{other}")["body"])
+    second = ended(page, other)
     knee = next(k for k in first["metrics"]["joints"] if k.endswith("knee"))
     row = page.evaluate("""(label) => [...document.querySelectorAll('#compare-table tbody tr')]
         .filter((tr) => tr.querySelector('th').textContent === label)
@@ -208,7 +221,7 @@ def test_compare_two_sessions_of_a_patient_overlaid_and_side_by_side(page: Page)
                 differ: pts.filter((p) => Math.abs(p[1] - p[2]) > 1).length}; }""")
     assert overlay["n"] > 100
     assert overlay["tmax"] <= second["outcome"]["periods"] / 1000.0 + 0.05  # only where it ran
-    assert overlay["differ"] > overlay["n"] // 10  # a smaller gait: visibly another curve
+    assert overlay["differ"] > overlay["n"] // 10  # a faster ramp: visibly another curve
     shot(page, "09b-replay-compare")
     assert serious_violations(page) == []
 
