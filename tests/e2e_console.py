@@ -23,6 +23,7 @@ from tests.e2e_browser import (
     CHROMIUM_ARGS,
     SCREENSHOTS,
     changed_fraction,
+    child_processes,
     children_at_priority,
     non_background_fraction,
     pixels,
@@ -84,10 +85,24 @@ def serve_console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         proc.wait(10.0)
 
 
+#: The console server and the loops it spawned: started before the browser, they keep
+#: their own priority when the browser's processes are reniced (browser_at_priority).
+_NOT_BROWSER: set[int] = set()
+
+
+def browser_at_priority() -> int:
+    """Every thread of the browser's processes (Playwright's driver, Chromium's, the
+    renderers it has forked so far) at niceness −5: the page sends the heartbeat, so it
+    runs ahead of unrelated work, behind the server. Called again once a page is open:
+    Chromium sets a renderer's niceness itself when it makes one."""
+    return children_at_priority(-5, leave=_NOT_BROWSER)
+
+
 def launch_browser() -> Iterator[Browser]:
+    _NOT_BROWSER.update(child_processes())
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=require_chromium(), args=CHROMIUM_ARGS)
-        assert children_at_priority(-5) >= 2  # Playwright's driver and the browser
+        assert browser_at_priority() >= 2  # Playwright's driver and the browser
         yield b
         b.close()
 
@@ -96,13 +111,18 @@ def open_page(browser: Browser) -> Iterator[Page]:
     SCREENSHOTS.mkdir(exist_ok=True)
     context = browser.new_context(viewport={"width": 1280, "height": 800})
     pg = context.new_page()
+    pg.goto("about:blank")
+    browser_at_priority()  # the renderer now exists
     pg.set_default_timeout(30_000)
     yield pg
     context.close()
 
 
-def shot(page: Page, name: str) -> None:
-    page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)
+def shot(page: Page, name: str, full_page: bool = True) -> None:
+    """A PNG of the screen. ``full_page=False`` for a live page: a full-page picture
+    resizes the view, which makes the 3D view's software WebGL redraw at the new size
+    while the session runs (it took over 30 s on the loaded 2-core machine)."""
+    page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=full_page)
 
 
 def serious_violations(page: Page) -> list[dict[str, Any]]:
@@ -192,15 +212,20 @@ def wait_state(page: Page, states: tuple[str, ...], timeout: float) -> float:
 #: WebGL renderer they happen; the test then starts a fresh session (at most
 #: START_ATTEMPTS) and says so. Any other fault fails the test at once.
 TIMING_FAULTS = ("stall", "heartbeat")
+#: [s] the live tests' sessions: still running when E-STOP is pressed (a 60 s one had
+#: finished before the 3D view's check on the loaded machine).
+LIVE_SESSION_S = 600.0
 START_ATTEMPTS = 3
 
 
-def session_form(page: Page, legs: str, preview: bool) -> None:
+def session_form(page: Page, legs: str, preview: bool, duration_s: float = 60.0) -> None:
+    """Fill the new-session form (the live tests ask for a long session: it must still run
+    when their checks are done, however slowly the machine lets them go)."""
     page.click("a:has-text('New session')")
     page.wait_for_selector("#session-form")
     page.select_option("#f-routine", "gait")
     page.select_option("#f-legs", legs)
-    page.fill("#f-duration_s", "60")  # long enough to still run when E-STOP is pressed
+    page.fill("#f-duration_s", f"{duration_s:g}")
     if preview:
         page.click("#preview-button")
         page.wait_for_selector("#preview-result", timeout=120_000)
@@ -212,9 +237,10 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         if attempt:
             page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
             page.wait_for_selector("a:has-text('New session')")
-            session_form(page, legs, preview=False)
+            session_form(page, legs, preview=False, duration_s=LIVE_SESSION_S)
         page.click("#start-button")
         page.wait_for_url("**/#/sessions/*/live", timeout=60_000)
+        browser_at_priority()  # and any renderer made since (the 3D view's frame)
         wait_state(page, ("running", "faulted"), 60.0)
         sid = int(page.url.split("/sessions/")[1].split("/")[0])
         if page.text_content("#state") == "running":
@@ -225,6 +251,13 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         warnings.warn(f"session {sid} faulted on timing ({fault}); "
                       f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
     raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
+
+
+def timing_fault(page: Page, sid: int) -> str | None:
+    """The session's fault when it is one of TIMING_FAULTS (else None)."""
+    row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+    fault = (row.get("live") or {}).get("fault") or row.get("fault")
+    return fault if fault in TIMING_FAULTS else None
 
 
 def estop_shown_after(page: Page) -> float:

@@ -2,17 +2,42 @@
 runs: the charts' time axis advances, the 3D view draws the legs and they move, E-STOP by
 mouse and by keyboard shows `estopped` within one second of the press.
 
-The loop's stall (50 ms) and heartbeat (1 s) limits hold on a quiet machine; when the machine
-cannot keep them (a shared 2-core box running a software WebGL renderer), the session faults
-on timing and the test starts a fresh one, at most START_ATTEMPTS times, saying so. On the
-shared development machine (load 12–24 on 2 cores) that was not enough, so these tests are
-marked ``realtime`` and run by ``make test-live``, not ``make test``.
+In ``make test`` (and so in CI). It was once kept out (``make test-live``) because on the
+shared 2-core machine its sessions faulted on timing; the causes found and fixed:
+
+* heartbeats reached the loop up to 2.6 s apart (limit 1 s) because the server's event
+  loop, which relays them, spent 40 % of its time posing the 3D view (now on a thread of
+  its own, server/viewer/console_views.py), because the test harness had demoted the server
+  to the browser's priority (tests/e2e_browser.py), and because one of the page's two
+  heartbeat paths ran on the page's main thread (both now run on a worker, one over a socket
+  of their own: web/heartbeat-worker.js, server/app/routers/heartbeat.py);
+* loops stalled for 350–950 ms because fast-paced loops and loops starting up ran at
+  SCHED_FIFO on the CPU every loop is pinned to, and every loop took the same CPU
+  (exocore/runtime/process.py: FIFO at the real-time pace after start-up only; the last
+  CPU no other real-time task is pinned to);
+* a state message dropped from a full viewer queue left the page showing ``running`` (state
+  changes now overtake queued samples and are never dropped), and the page's E-STOP now
+  also goes over the heartbeat socket, straight to the loop;
+* the browser rastered its 2D canvases through SwiftShader (now on the CPU:
+  ``--disable-accelerated-2d-canvas``, ``--disable-gpu-rasterization``).
+
+* the charts painted on requestAnimationFrame, whose frames wait for the 3D view's software
+  WebGL (they now paint on a timer, web/charts.js), and the 3D view cast shadows.
+
+The E-STOP tests unload the 3D view first (see without_software_3d): with WebGL on the CPU
+the page's frames came seconds apart and Playwright's click waits for frames.
+
+Headless Chromium's timer throttling was not a cause: Playwright launches it with
+``--disable-background-timer-throttling`` and ``--disable-renderer-backgrounding``
+(tests/e2e_browser.py names them too). A session that still faults on timing (a machine
+busier than CI) is started afresh, at most START_ATTEMPTS times, with a warning.
 """
 
 from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Iterator
 
 import pytest
@@ -21,6 +46,8 @@ from playwright.sync_api import Browser, Page
 from tests.e2e_console import (
     ADMIN,
     ESTOP_DEADLINE_S,
+    LIVE_SESSION_S,
+    START_ATTEMPTS,
     Served,
     api,
     estop_shown_after,
@@ -32,13 +59,12 @@ from tests.e2e_console import (
     session_form,
     shot,
     start_running,
+    timing_fault,
     viewer_canvas,
     wait_changed,
     wait_drawn,
 )
 
-#: Not in `make test` (see the module docstring): `make test-live` runs it.
-pytestmark = pytest.mark.realtime
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
@@ -75,26 +101,45 @@ def test_a_patient_to_treat(served: Served, page: Page) -> None:
 
 def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
     patient_id = int(page.url.split("/patients/")[1].split("/")[0])
-    session_form(page, "both", preview=False)
-    start_running(page, patient_id, "both")
-    # the charts' time axis advances
-    page.wait_for_function("() => window.exoCharts.length && window.exoCharts[0].scales.x.max > 0")
-    x0 = page.evaluate("() => window.exoCharts[0].scales.x.max")
-    time.sleep(1.5)
-    x1 = page.evaluate("() => window.exoCharts[0].scales.x.max")
-    assert x1 > x0 + 0.5
-    # the 3D view draws the legs and they move
-    canvas = viewer_canvas(page)
-    first = wait_drawn(canvas)
-    wait_changed(canvas, first)
-    shot(page, "07-live-session")
+    for attempt in range(START_ATTEMPTS):
+        if attempt:
+            page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
+            page.wait_for_selector("a:has-text('New session')")
+        session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
+        sid = start_running(page, patient_id, "both")
+        try:
+            # the charts' time axis advances
+            page.wait_for_function(
+                "() => window.exoCharts.length && window.exoCharts[0].scales.x.max > 0")
+            x0 = page.evaluate("() => window.exoCharts[0].scales.x.max")
+            time.sleep(1.5)
+            x1 = page.evaluate("() => window.exoCharts[0].scales.x.max")
+            assert x1 > x0 + 0.5
+            # the 3D view draws the legs and they move
+            canvas = viewer_canvas(page)
+            first = wait_drawn(canvas)
+            wait_changed(canvas, first)
+            break
+        except AssertionError:
+            # A leg stopped by a timing fault meanwhile stops moving: start afresh; any
+            # other failure (or a session still running) is the test's failure.
+            fault = timing_fault(page, sid)
+            if fault is None:
+                raise
+            warnings.warn(f"session {sid} faulted on timing ({fault}) during the checks; "
+                          f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
+    else:
+        raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
+    shot(page, "07-live-session", full_page=False)
     assert serious_violations(page) == []
 
 
 def without_software_3d(page: Page) -> None:
-    """Unload the 3D view for the E-STOP timing: on the test machine its WebGL runs on the
-    CPU (SwiftShader) and competes with the loop and the page for 2 cores; a clinic's
-    machine draws it on a GPU. Its own test is the one above."""
+    """Unload the 3D view for the E-STOP timing. Without a GPU its WebGL runs on the CPU
+    (SwiftShader) and the page's frames wait for it: the live page then produced a frame
+    every few seconds on the loaded 2-core machine, and Playwright's click waits for two
+    frames in which the button stands still (30 s timeouts). A clinic's machine draws it on
+    a GPU; the 3D view's own test is the one above, with the charts."""
     page.evaluate("() => { document.querySelector('#view3d').src = 'about:blank'; }")
 
 
@@ -103,20 +148,20 @@ def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:
         patient_id = patient_of_page(page)
         page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
         page.wait_for_selector("h1:has-text('Patient L-001')")
-        session_form(page, "both", preview=False)
+        session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
         start_running(page, patient_id, "both")
     without_software_3d(page)
     time.sleep(1.0)
     page.click("#estop")
     assert estop_shown_after(page) < ESTOP_DEADLINE_S
-    shot(page, "08-live-estopped")
+    shot(page, "08-live-estopped", full_page=False)
 
 
 def test_estop_by_keyboard_shows_estopped_within_one_second(page: Page) -> None:
     patient_id = patient_of_page(page)
     page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
     page.wait_for_selector("h1:has-text('Patient L-001')")
-    session_form(page, "right", preview=False)
+    session_form(page, "right", preview=False, duration_s=LIVE_SESSION_S)
     start_running(page, patient_id, "right")
     without_software_3d(page)
     time.sleep(1.0)

@@ -150,12 +150,57 @@ class PipeCommands:
         return out
 
 
+#: [s] the watchdog's stall limit at the fast pace (see SessionProcess.__init__).
+FAST_PACE_WATCHDOG_TIMEOUT = 5.0
+_PF_KTHREAD = 0x00200000  # /proc/<pid>/stat flags: a kernel thread
+_SCHED_FIFO_RR = (1, 2)
+
+
+def _cpus_held_by_realtime_tasks() -> set[int]:
+    """CPUs that another user process running at SCHED_FIFO/RR is pinned to (one CPU in
+    its affinity): another session's loop, this program's or anyone's. Kernel threads (one
+    per CPU by design) do not count. Linux only; empty elsewhere or when /proc is unreadable.
+    """
+    held: set[int] = set()
+    if not os.path.isdir("/proc"):
+        return held
+    me = os.getpid()
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == me:
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            # fields[0] is field 3 (state): flags is field 9, policy field 41
+            if int(fields[6]) & _PF_KTHREAD or int(fields[38]) not in _SCHED_FIFO_RR:
+                continue
+            cpus = os.sched_getaffinity(int(entry))
+        except (OSError, IndexError, ValueError):
+            continue
+        if len(cpus) == 1:
+            held |= cpus
+    return held
+
+
 def default_loop_cpu() -> int | None:
-    """The last CPU, for the loop, when there are at least two (None: do not pin)."""
+    """The CPU to pin the loop to, when there are at least two (None: do not pin): the last
+    one that no other real-time task is pinned to, else the last one.
+
+    Decision: every loop used to take the last CPU. Two SCHED_FIFO loops of the same
+    priority on one CPU wait for each other (each busy-waits up to ``spin`` before every
+    deadline, and a loop's burst holds the other off), so a second session — a server runs
+    up to four, a test machine runs several suites — made both late. The loop's CPU is
+    chosen when its process is set up, so two sessions started at the same instant may
+    still pick the same one.
+    """
     if not hasattr(os, "sched_getaffinity"):
         return None
     cpus = sorted(os.sched_getaffinity(0))
-    return cpus[-1] if len(cpus) >= 2 else None
+    if len(cpus) < 2:
+        return None
+    held = _cpus_held_by_realtime_tasks()
+    free = [c for c in cpus if c not in held]
+    return free[-1] if free else cpus[-1]
 
 
 def _pin(cpu: int | None) -> None:
@@ -165,6 +210,22 @@ def _pin(cpu: int | None) -> None:
         os.sched_setaffinity(0, {cpu})
     except OSError as exc:  # pragma: no cover - depends on the machine
         logger.warning("could not pin to CPU %d: %s", cpu, exc)
+
+
+def realtime_priority_wanted(pace: str, allowed: bool) -> bool:
+    """Whether a loop asks for SCHED_FIFO: at the real-time pace only, and only once its
+    start-up is done (``_loop_main`` asks after building the legs and warming the kernels).
+
+    Decision (found on the shared 2-core development machine, where loops from several
+    sessions are pinned to the same last CPU): a FIFO task runs until it blocks, and other
+    tasks of the same priority wait for it. A fast-pace loop never blocks (simulated time,
+    no sleeping), so at FIFO it held that CPU for up to the kernel's real-time throttling
+    limit (950 ms of every second), and a loop's start-up (building the plants, loading the
+    compiled kernels) held it for about 350 ms: every real-time loop sharing the CPU then
+    stalled (``stall`` faults, skipped periods) and everything else on it waited. The fast
+    pace has no deadline to keep, and start-up work has none either.
+    """
+    return allowed and pace == "realtime"
 
 
 def _try_realtime_priority() -> bool:
@@ -184,7 +245,6 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     _own_session_and_stop_handlers(status)
     logging.basicConfig(level=logging.WARNING)
     _pin(cpu)
-    rt = _try_realtime_priority() if realtime_priority else False
     cfg = RuntimeConfig.from_dict(config)
     parts, plan = build_leg_parts(cfg)
     clock = ManualClock() if cfg.pace == "fast" else MonotonicClock()
@@ -196,6 +256,9 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     for leg in parts:
         leg.controller.step(leg.controller.initial_state(), 0.0, loop.period, np.zeros(2),
                             np.zeros(2), np.zeros(2), np.zeros(6))
+    # SCHED_FIFO only now, and only at the real-time pace (see realtime_priority_wanted).
+    rt = _try_realtime_priority() if realtime_priority_wanted(cfg.pace, realtime_priority) \
+        else False
     outcome = run_loop(loop)
     report = {"state": outcome.state.value, "fault": outcome.fault.slug,
               "message": outcome.message, "periods": outcome.periods,
@@ -271,7 +334,12 @@ class SessionProcess:
         self.status = StatusBlock()
         self.flight = FlightRecorder(max(1, round(config.loop.flight_seconds * nominal_rate)),
                                      sections=self.n_legs)
-        self._watchdog_timeout = watchdog_timeout
+        # At the fast pace (simulator only, nothing attached to a patient) the loop runs at
+        # normal priority (realtime_priority_wanted) and a busy machine may hold it off its
+        # CPU for longer than a real-time stall limit: the watchdog then watches for a dead
+        # or hung loop, not for a late period.
+        self._watchdog_timeout = (max(watchdog_timeout, FAST_PACE_WATCHDOG_TIMEOUT)
+                                  if config.pace == "fast" else watchdog_timeout)
         self._cpu = default_loop_cpu() if cpu == "auto" else cpu if isinstance(cpu, int) else None
         self._rt = realtime_priority
         self._failsafe = failsafe if failsafe is not None else failsafe_for(config)
