@@ -194,8 +194,13 @@ def test_compare_two_sessions_of_a_patient_overlaid_and_side_by_side(page: Page)
     assert made["status"] == 201, made
     other = json.loads(made["body"])["id"]
     assert ended(page, other)["status"] == "finished"
+    # Through the session's page, as a therapist comes to its replay: the previous test left
+    # the page on this very replay URL, where a goto changes no hash and re-renders nothing
+    # (the compare list would be the one from before the second session existed).
+    page.goto(page.url.split("#")[0] + f"#/sessions/{sid}")
+    page.wait_for_selector("#export-csv")
     page.goto(page.url.split("#")[0] + f"#/sessions/{sid}/replay")
-    page.wait_for_selector("#compare")
+    page.wait_for_selector(f"#compare option[value='{other}']", state="attached")
     assert page.evaluate("() => window.exoCharts[0].data[3].every((v) => v === null)")
     # Set from the page's side (as the scrubber is): with the 3D replay's WebGL in software
     # the page's frames come slowly and Playwright's select waits for them.
