@@ -297,6 +297,7 @@ class ControlLoop:
         self._bridge_error = ""
         self.host_lost = False
         self.calibrated = not caps.needs_homing or bridge.is_homed()
+        self.torque_on_at = math.nan  # [s] session time torque was last switched on
 
     # ----------------------------------------------------------------- commands
     def _handle(self, command: Command, sent: float) -> None:
@@ -412,6 +413,7 @@ class ControlLoop:
         try:
             self.bridge.enable()
             self.torque_on = True
+            self.torque_on_at = self.k * self.period
         except Exception as exc:  # whatever a transport raises is the bridge's fault
             self._fault(Fault.BRIDGE, exception_text(exc))
 
@@ -608,7 +610,7 @@ class ControlLoop:
             heartbeat_age=hb_age,
             heartbeat_required=active and self.cfg.pace == "realtime",
             recorder_overflow=self.ring.overflowed, calibrated=self.calibrated,
-            qdd_model=self._model_acceleration() if self.torque_on and bridge_ok else None,
+            qdd_model=self._model_acceleration() if self._frozen_judged(t, bridge_ok) else None,
             qdd_bias=(float(self.obs[4]), float(self.obs[5])))
         tau = self._supervise(t, u, bridge_ok)
         self._t, self._tau, self._bridge_ok = t, tau, bridge_ok
@@ -704,6 +706,18 @@ class ControlLoop:
             # sensor gone bad, the bridge lost): torque off now. The first fault stays latched.
             self._cut(self.sup.detected)
         return tau
+
+    def _frozen_judged(self, t: float, bridge_ok: bool) -> bool:
+        """Whether the supervisor judges a frozen reading this period (it does given the
+        model's acceleration). Not before one ``frozen_window`` has passed since torque came
+        on: until then the observer's model-error estimate, which the check holds, is the
+        one learnt with the leg unpowered, often resting on a hard stop whose reaction no
+        model predicts, and a leg still held there by it read as frozen (real-time sessions
+        latched a false category-0 ``sensor_stuck`` within a second of their start, CI
+        2026-12-18). The 0.3 s identical-readings check still watches that window, where
+        the lead-in's torque is smallest."""
+        return self.torque_on and bridge_ok and \
+            t - self.torque_on_at >= self.parts.limits.frozen_window
 
     def _model_acceleration(self) -> tuple[float, ...]:
         """[rad/s²] the nominal model's q̈ under the torque sent last period, at the reading
