@@ -469,7 +469,8 @@ def test_a_stop_ramps_to_rest_and_a_second_stop_while_ramping_changes_nothing() 
     assert one.outcome.state is two.outcome.state is SessionState.STOPPED
     assert two.outcome.refusals == ()
     np.testing.assert_array_equal(one.samples["q_ref"], two.samples["q_ref"])
-    np.testing.assert_allclose(one.samples["q_ref"][-1], one.loop.parts.trajectory.rest_pose, atol=1e-9)
+    rest = one.loop.parts.trajectory.rest_pose
+    np.testing.assert_allclose(one.samples["q_ref"][-1], rest, atol=1e-9)
     assert one.samples["tau"][-1].tolist() == [0.0, 0.0] and not one.bridge.torque_on
 
 
