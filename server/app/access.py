@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, WebSocket, status
+from starlette.concurrency import run_in_threadpool
 
 from server.app.console import Console
 from server.app.security import token_hash
@@ -124,3 +125,24 @@ def websocket_principal(console: Console, ws: WebSocket) -> Principal | None:
     if origin is not None and origin not in console.allowed_origins(ws.headers.get("host")):
         return None
     return authenticate(console, ws.headers, ws.cookies)
+
+
+#: The WebSocket close code for a refused connection (RFC 6455: policy violation).
+POLICY_VIOLATION = 1008
+
+
+async def accept_session_socket(ws: WebSocket, session_id: int
+                                ) -> tuple[Console, Principal, dict[str, Any]] | None:
+    """Authenticate a session's WebSocket (cookie or bearer, Origin checked), accept it,
+    and return (console, principal, session row); a caller who may not see the session is
+    closed with 1008 and None is returned. Shared by the live and the heartbeat sockets."""
+    console: Console = ws.app.state.console
+    who = await run_in_threadpool(websocket_principal, console, ws)
+    row = None if who is None else await run_in_threadpool(console.store.get_session,
+                                                           session_id)
+    await ws.accept()
+    if who is None or row is None or row["clinic_id"] != who.clinic_id:
+        await ws.close(POLICY_VIOLATION, "not allowed" if who is None else
+                       f"no session {session_id}")
+        return None
+    return console, who, dict(row)

@@ -27,11 +27,10 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 
 from exocore.runtime.states import Command
-from server.app.access import websocket_principal
+from server.app.access import accept_session_socket
 from server.app.console import Console
 
 router = APIRouter(tags=["live"])
-POLICY_VIOLATION = 1008
 #: The one message besides a beat: the page's E-STOP, sent here too (see the module doc).
 ESTOP = "estop"
 #: [s] how often an idle socket checks that its session still runs.
@@ -40,15 +39,10 @@ ENDED_CHECK = 0.5
 
 @router.websocket("/api/v1/sessions/{session_id}/heartbeat")
 async def heartbeat(ws: WebSocket, session_id: int) -> None:
-    console: Console = ws.app.state.console
-    who = await run_in_threadpool(websocket_principal, console, ws)
-    row = None if who is None else await run_in_threadpool(console.store.get_session,
-                                                           session_id)
-    await ws.accept()
-    if who is None or row is None or row["clinic_id"] != who.clinic_id:
-        await ws.close(POLICY_VIOLATION, "not allowed" if who is None else
-                       f"no session {session_id}")
+    accepted = await accept_session_socket(ws, session_id)
+    if accepted is None:
         return
+    console, who, _ = accepted
     with contextlib.suppress(WebSocketDisconnect, RuntimeError):
         while True:
             session = console.sessions.get(session_id)

@@ -18,14 +18,11 @@ import contextlib
 import json
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
-from fastapi.concurrency import run_in_threadpool
 
-from server.app.access import websocket_principal
-from server.app.console import Console
+from server.app.access import accept_session_socket
 from server.app.live_sessions import SessionEndedError
 
 router = APIRouter(tags=["live"])
-POLICY_VIOLATION = 1008
 
 
 def _json(message: dict[str, object]) -> str:
@@ -37,15 +34,10 @@ def _json(message: dict[str, object]) -> str:
 
 @router.websocket("/api/v1/sessions/{session_id}/live")
 async def live(ws: WebSocket, session_id: int) -> None:
-    console: Console = ws.app.state.console
-    who = await run_in_threadpool(websocket_principal, console, ws)
-    row = None if who is None else await run_in_threadpool(console.store.get_session,
-                                                           session_id)
-    await ws.accept()
-    if who is None or row is None or row["clinic_id"] != who.clinic_id:
-        await ws.close(POLICY_VIOLATION, "not allowed" if who is None else
-                       f"no session {session_id}")
+    accepted = await accept_session_socket(ws, session_id)
+    if accepted is None:
         return
+    console, who, row = accepted
     console.store.audit(who.user_id, "watch", "session", session_id)
     session = console.sessions.get(session_id)
     if session is None:
