@@ -17,7 +17,7 @@ from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
 from exocore.clock import MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator
 from exocore.runtime.loop import LoopConfig, StopConfig
-from exocore.runtime.process import SessionProcess
+from exocore.runtime.process import TERMINATION_SIGNALS, SessionProcess
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
 from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
@@ -224,4 +224,24 @@ def test_the_loop_stops_the_session_when_its_watchdog_is_killed() -> None:
         os.kill(sp.watchdog_pid, signal.SIGKILL)
         result = sp.wait(timeout=20)
     assert result is not None and result["fault"] == "watchdog_lost"
+    assert result["stop_phases"] == ["hold", "release", "off"]
+
+
+@pytest.mark.parametrize("sig", TERMINATION_SIGNALS)
+def test_a_loop_started_with_termination_signals_blocked_still_honours_them(sig: int) -> None:
+    """A signal mask is inherited through fork and exec: a server thread that blocks the
+    termination signals (event loops and thread pools do) would hand a loop that never sees
+    SIGTERM. The loop and the watchdog unblock them first thing."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATION_SIGNALS)
+    try:
+        sp = SessionProcess(FAST)
+        sp.start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    with sp:
+        sp.send("start")
+        assert _wait_for(lambda: sp.state is SessionState.LEAD_IN, 20, sp)
+        os.kill(sp.pid, sig)
+        result = sp.wait(timeout=20)
+    assert result is not None and result["fault"] == "terminated", result
     assert result["stop_phases"] == ["hold", "release", "off"]

@@ -6,8 +6,11 @@ category-1 sequence (hold, release, torque off), not by cutting torque."""
 
 from __future__ import annotations
 
+import signal
+
 import pytest
 
+from exocore.runtime.process import TERMINATION_SIGNALS
 from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_signal_drill
 
 
@@ -28,3 +31,17 @@ def test_the_servo_ends_with_torque_off_whatever_signal_ends_the_session(action:
         # The watchdog never took the loop for dead; it may only have acted on a stall of
         # the live loop (a loaded test machine), which is its job too.
         assert row["watchdog_reason"] in (None, "stalled"), row
+
+
+def test_the_drill_holds_when_its_launcher_blocks_the_groups_signals() -> None:
+    """The full suite's runner had SIGHUP blocked in its main thread (inherited through
+    exec): the console stand-in never saw the group's SIGHUP and the drill failed. The
+    stand-in now starts with default dispositions, and the loop unblocks its own."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATION_SIGNALS)
+    try:
+        row = run_signal_drill("group_sighup", 1)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    assert row["torque_enable_at_end"] == 0, row
+    assert row["processes_left"] == [], row
+    assert row["stop"].startswith("category 1"), row

@@ -107,6 +107,10 @@ def _own_session_and_stop_handlers(status: StatusBlock) -> None:
 
     for sig in TERMINATION_SIGNALS:
         signal.signal(sig, request_stop)
+    # A signal mask survives fork and exec: a console thread that blocks these signals
+    # (event loops and thread pools do, and so may a launcher) would otherwise hand over a
+    # loop that never sees its service manager's SIGTERM.
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, TERMINATION_SIGNALS)
 
 
 class StopRequests:

@@ -38,7 +38,7 @@ from exocore.emulators.mx106 import Mx106Emulator
 from exocore.faults import Fault
 from exocore.runtime.channels import TORQUE_ON
 from exocore.runtime.clock import MonotonicClock
-from exocore.runtime.process import LAST_WORDS, SessionProcess
+from exocore.runtime.process import LAST_WORDS, TERMINATION_SIGNALS, SessionProcess
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
 from exocore.session.config import SessionConfig
 
@@ -74,6 +74,12 @@ def drill_parent(config_json: str, lifetime: float) -> int:
     """The console stand-in: start the session, announce the three pids once torque is on,
     then heartbeat and read samples until the loop ends or ``lifetime`` [s] passes."""
     logging.basicConfig(level=logging.WARNING)
+    # A console with the default dispositions, whatever the drill's launcher had: a blocked
+    # or ignored signal mask is inherited through exec (a test runner's threads can leave
+    # SIGHUP blocked), and a stand-in that never saw the group's signal would drill nothing.
+    for sig in TERMINATION_SIGNALS:
+        signal.signal(sig, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, TERMINATION_SIGNALS)
     cfg = RuntimeConfig.from_dict(json.loads(config_json))
     end = time.monotonic() + lifetime
     with SessionProcess(cfg, watchdog_timeout=DRILL_WATCHDOG_TIMEOUT) as sp:
