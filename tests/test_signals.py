@@ -45,3 +45,4 @@ def test_the_drill_holds_when_its_launcher_blocks_the_groups_signals() -> None:
     assert row["torque_enable_at_end"] == 0, row
     assert row["processes_left"] == [], row
     assert row["stop"].startswith("category 1"), row
+    assert row["launcher_signals"]["blocked"] == ["SIGHUP", "SIGINT", "SIGTERM"], row

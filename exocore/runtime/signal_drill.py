@@ -77,9 +77,14 @@ def drill_parent(config_json: str, lifetime: float) -> int:
     # A console with the default dispositions, whatever the drill's launcher had: a blocked
     # or ignored signal mask is inherited through exec (a test runner's threads can leave
     # SIGHUP blocked), and a stand-in that never saw the group's signal would drill nothing.
+    inherited = {"blocked": sorted(signal.Signals(s).name for s in
+                                   signal.pthread_sigmask(signal.SIG_UNBLOCK,
+                                                          TERMINATION_SIGNALS)
+                                   if s in TERMINATION_SIGNALS),
+                 "ignored": sorted(signal.Signals(s).name for s in TERMINATION_SIGNALS
+                                   if signal.getsignal(s) is signal.SIG_IGN)}
     for sig in TERMINATION_SIGNALS:
         signal.signal(sig, signal.SIG_DFL)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, TERMINATION_SIGNALS)
     cfg = RuntimeConfig.from_dict(json.loads(config_json))
     end = time.monotonic() + lifetime
     with SessionProcess(cfg, watchdog_timeout=DRILL_WATCHDOG_TIMEOUT) as sp:
@@ -95,7 +100,8 @@ def drill_parent(config_json: str, lifetime: float) -> int:
             sp.drain()
             if not announced and sp.status[TORQUE_ON] == 1:
                 sys.stdout.write(json.dumps({"parent": os.getpid(), "loop": sp.pid,
-                                             "watchdog": sp.watchdog_pid}) + "\n")
+                                             "watchdog": sp.watchdog_pid,
+                                             "inherited": inherited}) + "\n")
                 sys.stdout.flush()
                 announced = True
             time.sleep(0.02)
@@ -183,7 +189,10 @@ def _signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
                 err.seek(0)
                 raise RigStartError("the drill's session did not start: "
                                      + err.read()[-2000:])
-            pids = {k: int(v) for k, v in json.loads(line).items()}
+            announced = json.loads(line)
+            # What the stand-in inherited from its launcher (and reset): the row says it.
+            row["launcher_signals"] = announced.pop("inherited")
+            pids = {k: int(v) for k, v in announced.items()}
             deadline = time.monotonic() + 5.0
             while not emu.torque_enabled and time.monotonic() < deadline:
                 time.sleep(0.002)
