@@ -5,17 +5,21 @@ the field named and nothing stored, preview, and the hardware-start rule."""
 from __future__ import annotations
 
 import contextlib
+import math
 import re
 import sqlite3
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
 from exocore.preview import preview_limits
+from exocore.runtime.states import STATES, SessionState
 from server.app.security import Passwords
 from server.app.session_configs import plan_session
 from server.storage import Database, DatabaseTooNewError
@@ -409,3 +413,68 @@ def test_a_failed_migration_leaves_the_previous_version(tmp_path: Path) -> None:
     tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     conn.close()
     assert "a" in tables and "b" not in tables
+
+
+def test_progress_reports_the_rom_reached_per_session_joint_and_leg(
+        world: dict[str, Any]) -> None:
+    """A bilateral gait session at the fast pace: per leg and joint, the progress's reached
+    ROM is the recorded measured angle's min and max over the active part (clinical, rad),
+    beside the measured and effective ROM it was planned with; a session whose metrics
+    predate the reached ROM reads null, not an error."""
+    c, h = world["alice"], world["alice_h"]
+    rom = {"hip": {"min_deg": -10.0, "max_deg": 60.0}, "knee": {"min_deg": 0.0,
+                                                                "max_deg": 100.0}}
+    r = c.post("/api/v1/patients", json={**PATIENT, "code": "ROM-1", "affected_side": "both",
+                                         "rom": rom}, headers=h)
+    assert r.status_code == 201, r.text
+    pid = r.json()["id"]
+    r = c.post("/api/v1/sessions", json={"patient_id": pid, "routine": "gait", "legs": "both",
+                                         "pace": "fast", "duration_s": 4.0}, headers=h)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    deadline = time.monotonic() + 120
+    while (s := c.get(f"/api/v1/sessions/{sid}").json())["ended_at"] is None:
+        assert time.monotonic() < deadline, s["status"]
+        time.sleep(0.2)
+    assert s["status"] == "finished", s
+    legs = c.get(f"/api/v1/sessions/{sid}/samples",
+                 params={"channels": "t,state,q_deg", "every": 1}).json()["legs"]
+    assert set(legs) == {"left", "right"}
+    idle = STATES.index(SessionState.IDLE)
+    progress = c.get(f"/api/v1/patients/{pid}/progress").json()
+    (entry,) = progress["sessions"]
+    assert entry["legs_run"] == "both"
+    assert set(entry["joints"]) == {f"{leg}_{j}" for leg in ("left", "right")
+                                    for j in ("hip", "knee")}
+    for leg, got in legs.items():
+        active = np.asarray(got["state"]) != idle
+        q = np.asarray(got["q_deg"])[active]
+        assert q.shape[0] > 1000
+        for k, joint in enumerate(("hip", "knee")):
+            j = entry["joints"][f"{leg}_{joint}"]
+            assert (j["leg"], j["joint"]) == (leg, joint)
+            lo, hi = j["rom_reached_rad"]  # the JSON is radians …
+            np.testing.assert_allclose(np.degrees(j["rom_reached_rad"]),
+                                       [q[:, k].min(), q[:, k].max()], atol=1e-9)
+            assert hi - lo > 0.0  # … of a joint that moved
+            assert j["rom_measured_rad"] == pytest.approx(
+                [math.radians(rom[joint]["min_deg"]), math.radians(rom[joint]["max_deg"])])
+    # effective = the device's ROM ∩ the measured one (the gait device: hip −14…90°,
+    # knee 0…110°)
+    assert entry["joints"]["left_hip"]["rom_effective_rad"] == pytest.approx(
+        [math.radians(-10.0), math.radians(60.0)])
+    assert entry["joints"]["right_knee"]["rom_effective_rad"] == pytest.approx(
+        [0.0, math.radians(100.0)])
+    # A session recorded before the reached ROM was stored: null, the rest as before.
+    conn = sqlite3.connect(world["db"])
+    try:
+        with conn:
+            conn.execute("UPDATE sessions SET metrics = json_remove(metrics, '$.rom_reached') "
+                         "WHERE id = ?", (sid,))
+    finally:
+        conn.close()
+    r = c.get(f"/api/v1/patients/{pid}/progress")
+    assert r.status_code == 200, r.text
+    old = r.json()["sessions"][0]["joints"]["left_knee"]
+    assert old["rom_reached_rad"] is None
+    assert old["tracking_rmse_deg"] == entry["joints"]["left_knee"]["tracking_rmse_deg"]

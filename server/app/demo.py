@@ -17,7 +17,8 @@ import numpy as np
 
 from exocore.runtime.samples import LEG_CODES, N_INTERNALS, empty_samples
 from exocore.runtime.states import STATES, SessionState
-from exocore.session import SessionResult, run_session
+from exocore.session import ROUTINE_DEVICES, SessionResult, run_session
+from server.app import recordings
 from server.app.console import Console
 from server.app.schemas import PatientIn
 from server.app.session_configs import plan_session
@@ -88,6 +89,12 @@ def seed_demo(console: Console) -> None:
             planned = plan_session(profile, request, console.catalogue)
             result = run_session(planned.runtime.session)
             legs = ("left", "right") if planned.legs_run == "both" else (planned.legs_run,)
+            records = {leg: result_records(result, leg) for leg in legs}
+            metrics = dict(result.metrics)
+            metrics["rom_reached"] = {
+                key: value for leg in legs for key, value in recordings.rom_reached(
+                    ROUTINE_DEVICES[routine], records[leg]["q"],
+                    f"{leg}_" if len(legs) > 1 else "").items()}
             now = time.time() - (2 - k) * 86400.0
             sid = store.create_session(
                 patient_id=pid, clinic_id=clinic_id, patient_version=1, created_by=uid,
@@ -96,13 +103,12 @@ def seed_demo(console: Console) -> None:
                 config=planned.runtime.to_dict(), config_hash=planned.config_hash,
                 software_version=version("exoconsole"), rate_hz=1000.0, created_at=now,
                 started_at=now, ended_at=now + planned.runtime.session.repetitions,
-                metrics=result.metrics, skipped_periods=0, pain_score=2 - k,
+                metrics=metrics, skipped_periods=0, pain_score=2 - k,
                 comfort_score=7 + k, notes="demo: an offline simulation of this session",
                 internal_names=list(result.results[legs[0]].internal_names))
             for leg in legs:
-                records = result_records(result, leg)
-                for seq, start in enumerate(range(0, records.size, 1000)):
-                    chunk = records[start:start + 1000]
+                for seq, start in enumerate(range(0, records[leg].size, 1000)):
+                    chunk = records[leg][start:start + 1000]
                     store.add_chunk(sid, leg, seq, float(chunk["t"][0]),
                                     float(chunk["t"][-1]), int(chunk.size), SAMPLE_CODEC,
                                     encode_chunk(chunk)).result(30.0)

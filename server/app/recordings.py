@@ -111,6 +111,7 @@ def session_metrics(config: dict[str, Any], samples: dict[str, np.ndarray]
     margin = float(config["session"]["rom_margin"])
     idle = [i for i, s in enumerate(STATES) if s is SessionState.IDLE]
     joints: dict[str, dict[str, float]] = {}
+    reached: dict[str, dict[str, float]] = {}
     window = (0.0, 0.0)
     for leg, s in samples.items():
         active = s[~np.isin(s["state"], idle)]
@@ -123,9 +124,29 @@ def session_metrics(config: dict[str, Any], samples: dict[str, np.ndarray]
         joints.update(leg_metrics(t, active["q_ref"] - active["q"], active["tau_cmd"],
                                   active["q"], device.torque_limits, lo, hi, margin,
                                   device.joint_names, window, prefix))
+        reached.update(rom_reached(device, active["q"], prefix))
     if not joints:
         return None
-    return metrics_document(joints, window, "active part of the session", margin)
+    doc = metrics_document(joints, window, "active part of the session", margin)
+    doc["rom_reached"] = reached
+    doc["units"] = {**doc["units"], "rom_reached": "rad"}
+    return doc
+
+
+def rom_reached(device: DeviceSpec, q: np.ndarray, prefix: str = ""
+                ) -> dict[str, dict[str, float]]:
+    """``{prefix + joint: {"min", "max"}}``: the range of the measured angle, clinical
+    radians (the model's coordinates may run the other way: the extremes are taken after
+    the conversion). Stored with the session's metrics when it ends, so the patient's
+    progress never re-reads a recording."""
+    clinical = np.asarray(device.to_clinical(q)).reshape(len(q), -1)
+    finite = np.isfinite(clinical)
+    out: dict[str, dict[str, float]] = {}
+    for j, name in enumerate(device.joint_names):
+        col = clinical[finite[:, j], j]
+        if col.size:
+            out[f"{prefix}{name}"] = {"min": float(col.min()), "max": float(col.max())}
+    return out
 
 
 def to_columns(samples: np.ndarray, device: DeviceSpec, channels: list[str] | None

@@ -11,6 +11,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, status
 
+from exocore.session import ROUTINE_DEVICES
 from server.app.access import ConsoleDep, UserDep, patient_for
 from server.app.errors import unprocessable
 from server.app.schemas import PatientIn, PatientOut, PatientPage, PatientVersion
@@ -92,23 +93,63 @@ def patient_versions(patient_id: int, who: UserDep, console: ConsoleDep
 
 @router.get("/{patient_id}/progress")
 def patient_progress(patient_id: int, who: UserDep, console: ConsoleDep) -> dict[str, Any]:
-    """Per session, oldest first: date, routine, status, length, per-joint tracking (RMS,
-    degrees) and peak torque, pain and comfort scores."""
+    """Per session, oldest first: date, routine, status, length, pain and comfort scores,
+    and per joint (``left_knee``/``right_knee`` … for both legs) its tracking RMS (degrees),
+    peak torque, and ROM: reached (the measured angle's min and max over the session's
+    active part), the patient's measured and the effective one (device ∩ measured) the
+    session was planned with — clinical angles in radians, ``[min, max]``. The reached ROM
+    is stored with the session's metrics when it ends; a session recorded before it was
+    (or one without metrics) has ``rom_reached_rad = null``."""
     patient_for(console, who, patient_id)
     rows, _ = console.store.list_sessions(who.clinic_id, patient_id, None, 0, 10000)
     sessions = []
     for s in reversed(rows):
-        joints = ((s.get("metrics") or {}).get("joints") or {})
+        metrics = s.get("metrics") or {}
+        joints = metrics.get("joints") or {}
+        reached = metrics.get("rom_reached") or {}
+        planned = _planned_rom(s.get("config") or {})
+        legs = s["legs_run"]
+        entries = {}
+        for name, m in joints.items():
+            leg, _, joint = name.rpartition("_") if legs == "both" else (legs, "", name)
+            got = reached.get(name)
+            measured, effective = planned.get(joint, (None, None))
+            entries[name] = {
+                "joint": joint, "leg": leg,
+                "tracking_rmse_deg": (math.degrees(m["rmse"])
+                                      if m.get("rmse") is not None else None),
+                "torque_peak_nm": m.get("torque_peak"),
+                "rom_reached_rad": [got["min"], got["max"]] if got else None,
+                "rom_measured_rad": measured, "rom_effective_rad": effective}
         sessions.append({
             "session_id": s["id"], "created_at": s["created_at"], "routine": s["routine"],
-            "status": s["status"], "pain_score": s["pain_score"],
+            "legs_run": legs, "status": s["status"], "pain_score": s["pain_score"],
             "comfort_score": s["comfort_score"],
             "duration_s": (s["ended_at"] - s["started_at"]
                            if s["ended_at"] and s["started_at"] else None),
-            "joints": {name: {"tracking_rmse_deg": (math.degrees(m["rmse"])
-                                                    if m.get("rmse") is not None else None),
-                              "torque_peak_nm": m.get("torque_peak")}
-                       for name, m in joints.items()},
+            "joints": entries,
         })
     console.store.audit(who.user_id, "read_progress", "patient", patient_id)
-    return {"patient_id": patient_id, "sessions": sessions, "count": len(sessions)}
+    return {"patient_id": patient_id, "sessions": sessions, "count": len(sessions),
+            "units": {"rom_reached_rad": "rad", "rom_measured_rad": "rad",
+                      "rom_effective_rad": "rad"}}
+
+
+def _planned_rom(config: dict[str, Any]
+                 ) -> dict[str, tuple[list[float] | None, list[float] | None]]:
+    """Per joint of a stored session configuration: the patient's measured ROM (None when
+    the profile had none) and the effective ROM, the device's ROM ∩ the measured one (the
+    core's planning also keeps a braking margin free inside it), clinical radians."""
+    session = config.get("session") or {}
+    device = ROUTINE_DEVICES.get(session.get("routine", ""))
+    if device is None:
+        return {}
+    patient = session.get("patient") or {}
+    lows, highs = patient.get("rom_min"), patient.get("rom_max")
+    out: dict[str, tuple[list[float] | None, list[float] | None]] = {}
+    for i, j in enumerate(device.joints):
+        measured = [float(lows[i]), float(highs[i])] if lows and highs else None
+        lo = j.rom_min if measured is None else max(j.rom_min, measured[0])
+        hi = j.rom_max if measured is None else min(j.rom_max, measured[1])
+        out[j.name] = (measured, [float(lo), float(hi)])
+    return out
