@@ -39,13 +39,16 @@ export async function api(method, path, body) {
 /** The 3D views' own routes live beside the API, not under it (/viewer/…). */
 export const viewerPost = (path, body) => request("POST", path, body);
 
-async function request(method, url, body) {
+/** POST a file's text as the request body itself (a custom routine's CSV or .mot). */
+export const upload = (path, text, contentType) => request("POST", BASE + path, text, contentType);
+
+async function request(method, url, body, rawType) {
   const headers = { Accept: "application/json" };
-  if (body !== undefined) headers["Content-Type"] = "application/json";
+  if (body !== undefined) headers["Content-Type"] = rawType || "application/json";
   if (method !== "GET" && csrf) headers["X-CSRF-Token"] = csrf;
   const res = await fetch(url, {
     method, headers, credentials: "same-origin",
-    body: body === undefined ? undefined : JSON.stringify(body),
+    body: body === undefined ? undefined : (rawType ? body : JSON.stringify(body)),
   });
   if (res.status === 204) return null;
   const type = res.headers.get("content-type") || "";

@@ -1,7 +1,7 @@
 // The therapist's console: a hash-routed single page of plain ES modules (no build step).
-import { ApiError, exportUrl, get, liveSocketUrl, patch, post, put, setCsrf, viewerPost } from "./api.js";
-import { LiveCharts, progressChart, replayCharts } from "./charts.js";
-import { h, fieldFromSchema, resolveRef, showFieldErrors, clearFieldErrors } from "./dom.js";
+import { ApiError, exportUrl, get, liveSocketUrl, patch, post, put, setCsrf, upload, viewerPost } from "./api.js";
+import { LiveCharts, progressChart, replayCharts, romProgressCharts } from "./charts.js";
+import { h, fieldFromSchema, resolveRef, setFieldError, showFieldErrors, clearFieldErrors } from "./dom.js";
 
 const main = document.getElementById("main");
 let me = null;
@@ -340,16 +340,30 @@ function progressSection(progress) {
   const sec = h("section", { class: "card", "aria-labelledby": "progress-h" }, h("h2", { id: "progress-h" }, "Progress"));
   const chart = progress ? progressChart(progress) : null;
   sec.append(chart || h("p", {}, "Progress appears after the first completed session."));
+  const rom = progress ? romProgressCharts(progress) : null;
+  if (rom) sec.append(h("h3", {}, "Range of motion reached"), rom);
+  else if (chart) sec.append(h("p", { class: "hint" }, "No session recorded its ROM reached yet (sessions before this console version have none)."));
   return sec;
 }
 
 // -- new session with preview -------------------------------------------------------------
 async function newSession(patientId) {
-  const [patient, routines, controllers, devices] = await Promise.all([
-    get(`/patients/${patientId}`), get("/routines"), get("/controllers"), get("/devices")]);
+  const [patient, routines, controllers, devices, imported, uploadParams] = await Promise.all([
+    get(`/patients/${patientId}`), get("/routines"), get("/controllers"), get("/devices"),
+    get(`/patients/${patientId}/routines`).catch(() => ({ items: [] })), uploadParameters()]);
   const box = errorBox();
+  // The patient's imported routines are choices beside the built-in ones ("custom:<id>";
+  // the request then says routine "custom" and custom_routine_id).
+  const customGroup = h("optgroup", { label: "Imported routines" });
+  const customs = new Map();
+  const addCustom = (c) => {
+    customs.set(c.id, c);
+    customGroup.append(h("option", { value: `custom:${c.id}` },
+      `${c.name} (imported ${c.source_format}, ${c.device}, ${fmt(c.duration_s)} s)`));
+  };
+  imported.items.forEach(addCustom);
   const routineSel = h("select", { name: "routine", "data-path": "routine" },
-    ...routines.routines.map((r) => h("option", { value: r.name }, r.title)));
+    ...routines.routines.map((r) => h("option", { value: r.name }, r.title)), customGroup);
   const controllerSel = h("select", { name: "controller", "data-path": "controller" },
     ...controllers.controllers.map((c) => h("option", { value: c.name }, `${c.name} — ${c.summary || ""}`)));
   const legsSel = h("select", { name: "legs", "data-path": "legs" },
@@ -362,10 +376,21 @@ async function newSession(patientId) {
   const duration = h("input", { name: "duration_s", type: "number", min: 1, max: 36000, step: "any", "data-path": "duration_s", "data-kind": "number" });
   const gains = h("details", {}, h("summary", {}, "Advanced: controller gains"), h("div", { id: "gains" }));
   const params = h("div", { id: "routine-params" });
+  const customOf = () => (routineSel.value.startsWith("custom:") ? customs.get(Number(routineSel.value.slice(7))) : null);
   function syncRoutine() {
-    const r = routines.routines.find((x) => x.name === routineSel.value);
+    const custom = customOf();
+    const r = custom ? routines.routines.find((x) => x.device === custom.device) : routines.routines.find((x) => x.name === routineSel.value);
     controllerSel.value = r.default_controller;
-    params.replaceChildren(h("p", { class: "hint" }, `Device: ${r.device}; joints ${r.joints.join(", ")}`));
+    // A custom routine lasts as long as its table (times repetitions, default 1), on one leg.
+    duration.disabled = Boolean(custom);
+    if (custom) {
+      duration.value = "";
+      reps.value = 1;
+      if (legsSel.value === "both") legsSel.value = patient.profile.affected_side === "left" ? "left" : "right";
+    }
+    params.replaceChildren(h("p", { class: "hint" }, custom
+      ? `Imported routine “${custom.name}”: device ${custom.device}; joints ${custom.joints.join(", ")}; ${custom.n_samples} rows at ${fmt(custom.rate_hz)} Hz, ${fmt(custom.duration_s)} s a play; played as recorded on one leg`
+      : `Device: ${r.device}; joints ${r.joints.join(", ")}`));
     syncGains();
   }
   // Advanced gains, editable: each starts at the catalogue's default and is sent only once
@@ -402,7 +427,16 @@ async function newSession(patientId) {
       labelled("Repetitions", reps, "cycles; or give a duration"), labelled("Duration [s]", duration, "overrides repetitions")),
     params, gains, box, h("div", { class: "actions" }, previewBtn, startSim));
   let passedHash = null;
-  const body = () => ({ patient_id: patientId, ...collect(form) });
+  const body = () => {
+    const out = { patient_id: patientId, ...collect(form) };
+    const custom = customOf();
+    if (custom) {
+      out.routine = "custom";
+      out.custom_routine_id = custom.id;
+      delete out.duration_s;
+    }
+    return out;
+  };
   function syncStart() {
     const hardware = deviceSel.value !== "sim";
     const ok = !hardware || passedHash === JSON.stringify(body());
@@ -446,7 +480,129 @@ async function newSession(patientId) {
   });
   syncRoutine();
   syncStart();
-  show(form, previewOut);
+  const upload = uploadForm(patientId, routines.custom, uploadParams, (row) => {
+    addCustom(row);
+    routineSel.value = `custom:${row.id}`;
+    syncRoutine();
+    syncStart();
+  });
+  show(form, previewOut, upload);
+}
+
+/** The custom-routine upload's query parameters as the server publishes them (its OpenAPI
+ * document: the device, format and side enums), so a side the server learns (e.g. both
+ * legs of a .mot) appears here without a console change; the values known today if the
+ * document cannot be read. */
+async function uploadParameters() {
+  const known = { device: ["knee_ankle", "gait_hip_knee"], format: ["csv", "mot"], side: ["r", "l"] };
+  try {
+    const doc = await fetch("/openapi.json", { credentials: "same-origin" }).then((r) => (r.ok ? r.json() : null));
+    const op = doc && doc.paths["/api/v1/patients/{patient_id}/routines"] && doc.paths["/api/v1/patients/{patient_id}/routines"].post;
+    const out = { ...known };
+    for (const p of (op && op.parameters) || []) {
+      if (!(p.name in known)) continue;
+      const schema = p.schema || {};
+      const choices = schema.enum || ((schema.anyOf || []).find((x) => x.enum) || {}).enum;
+      if (choices && choices.length) out[p.name] = choices;
+    }
+    return out;
+  } catch (err) {
+    return known;
+  }
+}
+
+const SIDE_WORDS = { r: "right leg (…_r columns)", l: "left leg (…_l columns)", both: "both legs (…_r and …_l columns)" };
+
+/** Import a custom routine for the patient: the file (CSV or OpenSim .mot) is sent as it
+ * is, judged by the server for this patient; a refusal is shown at its field (the file's
+ * line and column for what is in the file) and nothing is stored. */
+function uploadForm(patientId, custom, choices, onStored) {
+  const file = h("input", { type: "file", name: "file", id: "f-upload-file", accept: ".csv,.mot,.txt,text/csv,text/plain" });
+  const name = h("input", { type: "text", name: "name", id: "f-upload-name", maxlength: 120, required: true, autocomplete: "off" });
+  const device = h("select", { name: "device", id: "f-upload-device" },
+    ...choices.device.map((d) => h("option", { value: d }, d.replace("_", "–"))));
+  const format = h("select", { name: "format", id: "f-upload-format" },
+    ...choices.format.map((f) => h("option", { value: f }, f === "mot" ? "OpenSim .mot" : f.toUpperCase())));
+  const side = h("select", { name: "side", id: "f-upload-side" }, h("option", { value: "" }, "the affected side (default)"),
+    ...choices.side.map((v) => h("option", { value: v }, SIDE_WORDS[v] || v)));
+  // What the server will check, from its own declaration (GET /routines: custom).
+  const num = (v) => String(Number(v.toPrecision(3)));
+  const unit = (p) => (p.unit ? ` ${p.unit}` : "");
+  const limits = ((custom && custom.parameters) || []).filter((p) => p.name !== "repetitions" && (p.min !== null || p.max !== null))
+    .map((p) => {
+      const range = p.min !== null && p.max !== null && p.min !== 0 ? `${num(p.min)}–${num(p.max)}${unit(p)}`
+        : p.max !== null ? `at most ${num(p.max)}${unit(p)}` : `at least ${num(p.min)}${unit(p)}`;
+      return `${p.name.replaceAll("_", " ")} ${range}`;
+    }).join(", ");
+  const status = h("p", { role: "status", id: "upload-status" });
+  const box = errorBox();
+  const submit = h("button", { type: "submit", id: "upload-button" }, "Upload and check");
+  const form = h("form", { class: "card", id: "upload-form", "aria-labelledby": "upload-h", novalidate: true },
+    h("h2", { id: "upload-h" }, "Import a custom routine"),
+    h("p", { class: "hint" }, "CSV: a time column (t or time [s]) and one column per joint of the device, named with its unit (knee [deg], ankle [deg] on the knee–ankle device; hip [deg], knee [deg] on the hip–knee one); clinical angles. ",
+      "OpenSim .mot: gait2392 names and signs, inDegrees in the header. ",
+      "The server checks it for this patient and keeps it only if it passes",
+      limits ? ` (${limits}; uniform steps)` : "", ": it must fit the effective ROM as recorded, never scaled."),
+    h("div", { class: "grid" },
+      labelled("Routine file (CSV or OpenSim .mot)", file),
+      labelled("Name", name),
+      labelled("Device", device, "whose two joints the file gives"),
+      labelled("Format", format, "set from the file's name"),
+      labelled("Side (.mot)", side, "whose columns a .mot is read from")),
+    box, h("div", { class: "actions" }, submit), status);
+  file.addEventListener("change", () => {
+    const f = file.files[0];
+    if (!f) return;
+    if (/\.mot$/i.test(f.name) && choices.format.includes("mot")) format.value = "mot";
+    else if (/\.(csv|txt)$/i.test(f.name)) format.value = "csv";
+    if (!name.value) name.value = f.name.replace(/\.[^.]+$/, "");
+  });
+  const syncSide = () => { side.disabled = format.value !== "mot"; };
+  format.addEventListener("change", syncSide);
+  file.addEventListener("change", syncSide);
+  syncSide();
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    clearFieldErrors(form);
+    for (const el of form.querySelectorAll(".field-error")) { delete el.dataset.line; delete el.dataset.column; }
+    box.hidden = true; status.textContent = "";
+    const f = file.files[0];
+    if (!f) { setFieldError(file, "choose a CSV or .mot file"); file.focus(); return; }
+    const query = new URLSearchParams({ name: name.value.trim(), device: device.value, format: format.value });
+    if (!name.value.trim()) query.delete("name");
+    if (format.value === "mot" && side.value) query.set("side", side.value);
+    submit.disabled = true; submit.textContent = "Checking…";
+    try {
+      const row = await upload(`/patients/${patientId}/routines?${query}`, await f.text(),
+        format.value === "csv" ? "text/csv" : "text/plain");
+      status.textContent = `Imported “${row.name}” (${row.n_samples} rows, ${fmt(row.duration_s)} s): selected as the session's routine above.`;
+      status.className = "ok";
+      form.reset(); syncSide();
+      onStored(row);
+    } catch (err) {
+      status.className = "";
+      if (!(err instanceof ApiError) || !Array.isArray(err.detail)) { showError(box, err); return; }
+      let first = null;
+      for (const item of err.detail) {
+        const loc = item.loc || [];
+        const input = loc[0] === "query" ? form.querySelector(`[name="${CSS.escape(String(loc[1]))}"]`)
+          : loc[0] === "body" ? file : null;
+        if (!input) { showError(box, err); continue; }
+        // What is wrong in the file is shown at the file's field with its line and column.
+        const [, line, column] = loc[1] === "line" ? [null, loc[2], loc[3]] : [];
+        const where = line !== undefined ? `line ${line}${column !== undefined ? `, column “${column}”` : ""}` : "";
+        const msg = where && !item.msg.includes(`line ${line}`) ? `${where}: ${item.msg}` : item.msg;
+        setFieldError(input, msg);
+        const errEl = document.getElementById(`${input.id}-error`);
+        if (errEl && line !== undefined) { errEl.dataset.line = line; if (column !== undefined) errEl.dataset.column = column; }
+        first = first || input;
+      }
+      if (first) first.focus();
+    } finally {
+      submit.disabled = false; submit.textContent = "Upload and check";
+    }
+  });
+  return form;
 }
 
 function renderPreview(out, res) {
@@ -585,7 +741,9 @@ function stopHeartbeat() {
 }
 
 function jointNames(session) {
-  return session.routine === "gait" ? ["hip", "knee"] : ["knee", "ankle"];
+  // A custom routine's session names the routine of its device in its configuration.
+  const planned = session.config ? (session.config.session || session.config) : {};
+  return (planned.routine || session.routine) === "gait" ? ["hip", "knee"] : ["knee", "ankle"];
 }
 
 // -- summary, report, export ---------------------------------------------------------------

@@ -193,7 +193,8 @@ export function replayCharts(joints, leg) {
   };
 }
 
-/** Progress across sessions: tracking error and ROM reached per session. */
+/** Progress across sessions: tracking error, length, pain and comfort per session (the ROM
+ * reached: romProgressCharts). */
 export function progressChart(progress) {
   const items = progress.sessions || [];
   if (!items.length) return null;
@@ -218,4 +219,105 @@ export function progressChart(progress) {
       { label: "comfort (0–10)", stroke: OTHER, width: 2, dash: [6, 4] }],
   }, [x, rms, minutes, pain, comfort], box));
   return box;
+}
+
+// The ROM charts' leg colours (3:1 on white) and the bands' fills (the lines carry the contrast).
+const REACHED = { left: ACTUAL, right: TORQUE };
+const EFFECTIVE_FILL = "rgba(26, 127, 55, 0.13)";
+const deg = (rad) => (rad === null || rad === undefined ? null : (rad * 180) / Math.PI);
+
+/** The ROM reached per session, one chart per joint: per session and leg a bar from the
+ * lowest to the highest measured angle, over the effective ROM (a band) and the patient's
+ * measured ROM (dashed) that session was planned with. Degrees on screen; the API's
+ * figures are radians. Returns null when no session reports a ROM. */
+export function romProgressCharts(progress) {
+  const items = progress.sessions || [];
+  const joints = [];
+  const legs = [];
+  for (const s of items) {
+    for (const j of Object.values(s.joints || {})) {
+      if (!joints.includes(j.joint)) joints.push(j.joint);
+      if (j.rom_reached_rad && !legs.includes(j.leg)) legs.push(j.leg);
+    }
+  }
+  legs.sort();
+  if (!legs.length) return null;
+  const element = h("div", { class: "rom-progress", id: "rom-progress" });
+  const legend = h("p", { class: "legend" },
+    ...legs.flatMap((leg) => [h("span", { class: "swatch", style: `background:${REACHED[leg] || ACTUAL}` }), `reached, ${leg} leg `]),
+    h("span", { class: "swatch band" }), "effective ROM ",
+    h("span", { class: "swatch dashed" }), "measured ROM");
+  element.append(legend);
+  window.exoProgressCharts = {};
+  const x = items.map((_, i) => i + 1);
+  const rows = [];
+  for (const joint of joints) {
+    const entry = (s, leg) => Object.values(s.joints || {}).find((j) => j.joint === joint && (leg === undefined || j.leg === leg));
+    const pick = (fn) => items.map((s) => { const j = entry(s); return j ? fn(j) : null; });
+    const effLo = pick((j) => deg(j.rom_effective_rad && j.rom_effective_rad[0]));
+    const effHi = pick((j) => deg(j.rom_effective_rad && j.rom_effective_rad[1]));
+    const meaLo = pick((j) => deg(j.rom_measured_rad && j.rom_measured_rad[0]));
+    const meaHi = pick((j) => deg(j.rom_measured_rad && j.rom_measured_rad[1]));
+    const reached = legs.map((leg) => [0, 1].map((k) => items.map((s) => {
+      const j = entry(s, leg);
+      return j && j.rom_reached_rad ? deg(j.rom_reached_rad[k]) : null;
+    })));
+    items.forEach((s, i) => legs.forEach((leg, l) => {
+      if (reached[l][0][i] === null) return;
+      rows.push(h("tr", {}, h("td", {}, String(i + 1)), h("td", {}, String(s.session_id)), h("td", {}, joint), h("td", {}, leg),
+        h("td", {}, `${reached[l][0][i].toFixed(1)} … ${reached[l][1][i].toFixed(1)}`),
+        h("td", {}, effLo[i] === null ? "—" : `${effLo[i].toFixed(0)} … ${effHi[i].toFixed(0)}`)));
+    }));
+    const box = h("figure", { class: "chart", id: `rom-progress-${joint}`,
+      "aria-label": `${joint}: range of motion reached per session (bars) within the effective ROM (band) and the measured ROM (dashed), degrees; the table below gives the figures` });
+    element.append(box);
+    const hidden = { stroke: "transparent", paths: () => null, points: { show: false } };
+    const series = [{ label: "session" },
+      { label: "effective min [°]", stroke: DESIRED, width: 1.5 },
+      { label: "effective max [°]", stroke: DESIRED, width: 1.5 },
+      { label: "measured min [°]", stroke: OTHER, width: 1.5, dash: [6, 4] },
+      { label: "measured max [°]", stroke: OTHER, width: 1.5, dash: [6, 4] },
+      ...legs.flatMap((leg) => [{ label: `${leg} reached min [°]`, ...hidden }, { label: `${leg} reached max [°]`, ...hidden }])];
+    const data = [x, effLo, effHi, meaLo, meaHi, ...reached.flat()];
+    const n = items.length;
+    // Bars between each leg's reached min and max, side by side when both legs ran.
+    const drawBars = (u) => {
+      const ctx = u.ctx;
+      const step = n > 1 ? Math.abs(u.valToPos(2, "x", true) - u.valToPos(1, "x", true)) : u.bbox.width / 2;
+      const width = Math.max(3, Math.min(28 * devicePixelRatio, (0.6 * step) / legs.length));
+      ctx.save();
+      legs.forEach((leg, l) => {
+        ctx.fillStyle = REACHED[leg] || ACTUAL;
+        const shift = (l - (legs.length - 1) / 2) * width * 1.15;
+        for (let i = 0; i < n; i++) {
+          const lo = reached[l][0][i];
+          const hi = reached[l][1][i];
+          if (lo === null || hi === null) continue;
+          const cx = u.valToPos(x[i], "x", true) + shift;
+          const top = u.valToPos(hi, "y", true);
+          const bottom = u.valToPos(lo, "y", true);
+          ctx.fillRect(cx - width / 2, top, width, Math.max(2, bottom - top));
+        }
+      });
+      ctx.restore();
+    };
+    queueMicrotask(() => {
+      const w = Math.max(280, Math.floor((box.clientWidth || 380) - 8));
+      window.exoProgressCharts[joint] = new uPlot({
+        title: `${joint}: ROM reached per session [°]`, width: w, height: 220,
+        scales: { x: { time: false, range: () => [0.5, n + 0.5] } },
+        axes: [{ label: "session", incrs: [1, 2, 5, 10, 20, 50], values: (u, vals) => vals.map((v) => (Number.isInteger(v) ? String(v) : "")) },
+          { label: "°" }],
+        series,
+        bands: [{ series: [2, 1], fill: EFFECTIVE_FILL }],
+        legend: { show: false },
+        hooks: { draw: [drawBars] },
+      }, data, box);
+    });
+  }
+  element.append(h("details", {}, h("summary", {}, "ROM reached, as a table"),
+    h("table", { class: "list", id: "rom-progress-table" },
+      h("thead", {}, h("tr", {}, ...["Session", "Id", "Joint", "Leg", "Reached [°]", "Effective ROM [°]"].map((c) => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, ...rows))));
+  return element;
 }
