@@ -2,7 +2,10 @@
 ``.mot``, parsed outside the core), played through a C² cubic spline.
 
 The table is ``rows = ((t, q1, q2), …)``: time [s] and the two joints' clinical angles
-[rad] of the session's device. :func:`check_table` refuses, naming the row
+[rad] of the session's device — **one leg's** table, played on whichever leg the session
+drives — or ``rows = ((t, q1_left, q2_left, q1_right, q2_right), …)``: a **two-leg** table
+(:data:`TWO_LEGS`), each leg's own angles on one time base, as a gait lab records both
+sides. Every row has the width of the first. :func:`check_table` refuses, naming the row
 (``routine_table[i]``, or ``routine_table[i][j]`` for a value) and the allowed range:
 
 * fewer than :data:`MIN_SAMPLES` or more than :data:`MAX_SAMPLES` rows, a non-finite value,
@@ -27,6 +30,19 @@ Decisions:
   and lead-out quintics match whatever position, speed and acceleration the table starts
   and ends with — and periodic when it repeats (a closed table's last sample is set to its
   first, within :data:`CLOSE_TOLERANCE`), so the repeats join C².
+* **A two-leg table's columns are each their leg's own trajectory**: the left leg plays
+  columns 1–2, the right leg columns 3–4 (:func:`leg_columns`), each checked against that
+  leg's effective ROM; a session of one leg plays that leg's columns. Every bound above
+  applies to each of the four columns (its error names the column, ``[i][3]`` is the right
+  leg's first joint).
+* **A one-leg table does not drive both legs**: ``legs = "both"`` with a one-leg table is
+  refused at ``legs`` (:meth:`exocore.session.SessionConfig._check_table`), not mirrored
+  with a half-cycle shift. Why: a custom routine is played as recorded; the half-cycle
+  relation is the built-in gait's assumption about a symmetric healthy gait, and a
+  clinician uploads a custom routine precisely when the prescribed motion is not the
+  template (an asymmetric gait, a one-sided exercise). Inventing the other leg's motion —
+  and, for a table played once, which half of it to start with — is not the prescription;
+  a gait lab's file has both sides, and a two-leg table is one column pair away.
 * The speed and acceleration bounds are checked on the spline at every sample and seven
   points between samples (q̈ is linear between samples, so its extremes are at the samples;
   q̇'s are between them, within a fraction of a percent on that grid). :data:`MAX_SPEED`
@@ -55,25 +71,61 @@ MAX_SPEED = 3.0  # [rad/s] ≈ 172 °/s
 MAX_ACCELERATION = 30.0  # [rad/s²] ≈ 1719 °/s²
 CLOSE_TOLERANCE = math.radians(0.5)  # [rad]
 _BETWEEN = 8  # grid points per sample interval for the smoothness bounds
+#: The legs of a two-leg table, in its column order (after the time column: each leg's two
+#: joints), and the row widths of a one-leg and a two-leg table.
+TWO_LEGS = ("left", "right")
+ONE_LEG_WIDTH, TWO_LEG_WIDTH = 3, 5
 
 
 def _row_near(times: np.ndarray, t: float) -> int:
     return int(np.clip(np.searchsorted(times, t), 0, times.size - 1))
 
 
+def table_legs(rows: Sequence[Sequence[float]]) -> int:
+    """1 for a one-leg table (rows of 3), 2 for a two-leg one (rows of 5), from its first
+    row (:func:`check_table` checks the others); a table of another width is refused."""
+    width = len(rows[0]) if len(rows) else ONE_LEG_WIDTH
+    if width not in (ONE_LEG_WIDTH, TWO_LEG_WIDTH):
+        raise ConfigError("routine_table[0]", f"routine_table[0] must be (t [s], q1, q2 "
+                                              "[rad]) for one leg or (t [s], q1_left, "
+                                              "q2_left, q1_right, q2_right [rad]) for both "
+                                              f"legs, got {width} values")
+    return 1 if width == ONE_LEG_WIDTH else 2
+
+
+def leg_columns(n_legs: int, leg: str) -> slice:
+    """The columns of ``leg``'s two angles in a table of ``n_legs`` legs (a one-leg table's
+    are any leg's)."""
+    if n_legs == 1:
+        return slice(1, 3)
+    first = 1 + 2 * TWO_LEGS.index(leg)
+    return slice(first, first + 2)
+
+
+def column_names(joint_names: tuple[str, str], n_legs: int) -> tuple[str, ...]:
+    """The angle columns' names in messages: ``knee``, or ``left knee`` in a two-leg table."""
+    if n_legs == 1:
+        return joint_names
+    return tuple(f"{leg} {j}" for leg in TWO_LEGS for j in joint_names)
+
+
 def check_table(rows: Sequence[Sequence[float]], joint_names: tuple[str, str] = ("q1", "q2"),
                 repetitions: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """(times (N,) from 0 [s], clinical angles (N, 2) [rad]) of a valid table; raises
-    :class:`ConfigError` naming ``routine_table[i]`` otherwise (module docstring)."""
+    """(times (N,) from 0 [s], clinical angles (N, 2) — (N, 4) for a two-leg table, left
+    then right — [rad]) of a valid table; raises :class:`ConfigError` naming
+    ``routine_table[i]`` otherwise (module docstring)."""
     n = len(rows)
     if not MIN_SAMPLES <= n <= MAX_SAMPLES:
         raise ConfigError("routine_table", f"routine_table has {n} rows; a custom routine "
                                            f"needs {MIN_SAMPLES} to {MAX_SAMPLES}")
+    n_legs = table_legs(rows)
+    names = column_names(joint_names, n_legs)
+    width = 1 + len(names)
     for i, row in enumerate(rows):
-        if len(row) != 3:
+        if len(row) != width:
             raise ConfigError(f"routine_table[{i}]", f"routine_table[{i}] must be (t [s], "
-                                                     f"{joint_names[0]}, {joint_names[1]} "
-                                                     f"[rad]), got {len(row)} values")
+                                                     f"{', '.join(names)} [rad]) like row "
+                                                     f"0, got {len(row)} values")
     arr = np.asarray(rows, dtype=float)
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
@@ -103,14 +155,14 @@ def check_table(rows: Sequence[Sequence[float]], joint_names: tuple[str, str] = 
     if duration < MIN_DURATION:
         raise ConfigError("routine_table", f"routine_table lasts {duration:g} s; at least "
                                            f"{MIN_DURATION:g} s")
-    q = arr[:, 1:3].copy()
+    q = arr[:, 1:].copy()
     if repetitions > 1:
         gap = np.abs(q[-1] - q[0])
         if (gap > CLOSE_TOLERANCE).any():
             j = int(np.argmax(gap))
             raise ConfigError(f"routine_table[{n - 1}][{j + 1}]",
                               f"routine_table[{n - 1}][{j + 1}]: repeated {repetitions} times, "
-                              f"the table must end where it starts; {joint_names[j]} ends "
+                              f"the table must end where it starts; {names[j]} ends "
                               f"{math.degrees(gap[j]):.2f}° away (at most "
                               f"{math.degrees(CLOSE_TOLERANCE):g}°)")
         q[-1] = q[0]
@@ -126,10 +178,10 @@ def check_table(rows: Sequence[Sequence[float]], joint_names: tuple[str, str] = 
             raise ConfigError(
                 f"routine_table[{i}][{j + 1}]",
                 f"routine_table[{i}][{j + 1}] (t = {grid[k]:.3f} s): the recording is not "
-                f"smooth enough — {joint_names[j]} {what} reaches "
+                f"smooth enough — {names[j]} {what} reaches "
                 f"{math.degrees(values[k, j]):.0f} {unit}, at most "
                 f"{math.degrees(bound):.0f} {unit} (low-pass filter or slow the recording)")
-    return times, arr[:, 1:3]
+    return times, arr[:, 1:]
 
 
 def _spline(times: np.ndarray, q: np.ndarray, repetitions: int) -> CubicSpline:
@@ -187,4 +239,5 @@ class TabulatedRoutine:
 
 
 __all__ = ["MAX_ACCELERATION", "MAX_RATE", "MAX_SAMPLES", "MAX_SPEED", "MIN_DURATION",
-           "MIN_RATE", "MIN_SAMPLES", "TabulatedRoutine", "check_table"]
+           "MIN_RATE", "MIN_SAMPLES", "TWO_LEGS", "TabulatedRoutine", "check_table",
+           "column_names", "leg_columns", "table_legs"]

@@ -20,6 +20,13 @@ write, record). Why:
 * the cost is one core doing twice the per-period work (two controllers, two supervisors),
   which the benchmark (``exoconsole bench loop --legs both``) measures.
 
+Both legs start their routines in the same period: each leg's lead-in runs from its own
+measured pose (:meth:`ControlLoop._begin`: at most ``max_lead_speed``), so two legs at
+different distances from their routines' first points — a two-leg custom table's legs start
+apart — would otherwise enter their routines at different times; a start gives both legs the
+longer lead-in (:meth:`BilateralLoop._share_lead_in`; the built-in gait's legs start alike
+and nothing changes for them).
+
 The leg that did not fault stops with a category-1 stop (``other_leg``): its sensors are not
 in doubt, so it holds and releases even when the faulted leg's stop is category 0.
 """
@@ -29,6 +36,7 @@ from __future__ import annotations
 from typing import Any
 
 from exocore.faults import LATCHED, Command, SessionState
+from exocore.routines.base import SessionTrajectory
 from exocore.runtime.channels import FAULT, STATE, TORQUE_ON
 from exocore.runtime.loop import ControlLoop, QueueCommands
 from exocore.supervisor import SupervisorState
@@ -164,8 +172,11 @@ class BilateralLoop:
                     leg.must_exit = True
                     leg._fault(*request)
         latched_before = [leg.state in LATCHED for leg in legs]
+        idle_before = all(leg.state is SessionState.IDLE for leg in legs)
         for leg in legs:
             leg._decide(wall, lateness, missed)
+        if idle_before and all(leg.state is SessionState.LEAD_IN for leg in legs):
+            self._share_lead_in()
         tripped = [i for i in (0, 1) if legs[i].state in LATCHED and not latched_before[i]]
         for i in tripped:
             if self.origin is None:
@@ -184,6 +195,16 @@ class BilateralLoop:
         st[TORQUE_ON] = 1 if self.torque_on else 0
         st[STATE] = self.state.code
         st[FAULT] = int(self.sup.fault)
+
+    def _share_lead_in(self) -> None:
+        """Both legs just started: each gets the longer of their lead-ins (module
+        docstring), before either acts."""
+        lead_in = max(leg.trajectory.lead_in for leg in self.legs)
+        for leg in self.legs:
+            tr = leg.trajectory
+            if tr.lead_in != lead_in:
+                leg.trajectory = SessionTrajectory(tr.routine, tr.start_pose, tr.rest_pose,
+                                                   lead_in, tr.lead_out)
 
     def _refuse_start(self, command: Command) -> bool:
         """Both legs start, or neither: a start one leg would refuse is refused for both."""

@@ -41,7 +41,13 @@ from exocore.routines.acl import PAPER_CYCLE
 from exocore.routines.force_reference import (
     TabulatedProfile,
 )
-from exocore.routines.table import TabulatedRoutine, check_table
+from exocore.routines.table import (
+    TWO_LEGS,
+    TabulatedRoutine,
+    check_table,
+    leg_columns,
+    table_legs,
+)
 from exocore.simulator import (
     SensorConfig,
 )
@@ -153,6 +159,9 @@ class Patient:
 
 _PAIR = tuple[float, float]
 _TABLE = tuple[tuple[float, float, float], ...]
+#: A custom routine's rows: (t, q1, q2) for one leg or (t, q1_l, q2_l, q1_r, q2_r) for both
+#: (:mod:`exocore.routines.table` checks the width).
+_ROUTINE_TABLE = tuple[tuple[float, ...], ...]
 #: [s] the routine's cycle (ACL cycle, gait period) each routine accepts.
 CYCLE_RANGE = {"acl": (8.0, 120.0), "gait": (1.0, 60.0)}
 
@@ -232,12 +241,14 @@ class SessionConfig(Document):
         None, doc="rows (t [s] from the session start, F1 [N·m], F2 [N·m]) for "
                   "force_reference = 'table', human on exoskeleton, model coordinates")
     force_participation: float = param(0.08, 0.0, 1.0, "", "κ of the gait interaction profile")
-    routine_table: _TABLE | None = param(
+    routine_table: _ROUTINE_TABLE | None = param(
         None, doc="a custom routine played instead of the routine's own on its device: rows "
-                  "(t [s], q1 [rad], q2 [rad]) of clinical angles sampled uniformly at 20–500 "
-                  "Hz (exocore.routines.table); played as recorded (never scaled), "
-                  "repetitions times (a repeated table must end where it starts); it must "
-                  "fit the effective ROM")
+                  "(t [s], q1 [rad], q2 [rad]) of one leg's clinical angles, or (t [s], "
+                  "q1_left, q2_left, q1_right, q2_right [rad]) of each leg's own, sampled "
+                  "uniformly at 20–500 Hz (exocore.routines.table); played as recorded "
+                  "(never scaled), repetitions times (a repeated table must end where it "
+                  "starts); each leg's must fit its effective ROM; legs = 'both' needs a "
+                  "two-leg table")
     nominal_model: Literal["auto", "lumped", "exoskeleton"] = param(
         "auto", doc="the controller's nominal model: lumped (exoskeleton + patient), "
                     "exoskeleton (its own links; needs a user), or auto (the exoskeleton's "
@@ -268,20 +279,34 @@ class SessionConfig(Document):
         if self.duration is not None:
             raise ConfigError("duration", "a custom routine lasts as long as its table "
                                           "(times repetitions): duration must be null")
-        if self.legs == "both":
-            raise ConfigError("legs", "a custom routine's table drives one leg: legs must "
-                                      "be 'left' or 'right'")
         check_table(self.routine_table, ROUTINE_DEVICES[self.routine].joint_names,
                     self.repetitions)
+        if self.legs == "both" and table_legs(self.routine_table) == 1:
+            # Refused, not mirrored with a half-cycle shift (exocore.routines.table, "A
+            # one-leg table does not drive both legs"): the other leg's motion would be
+            # invented, not prescribed.
+            raise ConfigError("legs", "legs = 'both' needs a two-leg routine_table, rows "
+                                      "(t, q1_left, q2_left, q1_right, q2_right); this "
+                                      "table has one leg's (t, q1, q2): give each leg's "
+                                      "own columns, or set legs to 'left' or 'right'")
 
-    def tabulated_routine(self) -> TabulatedRoutine | None:
-        """The custom routine of ``routine_table`` on the session's device (None without)."""
+    def tabulated_routine(self, leg: str | None = None) -> TabulatedRoutine | None:
+        """The custom routine of ``routine_table`` for ``leg`` (default: the session's one
+        leg) on the session's device (None without a table): a two-leg table's columns of
+        that leg, a one-leg table's whatever the leg."""
         if self.routine_table is None:
             return None
+        leg = leg or self.legs
+        if leg not in TWO_LEGS:
+            raise ValueError(f"tabulated_routine needs one leg ('left' or 'right'), got "
+                             f"{leg!r}")
         device = ROUTINE_DEVICES[self.routine]
         times, clinical = check_table(self.routine_table, device.joint_names,
                                       self.repetitions)
-        return TabulatedRoutine(times, device.to_model(clinical), self.repetitions)
+        n_legs = table_legs(self.routine_table)
+        columns = leg_columns(n_legs, leg)
+        own = clinical[:, columns.start - 1:columns.stop - 1]
+        return TabulatedRoutine(times, device.to_model(own), self.repetitions)
 
     def _check_gains(self) -> None:
         """Each gain override is a number, a bool or a list of numbers; a built-in controller's

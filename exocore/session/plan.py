@@ -103,7 +103,7 @@ from exocore.routines.force_reference import (
     GaitInteractionProfile,
 )
 from exocore.routines.gait import GaitTrajectory
-from exocore.routines.table import TabulatedRoutine
+from exocore.routines.table import TabulatedRoutine, leg_columns, table_legs
 from exocore.session.config import (
     GAIT_PERIOD,
     PAPER_PROTOCOLS,
@@ -199,8 +199,8 @@ def default_lengths(routine: str, patient: Patient) -> tuple[float, float]:
     return segment(body, "thigh").length, segment(body, "shank").length
 
 
-def _routine(config: SessionConfig, phase: float) -> Routine:
-    table = config.tabulated_routine()
+def _routine(config: SessionConfig, phase: float, leg: str) -> Routine:
+    table = config.tabulated_routine(leg)
     if table is not None:
         return table
     if config.routine == "acl":
@@ -260,19 +260,25 @@ def _effective_rom(device: DeviceSpec, patient: Patient, margin: float
 
 
 def _check_table_fits(routine: TabulatedRoutine, device: DeviceSpec, rom_low: np.ndarray,
-                      rom_high: np.ndarray, margin: float) -> None:
-    """A custom routine inside the effective ROM (model coordinates, margin removed), or a
-    :class:`ConfigError` naming the first row outside, in clinical degrees."""
+                      rom_high: np.ndarray, margin: float, config: SessionConfig,
+                      leg: str) -> None:
+    """A custom routine inside ``leg``'s effective ROM (model coordinates, margin removed),
+    or a :class:`ConfigError` naming the first row outside and that leg's column of the
+    table, in clinical degrees."""
     outside = routine.first_outside(rom_low, rom_high)
     if outside is None:
         return
     row, j, t, q = outside
     spec = device.joints[j]
+    assert config.routine_table is not None
+    n_legs = table_legs(config.routine_table)
+    column = leg_columns(n_legs, leg).start + j
+    whose = f"the {leg} leg's " if n_legs == 2 else "the "
     lo, hi = sorted(float(spec.to_clinical(x)) for x in (rom_low[j], rom_high[j]))
     raise ConfigError(
-        f"routine_table[{row}][{j + 1}]",
-        f"routine_table[{row}][{j + 1}] (t = {t:.3f} s): the custom routine takes the "
-        f"{spec.name} to {math.degrees(float(spec.to_clinical(q))):.1f}°, outside the "
+        f"routine_table[{row}][{column}]",
+        f"routine_table[{row}][{column}] (t = {t:.3f} s): the custom routine takes "
+        f"{whose}{spec.name} to {math.degrees(float(spec.to_clinical(q))):.1f}°, outside the "
         f"effective ROM {math.degrees(lo):.1f}° to {math.degrees(hi):.1f}° (the patient's ∩ the "
         f"device's, minus the {math.degrees(margin):.1f}° braking margin at each end); a "
         "custom routine is played as recorded, never scaled")
@@ -443,40 +449,91 @@ def _force_reference(config: SessionConfig, trajectory: SessionTrajectory,
     return None
 
 
+@dataclass(frozen=True, slots=True)
+class _LegMotion:
+    """One leg's routine fitted into its ROM, its plant and its poses (before the lead times
+    are shared between the legs)."""
+
+    leg: str
+    phase: float
+    plant: TwoLinkParams
+    fitted: Routine
+    rom_low: np.ndarray
+    rom_high: np.ndarray
+    start: tuple[float, float]
+    rest: tuple[float, float]
+    lead_in: float
+    lead_out: float
+
+
+def _leg_motion(config: SessionConfig, device: DeviceSpec, leg: str) -> _LegMotion:
+    # In gait the contralateral leg runs half a cycle behind; "right" leads. (A custom
+    # routine's legs play their own columns: the phase is not applied to a table.)
+    phase = math.pi if (config.routine == "gait" and leg == "left"
+                        and config.legs == "both") else 0.0
+    routine = _routine(config, phase, leg)
+    if config.paper_conditions:
+        plant = (knee_ankle.PAPER_PARAMS if config.routine == "acl"
+                 else gait_hip_knee.PAPER_PARAMS)
+        rom_low, rom_high = device.model_rom()
+        fitted: Routine = routine
+    else:
+        lengths = default_lengths(config.routine, config.patient)
+        try:
+            plant = (knee_ankle_model(config.patient.body, *lengths)
+                     if config.routine == "acl"
+                     else gait_model(config.patient.body, *lengths))
+        except ConfigError as err:
+            if config.patient.link_lengths is not None:
+                raise
+            raise ConfigError("patient.link_lengths",
+                              f"{err} (estimated from the patient's height "
+                              f"{config.patient.height:.2f} m; measure the limbs and set "
+                              "patient.link_lengths)") from err
+        # The patient's ROM is one per joint (Patient.rom_min/rom_max), the same for both
+        # legs; each leg's routine is checked against it.
+        rom_low, rom_high = _effective_rom(device, config.patient, config.rom_margin)
+        if isinstance(routine, TabulatedRoutine):
+            _check_table_fits(routine, device, rom_low, rom_high, config.rom_margin, config,
+                              leg)
+            fitted = routine  # played as recorded (exocore.routines.table)
+        else:
+            fitted = fit_into_rom(routine, rom_low, rom_high, device.joint_names)
+    if config.paper_conditions:
+        q0 = (np.radians(PAPER_PROTOCOLS["acl"]["q0_deg"]) if config.routine == "acl"
+              else np.array(PAPER_PROTOCOLS["gait"]["q0"]))
+        start = (float(q0[0]), float(q0[1]))
+        rest = start
+    else:
+        start, rest = _rest_and_start(config, device, fitted, rom_low, rom_high)
+    first = fitted.evaluate(np.array([0.0]))[0]
+    last = fitted.evaluate(np.array([fitted.duration]))[0]
+    s6 = np.zeros(6)
+    s6[0:2] = start
+    r6 = np.zeros(6)
+    r6[0:2] = rest
+    max_speed, minimum = math.radians(30.0), 2.0
+    lead_in = (config.lead_in if config.lead_in is not None
+               else transition_duration(s6, first, max_speed, minimum))
+    lead_out = (config.lead_out if config.lead_out is not None
+                else transition_duration(last, r6, max_speed, minimum))
+    return _LegMotion(leg, phase, plant, fitted, rom_low, rom_high, start, rest, lead_in,
+                      lead_out)
+
+
 def build_session(config: SessionConfig) -> SessionPlan:
     """Resolve a configuration into per-leg plans; raises :class:`ConfigError` when impossible."""
     device = ROUTINE_DEVICES[config.routine]
     legs = ("left", "right") if config.legs == "both" else (config.legs,)
+    motions = [_leg_motion(config, device, leg) for leg in legs]
+    # Both legs share the longest lead-in and lead-out, so their routines start and end in
+    # the same period (a two-leg custom table's legs start at different poses; the built-in
+    # gait's legs start alike, and this changes nothing for it).
+    lead_in = max(m.lead_in for m in motions)
+    lead_out = max(m.lead_out for m in motions)
     plans: list[LegPlan] = []
-    for leg in legs:
-        # In gait the contralateral leg runs half a cycle behind; "right" leads.
-        phase = math.pi if (config.routine == "gait" and leg == "left"
-                            and config.legs == "both") else 0.0
-        routine = _routine(config, phase)
-        if config.paper_conditions:
-            plant = (knee_ankle.PAPER_PARAMS if config.routine == "acl"
-                     else gait_hip_knee.PAPER_PARAMS)
-            rom_low, rom_high = device.model_rom()
-            fitted: Routine = routine
-        else:
-            lengths = default_lengths(config.routine, config.patient)
-            try:
-                plant = (knee_ankle_model(config.patient.body, *lengths)
-                         if config.routine == "acl"
-                         else gait_model(config.patient.body, *lengths))
-            except ConfigError as err:
-                if config.patient.link_lengths is not None:
-                    raise
-                raise ConfigError("patient.link_lengths",
-                                  f"{err} (estimated from the patient's height "
-                                  f"{config.patient.height:.2f} m; measure the limbs and set "
-                                  "patient.link_lengths)") from err
-            rom_low, rom_high = _effective_rom(device, config.patient, config.rom_margin)
-            if isinstance(routine, TabulatedRoutine):
-                _check_table_fits(routine, device, rom_low, rom_high, config.rom_margin)
-                fitted = routine  # played as recorded (exocore.routines.table)
-            else:
-                fitted = fit_into_rom(routine, rom_low, rom_high, device.joint_names)
+    for m in motions:
+        plant = m.plant
         split = _split(config) if config.user != "none" else None
         exo_nominal = split is not None and nominal_is_exoskeleton(config)
         model_of = split[0] if split is not None and exo_nominal else plant
@@ -497,29 +554,12 @@ def build_session(config: SessionConfig) -> SessionPlan:
             nominal, signs = model_of, {}
         controller = make_controller(config.controller, _coupled_gains(config, split),
                                      nominal, config.paper_conditions)
-        if config.paper_conditions:
-            q0 = (np.radians(PAPER_PROTOCOLS["acl"]["q0_deg"]) if config.routine == "acl"
-                  else np.array(PAPER_PROTOCOLS["gait"]["q0"]))
-            start = (float(q0[0]), float(q0[1]))
-            rest = start
-        else:
-            start, rest = _rest_and_start(config, device, fitted, rom_low, rom_high)
-        first = fitted.evaluate(np.array([0.0]))[0]
-        last = fitted.evaluate(np.array([fitted.duration]))[0]
-        s6 = np.zeros(6)
-        s6[0:2] = start
-        r6 = np.zeros(6)
-        r6[0:2] = rest
-        max_speed, minimum = math.radians(30.0), 2.0
-        lead_in = (config.lead_in if config.lead_in is not None
-                   else transition_duration(s6, first, max_speed, minimum))
-        lead_out = (config.lead_out if config.lead_out is not None
-                    else transition_duration(last, r6, max_speed, minimum))
-        trajectory = SessionTrajectory(fitted, start, rest, lead_in, lead_out)
+        trajectory = SessionTrajectory(m.fitted, m.start, m.rest, lead_in, lead_out)
         index = len(plans)
         compiled, user, x0 = _leg_plant(config, plant, split, trajectory, config.seed + index)
-        plans.append(LegPlan(leg, plant, controller, trajectory, x0, signs, rom_low, rom_high,
-                             compiled, user, _force_reference(config, trajectory, phase)))
+        plans.append(LegPlan(m.leg, plant, controller, trajectory, x0, signs, m.rom_low,
+                             m.rom_high, compiled, user,
+                             _force_reference(config, trajectory, m.phase)))
     total = plans[0].trajectory.duration
     disturbance: Disturbance | None = None
     if config.disturbance == "paper":
