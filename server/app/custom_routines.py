@@ -6,15 +6,24 @@ The upload is text (the request body). What is read:
   ``t``, ``time`` (``[s]`` or ``_s`` optional: seconds), and one column per joint of the
   device, named by the joint with its unit: ``knee [deg]``, ``knee_deg``, ``knee [rad]`` or
   ``knee_rad`` (clinical angles, as the console shows them; ``hip``/``knee`` on the
-  hip–knee device, ``knee``/``ankle`` on the knee–ankle one). Other columns are ignored.
-  Blank lines and lines starting with ``#`` are skipped.
+  hip–knee device, ``knee``/``ankle`` on the knee–ankle one). **Each leg's own columns**
+  put the side between the joint and the unit: ``hip_left [deg]``, ``knee_right_deg``, or
+  OpenSim's short ``hip_l [deg]``, ``knee_r [rad]``. ``side=both`` reads both legs' (four
+  angle columns); ``side=r``/``l`` reads the plain columns, or that side's when the file has
+  no plain ones. Other columns are ignored. Blank lines and lines starting with ``#`` are
+  skipped.
 * **OpenSim .mot** (gait2392 names and signs, as :mod:`server.app.exports` writes them) —
   the header up to ``endheader`` (it must say ``inDegrees=yes`` or ``no``), the column
   labels, then tab- or space-separated rows: ``time`` and ``hip_flexion_<s>``,
   ``knee_angle_<s>`` (minus our knee flexion), ``ankle_angle_<s>`` (our ankle angle − 90°),
-  ``<s>`` the side asked for (``r`` or ``l``).
+  ``<s>`` the side asked for (``r`` or ``l``; ``both``: the ``_l`` and the ``_r`` columns, as
+  a gait lab's file has them).
 
-The rows become the core's ``SessionConfig.routine_table`` (t [s], clinical angles [rad]),
+``side = both`` makes a **two-leg** table: rows (t, q1_left, q2_left, q1_right, q2_right),
+each leg's own trajectory (:mod:`exocore.routines.table`), which a session of both legs plays
+leg by leg (a one-leg table is refused for ``legs = "both"``: the core does not invent the
+other leg's motion). The rows become the core's ``SessionConfig.routine_table`` (t [s],
+clinical angles [rad]),
 checked by :func:`exocore.routines.table.check_table` (sample rate, uniform steps,
 smoothness) and, with the patient's profile, by the core's own session planning (the table
 must fit the patient's effective ROM, unscaled). A refusal names the file's line and column
@@ -29,6 +38,7 @@ import re
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from exocore.routines.table import TWO_LEGS
 from exocore.session import ROUTINE_DEVICES
 from exocore.validation import ConfigError
 from server.app.exports import OPENSIM_COORDINATES
@@ -39,6 +49,11 @@ DEVICE_ROUTINES = {device.name: routine for routine, device in ROUTINE_DEVICES.i
 MAX_UPLOAD_BYTES = 2_000_000
 _TIME_NAMES = ("t", "time", "t_s", "time_s", "t [s]", "time [s]")
 _CSV_UNIT = re.compile(r"^(?P<name>[a-z_]+?)(?:\s*\[(?P<b>deg|rad)\]|_(?P<u>deg|rad))$")
+#: The ``side`` an upload may ask for: one leg's columns (``r``, ``l``) or both legs'.
+SIDES = ("r", "l", "both")
+Side = Literal["r", "l", "both"]
+#: A two-leg table's legs in the core's column order, with their file suffixes.
+_LEG_SUFFIXES = tuple((leg, (leg, leg[0])) for leg in TWO_LEGS)
 
 
 class UploadError(ValueError):
@@ -62,9 +77,13 @@ class UploadError(ValueError):
 class ParsedRoutine:
     """The upload as the core's table, and where each row came from."""
 
-    rows: list[list[float]]  # (t [s], q1 [rad], q2 [rad]) clinical
+    rows: list[list[float]]  # (t [s], q1, q2 [rad]) clinical, or (t, q1_l, q2_l, q1_r, q2_r)
     lines: list[int]  # the file line (1-based) of each row
-    columns: list[str]  # the file's names of the (time, q1, q2) columns
+    columns: list[str]  # the file's names of the rows' columns (time first)
+
+    @property
+    def two_legs(self) -> bool:
+        return len(self.columns) == 5
 
     def locate(self, err: ConfigError) -> UploadError:
         """The core's refusal of ``routine_table[i][j]`` at the file's line and column."""
@@ -107,7 +126,30 @@ def _text(body: bytes) -> list[str]:
     return text.splitlines()
 
 
-def parse_csv(body: bytes, joints: tuple[str, str]) -> ParsedRoutine:
+def _csv_column(lowered: list[str], names: list[str], joint: str,
+                suffixes: tuple[str, ...], head_line: int) -> tuple[int, float] | None:
+    """(index, factor to radians) of the one column of ``joint`` with one of ``suffixes``
+    (``""``: the plain name), None when there is none; two such columns are refused."""
+    wanted = {joint if not sfx else f"{joint}_{sfx}" for sfx in suffixes}
+    found = []
+    for i, n in enumerate(lowered):
+        m = _CSV_UNIT.match(n)
+        if m and m.group("name") in wanted:
+            found.append((i, 1.0 if (m.group("b") or m.group("u")) == "rad"
+                          else math.pi / 180.0))
+    if len(found) > 1:
+        raise UploadError(f"line {head_line}: more than one column for the "
+                          f"{' / '.join(sorted(wanted))}: "
+                          f"{', '.join(repr(names[i]) for i, _ in found)}", head_line)
+    return found[0] if found else None
+
+
+def _csv_names(joint: str, suffix: str = "") -> str:
+    name = f"{joint}_{suffix}" if suffix else joint
+    return f"'{name} [deg]', '{name}_deg', '{name} [rad]' or '{name}_rad'"
+
+
+def parse_csv(body: bytes, joints: tuple[str, str], side: Side = "r") -> ParsedRoutine:
     lines = _text(body)
     data = [(i + 1, ln) for i, ln in enumerate(lines)
             if ln.strip() and not ln.lstrip().startswith("#")]
@@ -121,22 +163,29 @@ def parse_csv(body: bytes, joints: tuple[str, str]) -> ParsedRoutine:
         raise UploadError(f"line {head_line}: no time column (one of "
                           f"{', '.join(repr(n) for n in _TIME_NAMES)}); found "
                           f"{', '.join(repr(n) for n in names)}", head_line)
+    found = f"; found {', '.join(repr(n) for n in names)}"
     picks: list[tuple[int, float]] = []
-    for joint in joints:
-        found = []
-        for i, n in enumerate(lowered):
-            m = _CSV_UNIT.match(n)
-            if m and m.group("name") == joint:
-                found.append((i, 1.0 if (m.group("b") or m.group("u")) == "rad"
-                              else math.pi / 180.0))
-        if len(found) != 1:
-            raise UploadError(f"line {head_line}: {'no' if not found else 'more than one'} "
-                              f"column for the {joint} (name it '{joint} [deg]', "
-                              f"'{joint}_deg', '{joint} [rad]' or '{joint}_rad'); found "
-                              f"{', '.join(repr(n) for n in names)}", head_line)
-        picks.append(found[0])
-    cols = [time_col, picks[0][0], picks[1][0]]
-    scale = [1.0, picks[0][1], picks[1][1]]
+    if side == "both":
+        for leg, suffixes in _LEG_SUFFIXES:
+            for joint in joints:
+                pick = _csv_column(lowered, names, joint, suffixes, head_line)
+                if pick is None:
+                    raise UploadError(f"line {head_line}: no column for the {leg} {joint} "
+                                      f"(side=both: name it {_csv_names(joint, leg)}, or "
+                                      f"'{joint}_{leg[0]} [deg]' …){found}", head_line)
+                picks.append(pick)
+    else:
+        leg, suffixes = _LEG_SUFFIXES[0 if side == "l" else 1]
+        for joint in joints:
+            pick = (_csv_column(lowered, names, joint, ("",), head_line)
+                    or _csv_column(lowered, names, joint, suffixes, head_line))
+            if pick is None:
+                raise UploadError(f"line {head_line}: no column for the {joint} (name it "
+                                  f"{_csv_names(joint)}, or the {leg} leg's "
+                                  f"'{joint}_{leg} [deg]' …){found}", head_line)
+            picks.append(pick)
+    cols = [time_col, *(i for i, _ in picks)]
+    scale = [1.0, *(k for _, k in picks)]
     rows, where = [], []
     for line, text in data[1:]:
         cells = text.split(",")
@@ -149,7 +198,7 @@ def parse_csv(body: bytes, joints: tuple[str, str]) -> ParsedRoutine:
     return ParsedRoutine(rows, where, [names[c] for c in cols])
 
 
-def parse_mot(body: bytes, joints: tuple[str, str], side: Literal["r", "l"]) -> ParsedRoutine:
+def parse_mot(body: bytes, joints: tuple[str, str], side: Side) -> ParsedRoutine:
     lines = _text(body)
     end = next((i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader"), None)
     if end is None:
@@ -170,7 +219,8 @@ def parse_mot(body: bytes, joints: tuple[str, str], side: Literal["r", "l"]) -> 
         raise UploadError(f"line {end + 2}: no column labels after endheader", end + 2)
     head_line, head = data[0]
     names = head.split()
-    wanted = ["time"] + [f"{OPENSIM_COORDINATES[j][0]}_{side}" for j in joints]
+    suffixes = ("l", "r") if side == "both" else (side,)
+    wanted = ["time"] + [f"{OPENSIM_COORDINATES[j][0]}_{s}" for s in suffixes for j in joints]
     cols = []
     for name in wanted:
         if name not in names:
@@ -180,7 +230,7 @@ def parse_mot(body: bytes, joints: tuple[str, str], side: Literal["r", "l"]) -> 
         cols.append(names.index(name))
     unit = math.pi / 180.0 if degrees else 1.0
     convert = [(1.0, 0.0)] + [(OPENSIM_COORDINATES[j][1], math.radians(
-        OPENSIM_COORDINATES[j][2])) for j in joints]
+        OPENSIM_COORDINATES[j][2])) for _ in suffixes for j in joints]
     rows, where = [], []
     for line, text in data[1:]:
         cells = text.split()
@@ -201,22 +251,33 @@ def parse_mot(body: bytes, joints: tuple[str, str], side: Literal["r", "l"]) -> 
 
 
 def parse_upload(body: bytes, source_format: Literal["csv", "mot"], device: str,
-                 side: Literal["r", "l"]) -> ParsedRoutine:
+                 side: Side) -> ParsedRoutine:
     joints = ROUTINE_DEVICES[DEVICE_ROUTINES[device]].joint_names
-    return (parse_csv(body, joints) if source_format == "csv"
+    return (parse_csv(body, joints, side) if source_format == "csv"
             else parse_mot(body, joints, side))
 
 
 def describe(row: dict[str, Any], with_table: bool = False) -> dict[str, Any]:
-    """A stored custom routine for the API (angles in clinical degrees)."""
+    """A stored custom routine for the API (angles in clinical degrees): ``legs`` is
+    ``"one"`` (one leg's table, ``angles_deg = {joint: [...]}``) or ``"both"`` (a two-leg
+    table, ``angles_deg = {"left": {joint: [...]}, "right": {joint: [...]}}``)."""
     joints = list(ROUTINE_DEVICES[row["routine"]].joint_names)
     out = {k: row[k] for k in ("id", "patient_id", "name", "device", "source_format",
                                "source_columns", "rate_hz", "n_samples", "duration_s",
                                "created_at")}
     out["joints"] = joints
+    # The file's columns as read, time first: four angle columns make a two-leg table (the
+    # list omits the tables themselves).
+    two = len(row["source_columns"]) == 5
+    out["legs"] = "both" if two else "one"
     if with_table:
         table = row["angle_table"]
         out["t"] = [r[0] for r in table]
-        out["angles_deg"] = {j: [math.degrees(r[k + 1]) for r in table]
-                             for k, j in enumerate(joints)}
+
+        def angles(first: int) -> dict[str, list[float]]:
+            return {j: [math.degrees(r[first + k]) for r in table]
+                    for k, j in enumerate(joints)}
+
+        out["angles_deg"] = ({leg: angles(1 + 2 * i) for i, (leg, _) in
+                              enumerate(_LEG_SUFFIXES)} if two else angles(1))
     return out

@@ -125,7 +125,9 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
     ``routine = "custom"``: ``request["custom_routine"]`` is the stored custom routine (the
     router resolves ``custom_routine_id`` for the patient); its table is the core's
     ``routine_table`` on its device's routine, played once unless ``repetitions`` says
-    otherwise, on one leg."""
+    otherwise; by default on one leg (the affected side, or the right one) for a one-leg
+    table, on the affected side(s) for a two-leg table (``legs = "both"`` with a one-leg
+    table is the core's refusal at ``legs``)."""
     routine = request["routine"]
     custom = request.get("custom_routine")
     if routine == "custom":
@@ -149,7 +151,8 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
     patient = {"body_mass": profile["mass_kg"], "height": profile["height_m"],
                "sex": profile["sex"], "link_lengths": _pair(profile, ROUTINE_LINKS[routine]),
                "rom_min": rom_min, "rom_max": rom_max}
-    legs_requested = request.get("legs") or (_one_leg(profile) if custom is not None
+    one_leg_table = custom is not None and len(custom["angle_table"][0]) == 3
+    legs_requested = request.get("legs") or (_one_leg(profile) if one_leg_table
                                              else profile.get("affected_side", "right"))
     session: dict[str, Any] = {
         "routine": routine,

@@ -20,6 +20,7 @@ from exocore.routines.acl import PAPER_CYCLE
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
 from server.app.access import ConsoleDep, UserDep
+from server.app.custom_routines import SIDES
 from server.app.schemas import PatientIn, SessionIn
 from server.app.session_configs import ROUTINE_JOINTS, ROUTINE_LINKS
 
@@ -82,7 +83,11 @@ CUSTOM: dict[str, Any] = {
     "name": "custom", "title": "A custom routine: the patient's uploaded CSV or OpenSim .mot, "
                                "played as recorded",
     "devices": [ROUTINE_DEVICES[r].name for r in ("acl", "gait")],
-    "upload": "POST /api/v1/patients/{patient_id}/routines?name=…&device=…&format=csv|mot",
+    "upload": "POST /api/v1/patients/{patient_id}/routines?name=…&device=…&format=csv|mot"
+              "&side=r|l|both",
+    # side: one leg's columns (r, l) or each leg's own (both: a two-leg table, for
+    # sessions of both legs); server.app.custom_routines names the columns.
+    "sides": list(SIDES),
     "session": "routine 'custom' with custom_routine_id",
     "parameters": [
         _param("sample_rate", None, table.MIN_RATE, table.MAX_RATE, "Hz",

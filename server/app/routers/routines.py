@@ -4,7 +4,10 @@ An upload is accepted only once it passes the core's checks for that patient (sa
 uniform steps, smoothness, and fitting the patient's effective ROM as recorded: the core
 plans a session of it); a refusal names the file's line and column and stores nothing.
 Accepted routines are listed, read (with their angles) and run as ``routine = "custom"``
-with ``custom_routine_id`` in ``POST /sessions`` and ``/sessions/preview``.
+with ``custom_routine_id`` in ``POST /sessions`` and ``/sessions/preview``. ``side=both``
+uploads a two-leg table (each leg's own columns), validated as a session of both legs: each
+leg against the patient's effective ROM (the profile's ROM is one per joint, the same for
+both legs).
 """
 
 from __future__ import annotations
@@ -34,10 +37,10 @@ _UPLOAD_BODY: dict[str, Any] = {
 
 def _validate(console: Console, patient: dict[str, Any], body: bytes,
               source_format: Literal["csv", "mot"], device: str,
-              side: Literal["r", "l"] | None) -> tuple[cr.ParsedRoutine, str]:
+              side: cr.Side | None) -> tuple[cr.ParsedRoutine, str]:
     profile = patient["profile"]
     affected = profile.get("affected_side", "right")
-    leg_side = side or ("l" if affected == "left" else "r")
+    leg_side: cr.Side = side or ("l" if affected == "left" else "r")
     try:
         parsed = cr.parse_upload(body, source_format, device, leg_side)
     except cr.UploadError as err:
@@ -48,8 +51,11 @@ def _validate(console: Console, patient: dict[str, Any], body: bytes,
         # The patient's effective ROM, unscaled: the core plans a session of it (the same
         # planning a session of it will get; the ROM or the profile may change later, and
         # a session is then refused naming custom_routine_id).
+        # A two-leg table is planned as a session of both legs: each leg's columns against
+        # its effective ROM.
         plan_session(profile, {"routine": "custom", "custom_routine": {
-            "routine": routine, "angle_table": parsed.rows}}, console.catalogue)
+            "routine": routine, "angle_table": parsed.rows},
+            **({"legs": "both"} if parsed.two_legs else {})}, console.catalogue)
     except ConfigError as err:
         located = parsed.locate(err) if err.field.startswith("routine_table") else None
         if located is None:
@@ -78,8 +84,10 @@ async def upload_routine(
         device: Annotated[Literal["knee_ankle", "gait_hip_knee"] | None, Query(
             description="required: the device whose two joints the file gives")] = None,
         format_: Annotated[Literal["csv", "mot"], Query(alias="format")] = "csv",
-        side: Annotated[Literal["r", "l"] | None, Query(
-            description=".mot: the side's columns (default: the affected side)")] = None
+        side: Annotated[cr.Side | None, Query(
+            description="the side's columns (r, l; default: the affected side), or both: "
+                        "each leg's own (a two-leg table: .mot _l and _r columns, CSV "
+                        "hip_left [deg] … hip_right [deg])")] = None
         ) -> dict[str, Any]:
     """Upload a custom routine (the body is the file): validated for this patient before
     it is stored."""
@@ -101,9 +109,10 @@ async def upload_routine(
         clinic_id=who.clinic_id, patient_id=patient_id, name=name, device=device,
         routine=routine, source_format=format_, source_columns=parsed.columns,
         rate_hz=(len(t) - 1) / duration, n_samples=len(t), duration_s=duration,
-        angle_table=[[r[0] - t[0], r[1], r[2]] for r in parsed.rows], user_id=who.user_id)
+        angle_table=[[r[0] - t[0], *r[1:]] for r in parsed.rows], user_id=who.user_id)
     console.store.audit(who.user_id, "create", "custom_routine", rid,
-                        {"patient_id": patient_id, "n_samples": len(t)})
+                        {"patient_id": patient_id, "n_samples": len(t),
+                         "legs": "both" if parsed.two_legs else "one"})
     row = console.store.get_custom_routine(rid)
     assert row is not None
     return cr.describe(row)
