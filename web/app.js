@@ -381,15 +381,18 @@ async function newSession(patientId) {
     const custom = customOf();
     const r = custom ? routines.routines.find((x) => x.device === custom.device) : routines.routines.find((x) => x.name === routineSel.value);
     controllerSel.value = r.default_controller;
-    // A custom routine lasts as long as its table (times repetitions, default 1), on one leg.
+    // A custom routine lasts as long as its table (times repetitions, default 1). A two-leg
+    // table (legs "both") drives both legs or either one; a one-leg table drives one leg.
     duration.disabled = Boolean(custom);
+    const twoLeg = Boolean(custom && custom.legs === "both");
     if (custom) {
       duration.value = "";
       reps.value = 1;
-      if (legsSel.value === "both") legsSel.value = patient.profile.affected_side === "left" ? "left" : "right";
+      if (twoLeg && patient.profile.affected_side === "both") legsSel.value = "both";
+      else if (!twoLeg && legsSel.value === "both") legsSel.value = patient.profile.affected_side === "left" ? "left" : "right";
     }
     params.replaceChildren(h("p", { class: "hint" }, custom
-      ? `Imported routine “${custom.name}”: device ${custom.device}; joints ${custom.joints.join(", ")}; ${custom.n_samples} rows at ${fmt(custom.rate_hz)} Hz, ${fmt(custom.duration_s)} s a play; played as recorded on one leg`
+      ? `Imported routine “${custom.name}”: device ${custom.device}; joints ${custom.joints.join(", ")}; ${custom.n_samples} rows at ${fmt(custom.rate_hz)} Hz, ${fmt(custom.duration_s)} s a play; played as recorded on ${twoLeg ? "each leg from its own columns" : "one leg"}`
       : `Device: ${r.device}; joints ${r.joints.join(", ")}`));
     syncGains();
   }
