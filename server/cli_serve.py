@@ -16,7 +16,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from server.app.settings import Settings
 
     overrides: dict[str, Any] = {}
-    for name in ("host", "port", "data_dir"):
+    for name in ("host", "port", "viewer_port", "data_dir"):
         value = getattr(args, name)
         if value is not None:
             overrides[name] = value
@@ -39,6 +39,9 @@ def add_parser(subparsers: Any) -> None:
                    help="add synthetic patients with recorded sessions and a demo login")
     p.add_argument("--host", default=None, help="listen address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="port (default 8000)")
+    p.add_argument("--viewer-port", type=int, default=None,
+                   help="port of the 3D views' own origin on the same host (default: any free "
+                        "port; the console page is sent there)")
     p.add_argument("--data-dir", type=Path, default=None,
                    help="folder of the SQLite database (default ./exoconsole-data)")
     p.set_defaults(func=cmd_serve)

@@ -26,6 +26,11 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
                  # Without a GPU, 2D canvas (the charts) and page tiles raster faster on the
                  # CPU than through SwiftShader, which is left to WebGL (the 3D view).
                  "--disable-accelerated-2d-canvas", "--disable-gpu-rasterization",
+                 # And the page's frames are composited on the CPU, as Chromium does by itself
+                 # on a machine without a GPU (SwiftShader then draws WebGL only): composited
+                 # through SwiftShader, every frame of the console page waited behind the 3D
+                 # view's WebGL in the GPU process (frames up to 27 s apart under load).
+                 "--disable-gpu-compositing",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 #: Where the tests save their screenshots (gitignored).

@@ -24,8 +24,11 @@ shared 2-core machine its sessions faulted on timing; the causes found and fixed
 * the charts painted on requestAnimationFrame, whose frames wait for the 3D view's software
   WebGL (they now paint on a timer, web/charts.js), and the 3D view cast shadows.
 
-The E-STOP tests unload the 3D view first (see without_software_3d): with WebGL on the CPU
-the page's frames came seconds apart and Playwright's click waits for frames.
+The E-STOP tests press E-STOP with the 3D view loaded and rendering. They once unloaded it
+first: with WebGL on the CPU the 3D view, a frame of the page's own origin, ran on the page's
+main thread and held it. It now comes from an origin of its own (the console's host, a second
+port, ``Origin-Agent-Cluster: ?1``: server/viewer/origin.py), which Chromium renders in a
+process of its own; the_3d_view_runs_in_its_own_process checks that it does.
 
 Headless Chromium's timer throttling was not a cause: Playwright launches it with
 ``--disable-background-timer-throttling`` and ``--disable-renderer-backgrounding``
@@ -134,13 +137,61 @@ def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
     assert serious_violations(page) == []
 
 
-def without_software_3d(page: Page) -> None:
-    """Unload the 3D view for the E-STOP timing. Without a GPU its WebGL runs on the CPU
-    (SwiftShader) and the page's frames wait for it: the live page then produced a frame
-    every few seconds on the loaded 2-core machine, and Playwright's click waits for two
-    frames in which the button stands still (30 s timeouts). A clinic's machine draws it on
-    a GPU; the 3D view's own test is the one above, with the charts."""
-    page.evaluate("() => { document.querySelector('#view3d').src = 'about:blank'; }")
+def the_3d_view_runs_in_its_own_process(page: Page) -> None:
+    """The 3D view is loaded, draws, and runs out of the page's process: its frame is on
+    the viewer's own origin (server/viewer/origin.py) and Chromium made it a target of its
+    own (an out-of-process iframe), so its software WebGL does not hold the page's thread."""
+    page.frame_locator("#view3d").locator("canvas").first.wait_for(state="visible",
+                                                                   timeout=60_000)
+    cdp = page.context.browser.new_browser_cdp_session()  # type: ignore[union-attr]
+    try:
+        targets = cdp.send("Target.getTargets")["targetInfos"]
+    finally:
+        cdp.detach()
+    page_origin = page.evaluate("() => location.origin")
+    frames = [t["url"] for t in targets if t["type"] == "iframe" and "/viewer/live-" in t["url"]]
+    assert frames, f"the 3D view is not an out-of-process frame: {targets}"
+    assert all(not url.startswith(page_origin + "/") for url in frames)
+    # And it is rendering: viser's client draws on animation frames (the pictures of its
+    # drawing, and of the legs moving, are the test above; a screenshot of the page now
+    # would wait for a composited frame of the whole page, which is not what is tested).
+    view = next(f for f in page.frames if "/viewer/live-" in f.url)
+    frames_in_a_second = view.evaluate("""() => new Promise((done) => {
+        let n = 0; const t0 = performance.now();
+        const tick = () => { n += 1;
+            if (performance.now() - t0 < 1000) requestAnimationFrame(tick); else done(n); };
+        requestAnimationFrame(tick); })""")
+    assert frames_in_a_second >= 2
+
+
+def watch_the_press(page: Page) -> None:
+    """Note when the browser took the E-STOP press (the input event's own time stamp, before
+    any of the page's handlers ran) and when the page first showed ``estopped``."""
+    page.evaluate("""() => {
+        window.exoPress = {at: null, shown: null};
+        const note = (ev) => {
+            if (ev.type === 'keydown' ? ev.key === 'Escape' : ev.target.id === 'estop')
+                window.exoPress.at = ev.timeStamp; };
+        document.addEventListener('keydown', note, {capture: true, once: false});
+        document.addEventListener('mousedown', note, {capture: true, once: false});
+        const state = document.querySelector('#state');
+        new MutationObserver(() => {
+            if (state.textContent === 'estopped' && window.exoPress.shown === null)
+                window.exoPress.shown = performance.now(); })
+          .observe(state, {childList: true, characterData: true, subtree: true});
+    }""")
+
+
+def press_to_shown(page: Page) -> float:
+    """[s] from the browser's input event to ``estopped`` on the page (see watch_the_press);
+    the page's own figure (estop_shown_after) starts later, in its click/key handler."""
+    handler = estop_shown_after(page)
+    press = page.evaluate("() => window.exoPress")
+    assert press["at"] is not None and press["shown"] is not None, press
+    total = (float(press["shown"]) - float(press["at"])) / 1000.0
+    print(f"E-STOP: press to shown {total * 1000:.0f} ms, handler to shown "
+          f"{handler * 1000:.0f} ms")
+    return total
 
 
 def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:
@@ -150,10 +201,10 @@ def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:
         page.wait_for_selector("h1:has-text('Patient L-001')")
         session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
         start_running(page, patient_id, "both")
-    without_software_3d(page)
-    time.sleep(1.0)
+    the_3d_view_runs_in_its_own_process(page)
+    watch_the_press(page)
     page.click("#estop")
-    assert estop_shown_after(page) < ESTOP_DEADLINE_S
+    assert press_to_shown(page) < ESTOP_DEADLINE_S
     shot(page, "08-live-estopped", full_page=False)
 
 
@@ -163,10 +214,10 @@ def test_estop_by_keyboard_shows_estopped_within_one_second(page: Page) -> None:
     page.wait_for_selector("h1:has-text('Patient L-001')")
     session_form(page, "right", preview=False, duration_s=LIVE_SESSION_S)
     start_running(page, patient_id, "right")
-    without_software_3d(page)
-    time.sleep(1.0)
+    the_3d_view_runs_in_its_own_process(page)
     # E-STOP is reachable from the keyboard: Tab reaches it first, and Esc anywhere presses it
     page.keyboard.press("Tab")
     assert page.evaluate("() => document.activeElement.id") == "estop"
+    watch_the_press(page)
     page.keyboard.press("Escape")
-    assert estop_shown_after(page) < ESTOP_DEADLINE_S
+    assert press_to_shown(page) < ESTOP_DEADLINE_S

@@ -1,4 +1,5 @@
-"""The 3D view's viser server and its WebSocket proxy, through a real uvicorn on loopback."""
+"""The 3D view's viser server and its WebSocket proxy, through a real uvicorn on loopback;
+the console's views on their own origin (a second port of the console's server)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -16,14 +18,21 @@ import viser
 import websockets
 import zstandard
 from fastapi import FastAPI
+from fastapi.testclient import TestClient
 from starlette.requests import HTTPConnection
 from websockets.asyncio.client import connect
+from websockets.typing import Origin, Subprotocol
 
 from exocore.session import SessionConfig
 from exocore.validation import ConfigError
+from server.app.access import SESSION_COOKIE
+from server.app.demo import DEMO_PASSWORD, DEMO_USER
+from server.viewer.console_views import viewer_origins
+from server.viewer.origin import ORIGIN_AGENT_CLUSTER, with_port
 from server.viewer.proxy import ViewerRegistry, viewer_router
 from server.viewer.scene import SessionScene
 from server.viewer.urdf import session_urdfs
+from tests._server import build_app, login
 
 COOKIE = "viewer-test-cookie"
 PROTOCOL = f"viser-v{viser.__version__}"
@@ -180,3 +189,100 @@ def test_handshakes_without_login_or_from_another_origin_close_with_1008(
     code, reason = _close_code(console, **kwargs)  # type: ignore[arg-type]
     assert code == 1008
     assert reason is not None and why in reason
+
+
+# --- The console's 3D views on their own origin (server/viewer/origin.py) -------------------
+
+
+@pytest.fixture(scope="module")
+def demo_console(tmp_path_factory: pytest.TempPathFactory
+                 ) -> Iterator[tuple[TestClient, FastAPI, str, str]]:
+    """The console app (demo data) with a replay view open: client, app, view, cookie."""
+    app = build_app(tmp_path_factory.mktemp("viewer-origin"), demo=True)
+    with TestClient(app) as client:
+        csrf = login(client, DEMO_USER, DEMO_PASSWORD)
+        sid = client.get("/api/v1/sessions").json()["items"][0]["id"]
+        r = client.post(f"/viewer/replay/{sid}", headers=csrf)
+        assert r.status_code == 201, r.text
+        cookie = client.cookies.get(SESSION_COOKIE)
+        assert cookie
+        yield client, app, r.json()["view"], cookie
+
+
+def test_the_console_sends_the_view_to_its_own_port_keeping_the_host_name(
+        demo_console: tuple[TestClient, FastAPI, str, str]) -> None:
+    client, app, view, _ = demo_console
+    port = app.state.viewer_port
+    assert port > 0 and port != client.base_url.port
+    r = client.get(f"/viewer/{view}/", follow_redirects=False)
+    assert r.status_code == 307
+    assert r.headers["location"] == f"http://testserver:{port}/viewer/{view}/"
+    # --host other than loopback: the browser's own host name, the viewer's port
+    r = client.get(f"/viewer/{view}/", follow_redirects=False,
+                   headers={"Host": "10.0.0.5:8000"})
+    assert r.headers["location"] == f"http://10.0.0.5:{port}/viewer/{view}/"
+    anonymous = TestClient(app)
+    assert anonymous.get(f"/viewer/{view}/", follow_redirects=False).status_code == 401
+
+
+def test_the_viewer_port_serves_the_page_origin_keyed_behind_the_login_and_nothing_else(
+        demo_console: tuple[TestClient, FastAPI, str, str]) -> None:
+    _, app, view, cookie = demo_console
+    base = f"http://127.0.0.1:{app.state.viewer_port}"
+    page = httpx.get(f"{base}/viewer/{view}/", cookies={SESSION_COOKIE: cookie})
+    assert page.status_code == 200
+    assert page.headers[ORIGIN_AGENT_CLUSTER] == "?1"  # its own renderer process
+    assert len(page.content) > 100_000  # viser's self-contained client
+    assert httpx.get(f"{base}/viewer/{view}/").status_code == 401
+    assert httpx.get(f"{base}/viewer/{view}/", cookies={SESSION_COOKIE: "forged"}
+                     ).status_code == 401
+    for path in ("/", "/api/v1/health", "/index.html", f"/viewer/{view}/stats"):
+        assert httpx.get(base + path, cookies={SESSION_COOKIE: cookie}).status_code == 404
+
+
+def test_a_taken_viewer_port_stops_the_start(tmp_path: Path) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        app = build_app(tmp_path, viewer_port=port)
+        with pytest.raises(OSError), TestClient(app):
+            pass
+
+
+def _origin_close(url: str, origin: str, cookie: str) -> tuple[int | None, str | None, bool]:
+    """(close code, reason, whether viser's scene arrived) for one handshake."""
+    async def run() -> tuple[int | None, str | None, bool]:
+        async with connect(url, subprotocols=[Subprotocol(PROTOCOL)], origin=Origin(origin),
+                           additional_headers={"Cookie": f"{SESSION_COOKIE}={cookie}"},
+                           max_size=None, proxy=None) as ws:
+            try:
+                await _messages_until(ws, b"/right/measured", timeout=10.0)
+                return None, None, ws.subprotocol == PROTOCOL
+            except websockets.ConnectionClosed:
+                return ws.close_code, ws.close_reason, False
+
+    return asyncio.run(run())
+
+
+def test_the_views_socket_takes_the_viewer_origin_only(
+        demo_console: tuple[TestClient, FastAPI, str, str]) -> None:
+    _, app, view, cookie = demo_console
+    port = app.state.viewer_port
+    url = f"ws://127.0.0.1:{port}/viewer/{view}"
+    assert _origin_close(url, f"http://127.0.0.1:{port}", cookie) == (None, None, True)
+    console_origin = app.state.console.settings.base_url  # the console page itself
+    for origin in (console_origin, "http://evil.example", f"http://evil.example:{port}"):
+        code, reason, _ = _origin_close(url, origin, cookie)
+        assert code == 1008 and reason is not None and "origin" in reason, origin
+    code, reason, _ = _origin_close(url, f"http://127.0.0.1:{port}", "forged")
+    assert code == 1008 and reason is not None and "not logged in" in reason
+
+
+def test_the_viewer_origins_are_the_allowed_console_origins_on_the_viewer_port(
+        demo_console: tuple[TestClient, FastAPI, str, str]) -> None:
+    console = demo_console[1].state.console
+    assert viewer_origins(console, "127.0.0.1:9001", 9001) == {"http://127.0.0.1:9001"}
+    # A name that is not loopback (DNS rebinding) adds nothing: the public URL's host only.
+    assert viewer_origins(console, "evil.example:9001", 9001) == {"http://127.0.0.1:9001"}
+    assert with_port("https://[::1]", 9001) == "https://[::1]:9001"

@@ -8,6 +8,10 @@ every running session safely and waits for its recording before closing the data
 
 Until the first administrator exists, only ``/api/v1/health`` and ``/api/v1/setup`` (and
 the static pages) answer; every other API path says setup is needed (503).
+
+The 3D views are served on a second port of the same server (``viewer_port``), started and
+stopped by the lifespan: a cross-origin iframe renders in a process of its own
+(server/viewer/origin.py).
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ from server.app.security import LoginLimiter, Passwords
 from server.app.settings import RESEARCH_NOTICE, Settings
 from server.storage import Database, Store
 from server.viewer import console_views
+from server.viewer.origin import ORIGIN_AGENT_CLUSTER, ViewerListener, viewer_app
 
 logger = logging.getLogger(__name__)
 
@@ -58,10 +63,12 @@ OPEN_BEFORE_SETUP = ("/api/v1/health", "/api/v1/setup")
 class SetupGateAndNotice:
     """Pure ASGI middleware (cheaper than ``@app.middleware``, and it leaves WebSockets and
     streamed bodies alone): the research-use header on every response, and the setup gate
-    (503 on the API and the docs until the first administrator exists)."""
+    (503 on the API and the docs until the first administrator exists); ``headers``: more
+    headers for every response (the viewer origin's ``Origin-Agent-Cluster``)."""
 
-    def __init__(self, app: ASGIApp) -> None:
+    def __init__(self, app: ASGIApp, headers: dict[str, str] | None = None) -> None:
         self.app = app
+        self.headers = {NOTICE_HEADER: RESEARCH_NOTICE, **(headers or {})}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -82,7 +89,8 @@ class SetupGateAndNotice:
         async def with_notice(message: Message) -> None:
             if message["type"] == "http.response.start":
                 headers = MutableHeaders(scope=message)
-                headers[NOTICE_HEADER] = RESEARCH_NOTICE
+                for name, value in self.headers.items():
+                    headers[name] = value
             await send(message)
 
         await self.app(scope, receive, with_notice)
@@ -117,9 +125,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             logger.warning("no administrator yet: open %s to create one (one-time link)",
                            setup_link(console))
         app.state.console = console
+        # The 3D views' own origin (a second port): see server/viewer/origin.py.
+        viewer = viewer_app(app, [console_views.viewer_router])
+        viewer.add_middleware(SetupGateAndNotice, headers={ORIGIN_AGENT_CLUSTER: "?1"})
+        listener = ViewerListener(viewer, settings.host, settings.viewer_port)
+        try:
+            app.state.viewer_port = await listener.start()
+        except BaseException:
+            console.sessions.shutdown()
+            db.close()
+            raise
         try:
             yield
         finally:
+            await listener.stop()
             console_views.close_views(app)
             console.sessions.shutdown()
             db.close()

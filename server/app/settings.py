@@ -21,6 +21,9 @@ class Settings(BaseSettings):
                            description="where the SQLite database lives")
     host: str = Field(default="127.0.0.1", description="listen address (loopback unless told)")
     port: int = Field(default=8000, ge=0, le=65535)
+    viewer_port: int = Field(default=0, ge=0, le=65535,
+                             description="port of the 3D views' own origin, on the same host "
+                                         "(0: any free port, chosen at start-up)")
     demo: bool = Field(default=False, description="add synthetic patients and a demo login")
     public_url: str | None = Field(default=None, description="the URL users open (setup link, "
                                                      "Origin check); default http://host:port")

@@ -1,17 +1,23 @@
 """The 3D views inside the console app: live views fed by the running session, replays
 posed by the scrubber, all behind the console's login (its cookie, its clinic check).
 
-Routes (included by ``create_app`` before the static pages):
+Routes of the console (:data:`router`, included by ``create_app`` before the static pages):
 
-* ``GET /viewer/live-{session}/`` and ``WS /viewer/live-{session}``: the running session's
-  scene, opened on the first visit and fed from the session's live stream (the same
-  decimated samples the charts get, at most :data:`POSE_RATE_HZ`);
+* ``GET /viewer/{view}/``: a 307 to the same path on the viewer origin (the console's host,
+  the viewer's port: :mod:`server.viewer.origin`), after the login check;
 * ``POST /viewer/replay/{session}``: open a replay view of a recorded session (its own
   viser server: two browsers can replay different sessions, or the same one at different
   moments); ``POST /viewer/{view}/seek`` poses it at session time ``t``;
   ``POST /viewer/{view}/close`` closes it; ``GET /viewer/{view}/stats``: its pose updates
   and clients so far (``exoconsole bench live``);
 * ``GET /setup``: the console page (the server prints its one-time link as ``/setup``).
+
+Routes of the viewer origin (:data:`viewer_router`, the only ones its port answers):
+
+* ``GET /viewer/{view}/`` and ``WS /viewer/{view}``: viser's page and its socket. A live
+  view (``live-{session}``) is opened on the first visit and fed from the session's live
+  stream (the same decimated samples the charts get, at most :data:`POSE_RATE_HZ`). The
+  socket's Origin must be the viewer origin itself (:func:`viewer_origins`).
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from exocore.session import ROUTINE_DEVICES, SessionConfig
 from server.app import recordings
 from server.app.access import UserDep, authenticate, session_for
 from server.app.console import Console
+from server.viewer.origin import viewer_base, with_port
 from server.viewer.proxy import ViewerRegistry, proxy_socket, refuse, viewer_page
 from server.viewer.scene import SessionScene
 from server.viewer.urdf import session_urdfs
@@ -240,7 +247,39 @@ async def viewer_slash(view_id: str) -> RedirectResponse:
     return RedirectResponse(f"/viewer/{view_id}/", status_code=307)
 
 
+def viewer_port(conn: HTTPConnection) -> int:
+    """The port the viewer origin listens on (the app's lifespan started it)."""
+    port: int | None = getattr(conn.app.state, "viewer_port", None)
+    if not port:
+        raise HTTPException(status_code=503, detail="the 3D view's listener is not running")
+    return port
+
+
 @router.get("/viewer/{view_id}/", include_in_schema=False)
+async def page_redirect(view_id: str, request: Request) -> RedirectResponse:
+    """The console's address of a view: on to the viewer origin (see server/viewer/origin.py:
+    a renderer process of its own), after the same login check the page itself makes."""
+    console: Console = request.app.state.console
+    views = views_of(request.app)
+    allowed = await run_in_threadpool(_clinic_may_watch, console, request, view_id, views)
+    if not allowed:
+        raise HTTPException(status_code=401, detail="log in to watch this session")
+    base = viewer_base(request, viewer_port(request))
+    return RedirectResponse(f"{base}/viewer/{view_id}/", status_code=307,
+                            headers={"Cache-Control": "no-store"})
+
+
+#: The viewer origin's routes (its port answers nothing else): viser's page and its socket.
+viewer_router = APIRouter(tags=["viewer"])
+
+
+@viewer_router.get("/viewer/{view_id}", include_in_schema=False)
+async def viewer_origin_slash(view_id: str) -> RedirectResponse:
+    # viser's client derives its socket URL from the page URL; keep one canonical page.
+    return RedirectResponse(f"/viewer/{view_id}/", status_code=307)
+
+
+@viewer_router.get("/viewer/{view_id}/", include_in_schema=False)
 async def page(view_id: str, request: Request) -> FileResponse:
     console: Console = request.app.state.console
     views = views_of(request.app)
@@ -250,12 +289,21 @@ async def page(view_id: str, request: Request) -> FileResponse:
     return viewer_page(await _open_live(request, view_id), view_id)
 
 
-@router.websocket("/viewer/{view_id}")
+def viewer_origins(console: Console, host_header: str | None, port: int) -> set[str]:
+    """Origins whose pages may open a view's socket: the viewer origin as reached from
+    each origin the console allows (its own port replaced by the viewer's), nothing else."""
+    return {with_port(origin, port) for origin in console.allowed_origins(host_header)}
+
+
+@viewer_router.websocket("/viewer/{view_id}")
 async def socket(websocket: WebSocket, view_id: str) -> None:
     console: Console = websocket.app.state.console
     views = views_of(websocket.app)
     origin = websocket.headers.get("origin")
-    if origin is None or origin not in console.allowed_origins(websocket.headers.get("host")):
+    port = int(getattr(websocket.app.state, "viewer_port", 0) or 0)
+    if origin is None or not port or origin not in viewer_origins(
+            console, websocket.headers.get("host"), port):
+        log.warning("viewer %s: refused handshake from origin %r", view_id, origin)
         await refuse(websocket, "origin not allowed")
         return
     allowed = await run_in_threadpool(_clinic_may_watch, console, websocket, view_id, views)
@@ -363,4 +411,5 @@ async def close(view_id: str, request: Request, who: UserDep) -> None:
         views.registry.remove(view_id)
 
 
-__all__ = ["POSE_RATE_HZ", "ConsoleViews", "close_views", "router", "views_of"]
+__all__ = ["POSE_RATE_HZ", "ConsoleViews", "close_views", "router", "viewer_origins",
+           "viewer_port", "viewer_router", "views_of"]
