@@ -18,8 +18,9 @@ and two extra WebSocket viewers of the live stream. It reports, for the watched 
 * the two extra viewers' sample messages per second;
 * the loop's lateness (p50, p99, p99.9, max [µs]) and periods over 1 ms late in the
   watched window beside the window of the same session without viewers;
-* the browser's figures again for 10 s with the 3D view unloaded (the page's main thread is
-  shared with the 3D view's frame, whose WebGL runs on the CPU without a GPU).
+* the browser's figures again for 10 s with the 3D view unloaded (the 3D view renders in a
+  process of its own, on its own origin: server/viewer/origin.py; its WebGL still shares the
+  CPU without a GPU).
 
 Without a GPU the 3D view renders on the CPU (SwiftShader) on the same cores as the loop
 and the server: these figures are a worst case for a clinic's machine.
@@ -50,6 +51,8 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
                  # Without a GPU, 2D canvas (the charts) and page tiles raster faster on the
                  # CPU than through SwiftShader, which is left to WebGL (the 3D view).
                  "--disable-accelerated-2d-canvas", "--disable-gpu-rasterization",
+                 # Frames composited on the CPU, as without a GPU (tests/e2e_browser.py: why).
+                 "--disable-gpu-compositing",
                  "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 EXTRA_VIEWERS = 2
@@ -178,7 +181,7 @@ def _run(server: _Server, quiet: float, watched: float, sync_playwright: Any
         v1, pg1 = view_stats(), page_now()
         counts1 = list(counts)
         # The same page with its 3D view unloaded: how much of the figures above is the
-        # software-rendered WebGL sharing the page's main thread.
+        # software-rendered WebGL sharing the machine's CPUs.
         page.evaluate("() => { document.querySelector('#view3d').src = 'about:blank'; }")
         time.sleep(2.0)
         pg2 = page_now()

@@ -1,5 +1,5 @@
 """The 3D view in headless Chromium: viser's page behind the proxy renders the legs (WebGL
-through SwiftShader) and the pose follows the session's samples."""
+through SwiftShader), its control panel folded, and the pose follows the session's samples."""
 
 from __future__ import annotations
 
@@ -82,6 +82,10 @@ def test_the_3d_view_renders_and_follows_the_pose(served: tuple[str, SessionScen
             time.sleep(0.2)
             first = pixels(canvas.screenshot())
         assert non_background_fraction(first) > 0.02, "the legs are not drawn"
+        # viser's control panel starts folded over the view: its title shows, its contents not
+        assert page.get_by_text("exoconsole", exact=True).first.is_visible()
+        for label in ("Reset View", "Scene tree"):
+            assert not page.get_by_text(label, exact=True).first.is_visible(), label
         page.screenshot(path=str(SCREENSHOTS / "viewer-live.png"))
         _pose(scene, 12)
         deadline = time.monotonic() + 10.0

@@ -1,14 +1,15 @@
 """The 3D view's own origin: the viewer pages and their WebSocket on a second port of the
 console's server, so the browser renders the view in a renderer process of its own.
 
-Why (measured, headless Chromium 156 with software WebGL, 2 cores under load): an iframe
-of the console's own origin, or of another port without the header below, shares the
-console page's renderer process and main thread; the viser client's per-frame work then
-delayed the console page's timers by up to 0.4–0.8 s, which is the E-STOP button's thread.
-Ports do not make a different *site*, so site isolation alone keeps such an iframe in the
-page's process; ``Origin-Agent-Cluster: ?1`` on the viewer's responses origin-keys it, and
-Chromium then gives it a process of its own (an out-of-process iframe), where the same
-load delayed the console page's timers by at most 0.05–0.14 s.
+Why (measured, headless Chromium 156 with software WebGL, 2 cores, two spinning processes):
+an iframe of the console's own origin, or of another port without the header below, shares
+the console page's renderer process and main thread, and the viser client's per-frame work
+delayed the page's 20 ms timer by up to 0.12–0.8 s (the E-STOP button's thread; the
+keyboard E-STOP of tests/test_e2e_live.py was not shown within 10 s). Ports do not make a
+different *site*, so site isolation alone keeps such an iframe in the page's process;
+``Origin-Agent-Cluster: ?1`` on the viewer's responses origin-keys it, and Chromium then
+renders it in a process of its own (an out-of-process iframe): the same timer was late by
+at most 0.03–0.46 s, run to run, and input to painted text p50 9–71 ms instead of 77–128 ms.
 
 What stays the same: cookies are scoped to the host, not the port, and another port of the
 same host is the same site, so the console's ``SameSite=Strict`` login cookie reaches the
