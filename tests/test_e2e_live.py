@@ -162,6 +162,11 @@ def the_3d_view_runs_in_its_own_process(page: Page) -> None:
             if (performance.now() - t0 < 1000) requestAnimationFrame(tick); else done(n); };
         requestAnimationFrame(tick); })""")
     assert frames_in_a_second >= 2
+    # Wide enough for viser's full layout (36em), whose control panel the scene folds; below
+    # it viser's narrow layout opens its panel over the legs (web/styles.css, .live-grid).
+    assert view.evaluate("() => innerWidth / parseFloat(getComputedStyle("
+                         "document.documentElement).fontSize)") >= 36
+    assert not view.get_by_text("Reset View", exact=True).first.is_visible()
 
 
 def watch_the_press(page: Page) -> None:
