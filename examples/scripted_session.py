@@ -6,7 +6,13 @@ With an API token (create one in the console, or ``POST /api/v1/auth/tokens``):
 
 creates a patient, previews and runs a bilateral gait session at ``pace=fast`` on the
 simulator (both legs in one real-time loop), waits for it to end, and writes the metrics
-(JSON) and the full-rate CSV into ``--out``.
+(JSON), the full-rate CSV and the full-rate sample records (``.npy``) into ``--out``.
+
+The records come as ``format=blosc2``: the stored compressed chunks, streamed, each decoded
+into its place as it arrives (``server.app.exports.fetch_records``; the README's *Sample
+formats* describes the stream for other languages). A whole 60 s bilateral session is
+28 MB of records and arrives as 15 MB; ``r.content`` followed by a decode is slower (it
+holds the whole body, then copies it again).
 """
 
 from __future__ import annotations
@@ -19,6 +25,9 @@ import time
 from pathlib import Path
 
 import httpx
+import numpy as np
+
+from server.app.exports import fetch_records
 
 
 def run(url: str, token: str, out: Path, duration: float) -> dict[str, object]:
@@ -49,8 +58,11 @@ def run(url: str, token: str, out: Path, duration: float) -> dict[str, object]:
             json.dumps(session["metrics"], indent=2))
         csv = api.get(f"/api/v1/sessions/{sid}/export/csv").raise_for_status()
         (out / f"session-{sid}.csv").write_bytes(csv.content)
-        print(f"wrote {out / f'session-{sid}.csv'} ({csv.text.count(chr(10)) - 1} samples) "
-              f"and its metrics")
+        legs = fetch_records(api, sid)  # {"left": records, "right": records}
+        for leg, records in legs.items():
+            np.save(out / f"session-{sid}-{leg}.npy", records)
+        print(f"wrote {out / f'session-{sid}.csv'} ({csv.text.count(chr(10)) - 1} samples), "
+              f"the records of {', '.join(legs)} and the metrics")
         return session
 
 

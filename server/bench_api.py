@@ -5,10 +5,13 @@ then measures
 
 * p50/p99 latency of the main read endpoints under 20 concurrent clients (API token);
 * the time to read back a whole recorded 60 s bilateral gait session at full rate (1 kHz,
-  both legs: every sample of the routine, its lead-in and lead-out), as the stored LZ4
-  chunks (``format=lz4``, decoded to records by the client) and as the raw records
-  (``format=binary``): the client's whole time (request, transfer, decode) and, from the
-  ``Server-Timing`` header, the part spent in the server; JSON columns for comparison;
+  both legs: every sample of the routine, its lead-in and lead-out) to records in the
+  client, in each form, interleaved: the stored Blosc2 chunks (``format=blosc2``) streamed
+  and decoded as they arrive (what ``exports.fetch_records`` does for scripts) and read
+  whole then decoded; the LZ4 stream (``format=lz4``, which the server transcodes from the
+  stored chunks); the raw records (``format=binary``): the client's whole time (request,
+  transfer, decode) and, from the ``Server-Timing`` header, the part spent in the server;
+  JSON columns for comparison;
 * while a 1 kHz real-time session runs: sample-to-client latency over the live WebSocket
   with 3 viewers (client receive time minus the sample's loop timestamp, both on this
   machine's monotonic clock, every sample), with the loop's lateness in that window beside
@@ -38,7 +41,12 @@ import httpx
 import numpy as np
 
 from exocore.runtime.samples import SAMPLE_DTYPE
-from server.app.exports import read_lz4_stream
+from server.app.exports import (
+    STREAM_READ_BYTES,
+    SampleStreamReader,
+    read_blosc2_stream,
+    read_lz4_stream,
+)
 
 CLIENTS = 20
 REQUESTS_PER_CLIENT = 25
@@ -201,41 +209,77 @@ def _server_ms(r: httpx.Response) -> float:
     return float(m.group(1)) if m else float("nan")
 
 
+def _read_blosc2(api: httpx.Client, sid: int) -> tuple[dict[str, np.ndarray], float, int]:
+    """``format=blosc2`` as a script reads it (:func:`exports.fetch_records`: streamed,
+    each chunk decoded into its place as it arrives), keeping the Server-Timing figure."""
+    size = 0
+    with api.stream("GET", f"/api/v1/sessions/{sid}/samples",
+                    params={"format": "blosc2"}) as r:
+        r.raise_for_status()
+        reader = SampleStreamReader.for_response(r.headers)
+        for piece in r.iter_raw(STREAM_READ_BYTES):
+            reader.feed(piece)
+            size += len(piece)
+    return reader.records(), _server_ms(r), size
+
+
 def _readback(api: httpx.Client, sid: int, session: dict[str, Any]) -> dict[str, Any]:
-    """Read the whole recording back READBACK_RUNS times in each form (medians)."""
-    lz4_ms, lz4_server, raw_ms, raw_server, js = [], [], [], [], []
+    """Read the whole recording back READBACK_RUNS times in each form, the forms
+    interleaved (medians): the same moment of a shared machine for each."""
+    ms: dict[str, list[float]] = {"blosc2": [], "blosc2_content": [], "lz4": [], "binary": []}
+    server: dict[str, list[float]] = {k: [] for k in ms}
     counts: dict[str, int] = {}
-    nbytes = {"lz4": 0, "binary": 0}
+    nbytes = dict.fromkeys(("blosc2", "lz4", "binary"), 0)
+    expected = 0
     for _ in range(READBACK_RUNS):
+        t0 = time.perf_counter()
+        legs, server_ms, nbytes["blosc2"] = _read_blosc2(api, sid)
+        ms["blosc2"].append(time.perf_counter() - t0)
+        server["blosc2"].append(server_ms)
+        counts = {leg: int(a.size) for leg, a in legs.items()}
+        expected = sum(counts.values())
+        t0 = time.perf_counter()
+        r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "blosc2"})
+        legs = read_blosc2_stream(r.content, r.headers)
+        ms["blosc2_content"].append(time.perf_counter() - t0)
+        server["blosc2_content"].append(_server_ms(r))
+        assert sum(a.size for a in legs.values()) == expected
         t0 = time.perf_counter()
         r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "lz4"})
         legs = read_lz4_stream(r.content)
-        lz4_ms.append(time.perf_counter() - t0)
-        lz4_server.append(_server_ms(r))
-        counts = {leg: int(a.size) for leg, a in legs.items()}
+        ms["lz4"].append(time.perf_counter() - t0)
+        server["lz4"].append(_server_ms(r))
         nbytes["lz4"] = len(r.content)
+        assert sum(a.size for a in legs.values()) == expected
         t0 = time.perf_counter()
         r = api.get(f"/api/v1/sessions/{sid}/samples", params={"format": "binary"})
         records = np.frombuffer(r.content, dtype=SAMPLE_DTYPE.newbyteorder("<"))
-        raw_ms.append(time.perf_counter() - t0)
-        raw_server.append(_server_ms(r))
+        ms["binary"].append(time.perf_counter() - t0)
+        server["binary"].append(_server_ms(r))
         nbytes["binary"] = len(r.content)
-        assert records.size == sum(counts.values())
+        assert records.size == expected
+    js = []
     for _ in range(2):
         t0 = time.perf_counter()
         api.get(f"/api/v1/sessions/{sid}/samples",
                 params={"channels": "t,q_deg,q_ref_deg,tau"}).raise_for_status()
         js.append(time.perf_counter() - t0)
     med = statistics.median
+    figures: dict[str, Any] = {}
+    for form, times in ms.items():
+        figures[f"{form}_ms_median"] = med(times) * 1e3
+        figures[f"{form}_ms_min"] = min(times) * 1e3
+        figures[f"{form}_server_ms_median"] = med(server[form])
     return {"session_status": session["status"], "legs": sorted(counts),
             "samples_per_leg": counts, "samples": sum(counts.values()),
             "seconds_recorded_per_leg": max(counts.values(), default=0) / 1000.0,
-            "bytes": nbytes, "runs": READBACK_RUNS,
-            "lz4_ms_median": med(lz4_ms) * 1e3, "lz4_ms_min": min(lz4_ms) * 1e3,
-            "lz4_server_ms_median": med(lz4_server),
-            "lz4_what": "request, transfer and client decode to records",
-            "binary_ms_median": med(raw_ms) * 1e3, "binary_ms_min": min(raw_ms) * 1e3,
-            "binary_server_ms_median": med(raw_server),
+            "bytes": nbytes, "runs": READBACK_RUNS, **figures,
+            "blosc2_what": "format=blosc2 streamed (iter_raw), each chunk decoded into its "
+                           "place as it arrives (exports.fetch_records): request, transfer, "
+                           "decode to records",
+            "blosc2_content_what": "format=blosc2, whole body (r.content) then decoded",
+            "lz4_what": "format=lz4, whole body then decoded (read_lz4_stream)",
+            "binary_what": "format=binary, whole body as records",
             "json_4_channels_ms_median": med(js) * 1e3,
             "target_ms": 100.0}
 

@@ -244,8 +244,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
                        for name, v in report["latency"].items())
         rb = report["readback_60s_bilateral"]
         text += (f"60 s bilateral readback ({rb['samples']} samples) "
-                 f"{rb['lz4_ms_median']:.0f} ms lz4 ({rb['lz4_server_ms_median']:.0f} ms in "
-                 f"the server), {rb['binary_ms_median']:.0f} ms binary; live WebSocket p99 "
+                 f"{rb['blosc2_ms_median']:.0f} ms blosc2 ({rb['blosc2_server_ms_median']:.0f}"
+                 f" ms in the server), {rb['lz4_ms_median']:.0f} ms lz4, "
+                 f"{rb['binary_ms_median']:.0f} ms binary; live WebSocket p99 "
                  f"{ws['p99']:.1f} ms with 3 viewers; load average "
                  f"{report['load_average_1_5_15']['start'][0]:.1f}\n")
     elif args.which == "live":

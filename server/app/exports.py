@@ -19,13 +19,19 @@ import json
 import math
 import struct
 import zipfile
-from typing import Any
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Any
 
+import blosc2
 import numpy as np
 
 from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.states import STATES
 from server.app import recordings
+from server.storage import LZ4_CODEC, SAMPLE_CODEC, transcode
+
+if TYPE_CHECKING:
+    import httpx
 
 _STATE_NAMES = np.array([s.value for s in STATES])
 #: gait2392 coordinate per our joint name, and the sign/offset [°] from our clinical angle.
@@ -48,62 +54,222 @@ def json_bytes(doc: Any) -> bytes:
     return json.dumps(clean(doc), separators=(",", ":")).encode()
 
 
-def binary_samples(legs: dict[str, np.ndarray] | dict[str, list[bytes]]
-                   ) -> tuple[bytes, dict[str, str]]:
+def binary_samples(legs: dict[str, np.ndarray]) -> tuple[bytes | memoryview, dict[str, str]]:
     """The sample records, legs one after another; the headers say how to read them.
-    A leg is an array of records or its raw chunks (:func:`recordings.read_raw`), which
-    are joined once, all legs together."""
+    Legs decoded by :func:`server.storage.decode_chunks_into` are already consecutive views
+    of one array: that array's memory is the body as it is (nothing is joined)."""
     le = SAMPLE_DTYPE.newbyteorder("<")
-    parts: list[bytes] = []
-    counts: dict[str, int] = {}
-    for leg, a in legs.items():
-        if isinstance(a, np.ndarray):
-            parts.append(np.ascontiguousarray(a, dtype=le).tobytes())
-            counts[leg] = int(a.size)
-        else:
-            parts.extend(a)
-            counts[leg] = sum(len(p) for p in a) // le.itemsize
-    headers = {"X-Sample-Dtype": json.dumps(le.descr),
-               "X-Leg-Counts": ",".join(f"{leg}:{n}" for leg, n in counts.items())}
-    return (parts[0] if len(parts) == 1 else b"".join(parts)), headers
+    arrays = [np.ascontiguousarray(a, dtype=le) for a in legs.values()]
+    headers = {"X-Sample-Dtype": json.dumps(le.descr), "X-Leg-Counts": leg_counts(legs)}
+    whole = _one_block(arrays)
+    if whole is not None:
+        return whole.view(np.uint8).data, headers
+    return b"".join(a.tobytes() for a in arrays), headers
 
 
-#: ``format=lz4``: each stored chunk as it is on disk, framed as (u32 little-endian byte
-#: count, u8 leg code: 0 left, 1 right, the LZ4 frame); the records' dtype is in the
-#: ``X-Sample-Dtype`` header. About 1.6× smaller than the raw records, and nothing is
-#: decompressed on the server.
+def _one_block(arrays: list[np.ndarray]) -> np.ndarray | None:
+    """The array that ``arrays`` are consecutive slices of, when they are."""
+    if not arrays:
+        return None
+    base = arrays[0].base if isinstance(arrays[0].base, np.ndarray) else None
+    if base is None or base.dtype != arrays[0].dtype or base.ndim != 1:
+        return None
+    addr = base.__array_interface__["data"][0]
+    for a in arrays:
+        if a.base is not base or a.__array_interface__["data"][0] != addr:
+            return None
+        addr += a.nbytes
+    return base if addr == base.__array_interface__["data"][0] + base.nbytes else None
+
+
+def leg_counts(legs: dict[str, Any]) -> str:
+    """The ``X-Leg-Counts`` header: ``left:64027,right:64027`` (records per leg, in order)."""
+    return ",".join(f"{leg}:{a if isinstance(a, int) else a.size}" for leg, a in legs.items())
+
+
+def parse_leg_counts(header: str) -> dict[str, int]:
+    return {leg: int(n) for leg, _, n in (x.partition(":") for x in header.split(",") if x)}
+
+
+# -- the compressed streams: the stored chunks, framed --------------------------------------
+#: A stream's frames: (u32 little-endian byte count, u8 leg code: 0 left, 1 right, payload),
+#: one per stored chunk, legs in order; the records' dtype is in the ``X-Sample-Dtype``
+#: header and the records per leg in ``X-Leg-Counts``.
+#:
+#: * ``format=lz4`` (stream version 1, as it always was): each payload is an LZ4 frame of
+#:   records; ≈1.45× smaller than the raw records.
+#: * ``format=blosc2`` (stream version 1): each payload is a C-Blosc2 chunk (typesize 221,
+#:   byte shuffle, LZ4) of records; ≈1.9× smaller, and it decodes straight into the
+#:   caller's array (:class:`SampleStreamReader`).
+#:
+#: The server sends chunks stored in the stream's codec as they are on disk (nothing
+#: decompressed or joined); a chunk stored in another codec (an older recording, or an
+#: LZ4 client of a new one) is transcoded on the way. The ``X-Sample-Stream`` header names
+#: the stream and its version (``blosc2/1``); a change of framing gets a new version.
 LEG_BYTE = {"left": 0, "right": 1}
+#: What a client reads per call off the socket: None yields each piece as it arrives.
+STREAM_READ_BYTES: int | None = None
+STREAM_CODECS = {"lz4": LZ4_CODEC, "blosc2": SAMPLE_CODEC}
+STREAM_VERSION = 1
+_FRAME = struct.Struct("<IB")
+
+
+def chunk_frames(rows: list[dict[str, Any]], stream: str) -> list[bytes]:
+    """The pieces of a ``stream`` (frame header, chunk, …): sent as they are, without
+    joining (copying) the recording."""
+    codec = STREAM_CODECS[stream]
+    parts: list[bytes] = []
+    for row in rows:
+        data = transcode(row["codec"], row["data"], codec)
+        parts.append(_FRAME.pack(len(data), LEG_BYTE[row["leg"]]))
+        parts.append(data)
+    return parts
+
+
+def stream_headers(rows: list[dict[str, Any]], stream: str) -> dict[str, str]:
+    counts: dict[str, int] = {}
+    for row in rows:
+        counts[row["leg"]] = counts.get(row["leg"], 0) + int(row["n"])
+    return {"X-Sample-Dtype": json.dumps(SAMPLE_DTYPE.newbyteorder("<").descr),
+            "X-Leg-Counts": leg_counts(counts),
+            "X-Sample-Stream": f"{stream}/{STREAM_VERSION}"}
 
 
 def lz4_frames(rows: list[dict[str, Any]]) -> list[bytes]:
-    """The pieces of :func:`lz4_stream` (frame header, stored chunk, …): the server sends
-    them as they are, without joining (copying) the recording."""
-    parts: list[bytes] = []
-    for row in rows:
-        parts.append(struct.pack("<IB", len(row["data"]), LEG_BYTE[row["leg"]]))
-        parts.append(row["data"])
-    return parts
+    return chunk_frames(rows, "lz4")
 
 
 def lz4_stream(rows: list[dict[str, Any]]) -> bytes:
     return b"".join(lz4_frames(rows))
 
 
+def _frames(body: bytes | memoryview) -> Iterator[tuple[str, memoryview]]:
+    names = {v: k for k, v in LEG_BYTE.items()}
+    view = memoryview(body)  # slices without copying the compressed bytes
+    pos = 0
+    while pos < len(view):
+        size, leg = _FRAME.unpack_from(view, pos)
+        pos += _FRAME.size
+        if pos + size > len(view):
+            raise ValueError(f"a sample stream ends inside a frame (byte {pos}, {size} "
+                             f"bytes announced, {len(view) - pos} left)")
+        yield names[leg], view[pos:pos + size]
+        pos += size
+
+
 def read_lz4_stream(body: bytes) -> dict[str, np.ndarray]:
-    """A client's decoder of :func:`lz4_stream` (the bench and the tests use it)."""
+    """A client's decoder of ``format=lz4`` (the bench and the tests use it)."""
     import lz4.frame
 
     le = SAMPLE_DTYPE.newbyteorder("<")
-    names = {v: k for k, v in LEG_BYTE.items()}
     parts: dict[str, list[bytes]] = {}
-    view = memoryview(body)  # slices without copying the compressed bytes
-    pos = 0
-    while pos < len(body):
-        size, leg = struct.unpack_from("<IB", body, pos)
-        pos += 5
-        parts.setdefault(names[leg], []).append(lz4.frame.decompress(view[pos:pos + size]))
-        pos += size
+    for leg, payload in _frames(body):
+        parts.setdefault(leg, []).append(lz4.frame.decompress(payload))
     return {leg: np.frombuffer(b"".join(p), dtype=le) for leg, p in parts.items()}
+
+
+class SampleStreamReader:
+    """A client's decoder of ``format=blosc2``, fed the body as it arrives.
+
+    Each leg's records array is allocated once from ``X-Leg-Counts`` and every chunk is
+    decoded into its place as soon as its frame is complete, so decoding overlaps the
+    transfer and nothing is joined::
+
+        with client.stream("GET", f"/api/v1/sessions/{sid}/samples",
+                           params={"format": "blosc2"}) as r:
+            reader = SampleStreamReader.for_response(r.headers)
+            for piece in r.iter_raw():
+                reader.feed(piece)
+        legs = reader.records()  # {"left": array of SAMPLE_DTYPE records, ...}
+    """
+
+    def __init__(self, counts: dict[str, int], dtype: np.dtype | None = None) -> None:
+        self.dtype = np.dtype(dtype if dtype is not None else SAMPLE_DTYPE.newbyteorder("<"))
+        self._legs = {leg: np.empty(n, dtype=self.dtype) for leg, n in counts.items()}
+        self._filled = dict.fromkeys(counts, 0)
+        self._names = {v: k for k, v in LEG_BYTE.items()}
+        self._rest = bytearray()
+
+    @classmethod
+    def for_response(cls, headers: Mapping[str, str]) -> SampleStreamReader:
+        """From a ``format=blosc2`` response's headers (refuses another stream)."""
+        stream = headers.get("x-sample-stream", "")
+        if stream != f"blosc2/{STREAM_VERSION}":
+            raise ValueError(f"not a blosc2/{STREAM_VERSION} sample stream "
+                             f"(X-Sample-Stream: {stream!r})")
+        dtype = np.dtype([tuple(f) for f in json.loads(headers["x-sample-dtype"])])
+        return cls(parse_leg_counts(headers["x-leg-counts"]), dtype)
+
+    def feed(self, piece: bytes | memoryview) -> None:
+        """Take the next bytes of the body; decode every frame completed by them. Each
+        byte is copied at most once (into the buffer of a frame not yet complete); a
+        piece that holds whole frames is decoded where it is (a whole body is not copied)."""
+        if not self._rest:
+            with memoryview(piece) as view:
+                pos = self._decode(view)
+                self._rest += view[pos:]
+            return
+        self._rest += piece
+        with memoryview(self._rest) as view:
+            pos = self._decode(view)
+        del self._rest[:pos]  # CPython drops a bytearray's prefix without moving the rest
+
+    def _decode(self, view: memoryview) -> int:
+        """Decode the complete frames at the start of ``view``; the bytes they took."""
+        from server.storage import blosc2_records_into
+
+        pos, end = 0, len(view)
+        while end - pos >= _FRAME.size:
+            size, code = _FRAME.unpack_from(view, pos)
+            if end - pos - _FRAME.size < size:
+                break
+            if code not in self._names:
+                raise ValueError(f"a sample stream frame names leg code {code} "
+                                 f"(known: {sorted(self._names)})")
+            leg = self._names[code]
+            payload = view[pos + _FRAME.size:pos + _FRAME.size + size]
+            n = blosc2.get_cbuffer_sizes(payload)[0] // self.dtype.itemsize
+            at = self._filled[leg]
+            if at + n > self._legs[leg].size:
+                raise ValueError(f"the stream holds more {leg} records than the "
+                                 f"{self._legs[leg].size} of X-Leg-Counts")
+            blosc2_records_into(payload, self._legs[leg][at:at + n])
+            self._filled[leg] = at + n
+            pos += _FRAME.size + size
+        return pos
+
+    def records(self) -> dict[str, np.ndarray]:
+        """Every leg's records; refuses a stream that ended early."""
+        if self._rest:
+            raise ValueError(f"the sample stream ended inside a frame ({len(self._rest)} "
+                             "bytes left over)")
+        short = {leg: (self._filled[leg], a.size) for leg, a in self._legs.items()
+                 if self._filled[leg] != a.size}
+        if short:
+            raise ValueError(f"the sample stream ended early (records got/announced: "
+                             f"{short})")
+        return self._legs
+
+
+def read_blosc2_stream(body: bytes, headers: Mapping[str, str]) -> dict[str, np.ndarray]:
+    """A client's decoder of a whole ``format=blosc2`` body (see :class:`SampleStreamReader`
+    to decode while it arrives)."""
+    reader = SampleStreamReader.for_response(headers)
+    reader.feed(body)
+    return reader.records()
+
+
+def fetch_records(client: httpx.Client, session_id: int) -> dict[str, np.ndarray]:
+    """A whole recording at full rate, by leg, as the core's sample records: the fastest
+    way a Python script gets it (``format=blosc2``, streamed and decoded as it arrives).
+    ``client`` is an :class:`httpx.Client` with the console's base URL and credentials."""
+    with client.stream("GET", f"/api/v1/sessions/{session_id}/samples",
+                       params={"format": "blosc2"}) as r:
+        r.raise_for_status()
+        reader = SampleStreamReader.for_response(r.headers)
+        for piece in r.iter_raw(STREAM_READ_BYTES):
+            reader.feed(piece)
+    return reader.records()
 
 
 def _columns(row: dict[str, Any], legs: dict[str, np.ndarray]

@@ -18,7 +18,7 @@ from exocore.runtime.loop import STOP_CUT, STOP_HOLD, STOP_OFF, STOP_RELEASE
 from exocore.runtime.samples import SAMPLE_DTYPE, SAMPLE_FIELDS
 from exocore.runtime.states import STATES, SessionState
 from exocore.session import ROUTINE_DEVICES
-from server.storage import Store, decode_chunk, decode_chunk_bytes
+from server.storage import Store, decode_chunk, decode_chunks_into
 
 #: Channels a client may ask for (the sample record's fields); units as the core defines.
 CHANNELS: dict[str, str] = {name: doc.split(":")[0] if ":" in doc else ""
@@ -32,14 +32,20 @@ def read_samples(store: Store, session_id: int, leg: str | None = None,
                  every: int = 1) -> dict[str, np.ndarray]:
     """Every stored sample of each leg (in ``[t0, t1]`` when given; every ``every``-th
     period, see :func:`decimate`), by leg. Decimated chunk by chunk, so a decimated read
-    never joins the whole recording."""
-    by_leg: dict[str, list[np.ndarray]] = {}
-    for row in store.chunks(session_id, leg, t0, t1):
-        by_leg.setdefault(row["leg"], []).append(
-            decimate(decode_chunk(row["codec"], row["data"]), every))
+    never joins the whole recording; at full rate every chunk is decoded into its place in
+    one array (:func:`server.storage.decode_chunks_into`)."""
+    rows = store.chunks(session_id, leg, t0, t1)
+    if every <= 1:
+        by_leg = decode_chunks_into(rows)
+    else:
+        parts: dict[str, list[np.ndarray]] = {}
+        for row in rows:
+            parts.setdefault(row["leg"], []).append(
+                decimate(decode_chunk(row["codec"], row["data"]), every))
+        by_leg = {name: np.concatenate(p) if len(p) > 1 else p[0]
+                  for name, p in parts.items()}
     out: dict[str, np.ndarray] = {}
-    for name, parts in by_leg.items():
-        arr = np.concatenate(parts) if len(parts) > 1 else parts[0]
+    for name, arr in by_leg.items():
         if t0 is not None or t1 is not None:
             lo = -math.inf if t0 is None else t0
             hi = math.inf if t1 is None else t1
@@ -48,14 +54,11 @@ def read_samples(store: Store, session_id: int, leg: str | None = None,
     return out
 
 
-def read_raw(store: Store, session_id: int) -> dict[str, list[bytes]]:
-    """Every stored sample record of each leg as the raw little-endian bytes, chunk by
-    chunk (no array is built and nothing joined: the caller joins every leg's chunks once,
-    the fastest way to hand a whole recording to a client)."""
-    parts: dict[str, list[bytes]] = {}
-    for row in store.chunks(session_id, None, None, None):
-        parts.setdefault(row["leg"], []).append(decode_chunk_bytes(row["codec"], row["data"]))
-    return parts
+def read_raw(store: Store, session_id: int) -> dict[str, np.ndarray]:
+    """Every stored sample record of each leg, the legs consecutive slices of one array
+    (:func:`server.storage.decode_chunks_into`): the fastest way to hand a whole recording
+    to a client, whose body is that array's memory as it is."""
+    return decode_chunks_into(store.chunks(session_id, None, None, None))
 
 
 def decimate(samples: np.ndarray, every: int) -> np.ndarray:

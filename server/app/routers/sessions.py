@@ -9,7 +9,6 @@ machine).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import AsyncIterator
 from importlib.metadata import version
@@ -19,7 +18,6 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.states import Command
 from exocore.validation import ConfigError
 from server.app import exports, recordings
@@ -40,7 +38,6 @@ from server.app.schemas import (
     SessionPatch,
 )
 from server.app.session_configs import PlannedSession, plan_session
-from server.storage import SAMPLE_CODEC
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
 
@@ -267,35 +264,34 @@ def samples(session_id: int, who: UserDep, console: ConsoleDep,
             t1: Annotated[float | None, Query(ge=0, le=1e6)] = None,
             every: Annotated[int, Query(ge=1, le=100000)] = 1,
             channels: Annotated[str | None, Query(max_length=400)] = None,
-            format_: Annotated[Literal["json", "binary", "lz4"], Query(alias="format")] = "json"
+            format_: Annotated[Literal["json", "binary", "lz4", "blosc2"],
+                              Query(alias="format")] = "json"
             ) -> Response:
     """Samples in ``[t0, t1]`` (session time, s), every ``every``-th period. JSON: the
     chosen ``channels`` (comma-separated sample fields, plus ``q_deg``/``q_ref_deg``
     clinical degrees) per leg. Binary: the core's sample records (numpy dtype in the
-    ``X-Sample-Dtype`` header), legs one after another (``X-Leg-Counts``). LZ4: the whole
-    recording's stored chunks, framed (see :func:`server.app.exports.lz4_stream`)."""
+    ``X-Sample-Dtype`` header), legs one after another (``X-Leg-Counts``). ``lz4`` and
+    ``blosc2``: the whole recording's compressed chunks, framed (see
+    :func:`server.app.exports.chunk_frames`; ``blosc2`` is the smaller and faster)."""
     row = session_for(console, who, session_id)
     if t0 is not None and t1 is not None and t1 < t0:
         raise unprocessable(["query", "t1"], f"t1 ({t1:g} s) is before t0 ({t0:g} s)")
     chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
     console.store.audit(who.user_id, "read_samples", "session", session_id)
-    if format_ == "lz4":
+    if format_ in exports.STREAM_CODECS:
         if t0 is not None or t1 is not None or every != 1:
-            raise unprocessable(["query", "format"], "format=lz4 is the whole recording as "
-                                "stored: no t0, t1 or every")
+            raise unprocessable(["query", "format"], f"format={format_} is the whole "
+                                "recording as stored: no t0, t1 or every")
         began = time.perf_counter()
         rows = console.store.chunks(session_id, None, None, None)
-        if any(r["codec"] != SAMPLE_CODEC for r in rows):
-            raise HTTPException(status.HTTP_409_CONFLICT, "this recording has chunks in an "
-                                "older codec: use format=binary")
-        frames = exports.lz4_frames(rows)
+        frames = exports.chunk_frames(rows, format_)
 
         async def send() -> AsyncIterator[bytes]:
             # The stored chunks as they are: nothing is decompressed or joined here.
             for piece in frames:
                 yield piece
         return StreamingResponse(send(), media_type="application/octet-stream", headers={
-            "X-Sample-Dtype": json.dumps(SAMPLE_DTYPE.newbyteorder("<").descr),
+            **exports.stream_headers(rows, format_),
             "Content-Length": str(sum(len(p) for p in frames)),
             "Server-Timing": _server_timing(began)})
     if format_ == "binary" and t0 is None and t1 is None and every == 1:
