@@ -42,8 +42,7 @@ import numpy as np
 
 from exocore.runtime.samples import SAMPLE_DTYPE
 from server.app.exports import (
-    STREAM_READ_BYTES,
-    SampleStreamReader,
+    fetch_records_and_response,
     read_blosc2_stream,
     read_lz4_stream,
 )
@@ -209,20 +208,6 @@ def _server_ms(r: httpx.Response) -> float:
     return float(m.group(1)) if m else float("nan")
 
 
-def _read_blosc2(api: httpx.Client, sid: int) -> tuple[dict[str, np.ndarray], float, int]:
-    """``format=blosc2`` as a script reads it (:func:`exports.fetch_records`: streamed,
-    each chunk decoded into its place as it arrives), keeping the Server-Timing figure."""
-    size = 0
-    with api.stream("GET", f"/api/v1/sessions/{sid}/samples",
-                    params={"format": "blosc2"}) as r:
-        r.raise_for_status()
-        reader = SampleStreamReader.for_response(r.headers)
-        for piece in r.iter_raw(STREAM_READ_BYTES):
-            reader.feed(piece)
-            size += len(piece)
-    return reader.records(), _server_ms(r), size
-
-
 def _readback(api: httpx.Client, sid: int, session: dict[str, Any]) -> dict[str, Any]:
     """Read the whole recording back READBACK_RUNS times in each form, the forms
     interleaved (medians): the same moment of a shared machine for each."""
@@ -233,9 +218,10 @@ def _readback(api: httpx.Client, sid: int, session: dict[str, Any]) -> dict[str,
     expected = 0
     for _ in range(READBACK_RUNS):
         t0 = time.perf_counter()
-        legs, server_ms, nbytes["blosc2"] = _read_blosc2(api, sid)
+        legs, r = fetch_records_and_response(api, sid)  # as scripts read it
         ms["blosc2"].append(time.perf_counter() - t0)
-        server["blosc2"].append(server_ms)
+        server["blosc2"].append(_server_ms(r))
+        nbytes["blosc2"] = int(r.headers["content-length"])
         counts = {leg: int(a.size) for leg, a in legs.items()}
         expected = sum(counts.values())
         t0 = time.perf_counter()

@@ -263,13 +263,19 @@ def fetch_records(client: httpx.Client, session_id: int) -> dict[str, np.ndarray
     """A whole recording at full rate, by leg, as the core's sample records: the fastest
     way a Python script gets it (``format=blosc2``, streamed and decoded as it arrives).
     ``client`` is an :class:`httpx.Client` with the console's base URL and credentials."""
+    return fetch_records_and_response(client, session_id)[0]
+
+
+def fetch_records_and_response(client: httpx.Client, session_id: int
+                               ) -> tuple[dict[str, np.ndarray], httpx.Response]:
+    """:func:`fetch_records`, with the (closed) response for its headers."""
     with client.stream("GET", f"/api/v1/sessions/{session_id}/samples",
                        params={"format": "blosc2"}) as r:
         r.raise_for_status()
         reader = SampleStreamReader.for_response(r.headers)
         for piece in r.iter_raw(STREAM_READ_BYTES):
             reader.feed(piece)
-    return reader.records()
+    return reader.records(), r
 
 
 def _columns(row: dict[str, Any], legs: dict[str, np.ndarray]
