@@ -107,7 +107,8 @@ def parse_leg_counts(header: str) -> dict[str, int]:
 #: LZ4 client of a new one) is transcoded on the way. The ``X-Sample-Stream`` header names
 #: the stream and its version (``blosc2/1``); a change of framing gets a new version.
 LEG_BYTE = {"left": 0, "right": 1}
-#: What a client reads per call off the socket: None yields each piece as it arrives.
+#: :func:`fetch_records`'s ``iter_raw`` chunk size: None yields each piece as httpx reads it
+#: (1 MiB was no faster: httpx joins its 64 KiB reads to make one).
 STREAM_READ_BYTES: int | None = None
 STREAM_CODECS = {"lz4": LZ4_CODEC, "blosc2": SAMPLE_CODEC}
 STREAM_VERSION = 1

@@ -77,10 +77,13 @@ def encode_chunk(samples: np.ndarray, codec: str = SAMPLE_CODEC) -> bytes:
     arr = _records(samples)
     if codec == SAMPLE_CODEC:
         return bytes(blosc2.compress2(arr, **_CPARAMS))
+    raw = arr.view(np.uint8)  # the records' bytes, not copied
     if codec == LZ4_CODEC:
-        return bytes(lz4.frame.compress(arr.tobytes(), compression_level=0))
+        # -1 ("fast acceleration"): what `format=lz4` costs a recording stored in Blosc2
+        # (an LZ4 client of a new recording) drops by a third for 1 % more bytes than 0.
+        return bytes(lz4.frame.compress(raw, compression_level=-1))
     if codec == _ZLIB_CODEC:
-        return zlib.compress(arr.tobytes())
+        return zlib.compress(raw)
     raise ValueError(f"sample chunk codec {codec!r} is not one of {', '.join(CODECS)}")
 
 
