@@ -77,7 +77,7 @@ def encode_chunk(samples: np.ndarray, codec: str = SAMPLE_CODEC) -> bytes:
     arr = _records(samples)
     if codec == SAMPLE_CODEC:
         return bytes(blosc2.compress2(arr, **_CPARAMS))
-    raw = arr.view(np.uint8)  # the records' bytes, not copied
+    raw = arr.view(np.uint8).data  # the records' bytes, not copied
     if codec == LZ4_CODEC:
         # -1 ("fast acceleration"): what `format=lz4` costs a recording stored in Blosc2
         # (an LZ4 client of a new recording) drops by a third for 1 % more bytes than 0.
