@@ -90,7 +90,7 @@ def encode_chunk(samples: np.ndarray, codec: str = SAMPLE_CODEC) -> bytes:
 def decode_chunk_bytes(codec: str, data: bytes) -> bytes:
     """The chunk's raw little-endian records."""
     if codec == SAMPLE_CODEC:
-        return bytes(blosc2.decompress2(data))
+        return bytes(blosc2.decompress2(data, nthreads=1))
     if codec == LZ4_CODEC:
         return bytes(lz4.frame.decompress(data))
     if codec == _ZLIB_CODEC:
@@ -105,13 +105,14 @@ def decode_chunk(codec: str, data: bytes) -> np.ndarray:
 
 def blosc2_records_into(data: bytes | memoryview, out: np.ndarray) -> None:
     """Decode one Blosc2 sample chunk into ``out`` (records, exactly its size): C-Blosc2
-    unshuffles straight into the caller's memory (threads: ``blosc2.nthreads``)."""
+    unshuffles straight into the caller's memory. One thread: a ~1 s chunk is one block,
+    and where it is not, two threads were 5–10× slower on this oversubscribed machine."""
     nbytes = blosc2.get_cbuffer_sizes(data)[0]
     if nbytes != out.nbytes:
         raise ValueError(f"a Blosc2 sample chunk holds {nbytes} bytes, not the "
                          f"{out.nbytes} of {out.size} records of {_SIZE} bytes")
     if nbytes:  # C-Blosc2 refuses an empty destination (an empty chunk has nothing to do)
-        blosc2.decompress2(data, dst=out)
+        blosc2.decompress2(data, dst=out, nthreads=1)
 
 
 def decode_chunk_into(codec: str, data: bytes, out: np.ndarray) -> None:
