@@ -20,16 +20,18 @@ for is taken, so the port it actually bound is checked and returned.
 
 from __future__ import annotations
 
-import io
 import ipaddress
 import logging
+import math
 import threading
 from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+from xml.etree import ElementTree as ET
 
 import numpy as np
 import viser
-import yourdfpy
-from viser.extras import ViserUrdf
+import viser.transforms as tf
 
 from exocore.validation import ConfigError
 
@@ -55,23 +57,169 @@ def check_loopback(host: str) -> None:
                                          f"got {host!r}: viser has no authentication")
 
 
+@dataclass(frozen=True, slots=True)
+class _Joint:
+    name: str
+    kind: str  # "revolute" or "fixed"
+    parent: str
+    child: str
+    xyz: tuple[float, float, float]  # [m] the joint's origin in its parent link's frame
+    rpy: tuple[float, float, float]  # [rad] URDF's fixed-axis roll, pitch, yaw
+    axis: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class _Visual:
+    link: str
+    shape: str  # "cylinder" or "box"
+    size: tuple[float, ...]  # [m] cylinder (radius, length); box (x, y, z)
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
+
+
+def _numbers(el: ET.Element | None, attribute: str, default: tuple[float, ...]
+             ) -> tuple[float, ...]:
+    """The numbers of ``el``'s ``attribute`` (URDF's defaults when either is missing)."""
+    text = None if el is None else el.get(attribute)
+    if text is None:
+        return default
+    try:
+        values = tuple(float(v) for v in text.split())
+    except ValueError:
+        values = ()
+    if len(values) != len(default):
+        raise ConfigError("urdf", f"{attribute}: expected {len(default)} numbers, got {text!r}")
+    return values
+
+
+def _vec3(el: ET.Element | None, attribute: str,
+          default: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[float, float, float]:
+    x, y, z = _numbers(el, attribute, default)
+    return (x, y, z)
+
+
+def _link_of(joint: ET.Element, tag: str) -> str:
+    el = joint.find(tag)
+    if el is None or "link" not in el.attrib:
+        raise ConfigError("urdf", f"joint {joint.get('name')!r} has no {tag} link")
+    return el.attrib["link"]
+
+
+def _parse_urdf(urdf: str) -> tuple[list[_Joint], list[_Visual]]:
+    """The joints and the link visuals of one of our URDFs (server/viewer/urdf.py writes
+    them: a chain of fixed and revolute joints, cylinder and box visuals)."""
+    try:
+        robot = ET.fromstring(urdf)
+    except ET.ParseError as err:
+        raise ConfigError("urdf", f"not a URDF (XML): {err}") from err
+    joints = [_Joint(name=el.get("name", ""), kind=el.get("type", ""),
+                     parent=_link_of(el, "parent"), child=_link_of(el, "child"),
+                     xyz=_vec3(el.find("origin"), "xyz"), rpy=_vec3(el.find("origin"), "rpy"),
+                     axis=_vec3(el.find("axis"), "xyz", (1.0, 0.0, 0.0)))
+              for el in robot.iter("joint")]
+    visuals = []
+    for link in robot.iter("link"):
+        for el in link.iter("visual"):
+            geometry = el.find("geometry")
+            shape = geometry[0] if geometry is not None and len(geometry) else None
+            if shape is None or shape.tag not in ("cylinder", "box"):
+                raise ConfigError("urdf", f"link {link.get('name')!r}: only cylinder and "
+                                          "box visuals are drawn")
+            size = (_numbers(shape, "radius", (0.0,)) + _numbers(shape, "length", (0.0,))
+                    if shape.tag == "cylinder" else _vec3(shape, "size"))
+            r, g, b, a = _numbers(el.find("material/color"), "rgba", (0.7, 0.7, 0.7, 1.0))
+            visuals.append(_Visual(link=link.get("name", ""), shape=shape.tag, size=size,
+                                   xyz=_vec3(el.find("origin"), "xyz"),
+                                   rpy=_vec3(el.find("origin"), "rpy"), rgba=(r, g, b, a)))
+    return joints, visuals
+
+
+class _Model:
+    """One drawing of a leg's URDF: a frame per joint origin, under it a frame that turns
+    about the joint's axis (the only thing a pose update changes), the links' shapes."""
+
+    def __init__(self, server: viser.ViserServer, root: str, joints: list[_Joint],
+                 visuals: list[_Visual], color: tuple[float, float, float, float] | None
+                 ) -> None:
+        server.scene.add_frame(root, show_axes=False)
+        frame_of = {"world": root}
+        self.axes: list[tuple[float, float, float]] = []
+        self.turning: list[viser.FrameHandle] = []
+        #: Each link's frames from the model's root down, whose poses compose to its pose.
+        self.chains: dict[str, tuple[viser.FrameHandle, ...]] = {"world": ()}
+        #: Each link visual's shape, in the URDF's order.
+        self.shapes: list[Any] = []
+        pending = list(joints)
+        while pending:  # parents before children, whatever the file's order
+            joint = next((j for j in pending if j.parent in frame_of), None)
+            if joint is None:
+                raise ConfigError("urdf", f"joints {[j.name for j in pending]} do not hang "
+                                          "from the world link")
+            pending.remove(joint)
+            at = f"{frame_of[joint.parent]}/{joint.name}"
+            chain = self.chains[joint.parent] + (server.scene.add_frame(
+                at, show_axes=False, position=joint.xyz,
+                wxyz=tf.SO3.from_rpy_radians(*joint.rpy).wxyz),)
+            if joint.kind == "revolute":
+                at = f"{at}/q"
+                self.turning.append(server.scene.add_frame(at, show_axes=False))
+                self.axes.append(joint.axis)
+                chain += (self.turning[-1],)
+            elif joint.kind != "fixed":
+                raise ConfigError("urdf", f"joint {joint.name!r}: only revolute and fixed "
+                                          "joints are drawn")
+            frame_of[joint.child] = at
+            self.chains[joint.child] = chain
+        for n, v in enumerate(visuals):
+            rgba = color or v.rgba
+            rgb = (round(255 * rgba[0]), round(255 * rgba[1]), round(255 * rgba[2]))
+            opacity = rgba[3] if rgba[3] < 1.0 else None
+            name = f"{frame_of[v.link]}/visual_{n}"
+            wxyz = tf.SO3.from_rpy_radians(*v.rpy).wxyz
+            if v.shape == "cylinder":
+                self.shapes.append(server.scene.add_cylinder(
+                    name, radius=v.size[0], height=v.size[1], color=rgb, opacity=opacity,
+                    cast_shadow=False, receive_shadow=False, wxyz=wxyz, position=v.xyz))
+            else:
+                self.shapes.append(server.scene.add_box(
+                    name, dimensions=(v.size[0], v.size[1], v.size[2]), color=rgb,
+                    opacity=opacity, cast_shadow=False, receive_shadow=False, wxyz=wxyz,
+                    position=v.xyz))
+
+    def pose(self, q: np.ndarray) -> None:
+        """[rad] one angle per revolute joint, in the URDF's order."""
+        for handle, (ax, ay, az), angle in zip(self.turning, self.axes, q, strict=True):
+            c, s = math.cos(0.5 * angle), math.sin(0.5 * angle)
+            handle.wxyz = (c, ax * s, ay * s, az * s)
+
+
 class LegView:
-    """One leg in the scene: its measured pose and the desired pose's ghost."""
+    """One leg in the scene: its measured pose and the desired pose's ghost.
+
+    Decision: drawn from the URDF with viser's own shapes (a cylinder or box per link
+    visual, a frame per joint), not with viser's URDF loader (``ViserUrdf``). The loader's
+    meshes come through glTF, whose default material is fully metallic, so they need an
+    environment map to be seen; image-based lighting doubled the cost of every frame in
+    software WebGL (a clinic PC without a GPU, the test machine: 25 → 36-60 frames a second
+    alone). And a pose update there is the URDF's whole forward kinematics plus every
+    frame's pose (3.5 ms of Python for two legs, measured and ghost, on the server's
+    thread); here it is one quaternion per joint. tests/test_viewer_scene.py checks the
+    drawn frames against the URDF's forward kinematics (yourdfpy).
+    """
 
     def __init__(self, server: viser.ViserServer, leg: str, urdf: str) -> None:
         root = f"/{leg}"
         server.scene.add_frame(root, show_axes=False, position=(0.0, LEG_OFFSET_Y[leg], 0.0))
-        self.measured = ViserUrdf(server, yourdfpy.URDF.load(io.StringIO(urdf)),
-                                  root_node_name=f"{root}/measured")
-        self.desired = ViserUrdf(server, yourdfpy.URDF.load(io.StringIO(urdf)),
-                                 root_node_name=f"{root}/desired",
-                                 mesh_color_override=GHOST_RGBA)
-        self.joint_names = self.measured.get_actuated_joint_names()
+        joints, visuals = _parse_urdf(urdf)
+        self.measured = _Model(server, f"{root}/measured", joints, visuals, None)
+        self.desired = _Model(server, f"{root}/desired", joints, visuals, GHOST_RGBA)
+        self.joint_names = tuple(j.name for j in joints if j.kind == "revolute")
 
     def show(self, q: np.ndarray, q_ref: np.ndarray) -> None:
         """Pose both models [rad, model coordinates, one per joint]."""
-        self.measured.update_cfg(np.asarray(q, dtype=float))
-        self.desired.update_cfg(np.asarray(q_ref, dtype=float))
+        self.measured.pose(np.asarray(q, dtype=float))
+        self.desired.pose(np.asarray(q_ref, dtype=float))
 
 
 class SessionScene:
@@ -104,11 +252,25 @@ class SessionScene:
         # soft-shadow sampling per pixel, for nothing a therapist reads off the view; on a
         # machine without a GPU (WebGL in software) they were most of the browser's work.
         self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+        # No environment map (image-based lighting): the links' plain materials are lit by
+        # the default lights alone, at half the cost per frame in software WebGL (LegView).
+        self.server.scene.configure_environment_map(hdri=None)
+        # What the environment map gave, cheaply: an even fill from the sky and the floor, and
+        # a key light from the camera's side (the default lights shine from above and below,
+        # at grazing angles on an upright leg).
+        self.server.scene.add_light_hemisphere("/lights/fill", sky_color=(255, 255, 255),
+                                               ground_color=(110, 110, 120), intensity=1.2)
+        self.server.scene.add_light_directional("/lights/key", intensity=1.5,
+                                                position=(1.0, -2.0, 1.5))
         self.server.scene.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1,
                                     position=(0.0, 0.0, 0.0))
         self.server.initial_camera.position = (0.6, -1.9, 1.0)
         self.server.initial_camera.look_at = (0.2, 0.0, 0.5)
-        self.legs = {leg: LegView(self.server, leg, text) for leg, text in urdfs.items()}
+        try:
+            self.legs = {leg: LegView(self.server, leg, text) for leg, text in urdfs.items()}
+        except Exception:
+            self.server.stop()  # a URDF the view cannot draw leaves no server behind
+            raise
         log.info("viewer on %s:%d with legs %s", host, bound, sorted(self.legs))
 
     def show(self, q: Mapping[str, np.ndarray], q_ref: Mapping[str, np.ndarray]) -> None:
