@@ -248,9 +248,30 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
         fault = (row.get("live") or {}).get("fault") or row.get("fault")
         assert fault in TIMING_FAULTS, f"session {sid} faulted: {fault} {row.get('fault_message')}"
+        end_session(page, sid)
         warnings.warn(f"session {sid} faulted on timing ({fault}); "
                       f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
     raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
+
+
+def end_session(page: Page, sid: int, by_button: bool = False) -> None:
+    """End a session that no longer moves (idle, faulted, e-stopped) with Stop — the page's
+    button, or ``POST …/stop`` — and wait until its loop has exited. Why the tests do it
+    before starting the next session: a latched session's 1 kHz loop keeps running (and
+    keeps its CPU at real-time priority) until it is acknowledged or ended, so a faulted
+    session left behind took one of the machine's two CPUs from the next one's checks."""
+    if by_button:
+        page.click("#stop")
+    else:
+        answer = api(page, "POST", f"/sessions/{sid}/stop")
+        assert answer["status"] in (200, 409), answer  # 409: it had ended already
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:
+        row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+        if not row.get("live"):
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"session {sid} still runs 30 s after Stop: {row.get('live')}")
 
 
 def timing_fault(page: Page, sid: int) -> str | None:

@@ -41,7 +41,7 @@ from __future__ import annotations
 import json
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import pytest
 from playwright.sync_api import Browser, Page
@@ -53,6 +53,7 @@ from tests.e2e_console import (
     START_ATTEMPTS,
     Served,
     api,
+    end_session,
     estop_shown_after,
     launch_browser,
     open_page,
@@ -66,6 +67,7 @@ from tests.e2e_console import (
     viewer_canvas,
     wait_changed,
     wait_drawn,
+    wait_state,
 )
 
 
@@ -129,12 +131,19 @@ def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
             fault = timing_fault(page, sid)
             if fault is None:
                 raise
+            end_session(page, sid)
             warnings.warn(f"session {sid} faulted on timing ({fault}) during the checks; "
                           f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
     else:
         raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
     shot(page, "07-live-session", full_page=False)
     assert serious_violations(page) == []
+
+
+#: Animation frames the 3D view must draw, one after another, to count as drawing.
+VIEW_FRAMES = 5
+#: [s] ... within this long (a view that draws nothing for that long is stuck, not slow).
+VIEW_FRAMES_WITHIN_S = 20.0
 
 
 def the_3d_view_runs_in_its_own_process(page: Page) -> None:
@@ -152,16 +161,23 @@ def the_3d_view_runs_in_its_own_process(page: Page) -> None:
     frames = [t["url"] for t in targets if t["type"] == "iframe" and "/viewer/live-" in t["url"]]
     assert frames, f"the 3D view is not an out-of-process frame: {targets}"
     assert all(not url.startswith(page_origin + "/") for url in frames)
-    # And it is rendering: viser's client draws on animation frames (the pictures of its
-    # drawing, and of the legs moving, are the test above; a screenshot of the page now
-    # would wait for a composited frame of the whole page, which is not what is tested).
+    # And it keeps drawing: animation frames follow one another in the view's own window
+    # (viser's client draws on them; the pictures of its drawing, and of the legs moving,
+    # are the test above). How fast is not asserted: with WebGL on the CPU of a 2-core
+    # machine that also runs the 1 kHz loop it is whatever CPU is left (5-17 frames a
+    # second measured here, 1 once in CI), and speed is a benchmark's business, not a
+    # test's; the rate is printed.
     view = next(f for f in page.frames if "/viewer/live-" in f.url)
-    frames_in_a_second = view.evaluate("""() => new Promise((done) => {
-        let n = 0; const t0 = performance.now();
-        const tick = () => { n += 1;
-            if (performance.now() - t0 < 1000) requestAnimationFrame(tick); else done(n); };
-        requestAnimationFrame(tick); })""")
-    assert frames_in_a_second >= 2
+    frames, seconds = view.evaluate("""([n, limit]) => new Promise((done) => {
+        let k = 0;
+        const start = performance.now();
+        setTimeout(() => done([k, (performance.now() - start) / 1000]), limit * 1000);
+        requestAnimationFrame((t0) => {
+            const tick = (t) => { k += 1;
+                if (k < n) requestAnimationFrame(tick); else done([k, (t - t0) / 1000]); };
+            requestAnimationFrame(tick); }); })""", [VIEW_FRAMES, VIEW_FRAMES_WITHIN_S])
+    assert frames == VIEW_FRAMES, f"the 3D view drew {frames} frames in {seconds:.1f} s"
+    print(f"3D view: {frames} animation frames in {seconds:.2f} s after its first")
     # Wide enough for viser's full layout (36em), whose control panel the scene folds; below
     # it viser's narrow layout opens its panel over the legs (web/styles.css, .live-grid).
     assert view.evaluate("() => innerWidth / parseFloat(getComputedStyle("
@@ -199,30 +215,58 @@ def press_to_shown(page: Page) -> float:
     return total
 
 
+def press_estop_on_a_running_session(page: Page, legs: str, press: Callable[[], None],
+                                     fresh: bool) -> float:
+    """[s] press to ``estopped`` (press_to_shown) on a running live session of ``legs``,
+    the 3D view loaded and rendering: a fresh session when ``fresh`` or when the one shown
+    no longer runs. A session that stopped itself on timing before the press took effect
+    (the page then reads ``faulted``, and its alarm says the E-STOP found it not running)
+    is started afresh, at most START_ATTEMPTS times, with a warning, as in start_running:
+    what is measured here is the press's way to the page, which such a session never took.
+    Any other outcome fails at once."""
+    for attempt in range(START_ATTEMPTS):
+        if fresh or attempt or page.text_content("#state") != "running":
+            patient_id = patient_of_page(page)
+            page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
+            page.wait_for_selector("h1:has-text('Patient L-001')")
+            session_form(page, legs, preview=False, duration_s=LIVE_SESSION_S)
+            start_running(page, patient_id, legs)
+        sid = int(page.url.split("/sessions/")[1].split("/")[0])
+        the_3d_view_runs_in_its_own_process(page)
+        watch_the_press(page)
+        press()
+        wait_state(page, ("estopped", "faulted"), 10.0)
+        if page.text_content("#state") == "estopped":
+            shown = press_to_shown(page)
+            shot(page, f"08-live-estopped-{legs}", full_page=False)
+            # The therapist ends the e-stopped session (Stop): its loop exits, and the
+            # next test's session has the machine to itself.
+            end_session(page, sid, by_button=True)
+            return shown
+        fault = timing_fault(page, sid)
+        if fault is None:
+            wait_state(page, ("estopped",), 0.1)  # fails with what the page shows
+        end_session(page, sid)
+        warnings.warn(f"session {sid} faulted on timing ({fault}) before the E-STOP; "
+                      f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
+    raise AssertionError(f"no session kept its timing until the E-STOP in {START_ATTEMPTS} "
+                         "attempts")
+
+
 def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:
-    if page.text_content("#state") != "running":  # it may have faulted on timing since
-        patient_id = patient_of_page(page)
-        page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
-        page.wait_for_selector("h1:has-text('Patient L-001')")
-        session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
-        start_running(page, patient_id, "both")
-    the_3d_view_runs_in_its_own_process(page)
-    watch_the_press(page)
-    page.click("#estop")
-    assert press_to_shown(page) < ESTOP_DEADLINE_S
-    shot(page, "08-live-estopped", full_page=False)
+    # the session of the test above, when it still runs (it may have faulted on timing since)
+    shown = press_estop_on_a_running_session(page, "both", lambda: page.click("#estop"),
+                                             fresh=False)
+    assert shown < ESTOP_DEADLINE_S
 
 
 def test_estop_by_keyboard_shows_estopped_within_one_second(page: Page) -> None:
-    patient_id = patient_of_page(page)
-    page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
-    page.wait_for_selector("h1:has-text('Patient L-001')")
-    session_form(page, "right", preview=False, duration_s=LIVE_SESSION_S)
-    start_running(page, patient_id, "right")
-    the_3d_view_runs_in_its_own_process(page)
-    # E-STOP is reachable from the keyboard: Tab reaches it first, and Esc anywhere presses it
-    page.keyboard.press("Tab")
-    assert page.evaluate("() => document.activeElement.id") == "estop"
-    watch_the_press(page)
-    page.keyboard.press("Escape")
-    assert press_to_shown(page) < ESTOP_DEADLINE_S
+    def tab_then_escape() -> None:
+        # E-STOP is reachable from the keyboard: Tab reaches it first, and Esc anywhere
+        # presses it
+        page.keyboard.press("Tab")
+        assert page.evaluate("() => document.activeElement.id") == "estop"
+        page.keyboard.press("Escape")
+
+    shown = press_estop_on_a_running_session(page, "right", tab_then_escape, fresh=True)
+    assert shown < ESTOP_DEADLINE_S
