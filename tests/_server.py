@@ -66,14 +66,15 @@ def free_port() -> int:
 class LiveServer:
     """``exoconsole serve`` in its own process (killable), on a loopback port."""
 
-    def __init__(self, data_dir: Path, port: int | None = None) -> None:
+    def __init__(self, data_dir: Path, port: int | None = None,
+                 env: dict[str, str] | None = None) -> None:
         self.data_dir = data_dir
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log = data_dir / f"server-{self.port}-{time.monotonic_ns()}.log"
         data_dir.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log, "w")  # noqa: SIM115 - closed in stop()
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
              "--data-dir", str(data_dir)], stdout=self._log, stderr=subprocess.STDOUT,
@@ -128,8 +129,9 @@ class LiveServer:
 
 
 @contextmanager
-def live_server(data_dir: Path) -> Iterator[LiveServer]:
-    server = LiveServer(data_dir)
+def live_server(data_dir: Path, env: dict[str, str] | None = None) -> Iterator[LiveServer]:
+    """``exoconsole serve`` on ``data_dir``; ``env``: extra ``EXO_*`` settings."""
+    server = LiveServer(data_dir, env=env)
     try:
         yield server
     finally:

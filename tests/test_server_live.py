@@ -5,6 +5,7 @@ the crash test (SIGKILL during a real-time session)."""
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import subprocess
 import sys
@@ -189,3 +190,71 @@ def test_crash_sigkill_during_a_realtime_session(tmp_path: Path) -> None:
     assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     conn.close()
 
+
+
+def _ended_within(api: httpx.Client, sid: int, seconds: float) -> dict[str, Any]:
+    deadline = time.monotonic() + seconds
+    while True:
+        row = dict(api.get(f"/api/v1/sessions/{sid}").json())
+        if row["ended_at"] is not None:
+            return row
+        assert time.monotonic() < deadline, f"session {sid} still runs after {seconds} s: {row}"
+        time.sleep(0.2)
+
+
+def test_a_session_left_latched_ends_by_itself_and_an_attended_one_does_not(
+        tmp_path: Path) -> None:
+    """A faulted real-time session nobody watches ends after ``unattended_end_s`` (its
+    1 kHz loop would hold a CPU until the server stopped), with its status, fault and every
+    recorded sample kept; one whose client keeps sending heartbeats stays, latched, until
+    Stop."""
+    limit = 10.0  # the setting's minimum
+    with live_server(tmp_path / "data", env={"EXO_UNATTENDED_END_S": f"{limit:g}"}) as server:
+        token = server.admin_token()
+        with _api(server, token) as api:
+            pid = api.post("/api/v1/patients", json=PATIENT).raise_for_status().json()["id"]
+            body = {"patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60}
+            # One session at a time, as a clinic runs them (two 1 kHz loops at real-time
+            # priority on a 2-core machine is a timing test of its own).
+            # Attended: heartbeats, an e-stop, and heartbeats on while it stays latched.
+            aid = api.post("/api/v1/sessions", json=body).raise_for_status().json()["id"]
+            t0 = time.monotonic()
+            api.post(f"/api/v1/sessions/{aid}/heartbeat").raise_for_status()
+            api.post(f"/api/v1/sessions/{aid}/estop").raise_for_status()
+            while time.monotonic() - t0 < limit + 5.0:
+                api.post(f"/api/v1/sessions/{aid}/heartbeat").raise_for_status()
+                time.sleep(0.25)
+            still = api.get(f"/api/v1/sessions/{aid}").json()
+            assert still["ended_at"] is None and still["live"]["state"] == "estopped", still
+            assert api.post(f"/api/v1/sessions/{aid}/stop").status_code == 200
+            done = _ended_within(api, aid, 30.0)
+            assert done["status"] == "estopped"
+            assert "unattended" not in [e["kind"] for e in
+                                        api.get(f"/api/v1/sessions/{aid}/events").json()]
+            # Left alone: no heartbeat, so it faults within a second and stays latched.
+            sid = api.post("/api/v1/sessions", json=body).raise_for_status().json()["id"]
+            row = _ended_within(api, sid, limit + 30.0)
+            assert row["status"] == "faulted" and row["fault"] == "heartbeat", row
+            assert row["live"] is None
+            events = api.get(f"/api/v1/sessions/{sid}/events").json()
+            kinds = [e["kind"] for e in events]
+            assert kinds.index("unattended") < kinds.index("ended"), kinds
+            unattended = next(e for e in events if e["kind"] == "unattended")
+            assert unattended["detail"]["state"] == "faulted"
+            assert limit <= unattended["detail"]["unattended_s"] < limit + 5.0
+            # every period the loop ran is in the recording, in order
+            got = api.get(f"/api/v1/sessions/{sid}/samples",
+                          params={"channels": "t,period"}).json()["legs"]["right"]
+            periods = np.asarray(got["period"])
+            assert periods.size == row["outcome"]["periods"] - row["skipped_periods"]
+            assert np.all(np.diff(periods) > 0)
+
+
+@pytest.mark.parametrize("value", ["9.9", "86401", "soon"])
+def test_the_unattended_limit_is_checked_by_name(tmp_path: Path, value: str) -> None:
+    proc = subprocess.run([sys.executable, "-m", "server.cli", "serve", "--port", "0",
+                           "--data-dir", str(tmp_path)], capture_output=True, text=True,
+                          timeout=120, cwd=REPO, env={**os.environ,
+                                                      "EXO_UNATTENDED_END_S": value})
+    assert proc.returncode != 0
+    assert "unattended_end_s" in proc.stdout + proc.stderr, proc.stdout + proc.stderr

@@ -16,6 +16,17 @@ require one, and the drain thread sends them itself.
 
 If the server process dies, the loop sees its command pipe close and makes itself safe
 (the runtime's ``host_lost``); the next start marks the session ``interrupted``.
+
+Unattended sessions end. A latched (faulted, e-stopped) or idle real-time session keeps its
+1 kHz loop running, at real-time priority on a CPU of its own, until it is acknowledged or
+stopped: that is how a therapist can acknowledge an e-stop and carry on. One left behind
+(the page closed, or the therapist went on to the next patient) held that CPU for as long as
+the server ran, and the next session's loop shared the machine with it (on 2 cores its
+checks slowed 5-10×: the e-stopped session of one e2e test under the next). So once nothing
+moves and no client has sent a heartbeat or a command for ``unattended_end_s`` (setting
+``EXO_UNATTENDED_END_S``, default 120 s), the session ends as Stop would end it, with an
+``unattended`` event saying so; its status (``estopped``, ``faulted``, ``stopped`` for an
+idle one) and its recording are kept as they are.
 """
 
 from __future__ import annotations
@@ -91,7 +102,8 @@ class Viewer:
 class LiveSession:
     def __init__(self, session_id: int, config: RuntimeConfig, leg: str, store: Store,
                  flush_seconds: float, live_rate_hz: float,
-                 on_end: Callable[[LiveSession], None]) -> None:
+                 on_end: Callable[[LiveSession], None],
+                 unattended_end_s: float = 120.0) -> None:
         self.session_id = session_id
         self.config = config
         self.leg = leg
@@ -117,6 +129,8 @@ class LiveSession:
         self._seq: dict[str, int] = {}
         self._last_write: Any = None  # the newest queued chunk write (awaited at the end)
         self._started_sent = False
+        self.unattended_end_s = unattended_end_s
+        self._attended_at = time.monotonic()  # the last client heartbeat or command
 
     # -- life -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -141,6 +155,7 @@ class LiveSession:
     def command(self, command: Command) -> None:
         """Forward ``command`` to the loop; :class:`SessionEndedError` once it has ended."""
         self._check_running()
+        self._attended_at = time.monotonic()
         if command is Command.START and not self._started_sent:
             self._started_sent = True
             self.store.update_session(self.session_id, started_at=time.time())
@@ -287,6 +302,8 @@ class LiveSession:
                     last_flush = now
                 if not alive:
                     break
+                if not fast and self._unattended(now):
+                    self._end_unattended(now)
                 if fast and now - last_hb > FAST_HEARTBEAT:
                     self._own_heartbeat()
                     last_hb = now
@@ -303,6 +320,20 @@ class LiveSession:
             logger.exception("session %d: the drain thread failed", self.session_id)
         finally:
             self._finish()
+
+    def _unattended(self, now: float) -> bool:
+        return (self.state in IDLE_OR_LATCHED and not self._closing.is_set()
+                and now - self._attended_at >= self.unattended_end_s)
+
+    def _end_unattended(self, now: float) -> None:
+        """End a session nobody attends (see the module's docstring): as Stop does."""
+        idle_for = now - self._attended_at
+        logger.info("session %d: %s and unattended for %.0f s: ending it", self.session_id,
+                    self.state.value, idle_for)
+        self.store.add_event(self.session_id, "unattended",
+                             {"state": self.state.value, "unattended_s": round(idle_for, 1),
+                              "limit_s": self.unattended_end_s}, t=self.last_t, wait=False)
+        self._closing.set()  # the next turn drops the loop's host: it makes itself safe
 
     def _finish(self) -> None:
         outcome = self.process.result(2.0)
@@ -347,8 +378,9 @@ class RunningSessions:
     """The sessions this server runs now, by session id."""
 
     def __init__(self, store: Store, max_running: int, flush_seconds: float,
-                 live_rate_hz: float) -> None:
+                 live_rate_hz: float, unattended_end_s: float = 120.0) -> None:
         self.store = store
+        self.unattended_end_s = unattended_end_s
         self.max_running = max_running
         self.flush_seconds = flush_seconds
         self.live_rate_hz = live_rate_hz
@@ -366,7 +398,7 @@ class RunningSessions:
     def launch(self, session_id: int, config: RuntimeConfig, leg: str) -> LiveSession:
         """Spawn the session's loop (blocks until it is ready; raises if it cannot start)."""
         live = LiveSession(session_id, config, leg, self.store, self.flush_seconds,
-                           self.live_rate_hz, self._ended)
+                           self.live_rate_hz, self._ended, self.unattended_end_s)
         with self._lock:
             if len(self._live) >= self.max_running:
                 raise RuntimeError(f"{self.max_running} sessions are already running")

@@ -110,7 +110,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         console = Console(
             settings=settings, db=db, store=store, catalogue=default_catalogue(),
             sessions=RunningSessions(store, settings.max_running_sessions,
-                                     settings.flush_seconds, settings.live_rate_hz),
+                                     settings.flush_seconds, settings.live_rate_hz,
+                                     settings.unattended_end_s),
             limiter=LoginLimiter(settings.login_attempts, settings.login_window_s),
             passwords=Passwords(settings.argon2_time_cost, settings.argon2_memory_kib))
         console.interrupted_at_start = store.mark_unfinished_interrupted()

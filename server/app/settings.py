@@ -42,6 +42,12 @@ class Settings(BaseSettings):
                                  description="samples reach the database at least this often")
     live_rate_hz: float = Field(default=100.0, ge=30, le=1000,
                                 description="rate of the decimated samples sent to viewers")
+    unattended_end_s: float = Field(
+        default=120.0, ge=10.0, le=86400.0,
+        description="[s] a real-time session that nothing moves (idle, faulted, e-stopped) "
+                    "and that no client has sent a heartbeat or command for this long ends "
+                    "by itself (its 1 kHz loop otherwise holds a CPU until someone presses "
+                    "Stop); at least 10 s, longer than any controlled stop (6.5 s)")
     web_dir: Path | None = Field(default=None,
                                  description="static console (default: the repo's web/)")
 
