@@ -23,6 +23,13 @@ shared 2-core machine its sessions faulted on timing; the causes found and fixed
 
 * the charts painted on requestAnimationFrame, whose frames wait for the 3D view's software
   WebGL (they now paint on a timer, web/charts.js), and the 3D view cast shadows.
+* an e-stopped session was never ended: a latched session's 1 kHz loop runs until it is
+  acknowledged or stopped, so the next test ran two loops on the 2 cores (the keyboard
+  test's view drew 5 frames in 6.5 s and its E-STOP showed after 880 ms; 0.6 s and 90 ms
+  once the first was ended). Every session is now ended (end_session) before the next one,
+  and the console ends unattended ones by itself (server/app/live_sessions.py);
+* the 3D view lit by an environment map and posed through viser's URDF loader (half the
+  frame rate in software WebGL, 7× the server's pose cost; server/viewer/scene.py).
 
 The E-STOP tests press E-STOP with the 3D view loaded and rendering. They once unloaded it
 first: with WebGL on the CPU the 3D view, a frame of the page's own origin, ran on the page's
@@ -33,7 +40,9 @@ process of its own; the_3d_view_runs_in_its_own_process checks that it does.
 Headless Chromium's timer throttling was not a cause: Playwright launches it with
 ``--disable-background-timer-throttling`` and ``--disable-renderer-backgrounding``
 (tests/e2e_browser.py names them too). A session that still faults on timing (a machine
-busier than CI) is started afresh, at most START_ATTEMPTS times, with a warning.
+busier than CI) is started afresh, at most START_ATTEMPTS times, with a warning; so is an
+E-STOP test's session that stopped itself on timing before the press (CI once saw a 50 ms
+stall of the loop, at real-time priority on a CPU of its own, 3.4 s into the session).
 """
 
 from __future__ import annotations
