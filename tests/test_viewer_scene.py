@@ -79,6 +79,26 @@ def test_the_measured_leg_has_the_urdfs_colours_and_the_ghost_is_translucent(dra
             assert shape.opacity == pytest.approx(GHOST_RGBA[3])
 
 
+def test_an_axis_that_is_not_unit_length_turns_the_link_the_same(drawn) -> None:
+    """URDF axes should be unit vectors; a longer one is normalised, not a scaled quaternion."""
+    scene, urdfs = drawn
+    leg = next(iter(scene.legs))
+    text = urdfs[leg].replace('xyz="0 -1 0"', 'xyz="0 -2.5 0"')
+    assert text != urdfs[leg]
+    other = SessionScene({leg: text})
+    try:
+        q = {leg: np.array([0.7, -1.1])}
+        other.show(q, q)
+        scene.show({k: np.array([0.7, -1.1]) for k in scene.legs},
+                   {k: np.array([0.7, -1.1]) for k in scene.legs})
+        for mine, theirs in zip(other.legs[leg].measured.turning,
+                                scene.legs[leg].measured.turning, strict=True):
+            np.testing.assert_allclose(mine.wxyz, theirs.wxyz, atol=1e-12)
+            assert np.linalg.norm(mine.wxyz) == pytest.approx(1.0)
+    finally:
+        other.close()
+
+
 def test_a_pose_needs_one_angle_per_joint(drawn) -> None:
     scene, _ = drawn
     with pytest.raises(ValueError):
@@ -95,6 +115,8 @@ def test_a_pose_needs_one_angle_per_joint(drawn) -> None:
      '<joint name="j" type="fixed"><parent link="b"/><child link="a"/></joint></robot>',
      "urdf"),
     ("<robot", "urdf"),
+    ('<robot name="r"><link name="world"/><link name="a"/><joint name="j" type="revolute">'
+     '<axis xyz="0 0 0"/><parent link="world"/><child link="a"/></joint></robot>', "urdf"),
     ('<robot name="r"><link name="world"/><link name="a"/><joint name="j" type="fixed">'
      '<origin xyz="0 nan-ish 0"/><parent link="world"/><child link="a"/></joint></robot>',
      "urdf"),

@@ -162,9 +162,15 @@ class _Model:
                 at, show_axes=False, position=joint.xyz,
                 wxyz=tf.SO3.from_rpy_radians(*joint.rpy).wxyz),)
             if joint.kind == "revolute":
+                norm = math.hypot(*joint.axis)
+                if not math.isfinite(norm) or norm < 1e-9:
+                    raise ConfigError("urdf", f"joint {joint.name!r}: its axis "
+                                              f"{joint.axis} has no direction")
                 at = f"{at}/q"
                 self.turning.append(server.scene.add_frame(at, show_axes=False))
-                self.axes.append(joint.axis)
+                # unit axis: the pose's quaternion (cos q/2, sin q/2 · axis) assumes it
+                ax, ay, az = (c / norm for c in joint.axis)
+                self.axes.append((ax, ay, az))
                 chain += (self.turning[-1],)
             elif joint.kind != "fixed":
                 raise ConfigError("urdf", f"joint {joint.name!r}: only revolute and fixed "
@@ -200,12 +206,14 @@ class LegView:
     Decision: drawn from the URDF with viser's own shapes (a cylinder or box per link
     visual, a frame per joint), not with viser's URDF loader (``ViserUrdf``). The loader's
     meshes come through glTF, whose default material is fully metallic, so they need an
-    environment map to be seen; image-based lighting doubled the cost of every frame in
-    software WebGL (a clinic PC without a GPU, the test machine: 25 → 36-60 frames a second
-    alone). And a pose update there is the URDF's whole forward kinematics plus every
-    frame's pose (3.5 ms of Python for two legs, measured and ghost, on the server's
-    thread); here it is one quaternion per joint. tests/test_viewer_scene.py checks the
-    drawn frames against the URDF's forward kinematics (yourdfpy).
+    environment map to be seen, and image-based lighting is costly in software WebGL (a
+    clinic PC without a GPU, the test machine): the view alone drew 31.1 animation frames a
+    second with it, 49.3 now (medians, old and new alternating in one run). And a pose
+    update there is the URDF's whole forward kinematics plus every frame's pose: 3.37 ms of
+    Python for two legs, measured and ghost, on the server's thread; here it is one
+    quaternion per joint, 0.49 ms (medians of 400, alternating in one run).
+    tests/test_viewer_scene.py checks the drawn frames against the URDF's forward
+    kinematics (yourdfpy).
     """
 
     def __init__(self, server: viser.ViserServer, leg: str, urdf: str) -> None:
