@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import pickle
+import time
 
 import numpy as np
 import pytest
@@ -34,7 +35,7 @@ from exocore.bridges.harmonic_drive import (
     HarmonicDriveParams,
     HarmonicJointConfig,
 )
-from exocore.clock import ManualClock
+from exocore.clock import ManualClock, MonotonicClock
 from exocore.emulators.amt203 import (
     Amt203Emulator,
     EmulatedTorquePath,
@@ -552,3 +553,17 @@ def test_two_harmonic_joints_make_a_hip_knee_leg() -> None:
     assert reading.q.shape == (2,) and np.isnan(reading.qd).all()
     leg.close()
     assert not hip.amplifier.enabled and not knee.amplifier.enabled
+
+
+def test_a_rig_left_idle_answers_its_first_read_as_fast_as_any_other() -> None:
+    """On the real clock: the emulated link is integrated lazily, so a rig built and left
+    (while a loop starts up) used to integrate that whole backlog inside the first rd_pos
+    and overran its timeout ("still busy (0xA5) after 2.1-3.5 ms" in CI, on the default
+    2 ms). The idle NOP of check_link at open now brings the shaft up to date. Margins: a
+    1.5 s backlog took ~30 ms inside the read before; the read itself takes ~1 ms."""
+    rig_ = emulated_harmonic_joint(MonotonicClock(),
+                                   encoder_config=Amt203Config(timeout=10e-3))
+    time.sleep(1.5)
+    rig_.joint.open()
+    reading = rig_.joint.read()  # BridgeError("timeout") if the backlog lands in the read
+    assert math.isfinite(reading.position) and rig_.encoder.bytes_exchanged >= 6

@@ -210,9 +210,25 @@ class Amt203Emulator:
             miso = self._out.popleft()
         else:
             miso = IDLE
+            if mosi == NOP_A5 and self._op is None:
+                self._track_shaft()
         if mosi != NOP_A5 and self._busy == 0 and not self._out and self._op is None:
             self._start(mosi)
         return miso
+
+    def _track_shaft(self) -> None:
+        """Bring a lazily integrated shaft (:class:`JointPhysics`) up to now.
+
+        Why, on an idle NOP: a real encoder samples its shaft continuously, so how long ago
+        it was last read does not change how fast it answers. The emulated link is integrated
+        lazily, at the next read, in 0.1 ms substeps; a rig built and then left while the
+        loop started up (0.1 s on a slow start) integrated that whole backlog inside the first
+        ``rd_pos``, whose 2 ms timeout it overran ("still busy (0xA5) after 2.1-3.5 ms" in
+        CI). The driver's ``check_link`` at open is such a NOP: the backlog is integrated
+        there, outside any timed read. Only idle NOPs do it, so the loop's reads (command,
+        then NOPs inside the operation) integrate exactly as before."""
+        if self._frozen is None and callable(self._angle):
+            self._angle(self._clock.now())
 
     def _start(self, command: int) -> None:
         if command == RD_POS:
