@@ -211,11 +211,18 @@ def wait_state(page: Page, states: tuple[str, ...], timeout: float) -> float:
 #: time, not that the console misbehaved: on a shared 2-core machine running a software
 #: WebGL renderer they happen; the test then starts a fresh session (at most
 #: START_ATTEMPTS) and says so. Any other fault fails the test at once.
-TIMING_FAULTS = ("stall", "heartbeat")
+#: ``overrun`` is more than 5 periods in a row that ended after their deadline: CI saw one
+#: 70 ms into ``running`` with the live page still loading (a loop held off its CPU for
+#: several milliseconds, the same cause as a stall, spread out).
+TIMING_FAULTS = ("stall", "heartbeat", "overrun")
 #: [s] the live tests' sessions: still running when E-STOP is pressed (a 60 s one had
 #: finished before the 3D view's check on the loaded machine).
 LIVE_SESSION_S = 600.0
 START_ATTEMPTS = 3
+#: Every session a test started from the form (start_running), so that end_started can
+#: end whatever a failed test left running: one left behind keeps its 1 kHz loop on one of
+#: the two CPUs, and in CI each later test then failed on timing (two loops, then three).
+STARTED: list[int] = []
 
 
 def session_form(page: Page, legs: str, preview: bool, duration_s: float = 60.0) -> None:
@@ -243,6 +250,7 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         browser_at_priority()  # and any renderer made since (the 3D view's frame)
         wait_state(page, ("running", "faulted"), 60.0)
         sid = int(page.url.split("/sessions/")[1].split("/")[0])
+        STARTED.append(sid)
         if page.text_content("#state") == "running":
             return sid
         row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
@@ -272,6 +280,26 @@ def end_session(page: Page, sid: int, by_button: bool = False) -> None:
             return
         time.sleep(0.2)
     raise AssertionError(f"session {sid} still runs 30 s after Stop: {row.get('live')}")
+
+
+def end_started(page: Page, keep_shown_running: bool = False) -> None:
+    """End every session in STARTED whose loop still runs, but (``keep_shown_running``) the
+    one the page shows when it is running: no test leaves a session behind that the next
+    one does not watch."""
+    shown = (int(page.url.split("/sessions/")[1].split("/")[0])
+             if "/sessions/" in page.url else None)
+    kept = []
+    while STARTED:
+        sid = STARTED.pop()
+        row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
+        live = row.get("live")
+        if not live:
+            continue
+        if keep_shown_running and sid == shown and live.get("state") == "running":
+            kept.append(sid)
+        else:
+            end_session(page, sid)
+    STARTED.extend(kept)
 
 
 def timing_fault(page: Page, sid: int) -> str | None:

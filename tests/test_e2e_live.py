@@ -28,6 +28,11 @@ shared 2-core machine its sessions faulted on timing; the causes found and fixed
   test's view drew 5 frames in 6.5 s and its E-STOP showed after 880 ms; 0.6 s and 90 ms
   once the first was ended). Every session is now ended (end_session) before the next one,
   and the console ends unattended ones by itself (server/app/live_sessions.py);
+* a test that failed left its session running: the next tests ran two and three loops and
+  failed on timing one after another (CI, 22 Dec: an ``overrun`` fault 70 ms into
+  ``running``, not then counted as a timing fault, failed the first). After each test,
+  whatever its outcome, every session it started is ended but one its page shows running
+  (each_session_ended), and ``overrun`` is a timing fault;
 * the 3D view lit by an environment map and posed through viser's URDF loader (half the
   frame rate in software WebGL, 7× the server's pose cost; server/viewer/scene.py).
 
@@ -63,6 +68,7 @@ from tests.e2e_console import (
     Served,
     api,
     end_session,
+    end_started,
     estop_shown_after,
     launch_browser,
     open_page,
@@ -93,6 +99,14 @@ def browser() -> Iterator[Browser]:
 @pytest.fixture(scope="module")
 def page(browser: Browser) -> Iterator[Page]:
     yield from open_page(browser)
+
+
+@pytest.fixture(autouse=True)
+def each_session_ended(page: Page) -> Iterator[None]:
+    """After each test, passed or failed, every session it started is ended but the one its
+    page shows running (the mouse E-STOP test presses on the live test's session)."""
+    yield
+    end_started(page, keep_shown_running=True)
 
 
 def test_a_patient_to_treat(served: Served, page: Page) -> None:
@@ -228,11 +242,11 @@ def press_estop_on_a_running_session(page: Page, legs: str, press: Callable[[], 
                                      fresh: bool) -> float:
     """[s] press to ``estopped`` (press_to_shown) on a running live session of ``legs``,
     the 3D view loaded and rendering: a fresh session when ``fresh`` or when the one shown
-    no longer runs. A session that stopped itself on timing before the press took effect
-    (the page then reads ``faulted``, and its alarm says the E-STOP found it not running)
-    is started afresh, at most START_ATTEMPTS times, with a warning, as in start_running:
-    what is measured here is the press's way to the page, which such a session never took.
-    Any other outcome fails at once."""
+    no longer runs (each_session_ended has then ended it). A session that stopped itself on
+    timing before the press took effect (the page then reads ``faulted``, and its alarm says
+    the E-STOP found it not running) is started afresh, at most START_ATTEMPTS times, with
+    a warning, as in start_running: what is measured here is the press's way to the page,
+    which such a session never took. Any other outcome fails at once."""
     for attempt in range(START_ATTEMPTS):
         if fresh or attempt or page.text_content("#state") != "running":
             patient_id = patient_of_page(page)

@@ -240,6 +240,36 @@ def test_the_viewer_port_serves_the_page_origin_keyed_behind_the_login_and_nothi
         assert httpx.get(base + path, cookies={SESSION_COOKIE: cookie}).status_code == 404
 
 
+def test_a_logged_in_user_asking_for_a_view_not_theirs_is_told_404_not_to_log_in(
+        demo_console: tuple[TestClient, FastAPI, str, str]) -> None:
+    """401 means "log in"; a logged-in therapist asking for a missing view, or another
+    clinic's, gets the API's answer for both: 404 (one is not told from the other)."""
+    client, app, view, cookie = demo_console
+    admin = TestClient(app)
+    admin_h = login(admin, "demo-admin", DEMO_PASSWORD)
+    r = admin.post("/api/v1/clinics", json={"name": "Clinic B"}, headers=admin_h)
+    assert r.status_code == 201, r.text
+    r = admin.post("/api/v1/users", json={"username": "bob", "password": DEMO_PASSWORD,
+                                          "role": "therapist", "clinic_id": r.json()["id"]},
+                   headers=admin_h)
+    assert r.status_code == 201, r.text
+    bob = TestClient(app)
+    login(bob, "bob", DEMO_PASSWORD)
+    sid = client.get("/api/v1/sessions").json()["items"][0]["id"]
+    base = f"http://127.0.0.1:{app.state.viewer_port}"
+    missing = ["replay-nope", "live-999999", "live-x"]
+    for who, views in ((client, missing), (bob, [*missing, view, f"live-{sid}"])):
+        for asked in views:
+            r = who.get(f"/viewer/{asked}/", follow_redirects=False)
+            assert r.status_code == 404, (asked, r.status_code, r.text)
+    bob_cookie = bob.cookies.get(SESSION_COOKIE)
+    assert httpx.get(f"{base}/viewer/{view}/", cookies={SESSION_COOKIE: bob_cookie}
+                     ).status_code == 404
+    assert httpx.get(f"{base}/viewer/{view}/").status_code == 401
+    assert httpx.get(f"{base}/viewer/{view}/", cookies={SESSION_COOKIE: cookie}
+                     ).status_code == 200
+
+
 def test_a_taken_viewer_port_stops_the_start(tmp_path: Path) -> None:
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))

@@ -195,10 +195,13 @@ async def _feed(views: ConsoleViews, view_id: str, console: Console, session_id:
 
 
 def _clinic_may_watch(console: Console, conn: HTTPConnection, view_id: str,
-                      views: ConsoleViews) -> bool:
+                      views: ConsoleViews) -> bool | None:
+    """True when the caller may watch the view; None when nobody is logged in (401);
+    False when the view is missing or another clinic's (404, like the API: another
+    clinic's object is not told apart from a missing one)."""
     who = authenticate(console, conn.headers, conn.cookies)
     if who is None:
-        return False
+        return None
     if view_id.startswith("live-"):
         try:
             row = console.store.get_session(int(view_id[5:]))
@@ -207,6 +210,12 @@ def _clinic_may_watch(console: Console, conn: HTTPConnection, view_id: str,
         return row is not None and row["clinic_id"] == who.clinic_id
     replay = views.replays.get(view_id)
     return replay is not None and replay.clinic_id == who.clinic_id
+
+
+def _refusal(allowed: bool | None, view_id: str) -> HTTPException:
+    if allowed is None:
+        return HTTPException(status_code=401, detail="log in to watch this session")
+    return HTTPException(status_code=404, detail=f"no 3D view {view_id!r} for this login")
 
 
 async def _open_live(request: HTTPConnection, view_id: str) -> SessionScene | None:
@@ -263,7 +272,7 @@ async def page_redirect(view_id: str, request: Request) -> RedirectResponse:
     views = views_of(request.app)
     allowed = await run_in_threadpool(_clinic_may_watch, console, request, view_id, views)
     if not allowed:
-        raise HTTPException(status_code=401, detail="log in to watch this session")
+        raise _refusal(allowed, view_id)
     base = viewer_base(request, viewer_port(request))
     return RedirectResponse(f"{base}/viewer/{view_id}/", status_code=307,
                             headers={"Cache-Control": "no-store"})
@@ -285,7 +294,7 @@ async def page(view_id: str, request: Request) -> FileResponse:
     views = views_of(request.app)
     allowed = await run_in_threadpool(_clinic_may_watch, console, request, view_id, views)
     if not allowed:
-        raise HTTPException(status_code=401, detail="log in to watch this session")
+        raise _refusal(allowed, view_id)
     return viewer_page(await _open_live(request, view_id), view_id)
 
 
