@@ -218,7 +218,11 @@ TIMING_FAULTS = ("stall", "heartbeat", "overrun")
 #: [s] the live tests' sessions: still running when E-STOP is pressed (a 60 s one had
 #: finished before the 3D view's check on the loaded machine).
 LIVE_SESSION_S = 600.0
-START_ATTEMPTS = 3
+START_ATTEMPTS = 4
+#: [s] before a fresh session after a timing fault: on this shared machine the load comes
+#: in bursts of tens of seconds (CI, 22 Dec: three fresh sessions faulted within 23 s, the
+#: next ones ran), so a retry at once mostly meets the same burst.
+RETRY_PAUSE_S = 10.0
 #: Every session a test started from the form (start_running), so that end_started can
 #: end whatever a failed test left running: one left behind keeps its 1 kHz loop on one of
 #: the two CPUs, and in CI each later test then failed on timing (two loops, then three).
@@ -242,6 +246,7 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
     """Start a simulated gait session from the form and return its id once it runs."""
     for attempt in range(START_ATTEMPTS):
         if attempt:
+            time.sleep(RETRY_PAUSE_S)
             page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
             page.wait_for_selector("a:has-text('New session')")
             session_form(page, legs, preview=False, duration_s=LIVE_SESSION_S)

@@ -64,6 +64,7 @@ from tests.e2e_console import (
     ADMIN,
     ESTOP_DEADLINE_S,
     LIVE_SESSION_S,
+    RETRY_PAUSE_S,
     START_ATTEMPTS,
     Served,
     api,
@@ -131,6 +132,7 @@ def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
     patient_id = int(page.url.split("/patients/")[1].split("/")[0])
     for attempt in range(START_ATTEMPTS):
         if attempt:
+            time.sleep(RETRY_PAUSE_S)
             page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
             page.wait_for_selector("a:has-text('New session')")
         session_form(page, "both", preview=False, duration_s=LIVE_SESSION_S)
@@ -148,15 +150,16 @@ def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
             first = wait_drawn(canvas)
             wait_changed(canvas, first)
             break
-        except AssertionError:
+        except AssertionError as err:
             # A leg stopped by a timing fault meanwhile stops moving: start afresh; any
             # other failure (or a session still running) is the test's failure.
             fault = timing_fault(page, sid)
             if fault is None:
                 raise
             end_session(page, sid)
-            warnings.warn(f"session {sid} faulted on timing ({fault}) during the checks; "
-                          f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
+            warnings.warn(f"session {sid} faulted on timing ({fault}) during the checks "
+                          f"({str(err).splitlines()[0]}); attempt {attempt + 1} of "
+                          f"{START_ATTEMPTS}", stacklevel=2)
     else:
         raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
     shot(page, "07-live-session", full_page=False)
@@ -240,14 +243,17 @@ def press_to_shown(page: Page) -> float:
 
 def press_estop_on_a_running_session(page: Page, legs: str, press: Callable[[], None],
                                      fresh: bool) -> float:
-    """[s] press to ``estopped`` (press_to_shown) on a running live session of ``legs``,
-    the 3D view loaded and rendering: a fresh session when ``fresh`` or when the one shown
-    no longer runs (each_session_ended has then ended it). A session that stopped itself on
-    timing before the press took effect (the page then reads ``faulted``, and its alarm says
-    the E-STOP found it not running) is started afresh, at most START_ATTEMPTS times, with
-    a warning, as in start_running: what is measured here is the press's way to the page,
-    which such a session never took. Any other outcome fails at once."""
+    """[s] press to ``estopped`` (press_to_shown) on a running live session, the 3D view
+    loaded and rendering: the one shown unless ``fresh`` or it no longer runs (then
+    each_session_ended has ended it), else a fresh session of ``legs``. A session that
+    stopped itself on timing before the press took effect (the page then reads
+    ``faulted``, and its alarm says the E-STOP found it not running) is started afresh, at
+    most START_ATTEMPTS times, with a warning, as in start_running: what is measured here
+    is the press's way to the page, which such a session never took. Any other outcome
+    fails at once."""
     for attempt in range(START_ATTEMPTS):
+        if attempt:
+            time.sleep(RETRY_PAUSE_S)
         if fresh or attempt or page.text_content("#state") != "running":
             patient_id = patient_of_page(page)
             page.goto(page.url.split("#")[0] + f"#/patients/{patient_id}")
@@ -261,7 +267,8 @@ def press_estop_on_a_running_session(page: Page, legs: str, press: Callable[[], 
         wait_state(page, ("estopped", "faulted"), 10.0)
         if page.text_content("#state") == "estopped":
             shown = press_to_shown(page)
-            shot(page, f"08-live-estopped-{legs}", full_page=False)
+            legs_run = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])["legs_run"]
+            shot(page, f"08-live-estopped-{legs_run}", full_page=False)
             # The therapist ends the e-stopped session (Stop): its loop exits, and the
             # next test's session has the machine to itself.
             end_session(page, sid, by_button=True)
@@ -277,8 +284,13 @@ def press_estop_on_a_running_session(page: Page, legs: str, press: Callable[[], 
 
 
 def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:
-    # the session of the test above, when it still runs (it may have faulted on timing since)
-    shown = press_estop_on_a_running_session(page, "both", lambda: page.click("#estop"),
+    # The bilateral session of the test above, when it still runs; else a fresh session of
+    # one leg (the other one than the keyboard test's). Why not both legs again: two legs
+    # are twice the loop's Python work per period, and on this 2-core VM the step slows to
+    # about twice its quiet time while the other CPU is busy (the browser's software
+    # WebGL): CI on 22 Dec saw three fresh bilateral sessions in a row fault ``overrun``
+    # within 1.3 s. The leg's way to ``estopped`` is the same code for one leg or two.
+    shown = press_estop_on_a_running_session(page, "left", lambda: page.click("#estop"),
                                              fresh=False)
     assert shown < ESTOP_DEADLINE_S
 
