@@ -401,6 +401,34 @@ def test_migrations_apply_once_and_a_newer_database_is_refused(tmp_path: Path) -
         Database(path)
 
 
+def test_a_restart_ends_every_session_left_unended_as_interrupted(tmp_path: Path) -> None:
+    """A session whose loop still ran (faulted and waiting for an acknowledgement included)
+    when the server died is ended ``interrupted`` at the next start, its fault kept; an
+    ended session and a start that failed are left as they are."""
+    app = build_app(tmp_path, demo=True)
+    with TestClient(app):
+        store = app.state.console.store
+        ids = [r["id"] for r in store.list_sessions(1, None, None, 0, 10)[0]]
+        latched, running, failed, done = ids[:4]
+        store.update_session(latched, status="faulted", fault="overrun", stop_category="1",
+                             ended_at=None)
+        store.update_session(running, status="running", ended_at=None)
+        store.update_session(failed, status="failed", ended_at=None)
+        before = store.get_session(done)
+    again = build_app(tmp_path)
+    with TestClient(again):
+        store = again.state.console.store
+        assert sorted(again.state.console.interrupted_at_start) == sorted([latched, running])
+        row = store.get_session(latched)
+        assert (row["status"], row["fault"], row["stop_category"]) == (
+            "interrupted", "overrun", "1")
+        assert row["ended_at"] is not None
+        assert store.events(latched)[-1]["kind"] == "interrupted"
+        assert store.get_session(running)["status"] == "interrupted"
+        assert store.get_session(failed)["status"] == "failed"
+        assert store.get_session(done) == before
+
+
 def test_a_failed_migration_leaves_the_previous_version(tmp_path: Path) -> None:
     migrations = tmp_path / "migrations"
     migrations.mkdir()

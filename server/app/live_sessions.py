@@ -54,6 +54,13 @@ logger = logging.getLogger(__name__)
 
 #: [s] how often the drain thread looks at the ring (sets the live view's latency floor).
 DRAIN_INTERVAL = 0.004
+#: [s] the live samples of a leg go out at most this often, in one message (still every
+#: sample decimated to ``live_rate_hz``). Why: one message per drain was ~250 a second per
+#: leg, each parsed and handled on the viewer page's main thread, and with both legs that
+#: backlog held the state message behind it — CI saw a bilateral E-STOP shown more than 1 s
+#: after the loop had stopped (22 Dec 2026). 20 ms adds at most that to a sample's way to
+#: the viewer (bench api's target is p99 < 50 ms).
+LIVE_BATCH = 0.02
 #: [s] the drain thread's own heartbeat at the fast pace.
 FAST_HEARTBEAT = 0.2
 #: Queued messages per viewer; a viewer that falls this far behind loses samples, not us.
@@ -237,8 +244,7 @@ class LiveSession:
             self._last_write = writes[-1]  # one writer thread, in order: the newest suffices
         return writes
 
-    def _live(self, leg: str, arr: np.ndarray) -> None:
-        picked = recordings.decimate(arr, self.live_every)
+    def _live(self, leg: str, picked: np.ndarray) -> None:
         if not picked.size:
             return
         self._broadcast({
@@ -268,7 +274,8 @@ class LiveSession:
 
     def _drain(self) -> None:
         pending: dict[str, list[np.ndarray]] = {leg: [] for leg in self.legs}
-        last_flush = time.monotonic()
+        live: dict[str, list[np.ndarray]] = {leg: [] for leg in self.legs}
+        last_flush = last_live = time.monotonic()
         last_hb = 0.0
         fast = self.config.pace == "fast"
         try:
@@ -284,9 +291,16 @@ class LiveSession:
                     for leg, part in self.split_legs(arr).items():
                         if part.size:
                             pending[leg].append(part)
-                            self._live(leg, part)
+                            live[leg].append(recordings.decimate(part, self.live_every))
                     self.samples_recorded += arr.size // len(self.legs)
                 now = time.monotonic()
+                if now - last_live >= LIVE_BATCH or not alive:
+                    for leg, parts in live.items():
+                        if parts:
+                            self._live(leg, np.concatenate(parts) if len(parts) > 1
+                                       else parts[0])
+                            live[leg] = []
+                    last_live = now
                 due = now - last_flush >= self.flush_seconds
                 for leg, parts in pending.items():
                     n = sum(p.size for p in parts)

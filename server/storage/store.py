@@ -300,13 +300,18 @@ class Store:
         return self.db.read(fn)
 
     def mark_unfinished_interrupted(self) -> list[int]:
-        """At start: sessions a previous server left running are ``interrupted``."""
-        marks = ", ".join("?" for _ in FINAL_STATUSES)
+        """At start: sessions a previous server left running are ``interrupted``.
+
+        Running means not ended (``ended_at`` unset), whatever the status says: a faulted or
+        e-stopped session whose loop still waited for an acknowledgement when the server
+        died was left ``faulted`` and never ended (the crash test caught one that had faulted
+        on timing before the kill). Its fault and stop category stay in their columns. A
+        ``failed`` start never ran and stays as it is."""
 
         def fn(c: sqlite3.Connection) -> list[int]:
             ids = [int(r[0]) for r in c.execute(
-                f"SELECT id FROM sessions WHERE status NOT IN ({marks})",
-                FINAL_STATUSES).fetchall()]
+                "SELECT id FROM sessions WHERE ended_at IS NULL AND status != 'failed'"
+            ).fetchall()]
             now = time.time()
             for sid in ids:
                 c.execute("UPDATE sessions SET status = 'interrupted', ended_at = "

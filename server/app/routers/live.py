@@ -2,7 +2,8 @@
 
 Messages (JSON text): ``{"type": "state", ...}`` on connect and on every change,
 ``{"type": "samples", "leg", "t", "wall", "state", "q_deg", "q_ref_deg", "tau",
-"lateness"}`` about every 4 ms with the samples decimated to ``live_rate_hz``,
+"lateness"}`` per leg at most every 20 ms (``LIVE_BATCH``) with the samples decimated
+to ``live_rate_hz``,
 ``{"type": "alarm", "fault", "t"}``, ``{"type": "end", "status", "outcome"}``. The client
 may send ``{"type": "heartbeat"}``, forwarded to the loop like ``POST …/heartbeat``.
 
