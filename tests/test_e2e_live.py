@@ -72,6 +72,7 @@ from tests.e2e_console import (
     end_started,
     estop_shown_after,
     launch_browser,
+    machine_cannot_keep_time,
     open_page,
     patient_of_page,
     serious_violations,
@@ -161,7 +162,7 @@ def test_a_live_gait_session_charts_and_3d_view_advance(page: Page) -> None:
                           f"({str(err).splitlines()[0]}); attempt {attempt + 1} of "
                           f"{START_ATTEMPTS}", stacklevel=2)
     else:
-        raise AssertionError(f"no session kept its timing in {START_ATTEMPTS} attempts")
+        machine_cannot_keep_time(f"no session kept its timing in {START_ATTEMPTS} attempts")
     shot(page, "07-live-session", full_page=False)
     assert serious_violations(page) == []
 
@@ -279,8 +280,8 @@ def press_estop_on_a_running_session(page: Page, legs: str, press: Callable[[], 
         end_session(page, sid)
         warnings.warn(f"session {sid} faulted on timing ({fault}) before the E-STOP; "
                       f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
-    raise AssertionError(f"no session kept its timing until the E-STOP in {START_ATTEMPTS} "
-                         "attempts")
+    machine_cannot_keep_time(f"no session kept its timing until the E-STOP in "
+                             f"{START_ATTEMPTS} attempts")
 
 
 def test_estop_by_mouse_shows_estopped_within_one_second(page: Page) -> None:

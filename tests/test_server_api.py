@@ -19,7 +19,8 @@ from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
 from exocore.preview import preview_limits
-from exocore.runtime.states import STATES, SessionState
+from exocore.runtime.states import STATES, Fault, SessionState
+from server.app.live_sessions import session_fault
 from server.app.security import Passwords
 from server.app.session_configs import plan_session
 from server.storage import Database, DatabaseTooNewError
@@ -399,6 +400,15 @@ def test_migrations_apply_once_and_a_newer_database_is_refused(tmp_path: Path) -
     conn.close()
     with pytest.raises(DatabaseTooNewError, match="newer"):
         Database(path)
+
+
+def test_a_bilateral_sessions_fault_is_the_leg_that_stopped_itself() -> None:
+    heartbeat, other = int(Fault.HEARTBEAT), int(Fault.OTHER_LEG)
+    assert session_fault([heartbeat, other]) is Fault.HEARTBEAT
+    assert session_fault([other, heartbeat]) is Fault.HEARTBEAT
+    assert session_fault([other, other]) is Fault.OTHER_LEG
+    assert session_fault([0, 0]) is Fault.NONE
+    assert session_fault([int(Fault.STALL)]) is Fault.STALL
 
 
 def test_a_restart_ends_every_session_left_unended_as_interrupted(tmp_path: Path) -> None:

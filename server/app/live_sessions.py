@@ -106,6 +106,19 @@ class Viewer:
         return message
 
 
+def session_fault(last: list[int]) -> Fault:
+    """The session's fault from each leg's newest sample (``last``: their fault codes).
+
+    In a bilateral session the leg that stopped itself carries its own fault and the other
+    one ``other_leg``. Reading whichever leg's sample came last made the session's fault
+    flip between the two every drain (a ``fault`` event each time) and hid the cause."""
+    faults = [Fault(int(code)) for code in last]
+    own = [f for f in faults if f not in (Fault.NONE, Fault.OTHER_LEG)]
+    if own:
+        return own[0]
+    return Fault.OTHER_LEG if Fault.OTHER_LEG in faults else Fault.NONE
+
+
 class LiveSession:
     def __init__(self, session_id: int, config: RuntimeConfig, leg: str, store: Store,
                  flush_seconds: float, live_rate_hz: float,
@@ -258,7 +271,8 @@ class LiveSession:
     def _watch_state(self, arr: np.ndarray) -> None:
         # A change within one drain (a few ms) is reported as the state it ended in.
         state = STATES[int(arr["state"][-1])]
-        fault = Fault(int(arr["fault"][-1]))
+        # The newest sample of each leg (a bilateral loop writes both legs every period).
+        fault = session_fault(arr["fault"][-len(self.legs):].tolist())
         if fault is not Fault.NONE and fault is not self.fault:
             self.store.add_event(self.session_id, "fault", {"fault": fault.name.lower()},
                                  t=float(arr["t"][-1]), wait=False)
