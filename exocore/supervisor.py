@@ -224,9 +224,15 @@ def _fit(values: tuple[float, ...], n: int) -> tuple[float, ...]:
     return values if len(values) == n else _nans(n)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class _Watch:
-    """This period's counters and timers (the parts of the state every period rewrites)."""
+    """This period's counters and timers (the parts of the state every period rewrites).
+
+    Mutable on purpose: it is scratch built afresh by each :func:`_first_fault` call and
+    never shared (the state it feeds, :class:`SupervisorState`, is frozen). Assigning a field
+    costs about 50 ns where ``dataclasses.replace`` cost about 9 µs, three times a period:
+    the supervisor was the largest part of a leg's period (bench loop, 2026-12-22).
+    """
 
     tracking_since: float
     stuck_since: float
@@ -327,15 +333,16 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         if not (math.isfinite(u.q_ref[j]) and math.isfinite(u.qd_ref[j])
                 and math.isfinite(u.tau_cmd[j])):
             return hold(Fault.CONTROL_NAN, j)
-    if not all(math.isfinite(a) for a in model):
-        return hold(Fault.SENSOR_NAN, -1)
+    for a in model:
+        if not math.isfinite(a):
+            return hold(Fault.SENSOR_NAN, -1)
     for j in range(n):
         # Only while driving: a therapist may move an unpowered leg briskly.
         if u.tracking and abs(u.qd[j]) > limits.speed_fault_factor * limits.max_speed[j]:
             return hold(Fault.OVERSPEED, j)
     frozen_joint, since, speed, travel, bias = _frozen_watch(limits, s, u)
-    watch = replace(watch, changed_at=since, predicted_speed=speed, predicted_travel=travel,
-                    model_bias=bias)
+    watch.changed_at, watch.predicted_speed = since, speed
+    watch.predicted_travel, watch.model_bias = travel, bias
     if frozen_joint >= 0:
         return hold(Fault.SENSOR_STUCK, frozen_joint)
     # Stuck: bit-identical readings on every joint whose reference moves.
@@ -346,21 +353,21 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     stuck_since = s.stuck_since
     if frozen:
         stuck_since = u.t if math.isnan(stuck_since) else stuck_since
-        watch = replace(watch, stuck_since=stuck_since)
+        watch.stuck_since = stuck_since
         if u.t - stuck_since >= limits.stuck_time:
             return hold(Fault.SENSOR_STUCK, moving.index(True))
     else:
-        watch = replace(watch, stuck_since=math.nan)
+        watch.stuck_since = math.nan
     errs = [abs(u.q_ref[j] - u.q[j]) for j in range(n)]
     worst = max(range(n), key=errs.__getitem__)
     tracking_since = s.tracking_since
     if u.tracking and errs[worst] > limits.tracking_error:
         tracking_since = u.t if math.isnan(tracking_since) else tracking_since
-        watch = replace(watch, tracking_since=tracking_since)
+        watch.tracking_since = tracking_since
         if u.t - tracking_since >= limits.tracking_time:
             return hold(Fault.TRACKING, worst)
     else:
-        watch = replace(watch, tracking_since=math.nan)
+        watch.tracking_since = math.nan
     return hold(Fault.NONE)
 
 

@@ -201,3 +201,36 @@ def test_the_bridge_steps_the_plant_as_the_simulator_does_bit_for_bit() -> None:
         step(0.0, 1e-3, x, u, u, u, params, work)
     assert np.array_equal(x, res.x[-1])
     assert np.abs(res.x[-1, 0:2] - (0.2, -0.3)).max() < 0.05  # the loop did move the leg
+
+
+def test_the_bridges_encoder_counts_are_numpys_rounding_bit_for_bit() -> None:
+    """The simulator bridge rounds each reading to counts with scalar arithmetic (cheaper per
+    period than numpy on two elements): the same floats as the array expression, at counts
+    of every size, at count boundaries, and for non-finite values."""
+    from exocore.bridges.simulated import _count
+
+    rng = np.random.default_rng(11)
+    quantum = 2 * math.pi / 2**12
+    values = np.concatenate([rng.uniform(-4.0, 4.0, 20_000), rng.normal(0.0, 1e-3, 5_000),
+                             (np.arange(-200, 200) + 0.5) * quantum,  # ties
+                             [0.0, -0.0, 1e300, -1e300, math.inf, -math.inf, math.nan]])
+    expected = quantum * np.floor(values / quantum + 0.5)
+    got = np.array([_count(float(v), quantum) for v in values])
+    assert np.array_equal(got, expected, equal_nan=True)
+
+
+def test_the_bridges_noise_drawn_in_blocks_is_the_per_reading_stream() -> None:
+    """Encoder noise drawn NOISE_BLOCK readings at a time is the very sequence one draw per
+    reading gives for the seed (so recorded sessions do not change with the block size)."""
+    from exocore.bridges.simulated import NOISE_BLOCK, SimulatorBridge, SimulatorBridgeConfig
+    from exocore.clock import ManualClock
+
+    cfg = SimulatorBridgeConfig(seed=5, position_noise=1e-3, encoder_bits=0, settle=False)
+    bridge = SimulatorBridge(P.to_array(), np.array([0.2, -0.3, 0.0, 0.0]), ("hip", "knee"),
+                             (20.0, 20.0), ManualClock(), cfg)
+    bridge.open()
+    readings = np.array([bridge.read().q for _ in range(2 * NOISE_BLOCK + 3)])
+    per_reading = np.random.default_rng(5)
+    expected = np.array([np.array([0.2, -0.3]) + per_reading.normal(0.0, 1e-3, 2)
+                         for _ in range(readings.shape[0])])
+    assert np.array_equal(readings, expected)

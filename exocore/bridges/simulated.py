@@ -156,6 +156,17 @@ class _PlantState:
     frozen_q: np.ndarray | None = None
 
 
+#: Readings' worth of encoder noise drawn at once (see SimulatorBridge._noise).
+NOISE_BLOCK = 1024
+
+
+def _count(v: float, quantum: float) -> float:
+    """``v`` [rad] rounded to the nearest encoder count of ``quantum`` [rad], as
+    ``quantum * np.floor(v / quantum + 0.5)`` gives it (non-finite values pass through)."""
+    r = v / quantum + 0.5
+    return quantum * (math.floor(r) if math.isfinite(r) else r)
+
+
 class SimulatorBridge:
     """An exocore plant as a device (see the module docstring)."""
 
@@ -175,6 +186,8 @@ class SimulatorBridge:
         self._work = np.zeros((5, self._state.x.size))
         self._u = np.zeros((3, 2))
         self._rng = np.random.default_rng(self._cfg.seed)
+        self._noise_block = np.empty((0, 2))  # drawn on the first reading (see _noise)
+        self._noise_i = 0
         bits = self._cfg.encoder_bits
         self._quantum = 0.0 if bits == 0 else 2 * math.pi / 2**bits  # [rad] per count
         # Mechanical end stops [rad] (model coordinates): a stiff spring-damper past them, as
@@ -250,10 +263,17 @@ class SimulatorBridge:
                     self._clock.sleep(f.magnitude)
             if "dropped_link" in active:
                 raise BridgeError("link_lost", "no reply to read: link down")
-        q = st.x[0:2] + (self._rng.normal(0.0, self._cfg.position_noise, 2)
-                         if self._cfg.position_noise > 0 else 0.0)
-        if self._quantum > 0.0:
-            q = self._quantum * np.floor(q / self._quantum + 0.5)
+        # Scalar arithmetic on the two joints: numpy's calls on 2-element arrays cost more
+        # than the arithmetic (12 µs a period here, of a 1 ms budget). Same values, bit for
+        # bit, as the array expressions they replace (tests/test_simulator.py).
+        q0, q1 = float(st.x[0]), float(st.x[1])
+        if self._cfg.position_noise > 0:
+            n0, n1 = self._noise()
+            q0, q1 = q0 + n0, q1 + n1
+        qn = self._quantum
+        if qn > 0.0:
+            q0, q1 = _count(q0, qn), _count(q1, qn)
+        q = np.array((q0, q1))
         if "encoder_freeze" in active:
             if st.frozen_q is None:
                 st.frozen_q = np.array(q)
@@ -270,6 +290,18 @@ class SimulatorBridge:
         return BridgeReading(q=np.asarray(q, dtype=np.float64), qd=self._nan2.copy(),
                              tau=st.tau.copy() if self._torque_on else np.zeros(2),
                              estop_pressed="estop_button" in active)
+
+    def _noise(self) -> tuple[float, float]:
+        """[rad] this reading's encoder noise per joint. Drawn NOISE_BLOCK readings at a time:
+        one call for many is the same stream of numbers (a seeded generator's values do not
+        depend on how they are asked for) at a fraction of the cost per reading."""
+        i = self._noise_i
+        if i >= self._noise_block.shape[0]:
+            self._noise_block = self._rng.normal(0.0, self._cfg.position_noise, (NOISE_BLOCK, 2))
+            i = 0
+        self._noise_i = i + 1
+        row = self._noise_block[i]
+        return float(row[0]), float(row[1])
 
     def write(self, tau: np.ndarray) -> None:
         self._check_link("write")

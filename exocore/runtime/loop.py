@@ -97,6 +97,27 @@ START_MAX_SPEED = 0.5
 #: [rad] how far outside its ROM a joint may rest and still start (see _start_refusal).
 START_TOLERANCE = math.radians(5.0)
 
+#: The most of each period a real-time loop keeps its CPU busy (its step plus the spin before
+#: the next deadline); see :func:`spin_time`.
+MAX_BUSY_FRACTION = 0.8
+
+
+def spin_time(spin: float, period: float, busy: float) -> float:
+    """[s] how long to busy-wait before the next deadline, given ``busy`` [s] already spent
+    in this period's step: the configured ``spin``, cut so that step plus spin stay within
+    ``MAX_BUSY_FRACTION`` of the period (never below zero).
+
+    Why: a loop at SCHED_FIFO that keeps its CPU busy for more than the kernel's real-time
+    share (``sched_rt_runtime_us`` / ``sched_rt_period_us``, 95 % by default) is throttled —
+    taken off its CPU for the rest of each second. A bilateral step of 600–800 µs plus a
+    300 µs spin crossed it on CI's machine (2026-12-22): the loop lost 49 periods at every
+    second's end until it faulted ``overrun``. The spin only buys a punctual wake-up; when
+    the step is long, the loop sleeps to its deadline and wakes a little late (tens of µs,
+    shown as lateness) instead.
+    """
+    return min(spin, max(0.0, MAX_BUSY_FRACTION * period - busy))
+
+
 #: Gaps of skipped periods listed in a :class:`LoopOutcome` (all are counted).
 MAX_SKIPS_LISTED = 100
 #: [s] the window over which a category-1 stop's braking is judged (mean speed from positions).
@@ -136,8 +157,10 @@ class LoopConfig:
     # The pace is the runtime configuration's (RuntimeConfig.pace, stored once there).
     pace: Pace = param("realtime", doc="realtime (the wall clock) or fast (simulator only)",
                        derived=True)
-    spin: float = param(3e-4, 0.0, 0.01, "s", "busy-wait this long before each deadline "
-                                              "(after sleeping)")
+    spin: float = param(3e-4, 0.0, 0.01, "s", "busy-wait up to this long before each "
+                                              "deadline, after sleeping (less when the step "
+                                              "is long: step and spin stay within 80 % of "
+                                              "the period)")
     pause_ramp: float = param(0.5, 0.01, 10.0, "s", "the reference eases to a stop (and back) "
                                                    "over this")
     flight_seconds: float = param(5.0, 0.0, 60.0, "s", "of samples frozen with a fault")
@@ -574,7 +597,8 @@ class ControlLoop:
                 self._enter_stop(SessionState.ESTOPPED, Fault.ESTOP_INPUT)
             self.y[:] = reading.q
             self.tau_meas[:] = reading.tau
-            if np.all(np.isfinite(self.y)):
+            y = self.y
+            if math.isfinite(y[0]) and math.isfinite(y[1]):  # (np.all(np.isfinite) costs 5 µs)
                 observer_update(2, self.obs_first, self.y, self.obs, self.obs_gain,
                                 self.period, self.tau_sent, self.c_nominal, self.q, self.qd,
                                 self.qdd)
@@ -895,9 +919,10 @@ def run_loop(loop: ControlLoop | Any, max_periods: int | None = None) -> LoopOut
                 if manual.now() < deadline:
                     manual.advance(deadline - manual.now())
                 continue
+            spin_now = spin_time(spin, period, end - now)
             remaining = deadline - clock.now()
-            if remaining > spin:
-                clock.sleep(remaining - spin)
+            if remaining > spin_now:
+                clock.sleep(remaining - spin_now)
             while clock.now() < deadline:
                 pass
     finally:
