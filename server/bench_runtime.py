@@ -148,12 +148,20 @@ def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
     off_ms: list[float] = []
     skipped = 0
     not_started = 0
+    faults_met: list[str] = []  # faults the loop latched by itself between trials
     with SessionProcess(cfg, cpu=loop_cpu) as sp:
         sp.start()
         for _ in range(trials):
             sp.status[ESTOP_SEEN] = -1
             sp.status[ESTOP_HELD] = -1
             sp.status[ESTOP_OFF] = -1
+            if sp.state is SessionState.FAULTED:
+                # The loop stopped itself (an ``overrun`` on a loaded machine, most often):
+                # said in the report, acknowledged, and the trials go on — the latency
+                # measured is the e-stop's, which no earlier fault changes.
+                faults_met.append(sp.fault.slug)
+                sp.send("acknowledge")
+                _spin(sp, lambda: sp.state is SessionState.IDLE, 5.0)
             sp.send("start")
             _spin(sp, lambda: sp.state is SessionState.LEAD_IN, 5.0)
             if sp.state is not SessionState.LEAD_IN:
@@ -187,7 +195,9 @@ def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
             _spin(sp, lambda: sp.state is SessionState.IDLE, 5.0)
         fault = sp.fault
     if not hold_periods:
-        raise RuntimeError("no e-stop trial started")
+        raise RuntimeError("no e-stop trial started" + (
+            f" (faults the loop latched by itself: {', '.join(faults_met)})"
+            if faults_met else ""))
     counts = {str(k): hold_periods.count(k) for k in sorted(set(hold_periods))}
     return {
         "benchmark": "estop",
@@ -210,6 +220,7 @@ def bench_estop(trials: int = 100, legs: str = "one") -> dict[str, Any]:
                                   if len(per_leg) == 2 else None),
         "skipped_periods": skipped,
         "trials_not_started": not_started,
+        "faults_between_trials": faults_met,
     }
 
 

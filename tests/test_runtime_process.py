@@ -23,6 +23,13 @@ from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
 
 SHORT = SessionConfig(duration=1.0, lead_in=0.5, lead_out=0.5)
+#: Real time on a shared test machine: where the loop's own overrun and stall detection is
+#: not what a test checks, it is given room (as a researcher may per session), so that only
+#: the event under test ends the session. CI, 2026-12-22: a lossless-recording test and the
+#: heartbeat test each latched ``overrun`` first, on a machine that missed 1–8 % of its
+#: deadlines, and so never saw the event they test. The rules themselves are tested at the
+#: fast pace (tests/test_runtime_skips.py, tests/test_fault_campaign.py) and by the drill.
+ROOM = LimitOverrides(overrun_budget=1000, stall_time=1.0)
 #: A long session at the fast pace (simulated time, no deadlines to miss on a shared
 #: machine): still in its lead-in or routine when a test signals it.
 FAST = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=60.0), pace="fast",
@@ -45,7 +52,7 @@ def _wait_for(predicate, timeout: float, sp: SessionProcess | None = None,  # ty
 
 def test_a_real_time_session_runs_in_its_own_process_and_every_sample_arrives() -> None:
     chunks: list[np.ndarray] = []
-    with SessionProcess(RuntimeConfig(session=SHORT)) as sp:
+    with SessionProcess(RuntimeConfig(session=SHORT, limits=ROOM)) as sp:
         sp.start()
         assert sp.pid is not None
         sp.send("start")
@@ -62,7 +69,7 @@ def test_a_real_time_session_runs_in_its_own_process_and_every_sample_arrives() 
 
 
 def test_the_loop_makes_itself_safe_when_its_host_goes_away() -> None:
-    sp = SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0)))
+    sp = SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0), limits=ROOM))
     sp.start()
     sp.send("start")
     assert _wait_for(lambda: sp.state is SessionState.RUNNING, 20, sp)
@@ -75,15 +82,17 @@ def test_the_loop_makes_itself_safe_when_its_host_goes_away() -> None:
 
 
 def test_a_missing_heartbeat_stops_a_real_time_session() -> None:
-    with SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0))) as sp:
+    with SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0),
+                                      limits=ROOM)) as sp:
         sp.start()
         sp.send("start")
-        assert _wait_for(lambda: sp.fault is Fault.HEARTBEAT, 10, sp, heartbeat=False)
+        assert _wait_for(lambda: sp.fault is Fault.HEARTBEAT, 10, sp, heartbeat=False), \
+            (sp.state, sp.fault)
         assert sp.state is SessionState.FAULTED
 
 
 def test_a_recorder_that_stops_reading_is_a_fault_not_a_silent_drop() -> None:
-    cfg = RuntimeConfig(session=SessionConfig(duration=30.0), ring_seconds=0.5)
+    cfg = RuntimeConfig(session=SessionConfig(duration=30.0), ring_seconds=0.5, limits=ROOM)
     with SessionProcess(cfg) as sp:
         sp.start()
         sp.send("start")
@@ -170,12 +179,13 @@ def test_close_waits_for_a_category_1_stop_longer_than_five_seconds() -> None:
     # Real time on a shared test machine: the loop's own stall and overrun detection, not
     # under test here, is given room so that only the closing ends this session.
     cfg = RuntimeConfig(session=SessionConfig(duration=30.0), loop=LoopConfig(stop=stop),
-                        limits=LimitOverrides(stall_time=1.0, overrun_budget=1000))
+                        limits=ROOM)
     sp = SessionProcess(cfg)
     assert sp.stop_bound() == pytest.approx(stop.hold_timeout + stop.release_time + 2.0)
     sp.start()
     sp.send("start")
-    assert _wait_for(lambda: sp.state is SessionState.LEAD_IN, 20, sp)
+    assert _wait_for(lambda: sp.state is SessionState.LEAD_IN, 20, sp), \
+        (sp.state, sp.fault, sp.result(0.1))
     _wait_for(lambda: False, 0.3, sp)
     sp.close()  # the loop sees its host gone: a category-1 stop of 6.5 s
     result = sp.result(1.0)
