@@ -316,6 +316,33 @@ def _faults(texts: Sequence[str]) -> Any:
     return sim.faults
 
 
+def _wait_session_time(session: Any, seconds: float, pace: str) -> None:
+    """Pump until ``seconds`` [s] of session time from now: the wall clock's at the real-time
+    pace; at the fast pace the loop's own periods, which run several times faster than the
+    wall clock (``--estop-at 5`` measured on the wall clock landed 17.6 s into a fast
+    session)."""
+    if pace != "fast":
+        t_end = time.monotonic() + seconds
+        session.pump(until=lambda: time.monotonic() >= t_end)
+        return
+    from exocore.runtime.channels import PERIOD
+
+    sp = session.process
+    session.pump(until=lambda: sp.rate_hz > 0)
+    status, k0 = sp.status, sp.status[PERIOD]
+    periods = round(seconds * sp.rate_hz)
+    session.pump(until=lambda: status[PERIOD] - k0 >= periods)
+
+
+def _send_unless_ended(session: Any, command: str) -> None:
+    """Send ``command``; if the loop has ended by then (a fast-pace stop finishes and the
+    loop exits before ``--ack-after``), say so instead of failing with a broken pipe."""
+    try:
+        session.send(command)
+    except (BrokenPipeError, OSError):
+        sys.stderr.write(f"exoconsole: {command} not sent: the session had already ended\n")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from exocore.runtime.session_runtime import build_parts
     from exocore.service import RuntimeSession
@@ -335,19 +362,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.estop_at is not None:
         _, plan = build_parts(session.config)
         check_range("--estop-at", args.estop_at, 0.0, plan.duration, "s")
+    if args.ack_after is not None:
+        if args.estop_at is None:
+            raise ConfigError("--ack-after", "--ack-after S acknowledges the e-stop of "
+                                             "--estop-at T: give both")
+        check_range("--ack-after", args.ack_after, 0.0, 3600.0, "s")
     if args.save is not None:
         check_output_file(args.save, "--save")
     with session:
         session.start()
         session.send("start")
         if args.estop_at is not None:
-            t_end = time.monotonic() + args.estop_at
-            session.pump(until=lambda: time.monotonic() >= t_end)
-            session.send("estop")
+            _wait_session_time(session, args.estop_at, args.pace)
+            _send_unless_ended(session, "estop")
             if args.ack_after is not None:
-                t_ack = time.monotonic() + args.ack_after
-                session.pump(until=lambda: time.monotonic() >= t_ack)
-                session.send("acknowledge")
+                _wait_session_time(session, args.ack_after, args.pace)
+                _send_unless_ended(session, "acknowledge")
         session.pump(timeout=args.duration * 3 + 120.0)
         report = session.summary()
         _, flight = session.process.flight.read()
@@ -567,10 +597,12 @@ def build_parser() -> argparse.ArgumentParser:
                           "encoder_freeze, nan, dropped_link, slow_replies, spasm, "
                           "stalled_loop, estop_button (MAG: s or N·m)")
     run.add_argument("--estop-at", type=float, default=None, metavar="T",
-                     help="send the e-stop command T seconds after start")
+                     help="send the e-stop command T seconds of session time after start "
+                          "(at the fast pace: simulated seconds)")
     run.add_argument("--ack-after", type=float, default=None, metavar="S",
                      help="with --estop-at: send acknowledge S seconds after the e-stop "
-                          "(refused while the controlled stop still holds the leg)")
+                          "(refused while the controlled stop still holds the leg; not sent, "
+                          "and said, if the session has ended by then)")
     run.add_argument("--torque-cap", default=None, metavar="T1,T2",
                      help="per-patient torque cap per joint [N·m]")
     run.add_argument("--save", default=None, metavar="FILE.npz", help="every recorded sample")

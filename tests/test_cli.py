@@ -121,6 +121,34 @@ def test_run_drives_a_session_through_the_runtime(capsys: pytest.CaptureFixture[
     assert report["flight_recorder"]["samples"] > 0
 
 
+def test_a_fast_run_estops_at_session_time_and_says_an_acknowledge_came_too_late(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """At the fast pace ``--estop-at`` counts the session's own time (it counted the wall
+    clock's, and landed 17.6 s into a session asked to stop at 5 s); an ``--ack-after`` that
+    comes once the stopped session has ended is said, not a broken pipe (exit code 2)."""
+    import numpy as np
+
+    out = tmp_path / "estop.npz"
+    assert main(["run", "--pace", "fast", "--routine", "acl", "--duration", "12",
+                 "--estop-at", "5", "--ack-after", "30", "--save", str(out), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "acknowledge not sent: the session had already ended" in captured.err
+    report = json.loads(captured.out)
+    assert report["outcome"]["state"] == "estopped"
+    samples = np.load(out)["samples"]
+    started = samples["period"][samples["state"] != 0][0]  # the first period out of idle
+    stop = next(iter(report["legs"].values()))["stop_period"]
+    # 5 s of session time after the start, to within the CLI's polling (a few ms).
+    assert 5.0 <= (stop - started) * 1e-3 <= 5.1
+
+
+def test_ack_after_needs_an_estop_and_a_sane_delay(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "--pace", "fast", "--ack-after", "2"]) == 2
+    assert "--ack-after" in capsys.readouterr().err
+    assert main(["run", "--pace", "fast", "--estop-at", "1", "--ack-after", "-1"]) == 2
+    assert "--ack-after" in capsys.readouterr().err
+
+
 def test_run_refuses_a_malformed_fault(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--fault", "nan"]) == 2
     assert "--fault" in capsys.readouterr().err

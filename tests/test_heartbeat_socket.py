@@ -5,6 +5,7 @@ stops it; refused (1008) without credentials or from a foreign Origin."""
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 
 import httpx
@@ -13,6 +14,14 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from tests._server import live_server
+
+#: Real-time sessions on a shared machine: one that stops itself on its own timing
+#: protection before the heartbeat is tested is ended and tried afresh (CI, 2026-12-22: a
+#: session faulted within its first 4 s); only when every attempt did is the test skipped,
+#: with the faults named. Any other fault fails it.
+TIMING_FAULTS = ("overrun", "stall")
+ATTEMPTS = 3
+RETRY_PAUSE_S = 5.0  # [s] the load on this machine comes in bursts
 
 PATIENT = {"code": "HB-1", "sex": "female", "height_m": 1.70, "mass_kg": 65.0,
            "affected_side": "right"}
@@ -36,7 +45,14 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
                     with pytest.raises(ConnectionClosed) as closed:
                         ws.recv(timeout=5)
                     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
-            with connect(url, additional_headers=auth, origin=server.url) as ws:
+            faults: list[str] = []
+            for attempt in range(1, ATTEMPTS + 1):
+                if attempt > 1:
+                    sid = api.post("/api/v1/sessions", json={
+                        "patient_id": pid, "routine": "acl", "pace": "realtime",
+                        "duration_s": 60, "start": False}).raise_for_status().json()["id"]
+                    url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/heartbeat"
+                ws = connect(url, additional_headers=auth, origin=server.url)
                 ws.send("beat")
                 api.post(f"/api/v1/sessions/{sid}/start").raise_for_status()
                 end = time.monotonic() + 4.0  # four times the loop's heartbeat limit
@@ -44,6 +60,23 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
                     ws.send("beat")
                     time.sleep(0.1)
                 row = api.get(f"/api/v1/sessions/{sid}").raise_for_status().json()
+                fault = (row.get("live") or {}).get("fault") or row.get("fault")
+                if (row.get("live") or {}).get("state") == "faulted" \
+                        and fault in TIMING_FAULTS:
+                    # The loop stopped itself on timing (a loaded machine): end it (its 1 kHz
+                    # loop would keep one of the two CPUs) and try a fresh session.
+                    faults.append(fault)
+                    ws.close()
+                    api.post(f"/api/v1/sessions/{sid}/stop").raise_for_status()
+                    warnings.warn(f"session {sid} faulted on timing ({fault}); attempt "
+                                  f"{attempt} of {ATTEMPTS}", stacklevel=1)
+                    time.sleep(RETRY_PAUSE_S)
+                    continue
+                break
+            else:
+                pytest.skip(f"the machine could not keep the loop's time: each of {ATTEMPTS} "
+                            f"sessions stopped itself on {', '.join(faults)}")
+            with ws:
                 assert row["live"]["state"] in ("lead_in", "running"), row
                 # silence on an open socket: the loop stops the leg on its heartbeat limit
                 deadline = time.monotonic() + 20.0

@@ -29,7 +29,10 @@ SHORT = SessionConfig(duration=1.0, lead_in=0.5, lead_out=0.5)
 #: heartbeat test each latched ``overrun`` first, on a machine that missed 1–8 % of its
 #: deadlines, and so never saw the event they test. The rules themselves are tested at the
 #: fast pace (tests/test_runtime_skips.py, tests/test_fault_campaign.py) and by the drill.
-ROOM = LimitOverrides(overrun_budget=1000, stall_time=1.0)
+#: The stall limit stays below the stuck-reading time (0.3 s): a longer stall let through
+#: jumps the session's clock past it with the last reading held, a false ``sensor_stuck``
+#: (seen once with 1 s here).
+ROOM = LimitOverrides(overrun_budget=1000, stall_time=0.2)
 #: A long session at the fast pace (simulated time, no deadlines to miss on a shared
 #: machine): still in its lead-in or routine when a test signals it.
 FAST = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=60.0), pace="fast",
@@ -122,7 +125,7 @@ def test_the_watchdog_switches_the_servo_off_when_the_loop_process_is_killed(pro
                             zero_offset=emu.params.initial_position - math.radians(35.0),
                             safety_factor=5.0)
         cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
-                            hardware=KneeAnkleHardwareConfig(ankle=ankle))
+                            hardware=KneeAnkleHardwareConfig(ankle=ankle), limits=ROOM)
         # A Python emulator behind a pseudo-terminal answers in milliseconds, not the
         # microseconds of a real bus: the watchdog allows 0.5 s before it calls a stall.
         sp = SessionProcess(cfg, watchdog_timeout=0.5)
