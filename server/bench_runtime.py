@@ -91,8 +91,14 @@ def bench_loop(duration: float = 60.0, load: bool = True, legs: str = "one"
                     recorded += chunk.size
                     chunks.append(chunk[["period", "lateness", "compute", "state", "leg"]])
 
-                result = sp.wait(timeout=duration + 60.0, on_samples=record)
+                # Until the loop ends, or latches a fault by itself (an ``overrun`` on a
+                # loaded machine): a latched loop waits for an acknowledgement, so waiting for
+                # its end would idle out the timeout and report no outcome at all.
+                sp.pump(until=lambda: sp.state in (SessionState.FAULTED,
+                                                   SessionState.ESTOPPED),
+                        timeout=duration + 60.0, on_samples=record)
             size = path.stat().st_size
+        result = sp.result(2.0)  # the loop's outcome, once closing has ended it
     finally:
         stop.set()
         if burner is not None:
