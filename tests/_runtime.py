@@ -12,6 +12,7 @@ from exocore.clock import ManualClock
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.loop import ControlLoop, LoopConfig, LoopOutcome, run_loop
 from exocore.runtime.session_runtime import (
+    LimitOverrides,
     RuntimeConfig,
     build_leg_parts,
     make_bridges,
@@ -19,6 +20,17 @@ from exocore.runtime.session_runtime import (
 )
 from exocore.runtime.states import STATES, Command
 from exocore.session import SessionConfig
+
+#: Real time on a shared test machine: where the loop's own overrun and stall detection is
+#: not what a test checks, it is given room (as a researcher may per session), so that only
+#: the event under test ends the session. CI, 2026-12-22: a lossless-recording test and the
+#: heartbeat test each latched ``overrun`` first, on a machine that missed 1–8 % of its
+#: deadlines, and so never saw the event they test. The rules themselves are tested at the
+#: fast pace (tests/test_runtime_skips.py, tests/test_fault_campaign.py) and by the drill.
+#: The stall limit stays below the stuck-reading time (0.3 s): a longer stall let through
+#: jumps the session's clock past it with the last reading held, a false ``sensor_stuck``
+#: (seen once with 1 s here).
+ROOM = LimitOverrides(overrun_budget=1000, stall_time=0.2)
 
 
 class TimedCommands:

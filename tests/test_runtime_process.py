@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from _runtime import ROOM
 
 from exocore.bridges.dynamixel import Mx106Config
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
@@ -18,21 +19,11 @@ from exocore.clock import MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator
 from exocore.runtime.loop import LoopConfig, StopConfig
 from exocore.runtime.process import TERMINATION_SIGNALS, SessionProcess
-from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
+from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
 
 SHORT = SessionConfig(duration=1.0, lead_in=0.5, lead_out=0.5)
-#: Real time on a shared test machine: where the loop's own overrun and stall detection is
-#: not what a test checks, it is given room (as a researcher may per session), so that only
-#: the event under test ends the session. CI, 2026-12-22: a lossless-recording test and the
-#: heartbeat test each latched ``overrun`` first, on a machine that missed 1–8 % of its
-#: deadlines, and so never saw the event they test. The rules themselves are tested at the
-#: fast pace (tests/test_runtime_skips.py, tests/test_fault_campaign.py) and by the drill.
-#: The stall limit stays below the stuck-reading time (0.3 s): a longer stall let through
-#: jumps the session's clock past it with the last reading held, a false ``sensor_stuck``
-#: (seen once with 1 s here).
-ROOM = LimitOverrides(overrun_budget=1000, stall_time=0.2)
 #: A long session at the fast pace (simulated time, no deadlines to miss on a shared
 #: machine): still in its lead-in or routine when a test signals it.
 FAST = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=60.0), pace="fast",
@@ -147,7 +138,7 @@ def test_an_unhomed_servo_refuses_to_start_on_the_hardware_path() -> None:
     with Mx106Emulator(2, MonotonicClock()) as emu:
         ankle = Mx106Config(port=emu.port, protocol=2, zero_offset=None, safety_factor=5.0)
         cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
-                            hardware=KneeAnkleHardwareConfig(ankle=ankle))
+                            hardware=KneeAnkleHardwareConfig(ankle=ankle), limits=ROOM)
         sp = SessionProcess(cfg)
         try:
             sp.start()

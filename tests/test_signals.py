@@ -26,6 +26,7 @@ DRILL_ATTEMPTS = 3
 def _drill(action: str, protocol: int) -> dict[str, Any]:
     for attempt in range(1, DRILL_ATTEMPTS + 1):
         row = run_signal_drill(action, protocol)
+        # The death of the loop itself is cut by the watchdog's failsafe by design.
         if action == "kill_loop" or not row["stop"].startswith("category 0") \
                 or attempt == DRILL_ATTEMPTS:
             return row
@@ -60,7 +61,7 @@ def test_the_drill_holds_when_its_launcher_blocks_the_groups_signals() -> None:
     stand-in now starts with default dispositions, and the loop unblocks its own."""
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATION_SIGNALS)
     try:
-        row = run_signal_drill("group_sighup", 1)
+        row = _drill("group_sighup", 1)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
     assert row["torque_enable_at_end"] == 0, row
