@@ -63,6 +63,12 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+#: The supervisor limits a real-time session sent by a test gets where its subject is not
+#: the loop's timing: the sessions API's ``limits`` (what tests/_runtime.py's ``ROOM`` is
+#: for the runtime, and why).
+TIMING_ROOM = {"overrun_budget": 1000, "stall_time": 0.2}
+
+
 class LiveServer:
     """``exoconsole serve`` in its own process (killable), on a loopback port."""
 

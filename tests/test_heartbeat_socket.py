@@ -13,12 +13,12 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from tests._server import live_server
+from tests._server import TIMING_ROOM, live_server
 
-#: Real-time sessions on a shared machine: one that stops itself on its own timing
-#: protection before the heartbeat is tested is ended and tried afresh (CI, 2026-12-22: a
-#: session faulted within its first 4 s); only when every attempt did is the test skipped,
-#: with the faults named. Any other fault fails it.
+#: Real-time sessions on a shared machine get ``TIMING_ROOM``; one that stops itself on its
+#: own timing protection all the same (a stall beyond it) is ended and tried afresh (CI,
+#: 2026-12-22: a session faulted within its first 4 s); only when every attempt did is the
+#: test skipped, with the faults named. Any other fault fails it.
 TIMING_FAULTS = ("overrun", "stall")
 ATTEMPTS = 3
 RETRY_PAUSE_S = 5.0  # [s] the load on this machine comes in bursts
@@ -36,7 +36,7 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
             pid = api.post("/api/v1/patients", json=PATIENT).raise_for_status().json()["id"]
             s = api.post("/api/v1/sessions", json={
                 "patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60,
-                "start": False}).raise_for_status().json()
+                "start": False, "limits": TIMING_ROOM}).raise_for_status().json()
             sid = s["id"]
             url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/heartbeat"
             for headers, origin in (({}, None), (auth, "http://evil.example")):
@@ -50,7 +50,8 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
                 if attempt > 1:
                     sid = api.post("/api/v1/sessions", json={
                         "patient_id": pid, "routine": "acl", "pace": "realtime",
-                        "duration_s": 60, "start": False}).raise_for_status().json()["id"]
+                        "duration_s": 60, "start": False,
+                "limits": TIMING_ROOM}).raise_for_status().json()["id"]
                     url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/heartbeat"
                 ws = connect(url, additional_headers=auth, origin=server.url)
                 ws.send("beat")

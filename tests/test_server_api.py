@@ -223,6 +223,12 @@ def test_bad_sessions_refused_with_field_named_and_nothing_stored(world: dict[st
         ({"patient_id": pid, "options": {"legs": "both"}}, ["body", "options", "legs"]),
         ({"patient_id": pid, "options": {"not_a_field": 1}}, ["body", "options"]),
         ({"patient_id": pid, "pace": "fast", "device": "knee_ankle"}, ["body", "pace"]),
+        ({"patient_id": pid, "limits": {"overrun_budget": -1}},
+         ["body", "limits", "overrun_budget"]),
+        ({"patient_id": pid, "limits": {"stall_time": "long"}}, ["body", "limits", "stall_time"]),
+        ({"patient_id": pid, "limits": {"torque_cap": [5.0, 1.0]}},
+         ["body", "limits", "torque_cap"]),
+        ({"patient_id": pid, "limits": {"nope": 1}}, ["body", "limits", "nope"]),
         ({"patient_id": pid, "device": "knee_ankle"}, ["body", "device"]),
         ({"patient_id": world["patient_b"]}, None),  # another clinic's patient: 404
         ({"patient_id": tight}, ["body", "patient", "rom_min"]),  # routine cannot fit
@@ -259,7 +265,33 @@ def test_hardware_start_needs_a_passing_preview_of_the_exact_configuration(
     r = alice.post("/api/v1/sessions", json={**body, "options": {"seed": 7}}, headers=h)
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "device"]
     assert r.json()["detail"][0]["type"] == "preview_required"
+    # So has the same session with other supervisor limits.
+    r = alice.post("/api/v1/sessions", json={**body, "limits": {"tracking_time": 1.0}},
+                   headers=h)
+    assert r.status_code == 422 and r.json()["detail"][0]["type"] == "preview_required"
     assert _counts(world["db"]) == before
+
+
+def test_a_session_takes_supervisor_limits_names_their_range_and_records_them(
+        world: dict[str, Any]) -> None:
+    alice, h, pid = world["alice"], world["alice_h"], world["patient_a"]
+    r = alice.post("/api/v1/sessions/preview",
+                   json={"patient_id": pid, "limits": {"overrun_budget": 100001}}, headers=h)
+    assert r.status_code == 422
+    msg = r.json()["detail"][0]["msg"]
+    assert "overrun_budget" in msg and "100000" in msg, msg
+    body = {"patient_id": pid, "routine": "acl", "pace": "fast", "duration_s": 2.0,
+            "limits": {"overrun_budget": 50, "tracking_time": 1.5}}
+    r = alice.post("/api/v1/sessions", json=body, headers=h)
+    assert r.status_code == 201, r.text
+    limits = r.json()["config"]["limits"]
+    assert limits["overrun_budget"] == 50 and limits["tracking_time"] == 1.5
+    assert limits["stall_time"] == 0.05  # the rest keep their defaults
+    cap = limits["torque_cap"]  # still the patient's caps, not dropped by the override
+    plain = alice.post("/api/v1/sessions", json={**body, "limits": {}}, headers=h).json()
+    assert plain["config"]["limits"]["torque_cap"] == cap
+    assert plain["config"]["limits"]["overrun_budget"] == 5
+    assert plain["config_hash"] != r.json()["config_hash"]
 
 
 def test_preview_lists_the_limits_it_would_violate(world: dict[str, Any]) -> None:

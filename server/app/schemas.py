@@ -228,6 +228,13 @@ class SessionIn(Strict):
                                                               "configuration")
     options: dict[str, Any] = Field(default_factory=dict,
                                     description="further SessionConfig fields (advanced)")
+    limits: dict[str, Any] = Field(
+        default_factory=dict,
+        description="the supervisor's limits for this session, as the core's LimitOverrides "
+                    "(advanced; units and ranges: runtime_config.limits in GET "
+                    "/api/v1/schema); not torque_cap, which comes from the patient's "
+                    "torque_caps. A hardware start needs a passing preview with the same "
+                    "limits")
     start: bool = Field(True, description="send 'start' once the loop is ready")
 
 

@@ -172,6 +172,12 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
         del session["cycle_duration"], session["duration"]
     elif routine == "gait":
         session["amplitude"] = profile.get("gait_amplitude", 0.6)
+    limits = dict(request.get("limits") or {})
+    if "torque_cap" in limits:
+        # One place for a patient's caps: the profile (versioned, shown to the therapist).
+        raise ConfigError("limits.torque_cap", "limits.torque_cap: torque caps are set by the "
+                                               "patient profile's torque_caps")
+    limits["torque_cap"] = _torque_cap(profile, routine)
     device = request.get("device", "sim")
     pace = request.get("pace", "realtime")
     if pace == "fast" and device != "sim":
@@ -180,7 +186,7 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
     runtime_doc: dict[str, Any] = {
         "pace": pace,
         "bridge": "simulator" if device == "sim" else device,
-        "limits": LimitOverrides(torque_cap=_torque_cap(profile, routine)),
+        "limits": LimitOverrides.from_dict(limits, path="limits"),
         "loop": LoopConfig(pace=pace, exit_when_latched=pace == "fast"),
         "ring_seconds": FAST_RING_SECONDS if pace == "fast" else 10.0,
         "simulator": SimulatorBridgeConfig.from_dict(sim) if sim else SimulatorBridgeConfig(),
