@@ -230,6 +230,10 @@ def test_bad_sessions_refused_with_field_named_and_nothing_stored(world: dict[st
          ["body", "limits", "torque_cap"]),
         ({"patient_id": pid, "limits": {"nope": 1}}, ["body", "limits", "nope"]),
         ({"patient_id": pid, "device": "knee_ankle"}, ["body", "device"]),
+        ({"patient_id": pid, "simulator": {"faults": [{"kind": "nan", "start": -1.0}]}},
+         ["body", "simulator", "faults", 0, "start"]),
+        ({"patient_id": pid, "hardware": {"ankle": {"speed": 3}}},
+         ["body", "hardware", "ankle", "speed"]),
         ({"patient_id": world["patient_b"]}, None),  # another clinic's patient: 404
         ({"patient_id": tight}, ["body", "patient", "rom_min"]),  # routine cannot fit
     ]
@@ -280,6 +284,19 @@ def test_a_session_takes_supervisor_limits_names_their_range_and_records_them(
     assert r.status_code == 422
     msg = r.json()["detail"][0]["msg"]
     assert "overrun_budget" in msg and "100000" in msg, msg
+    # JSON has no NaN or inf, but Python's parser takes them. In the free-form sections a
+    # JSON-mode dump turned them into null ("got None", or silently the default).
+    for section, value, loc in (
+            ("limits", '{"stall_time": NaN}', ["limits", "stall_time"]),
+            ("limits", '{"max_speed": [Infinity, 8]}', ["limits", "max_speed", 0]),
+            ("options", '{"lead_in": NaN}', ["options", "lead_in"])):
+        r = alice.post("/api/v1/sessions/preview",
+                       headers={**h, "content-type": "application/json"},
+                       content=f'{{"patient_id": {pid}, "{section}": {value}}}')
+        assert r.status_code == 422, r.text
+        detail = r.json()["detail"][0]
+        assert detail["loc"] == ["body", *loc], r.text
+        assert "finite" in detail["msg"] and "None" not in detail["msg"], r.text
     body = {"patient_id": pid, "routine": "acl", "pace": "fast", "duration_s": 2.0,
             "limits": {"overrun_budget": 50, "tracking_time": 1.5}}
     r = alice.post("/api/v1/sessions", json=body, headers=h)

@@ -189,8 +189,9 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
         "limits": LimitOverrides.from_dict(limits, path="limits"),
         "loop": LoopConfig(pace=pace, exit_when_latched=pace == "fast"),
         "ring_seconds": FAST_RING_SECONDS if pace == "fast" else 10.0,
-        "simulator": SimulatorBridgeConfig.from_dict(sim) if sim else SimulatorBridgeConfig(),
-        "hardware": (KneeAnkleHardwareConfig.from_dict(request["hardware"])
+        "simulator": (SimulatorBridgeConfig.from_dict(sim, path="simulator") if sim
+                      else SimulatorBridgeConfig()),
+        "hardware": (KneeAnkleHardwareConfig.from_dict(request["hardware"], path="hardware")
                      if request.get("hardware") else KneeAnkleHardwareConfig()),
     }
     note = None

@@ -53,7 +53,10 @@ def _plan(console: Console, who: Principal, body: SessionIn
     if body.controller is not None and body.controller not in console.catalogue.specs:
         raise unprocessable(["body", "controller"], "controller must be one of "
                             f"{', '.join(console.catalogue.names)}; got {body.controller!r}")
-    request = body.model_dump(mode="json")
+    # Python mode, not JSON mode: JSON mode writes a NaN or inf inside the free-form
+    # sections (options, limits, hardware, faults) as null, which the core would read as
+    # "the default" or report as "got None"; the core refuses them by name and range.
+    request = body.model_dump()
     request["custom_routine"] = custom_routine_for(console, who, patient["id"],
                                                    body.custom_routine_id)
     try:
