@@ -45,6 +45,7 @@ import logging
 import math
 import multiprocessing
 import os
+import select
 import signal
 import time
 from collections.abc import Callable
@@ -120,20 +121,47 @@ class StopRequests:
     def __init__(self, status: StatusBlock, lifeline: Any | None) -> None:
         self._status = status
         self._lifeline = lifeline
+        self._ready = readable_now(lifeline) if lifeline is not None else None
 
     def poll(self) -> tuple[Fault, str] | None:
         sig = self._status[STOP_SIGNAL]
         if sig:
             return Fault.TERMINATED, (f"{FAULT_MESSAGES[Fault.TERMINATED]} "
                                       f"({signal.Signals(sig).name})")
-        if self._lifeline is not None:
-            try:
-                gone = self._lifeline.poll(0)  # nothing is ever sent: readable means EOF
-            except OSError:
-                gone = True
-            if gone:
-                return Fault.WATCHDOG_LOST, FAULT_MESSAGES[Fault.WATCHDOG_LOST]
+        # Nothing is ever sent on the lifeline: readable (or hung up) means EOF.
+        if self._ready is not None and self._ready():
+            return Fault.WATCHDOG_LOST, FAULT_MESSAGES[Fault.WATCHDOG_LOST]
         return None
+
+
+def readable_now(conn: Any) -> Callable[[], bool]:
+    """A zero-timeout "is there something to read, or has the other end gone?" for a
+    ``multiprocessing`` connection, cheap enough to ask every period.
+
+    Decision: ``Connection.poll(0)`` goes through ``multiprocessing.connection.wait`` and a
+    new ``selectors`` object on every call, 6.4 µs here; the loop asks twice a period (its
+    commands and its watchdog's lifeline). A ``select.poll`` object registered once asks
+    the same of the kernel in about 1 µs. A connection's messages are not buffered in the
+    process, so the descriptor's readability is exactly ``Connection.poll``'s answer.
+    An error or a closed descriptor counts as readable: the caller's read then reports it
+    (``EOFError``, ``OSError``) as before, or, for the lifeline, the watchdog is gone.
+    """
+    if not hasattr(select, "poll"):
+        def ask() -> bool:
+            try:
+                return bool(conn.poll(0))
+            except OSError:
+                return True
+        return ask
+    poller = select.poll()
+    poller.register(conn.fileno(), select.POLLIN | select.POLLPRI)
+
+    def ask_kernel() -> bool:
+        try:
+            return bool(poller.poll(0))  # POLLHUP, POLLERR and POLLNVAL are always reported
+        except OSError:
+            return True
+    return ask_kernel
 
 
 class PipeCommands:
@@ -141,15 +169,29 @@ class PipeCommands:
 
     def __init__(self, conn: Any) -> None:
         self._conn = conn
+        self._pending = readable_now(conn)
+        self._eof = False
 
     def wait(self, timeout: float) -> None:
         """Block until a command is pending (or EOF, or ``timeout``) — the fast pace's idle."""
         self._conn.poll(timeout)
 
     def poll(self) -> list[tuple[Command, float]]:
-        out = []
-        while self._conn.poll(0):
-            name, sent = self._conn.recv()  # raises EOFError once the parent has gone
+        """The commands pending; :class:`EOFError` once the parent has gone. Commands it
+        sent before going (an e-stop, then the console's exit) are handed over first, and
+        the end-of-file is raised at the next poll, so the session records the e-stop as
+        what stopped it, not only the lost host."""
+        if self._eof:
+            raise EOFError("the process that started the session is gone")
+        out: list[tuple[Command, float]] = []
+        while self._pending():
+            try:
+                name, sent = self._conn.recv()
+            except EOFError:
+                if not out:
+                    raise
+                self._eof = True
+                break
             out.append((Command(name), float(sent)))
         return out
 
