@@ -75,6 +75,26 @@ def test_the_loop_makes_itself_safe_when_its_host_goes_away() -> None:
     sp.close()
 
 
+def test_an_estop_sent_just_before_the_host_goes_is_what_the_session_records() -> None:
+    # A console that e-stops and exits at once (a therapist's E-STOP, then the server shut
+    # down): the loop reads the e-stop before the pipe's end-of-file. It used to drop the
+    # command with the end-of-file and record only ``host_lost``.
+    sp = SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0), limits=ROOM))
+    sp.start()
+    sp.send("start")
+    assert _wait_for(lambda: sp.state is SessionState.RUNNING, 20, sp)
+    sp.send("estop")
+    sp._cmd.close()
+    sp._cmd = None
+    assert _wait_for(lambda: not sp.alive(), 15)
+    result = sp.result(5.0)
+    sp.close()
+    assert result is not None, "the loop reported no outcome"
+    assert (result["state"], result["fault"]) == ("estopped", "estop_command"), result
+    assert "hold" in result["stop_phases"]  # the category-1 sequence, not a cut
+    assert sp.status[6] == 0  # TORQUE_ON
+
+
 def test_a_missing_heartbeat_stops_a_real_time_session() -> None:
     with SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0),
                                       limits=ROOM)) as sp:
