@@ -192,6 +192,25 @@ def test_a_routine_that_cannot_fit_the_patients_rom_is_refused() -> None:
     assert "rom" in err.value.field
 
 
+@pytest.mark.parametrize("legs", ["right", "both"])
+def test_a_simulated_patient_rests_inside_their_own_rom_and_the_session_starts(legs: str
+                                                                               ) -> None:
+    # The demo's ACL-001: ankle ROM from 5°. On the device's hard stops alone the unpowered
+    # simulated ankle fell to -2°, more than 5° outside the patient's ROM, and every start
+    # was refused (fixed in exocore.runtime.session_runtime._leg_bridge).
+    low = (math.radians(5.0), math.radians(5.0))
+    patient = Patient(rom_min=low, rom_max=(math.radians(95.0), math.radians(60.0)))
+    r = run(session=session(patient=patient, legs=legs, duration=4.0))
+    assert r.outcome.refusals == (), r.outcome.refusals
+    assert r.outcome.state.value == "finished" and r.outcome.fault is Fault.NONE
+    for loop in getattr(r.loop, "legs", (r.loop,)):
+        ends = loop.parts.limits
+        first = r.samples[r.samples["leg"] == loop.leg][0]
+        for j in range(2):  # at rest on the patient's ends, not the device's
+            assert ends.rom_low[j] - math.radians(5.0) <= first["q"][j] \
+                <= ends.rom_high[j] + math.radians(5.0), (j, math.degrees(first["q"][j]))
+
+
 def test_a_patient_torque_cap_limits_every_command_sent() -> None:
     r = run(limits=LimitOverrides(torque_cap=(8.0, 1.0)), session=session(duration=6.0))
     assert np.abs(r.samples["tau"][:, 0]).max() <= 8.0 + 1e-12

@@ -208,10 +208,17 @@ def _leg_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock, i: int) 
             rate = 1.0 / config.session.dt
             raise ConfigError("simulator.rate_hz", "the simulator's rate must match the "
                                                    f"session's 1/dt = {rate:g} Hz")
-        lo, hi = device.model_rom()
-        play = math.radians(2.0)  # the hard stops sit just beyond the device's ROM
-        stops = ((float(lo[0]) - play, float(lo[1]) - play),
-                 (float(hi[0]) + play, float(hi[1]) + play))
+        # The simulated leg's passive ends: the effective ROM's (the patient's measured ROM
+        # ∩ the device's; the device's alone for a patient with no ROM measured), plus a
+        # little play. Decision: with the device's hard stops alone a patient's simulated
+        # joint fell under gravity past the patient's own passive range, which no seated
+        # patient can do, and then no start could go (the demo's ACL-001, ankle ROM from
+        # 5°, rested at -2°: "more than 5° outside its range of motion"). These are the
+        # supervisor's hard ends (safety_limits), so the two cannot disagree.
+        ends = safety_limits(plan, config.limits, i)
+        play = math.radians(2.0)  # the ends sit just beyond the ROM
+        stops = ((ends.rom_low[0] - play, ends.rom_low[1] - play),
+                 (ends.rom_high[0] + play, ends.rom_high[1] + play))
         sim = config.simulator
         if len(plan.legs) > 1:
             sim = replace(sim, seed=sim.seed + i, faults=tuple(
