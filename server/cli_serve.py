@@ -27,9 +27,25 @@ def cmd_serve(args: argparse.Namespace) -> int:
     logging.getLogger("server").setLevel(logging.INFO)
     sys.stderr.write(f"exoconsole: serving on {settings.base_url} (data in "
                      f"{settings.data_dir.resolve()})\n")
+    if not settings.secure_cookies and not _on_loopback(settings):
+        sys.stderr.write("exoconsole: not on loopback, so the login cookie is Secure: serve "
+                         "it over HTTPS (a reverse proxy named in EXO_TRUSTED_PROXIES)\n")
+    # uvicorn believes X-Forwarded-For from 127.0.0.1 unless told otherwise; a client on this
+    # machine could then name any address to the sign-in throttle. Only named proxies count.
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                log_level="warning", ws="websockets")
+                log_level="warning", ws="websockets",
+                proxy_headers=bool(settings.trusted_proxies),
+                forwarded_allow_ips=",".join(settings.trusted_proxies) or "")
     return 0
+
+
+def _on_loopback(settings: Any) -> bool:
+    from urllib.parse import urlsplit
+
+    from server.app.console import is_loopback
+
+    return is_loopback(settings.host) and is_loopback(
+        urlsplit(settings.base_url).hostname or "")
 
 
 def add_parser(subparsers: Any) -> None:

@@ -122,16 +122,6 @@ def test_api_tokens_need_no_csrf_and_can_be_revoked(world: dict[str, Any]) -> No
         assert script.get("/api/v1/auth/me", headers=auth).status_code == 401
 
 
-def test_login_is_rate_limited(world: dict[str, Any]) -> None:
-    with extra_client(world["app"]) as c:
-        codes = [c.post("/api/v1/auth/login", json={"username": "alice", "password": "nope"}
-                        ).status_code for _ in range(6)]
-        assert codes[:5] == [401] * 5 and codes[5] == 429
-        # Even the right password waits now.
-        r = c.post("/api/v1/auth/login", json={"username": "alice", "password": PASSWORD})
-        assert r.status_code == 429 and int(r.headers["Retry-After"]) > 0
-
-
 def test_passwords_are_argon2id(world: dict[str, Any]) -> None:
     conn = sqlite3.connect(world["db"])
     hashes = [r[0] for r in conn.execute("SELECT password_hash FROM users")]

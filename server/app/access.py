@@ -6,8 +6,12 @@ a state-changing request with that cookie must also carry the session's CSRF tok
 covers the rest). Scripts use ``Authorization: Bearer <API token>`` and need no CSRF token
 (a browser never attaches it on its own).
 
-A therapist reaches only the patients and sessions of their own clinic; another clinic's
-object answers 404, exactly like a missing one, so ids do not leak what exists.
+Roles (docs/security.md): a therapist reaches only the patients and sessions of their own
+clinic; a clinic admin also manages that clinic's users, their tokens and its audit trail;
+the system administrator (the account made at setup, never made by the demo) creates
+clinics and manages users and audit across clinics. Patient data stays per clinic for every
+role. Another clinic's object answers 404, exactly like a missing one, so ids do not leak
+what exists; the refusal is audited.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from starlette.concurrency import run_in_threadpool
 
 from server.app.console import Console
 from server.app.security import token_hash
+from server.storage.accounts import User
 
 SESSION_COOKIE = "exo_session"
 CSRF_HEADER = "X-CSRF-Token"
@@ -31,14 +36,26 @@ SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 class Principal:
     user_id: int
     username: str
-    role: str
+    role: str  # therapist, admin or system
     clinic_id: int
     via: str  # "cookie" or "token"
     csrf: str | None = None
+    #: The cookie's stored hash (a user changing their own password keeps this session).
+    session_hash: str | None = None
 
     @property
     def is_admin(self) -> bool:
-        return self.role == "admin"
+        """A clinic admin or the system administrator."""
+        return self.role in ("admin", "system")
+
+    @property
+    def is_system(self) -> bool:
+        return self.role == "system"
+
+    @property
+    def clinic_scope(self) -> int | None:
+        """The clinic whose accounts and audit this principal manages (None: every one)."""
+        return None if self.is_system else self.clinic_id
 
 
 def get_console(request: Request) -> Console:
@@ -49,9 +66,10 @@ def get_console(request: Request) -> Console:
 ConsoleDep = Annotated[Console, Depends(get_console)]
 
 
-def _principal(user: dict[str, Any], via: str, csrf: str | None = None) -> Principal:
-    return Principal(int(user["id"]), str(user["username"]), str(user["role"]),
-                     int(user["clinic_id"]), via, csrf)
+def principal(user: User, via: str, csrf: str | None = None,
+              session_hash: str | None = None) -> Principal:
+    return Principal(user.id, user.username, user.role, user.clinic_id, via, csrf,
+                     session_hash)
 
 
 def authenticate(console: Console, headers: Any, cookies: Any) -> Principal | None:
@@ -61,16 +79,17 @@ def authenticate(console: Console, headers: Any, cookies: Any) -> Principal | No
         scheme, _, token = auth.partition(" ")
         if scheme.lower() != "bearer" or not token:
             return None
-        user = console.store.user_by_api_token(token_hash(token.strip()))
-        if user is None or user["disabled"]:
+        user = console.accounts.user_by_api_token(token_hash(token.strip()))
+        if user is None or user.disabled:
             return None
-        return _principal(user, "token")
+        return principal(user, "token")
     cookie = cookies.get(SESSION_COOKIE)
     if cookie:
-        row = console.store.web_session(token_hash(cookie))
-        if row is None or row["disabled"] or row["expires_at"] < time.time():
+        hashed = token_hash(cookie)
+        login = console.accounts.web_login(hashed)
+        if login is None or login.user.disabled or login.expires_at < time.time():
             return None
-        return _principal(row, "cookie", str(row["csrf"]))
+        return principal(login.user, "cookie", login.csrf, hashed)
     return None
 
 
@@ -100,18 +119,52 @@ def require_admin(who: UserDep) -> Principal:
 AdminDep = Annotated[Principal, Depends(require_admin)]
 
 
+def require_system(who: UserDep) -> Principal:
+    if not who.is_system:
+        raise HTTPException(status.HTTP_403_FORBIDDEN,
+                            "the system administrator only (the account made at setup)")
+    return who
+
+
+SystemDep = Annotated[Principal, Depends(require_system)]
+
+
+def refuse_other_clinic(console: Console, who: Principal, object_type: str,
+                        object_id: int, clinic_id: int) -> HTTPException:
+    """Audit a reach into another clinic and answer as for a missing object."""
+    console.store.audit(who.user_id, "access_refused", object_type, object_id,
+                        {"object_clinic_id": clinic_id, "clinic_id": who.clinic_id})
+    return HTTPException(status.HTTP_404_NOT_FOUND, f"no {object_type} {object_id}")
+
+
 def patient_for(console: Console, who: Principal, patient_id: int) -> dict[str, Any]:
     row = console.store.get_patient(patient_id)
-    if row is None or row["clinic_id"] != who.clinic_id:
+    if row is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no patient {patient_id}")
+    if row["clinic_id"] != who.clinic_id:
+        raise refuse_other_clinic(console, who, "patient", patient_id, int(row["clinic_id"]))
     return row
 
 
 def session_for(console: Console, who: Principal, session_id: int) -> dict[str, Any]:
     row = console.store.get_session(session_id)
-    if row is None or row["clinic_id"] != who.clinic_id:
+    if row is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no session {session_id}")
+    if row["clinic_id"] != who.clinic_id:
+        raise refuse_other_clinic(console, who, "session", session_id, int(row["clinic_id"]))
     return row
+
+
+def user_for(console: Console, who: AdminDep, user_id: int) -> User:
+    """A user the administrator may manage: their own clinic's (any clinic's for the system
+    administrator); a clinic admin never manages the system administrator."""
+    user = console.accounts.user(user_id)
+    if user is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no user {user_id}")
+    if who.clinic_scope is not None and (user.clinic_id != who.clinic_scope
+                                         or user.role == "system"):
+        raise refuse_other_clinic(console, who, "user", user_id, user.clinic_id)
+    return user
 
 
 def websocket_principal(console: Console, ws: WebSocket) -> Principal | None:
@@ -141,7 +194,11 @@ async def accept_session_socket(ws: WebSocket, session_id: int
     row = None if who is None else await run_in_threadpool(console.store.get_session,
                                                            session_id)
     await ws.accept()
-    if who is None or row is None or row["clinic_id"] != who.clinic_id:
+    if who is not None and row is not None and row["clinic_id"] != who.clinic_id:
+        await run_in_threadpool(refuse_other_clinic, console, who, "session", session_id,
+                                int(row["clinic_id"]))
+        row = None
+    if who is None or row is None:
         await ws.close(POLICY_VIOLATION, "not allowed" if who is None else
                        f"no session {session_id}")
         return None

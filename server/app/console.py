@@ -6,17 +6,30 @@ the routes through ``request.app.state.console``.
 
 from __future__ import annotations
 
+import ipaddress
 import secrets
 from dataclasses import dataclass, field
 from urllib.parse import urlsplit
 
 from exocore.catalogue import Catalogue
 from server.app.live_sessions import RunningSessions
-from server.app.security import LoginLimiter, Passwords
+from server.app.security import LoginThrottle, Passwords
 from server.app.settings import Settings
 from server.storage import Database, Store
+from server.storage.accounts import Accounts
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "[::1]", "::1"})
+
+
+def is_loopback(host: str) -> bool:
+    """``host`` (a name or an address, IPv6 bracketed or not) is this machine only."""
+    name = host.strip("[]").lower()
+    if name == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
 
 
 @dataclass
@@ -24,13 +37,23 @@ class Console:
     settings: Settings
     db: Database
     store: Store
+    accounts: Accounts
     catalogue: Catalogue
     sessions: RunningSessions
-    limiter: LoginLimiter
+    limiter: LoginThrottle
     passwords: Passwords
     #: The one-time setup secret while no user exists (None afterwards).
     setup_token: str | None = None
     interrupted_at_start: list[int] = field(default_factory=list)
+
+    @property
+    def secure_cookies(self) -> bool:
+        """Cookies are Secure unless both the listen address and the public URL are this
+        machine's own (a console on loopback over plain HTTP): anywhere else a cookie must
+        never travel unencrypted."""
+        public = urlsplit(self.settings.base_url)
+        return self.settings.secure_cookies or public.scheme == "https" or not (
+            is_loopback(self.settings.host) and is_loopback(public.hostname or ""))
 
     @property
     def needs_setup(self) -> bool:

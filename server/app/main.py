@@ -46,9 +46,10 @@ from server.app.routers import (
     setup,
     users,
 )
-from server.app.security import LoginLimiter, Passwords
+from server.app.security import LoginThrottle, Passwords
 from server.app.settings import RESEARCH_NOTICE, Settings
 from server.storage import Database, Store
+from server.storage.accounts import Accounts
 from server.viewer import console_views
 from server.viewer.origin import ORIGIN_AGENT_CLUSTER, ViewerListener, viewer_app
 
@@ -108,11 +109,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database(settings.database_path)
         store = Store(db)
         console = Console(
-            settings=settings, db=db, store=store, catalogue=default_catalogue(),
+            settings=settings, db=db, store=store, accounts=Accounts(db),
+            catalogue=default_catalogue(),
             sessions=RunningSessions(store, settings.max_running_sessions,
                                      settings.flush_seconds, settings.live_rate_hz,
                                      settings.unattended_end_s),
-            limiter=LoginLimiter(settings.login_attempts, settings.login_window_s),
+            limiter=LoginThrottle(settings.login_attempts, settings.login_window_s,
+                                  settings.login_free_failures, settings.login_delay_s),
             passwords=Passwords(settings.argon2_time_cost, settings.argon2_memory_kib))
         console.interrupted_at_start = store.mark_unfinished_interrupted()
         if console.interrupted_at_start:

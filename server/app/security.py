@@ -1,4 +1,4 @@
-"""Passwords (Argon2id), opaque tokens (stored only as their SHA-256) and the login limiter."""
+"""Passwords (Argon2id), opaque tokens (stored only as their SHA-256) and the sign-in throttle."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import secrets
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 from argon2 import PasswordHasher, Type
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
@@ -41,36 +42,72 @@ def token_hash(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-class LoginLimiter:
-    """At most ``attempts`` failed logins per key (username and address) per ``window``."""
+class LoginThrottle:
+    """Failed sign-ins slow down whoever fails, not the account they aim at.
 
-    def __init__(self, attempts: int, window: float) -> None:
-        self.attempts = attempts
+    * Per (account, address) pair: after ``free`` failures, each further attempt must wait
+      ``delay · 2^(k − free)`` seconds after the k-th failure (capped at ``window``); a right
+      password from that pair also waits, or guessing would go on at full speed.
+    * Per address: ``per_address`` failures within ``window`` (any accounts) make that
+      address wait out the window.
+
+    No rule counts an account's failures alone: a right password from an address that has
+    not failed is never refused, so nobody can lock another person out by failing on purpose.
+    A success clears its pair only (the address count stays: logging into one's own account
+    must not reset a spraying address). ``clock`` is passed in so tests step time.
+    """
+
+    def __init__(self, per_address: int, window: float, free: int = 3, delay: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.per_address = per_address
         self.window = window
-        self._failures: dict[str, deque[float]] = {}
+        self.free = free
+        self.delay = delay
+        self._clock = clock
+        self._pairs: dict[tuple[str, str], tuple[int, float]] = {}  # count, last failure
+        self._addresses: dict[str, deque[float]] = {}
         self._lock = threading.Lock()
 
-    def _recent(self, key: str, now: float) -> deque[float]:
-        q = self._failures.setdefault(key, deque())
+    def _recent(self, address: str, now: float) -> deque[float]:
+        q = self._addresses.setdefault(address, deque())
         while q and now - q[0] > self.window:
             q.popleft()
         return q
 
-    def retry_after(self, *keys: str) -> float:
-        """[s] until another attempt is allowed (0: allowed now)."""
-        now = time.monotonic()
-        with self._lock:
-            waits = [self.window - (now - q[0]) for q in (self._recent(k, now) for k in keys)
-                     if len(q) >= self.attempts]
-        return max(waits, default=0.0)
+    def _pair_wait(self, key: tuple[str, str], now: float) -> float:
+        count, last = self._pairs.get(key, (0, 0.0))
+        if now - last > self.window:
+            self._pairs.pop(key, None)
+            return 0.0
+        if count < self.free:
+            return 0.0
+        wait = min(self.delay * 2.0 ** (count - self.free), self.window)
+        return max(0.0, last + wait - now)
 
-    def failed(self, *keys: str) -> None:
-        now = time.monotonic()
+    def retry_after(self, account: str, address: str) -> float:
+        """[s] until this account may be tried from this address (0: now)."""
+        now = self._clock()
         with self._lock:
-            for k in keys:
-                self._recent(k, now).append(now)
+            q = self._recent(address, now)
+            by_address = self.window - (now - q[0]) if len(q) >= self.per_address else 0.0
+            return max(by_address, self._pair_wait((account, address), now))
 
-    def succeeded(self, *keys: str) -> None:
+    def failed(self, account: str, address: str) -> None:
+        now = self._clock()
         with self._lock:
-            for k in keys:
-                self._failures.pop(k, None)
+            self._recent(address, now).append(now)
+            count, last = self._pairs.get((account, address), (0, now))
+            if now - last > self.window:
+                count = 0
+            self._pairs[(account, address)] = (count + 1, now)
+            # Bounded memory under a spray of names or addresses: forget the stalest.
+            if len(self._pairs) > 100_000:
+                for pair in sorted(self._pairs, key=lambda k: self._pairs[k][1])[:10_000]:
+                    del self._pairs[pair]
+            if len(self._addresses) > 100_000:
+                for addr in [a for a, q in self._addresses.items() if not q][:50_000]:
+                    del self._addresses[addr]
+
+    def succeeded(self, account: str, address: str) -> None:
+        with self._lock:
+            self._pairs.pop((account, address), None)

@@ -31,14 +31,31 @@ class Settings(BaseSettings):
                                        description="extra Origins allowed besides public_url")
     session_hours: float = Field(default=12.0, gt=0, le=24 * 30,
                                  description="browser login lifetime")
-    secure_cookies: bool = Field(default=False, description="mark cookies Secure (behind HTTPS)")
-    login_attempts: int = Field(default=5, ge=1, le=100, description="failed logins per window")
-    login_window_s: float = Field(default=300.0, gt=0, description="the login rate-limit window")
+    secure_cookies: bool = Field(default=False,
+                                 description="mark cookies Secure even on loopback (they "
+                                             "always are when the console is not on "
+                                             "loopback)")
+    trusted_proxies: list[str] = Field(
+        default_factory=list,
+        description="addresses of reverse proxies whose X-Forwarded-For / X-Forwarded-Proto "
+                    "are believed (uvicorn's forwarded-allow-ips); none by default, so a "
+                    "client cannot pick the address the sign-in throttle counts")
+    login_attempts: int = Field(default=20, ge=1, le=1000,
+                                description="failed sign-ins from one address (any "
+                                            "accounts) per window before it must wait")
+    login_window_s: float = Field(default=300.0, gt=0, le=86400.0,
+                                  description="[s] the sign-in throttle's window")
+    login_free_failures: int = Field(default=3, ge=1, le=100,
+                                     description="failures of one account from one address "
+                                                 "before each further attempt waits")
+    login_delay_s: float = Field(default=1.0, gt=0, le=600.0,
+                                 description="[s] the first wait; it doubles with each "
+                                             "further failure (at most the window)")
     argon2_time_cost: int = Field(default=3, ge=1, le=20, description="Argon2id passes")
     argon2_memory_kib: int = Field(default=65536, ge=1024, le=4 * 1024 * 1024,
                                    description="Argon2id memory [KiB]")
     max_running_sessions: int = Field(default=4, ge=1, le=32)
-    flush_seconds: float = Field(default=1.0, gt=0, le=1.0,
+    flush_seconds: float = Field(default=0.25, gt=0, le=1.0,
                                  description="samples reach the database at least this often")
     live_rate_hz: float = Field(default=100.0, ge=30, le=1000,
                                 description="rate of the decimated samples sent to viewers")

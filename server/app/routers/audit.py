@@ -1,4 +1,5 @@
-"""``GET /api/v1/audit``: who did what and when (administrators only)."""
+"""``GET /api/v1/audit``: who did what and when. A clinic admin reads their own clinic's
+trail; the system administrator reads every clinic's (and the sign-ins with unknown names)."""
 
 from __future__ import annotations
 
@@ -17,5 +18,9 @@ def audit(who: AdminDep, console: ConsoleDep,
           offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
           limit: Annotated[int, Query(ge=1, le=1000)] = 100,
           object_type: Annotated[str | None, Query(max_length=40)] = None) -> AuditPage:
-    rows, total = console.store.list_audit(offset, limit, object_type)
-    return AuditPage(items=[AuditOut(**r) for r in rows], total=total)
+    rows, total = console.accounts.audit_entries(who.clinic_scope, offset, limit, object_type)
+    console.store.audit(who.user_id, "read", "audit", None,
+                        {"clinic_id": who.clinic_scope, "offset": offset, "limit": limit})
+    return AuditPage(items=[AuditOut(id=r.id, at=r.at, user_id=r.user_id, action=r.action,
+                                     object_type=r.object_type, object_id=r.object_id,
+                                     detail=r.detail) for r in rows], total=total)

@@ -1,4 +1,4 @@
-"""``/api/v1/auth``: login (cookie + CSRF token), logout, me, and API tokens for scripts."""
+"""``/api/v1/auth``: login (cookie + CSRF token), logout, me, password, API tokens."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import time
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
-from server.app.access import SESSION_COOKIE, ConsoleDep, Principal, UserDep
+from server.app.access import SESSION_COOKIE, ConsoleDep, Principal, UserDep, principal
+from server.app.account_schemas import PasswordIn
+from server.app.ids import TokenId
 from server.app.schemas import LoginIn, Me, TokenIn, TokenOut
 from server.app.security import new_token, token_hash
 from server.app.settings import RESEARCH_NOTICE
@@ -15,48 +17,59 @@ router = APIRouter(prefix="/api/v1/auth", tags=["auth"])
 
 
 def _me(console: ConsoleDep, who: Principal, csrf: str | None) -> Me:
-    clinic = console.store.get_clinic(who.clinic_id)
+    clinic = console.accounts.clinic(who.clinic_id)
     return Me(id=who.user_id, username=who.username, role=who.role, clinic_id=who.clinic_id,
-              clinic=clinic["name"] if clinic else "", via=who.via, csrf_token=csrf,
+              clinic=clinic.name if clinic else "", via=who.via, csrf_token=csrf,
               notice=RESEARCH_NOTICE)
 
 
+def client_address(request: Request) -> str:
+    """The peer's address as uvicorn reports it: the TCP peer, or a trusted proxy's
+    X-Forwarded-For when the peer is one of ``trusted_proxies`` (uvicorn decides)."""
+    return request.client.host if request.client else "unknown"
+
+
 @router.post("/login", responses={401: {"description": "wrong credentials"},
-                                  429: {"description": "too many failed attempts"}})
+                                  429: {"description": "too many failed attempts from this "
+                                                       "address; Retry-After says when"}})
 def login(body: LoginIn, request: Request, response: Response, console: ConsoleDep) -> Me:
-    address = request.client.host if request.client else "unknown"
-    keys = (f"user:{body.username}", f"addr:{address}")
-    wait = console.limiter.retry_after(*keys)
+    address = client_address(request)
+    wait = console.limiter.retry_after(body.username, address)
+    user = console.accounts.user_by_name(body.username)
     if wait > 0:
+        console.store.audit(user.id if user else None, "login_throttled", "user",
+                            user.id if user else None,
+                            {"username": body.username, "address": address,
+                             "retry_after_s": round(wait, 1)})
         raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS,
-                            f"too many failed logins; try again in {wait:.0f} s",
+                            f"too many failed sign-ins from this address; try again in "
+                            f"{max(1, round(wait))} s",
                             headers={"Retry-After": str(max(1, round(wait)))})
-    user = console.store.user_by_name(body.username)
-    ok = console.passwords.verify(user["password_hash"] if user else None,
-                                 body.password)
-    if not ok or user is None or user["disabled"]:
-        console.limiter.failed(*keys)
-        console.store.audit(user["id"] if user else None, "login_failed", "user",
-                            user["id"] if user else None, {"username": body.username})
+    ok = console.passwords.verify(user.password_hash if user else None, body.password)
+    if not ok or user is None or user.disabled:
+        console.limiter.failed(body.username, address)
+        console.store.audit(user.id if user else None, "login_failed", "user",
+                            user.id if user else None,
+                            {"username": body.username, "address": address,
+                             "reason": "disabled" if ok and user and user.disabled
+                             else "credentials"})
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong username or password")
-    console.limiter.succeeded(*keys)
+    console.limiter.succeeded(body.username, address)
     cookie, csrf = new_token(), new_token()
     hours = console.settings.session_hours
-    console.store.create_web_session(token_hash(cookie), int(user["id"]), csrf,
-                                     time.time() + hours * 3600)
+    console.accounts.create_web_login(token_hash(cookie), user.id, csrf,
+                                      time.time() + hours * 3600)
     response.set_cookie(SESSION_COOKIE, cookie, max_age=int(hours * 3600), httponly=True,
-                        samesite="strict", secure=console.settings.secure_cookies, path="/")
-    console.store.audit(int(user["id"]), "login", "user", int(user["id"]))
-    who = Principal(int(user["id"]), user["username"], user["role"], int(user["clinic_id"]),
-                    "cookie", csrf)
-    return _me(console, who, csrf)
+                        samesite="strict", secure=console.secure_cookies, path="/")
+    console.store.audit(user.id, "login", "user", user.id, {"address": address})
+    return _me(console, principal(user, "cookie", csrf, token_hash(cookie)), csrf)
 
 
 @router.post("/logout", status_code=204)
 def logout(request: Request, response: Response, who: UserDep, console: ConsoleDep) -> None:
     cookie = request.cookies.get(SESSION_COOKIE)
     if cookie:
-        console.store.delete_web_session(token_hash(cookie))
+        console.accounts.end_web_login(token_hash(cookie))
     response.delete_cookie(SESSION_COOKIE, path="/")
     console.store.audit(who.user_id, "logout", "user", who.user_id)
 
@@ -66,21 +79,38 @@ def me(who: UserDep, console: ConsoleDep) -> Me:
     return _me(console, who, who.csrf)
 
 
+@router.post("/password", status_code=204,
+             responses={403: {"description": "the current password is wrong"}})
+def change_password(body: PasswordIn, who: UserDep, console: ConsoleDep) -> None:
+    """Change one's own password: every other browser session and every API token of the
+    user ends at once (this browser session stays)."""
+    user = console.accounts.user(who.user_id)
+    if user is None or not console.passwords.verify(user.password_hash, body.current_password):
+        console.store.audit(who.user_id, "password_change_refused", "user", who.user_id)
+        raise HTTPException(status.HTTP_403_FORBIDDEN, "current_password is wrong")
+    console.accounts.change_user(who.user_id,
+                                 password_hash=console.passwords.hash(body.new_password),
+                                 keep_session=who.session_hash)
+    console.store.audit(who.user_id, "password_changed", "user", who.user_id)
+
+
 @router.post("/tokens", status_code=201)
 def create_token(body: TokenIn, who: UserDep, console: ConsoleDep) -> TokenOut:
     token = new_token()
-    tid = console.store.create_api_token(who.user_id, body.name, token_hash(token))
-    console.store.audit(who.user_id, "token_created", "api_token", tid, {"name": body.name})
-    return TokenOut(id=tid, name=body.name, created_at=time.time(), token=token)
+    row = console.accounts.create_api_token(who.user_id, body.name, token_hash(token))
+    console.store.audit(who.user_id, "token_created", "api_token", row.id, {"name": body.name})
+    return TokenOut(id=row.id, name=row.name, created_at=row.created_at, token=token)
 
 
 @router.get("/tokens")
 def list_tokens(who: UserDep, console: ConsoleDep) -> list[TokenOut]:
-    return [TokenOut(**row) for row in console.store.list_api_tokens(who.user_id)]
+    return [TokenOut(id=t.id, name=t.name, created_at=t.created_at, revoked_at=t.revoked_at)
+            for t in console.accounts.api_tokens(who.user_id)]
 
 
-@router.delete("/tokens/{token_id}", status_code=204)
-def revoke_token(token_id: int, who: UserDep, console: ConsoleDep) -> None:
-    if not console.store.revoke_api_token(who.user_id, token_id):
+@router.delete("/tokens/{token_id}", status_code=204,
+               responses={404: {"description": "no active token of yours with this id"}})
+def revoke_token(token_id: TokenId, who: UserDep, console: ConsoleDep) -> None:
+    if not console.accounts.revoke_api_token(who.user_id, token_id):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no active token {token_id}")
     console.store.audit(who.user_id, "token_revoked", "api_token", token_id)

@@ -1,4 +1,4 @@
-"""First run: the one-time setup link creates the first administrator and their clinic."""
+"""First run: the one-time setup link creates the system administrator and their clinic."""
 
 from __future__ import annotations
 
@@ -27,14 +27,14 @@ def setup(body: SetupIn, console: ConsoleDep) -> Me:
         raise HTTPException(status.HTTP_403_FORBIDDEN,
                             "wrong setup token (use the link `exoconsole serve` printed)")
     try:
-        uid = console.store.create_admin_with_clinic(body.clinic, body.username,
-                                                     console.passwords.hash(body.password))
+        uid = console.accounts.create_system_admin(body.clinic, body.username,
+                                                   console.passwords.hash(body.password))
     except PermissionError as err:
         raise HTTPException(status.HTTP_409_CONFLICT, str(err)) from None
     console.setup_token = None
-    user = console.store.get_user(uid)
+    user = console.accounts.user(uid)
     assert user is not None
     console.store.audit(uid, "setup", "user", uid, {"clinic": body.clinic})
-    return Me(id=uid, username=user["username"], role=user["role"],
-              clinic_id=user["clinic_id"], clinic=body.clinic, via="setup",
+    return Me(id=uid, username=user.username, role=user.role,
+              clinic_id=user.clinic_id, clinic=body.clinic, via="setup",
               notice=RESEARCH_NOTICE)

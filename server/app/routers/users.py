@@ -1,77 +1,134 @@
-"""``/api/v1/users`` and ``/api/v1/clinics``: administrators only."""
+"""``/api/v1/users`` and ``/api/v1/clinics``: administrators, each within their reach.
+
+A clinic admin manages the users of their own clinic and those users' API tokens; the
+system administrator manages every clinic's, and alone creates clinics and grants the system
+role. Another clinic's user answers 404 like a missing one (and the attempt is audited).
+"""
 
 from __future__ import annotations
 
 import sqlite3
+from typing import Any
 
 from fastapi import APIRouter, HTTPException, status
 
-from server.app.access import AdminDep, ConsoleDep
+from server.app.access import AdminDep, ConsoleDep, SystemDep, refuse_other_clinic, user_for
+from server.app.account_schemas import UserTokenOut
+from server.app.ids import TokenId, UserId
 from server.app.schemas import ClinicIn, ClinicOut, UserIn, UserOut, UserPatch
+from server.storage.accounts import User
 
 router = APIRouter(prefix="/api/v1", tags=["users"])
+
+_NOT_FOUND: dict[int | str, dict[str, Any]] = {
+    404: {"description": "no such user in your reach"}}
+
+
+def _out(user: User) -> UserOut:
+    return UserOut(id=user.id, clinic_id=user.clinic_id, username=user.username,
+                   role=user.role, disabled=user.disabled, created_at=user.created_at)
 
 
 @router.get("/users")
 def list_users(who: AdminDep, console: ConsoleDep) -> list[UserOut]:
-    console.store.audit(who.user_id, "read", "users", None)
-    return [UserOut(**{**u, "disabled": bool(u["disabled"])})
-            for u in console.store.list_users()]
+    console.store.audit(who.user_id, "read", "users", None,
+                        {"clinic_id": who.clinic_scope})
+    return [_out(u) for u in console.accounts.users(who.clinic_scope)]
 
 
-@router.post("/users", status_code=201)
+@router.post("/users", status_code=201, responses={
+    403: {"description": "only the system administrator grants the system role"},
+    404: {"description": "no such clinic in your reach"},
+    409: {"description": "the username is taken"}})
 def create_user(body: UserIn, who: AdminDep, console: ConsoleDep) -> UserOut:
-    if console.store.get_clinic(body.clinic_id) is None:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
-                            [{"loc": ["body", "clinic_id"], "msg": f"no clinic "
-                              f"{body.clinic_id}", "type": "value_error"}])
-    if console.store.user_by_name(body.username) is not None:
+    clinic_id = who.clinic_id if body.clinic_id is None else body.clinic_id
+    if who.clinic_scope is not None and clinic_id != who.clinic_scope:
+        raise refuse_other_clinic(console, who, "clinic", clinic_id, clinic_id)
+    if console.accounts.clinic(clinic_id) is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no clinic {clinic_id}")
+    if body.role == "system" and not who.is_system:
+        raise HTTPException(status.HTTP_403_FORBIDDEN,
+                            "only the system administrator grants the system role")
+    if console.accounts.user_by_name(body.username) is not None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"username {body.username!r} is taken")
     try:
-        uid = console.store.create_user(body.clinic_id, body.username,
-                                        console.passwords.hash(body.password), body.role)
+        uid = console.accounts.create_user(clinic_id, body.username,
+                                           console.passwords.hash(body.password), body.role)
     except sqlite3.IntegrityError:
         raise HTTPException(status.HTTP_409_CONFLICT,
                             f"username {body.username!r} is taken") from None
-    console.store.audit(who.user_id, "create", "user", uid, {"username": body.username,
-                                                             "role": body.role})
-    user = console.store.get_user(uid)
+    console.store.audit(who.user_id, "create", "user", uid, {
+        "username": body.username, "role": body.role, "clinic_id": clinic_id})
+    user = console.accounts.user(uid)
     assert user is not None
-    return UserOut(**{k: user[k] for k in UserOut.model_fields if k != "disabled"},
-                   disabled=bool(user["disabled"]))
+    return _out(user)
 
 
-@router.patch("/users/{user_id}")
-def update_user(user_id: int, body: UserPatch, who: AdminDep, console: ConsoleDep) -> UserOut:
-    user = console.store.get_user(user_id)
-    if user is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no user {user_id}")
-    if body.password is not None:
-        console.store.set_password_hash(user_id, console.passwords.hash(body.password))
-    if body.disabled is not None:
-        if user_id == who.user_id and body.disabled:
-            raise HTTPException(status.HTTP_409_CONFLICT, "you cannot disable yourself")
-        console.store.set_user_disabled(user_id, body.disabled)
+@router.patch("/users/{user_id}", responses={
+    **_NOT_FOUND,
+    403: {"description": "only the system administrator grants the system role"},
+    409: {"description": "you cannot disable yourself or change your own role, and the "
+                         "last system administrator stays"}})
+def update_user(user_id: UserId, body: UserPatch, who: AdminDep,
+                console: ConsoleDep) -> UserOut:
+    """A password reset, disabling or a role change ends the user's browser sessions and
+    API tokens at once."""
+    user = user_for(console, who, user_id)
+    if user_id == who.user_id and body.disabled:
+        raise HTTPException(status.HTTP_409_CONFLICT, "you cannot disable yourself")
+    if user_id == who.user_id and body.role is not None and body.role != user.role:
+        raise HTTPException(status.HTTP_409_CONFLICT, "you cannot change your own role")
+    if body.role == "system" and not who.is_system:
+        raise HTTPException(status.HTTP_403_FORBIDDEN,
+                            "only the system administrator grants the system role")
+    leaves_system = user.role == "system" and (
+        body.disabled or (body.role is not None and body.role != "system"))
+    if leaves_system and console.accounts.count_system_admins() <= 1:
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            "the last system administrator cannot be disabled or demoted")
+    changed = console.accounts.change_user(
+        user_id, password_hash=None if body.password is None
+        else console.passwords.hash(body.password), disabled=body.disabled, role=body.role)
     console.store.audit(who.user_id, "update", "user", user_id,
-                        {"password": body.password is not None, "disabled": body.disabled})
-    user = console.store.get_user(user_id)
-    assert user is not None
-    return UserOut(**{k: user[k] for k in UserOut.model_fields if k != "disabled"},
-                   disabled=bool(user["disabled"]))
+                        {"password": body.password is not None, "disabled": body.disabled,
+                         "role": body.role, "from_role": user.role})
+    return _out(changed)
+
+
+@router.get("/users/{user_id}/tokens", responses=_NOT_FOUND)
+def list_user_tokens(user_id: UserId, who: AdminDep,
+                     console: ConsoleDep) -> list[UserTokenOut]:
+    user = user_for(console, who, user_id)
+    console.store.audit(who.user_id, "read", "api_tokens", user.id)
+    return [UserTokenOut(id=t.id, user_id=t.user_id, name=t.name, created_at=t.created_at,
+                         revoked_at=t.revoked_at) for t in console.accounts.api_tokens(user.id)]
+
+
+@router.delete("/users/{user_id}/tokens/{token_id}", status_code=204, responses={
+    404: {"description": "no such user in your reach, or no active token of theirs"}})
+def revoke_user_token(user_id: UserId, token_id: TokenId, who: AdminDep,
+                      console: ConsoleDep) -> None:
+    user = user_for(console, who, user_id)
+    if not console.accounts.revoke_api_token(user.id, token_id):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no active token {token_id} of "
+                                                       f"user {user_id}")
+    console.store.audit(who.user_id, "token_revoked", "api_token", token_id,
+                        {"user_id": user.id})
 
 
 @router.get("/clinics")
 def list_clinics(who: AdminDep, console: ConsoleDep) -> list[ClinicOut]:
-    return [ClinicOut(**c) for c in console.store.list_clinics()]
+    """Every clinic for the system administrator; a clinic admin sees their own."""
+    return [ClinicOut(id=c.id, name=c.name, created_at=c.created_at)
+            for c in console.accounts.clinics(only=who.clinic_scope)]
 
 
-@router.post("/clinics", status_code=201)
-def create_clinic(body: ClinicIn, who: AdminDep, console: ConsoleDep) -> ClinicOut:
+@router.post("/clinics", status_code=201,
+             responses={409: {"description": "a clinic of that name exists"}})
+def create_clinic(body: ClinicIn, who: SystemDep, console: ConsoleDep) -> ClinicOut:
     try:
-        cid = console.store.create_clinic(body.name)
+        clinic = console.accounts.create_clinic(body.name)
     except sqlite3.IntegrityError:
         raise HTTPException(status.HTTP_409_CONFLICT, f"clinic {body.name!r} exists") from None
-    console.store.audit(who.user_id, "create", "clinic", cid, {"name": body.name})
-    clinic = console.store.get_clinic(cid)
-    assert clinic is not None
-    return ClinicOut(**clinic)
+    console.store.audit(who.user_id, "create", "clinic", clinic.id, {"name": body.name})
+    return ClinicOut(id=clinic.id, name=clinic.name, created_at=clinic.created_at)
