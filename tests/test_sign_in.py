@@ -183,3 +183,28 @@ def test_forwarded_headers_are_not_believed_by_default(tmp_path: Path) -> None:
             assert r.status_code == (200 if trusted else 429), (trusted, r.text)
         finally:
             server.stop()
+
+
+def test_the_database_and_its_folder_are_the_owners_alone(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    from server.storage import Database
+
+    old = os.umask(0o022)  # the usual umask, which made them 0644 / 0755
+    try:
+        folder = tmp_path / "data"
+        db = Database(folder / "exoconsole.sqlite3")
+        db.write(lambda c: c.execute("INSERT INTO clinics (name, created_at) VALUES ('A', 0)"))
+        modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in folder.iterdir()}
+        db.close()
+        assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+        assert modes and set(modes.values()) == {0o600}, modes
+        # A database left readable by others is tightened at the next start.
+        os.chmod(folder, 0o755)
+        os.chmod(folder / "exoconsole.sqlite3", 0o644)
+        Database(folder / "exoconsole.sqlite3").close()
+        assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+        assert stat.S_IMODE((folder / "exoconsole.sqlite3").stat().st_mode) == 0o600
+    finally:
+        os.umask(old)

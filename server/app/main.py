@@ -31,7 +31,9 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from exocore.catalogue import default_catalogue
 from exocore.validation import ConfigError
 from server.app.console import Console
+from server.app.body_limit import BodyLimit
 from server.app.errors import from_config_error
+from server.app.headers import SecurityHeaders
 from server.app.live_sessions import RunningSessions
 from server.app.routers import (
     audit,
@@ -132,6 +134,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # The 3D views' own origin (a second port): see server/viewer/origin.py.
         viewer = viewer_app(app, [console_views.viewer_router])
         viewer.add_middleware(SetupGateAndNotice, headers={ORIGIN_AGENT_CLUSTER: "?1"})
+        viewer.add_middleware(SecurityHeaders, viewer_of=settings.port)
         listener = ViewerListener(viewer, settings.host, settings.viewer_port)
         try:
             app.state.viewer_port = await listener.start()
@@ -151,6 +154,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description=RESEARCH_NOTICE + " The REST API of the therapy console.")
 
     app.add_middleware(SetupGateAndNotice)
+    app.add_middleware(BodyLimit)
+    app.add_middleware(SecurityHeaders)
 
     @app.exception_handler(ConfigError)
     async def config_error(request: Request, exc: ConfigError) -> Response:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import queue
 import re
 import sqlite3
@@ -108,12 +109,28 @@ def _statements(script: str) -> list[str]:
     return out
 
 
+def _private_file(path: Path) -> None:
+    """The database holds health data: its folder is the owner's alone (0700) and the file,
+    with SQLite's ``-wal`` and ``-shm`` beside it, 0600. SQLite gives those two the main
+    file's mode, so the main file is made 0600 before SQLite opens it; a database made
+    looser by an earlier console is tightened."""
+    folder = path.parent
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if folder.stat().st_mode & 0o077:
+        os.chmod(folder, 0o700)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    os.close(fd)
+    for file in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        if file.exists() and file.stat().st_mode & 0o077:
+            os.chmod(file, 0o600)
+
+
 class Database:
     """A SQLite file with one writer thread and a reader connection per thread."""
 
     def __init__(self, path: Path, migrations_dir: Path = MIGRATIONS_DIR) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _private_file(self.path)
         conn = _connect(self.path)
         try:
             mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
