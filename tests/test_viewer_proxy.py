@@ -245,14 +245,11 @@ def test_a_logged_in_user_asking_for_a_view_not_theirs_is_told_404_not_to_log_in
     """401 means "log in"; a logged-in therapist asking for a missing view, or another
     clinic's, gets the API's answer for both: 404 (one is not told from the other)."""
     client, app, view, cookie = demo_console
-    admin = TestClient(app)
-    admin_h = login(admin, "demo-admin", DEMO_PASSWORD)
-    r = admin.post("/api/v1/clinics", json={"name": "Clinic B"}, headers=admin_h)
-    assert r.status_code == 201, r.text
-    r = admin.post("/api/v1/users", json={"username": "bob", "password": DEMO_PASSWORD,
-                                          "role": "therapist", "clinic_id": r.json()["id"]},
-                   headers=admin_h)
-    assert r.status_code == 201, r.text
+    # Another clinic (made by the system administrator, whom the demo has not: directly).
+    console = app.state.console
+    clinic_b = console.accounts.create_clinic("Clinic B")
+    console.accounts.create_user(clinic_b.id, "bob", console.passwords.hash(DEMO_PASSWORD),
+                                 "therapist")
     bob = TestClient(app)
     login(bob, "bob", DEMO_PASSWORD)
     sid = client.get("/api/v1/sessions").json()["items"][0]["id"]

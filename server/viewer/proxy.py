@@ -34,7 +34,7 @@ from starlette.websockets import WebSocketDisconnect
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
-from server.viewer.scene import SessionScene
+from server.viewer.scene import SECRET_HEADER, SessionScene
 
 log = logging.getLogger(__name__)
 
@@ -150,6 +150,7 @@ async def proxy_socket(websocket: WebSocket, scene: SessionScene) -> None:
                if p.startswith("viser-v")]
     try:
         upstream = await connect(_upstream_url(scene), subprotocols=offered or None,
+                                 additional_headers={SECRET_HEADER: scene.secret},
                                  max_size=None, proxy=None, compression=None,
                                  open_timeout=5.0)
     except (OSError, websockets.InvalidHandshake, TimeoutError) as err:

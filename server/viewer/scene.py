@@ -16,13 +16,23 @@ error is then the visible gap between the two, which is what a therapist looks f
 Viser listens on loopback only (the console proxies the WebSocket behind its login, see
 :mod:`server.viewer.proxy`); it silently moves to the next free port when the one asked
 for is taken, so the port it actually bound is checked and returned.
+
+Loopback is not private: any program of any user on the machine can open that port, and
+viser has no authentication. Each scene therefore has a secret that only the console's proxy
+knows and sends in its handshake (``X-Exo-View-Secret``); a connection without it is closed
+(1008) before viser sends it anything. Viser offers no public hook on the handshake, so the
+check rides its connection callback and reads the connection's request from the websocket
+server viser keeps; where a viser release no longer has them the scene refuses to start
+(fails closed) rather than serve an open port.
 """
 
 from __future__ import annotations
 
+import hmac
 import ipaddress
 import logging
 import math
+import secrets
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -230,6 +240,35 @@ class LegView:
         self.desired.pose(np.asarray(q_ref, dtype=float))
 
 
+#: The handshake header that carries a scene's secret from the console's proxy.
+SECRET_HEADER = "X-Exo-View-Secret"
+#: WebSocket close code for a connection without the secret (policy violation).
+_CLOSE_POLICY = 1008
+
+
+def _guard_handshakes(server: viser.ViserServer, secret: str) -> None:
+    """Close every connection whose handshake lacks ``secret`` before viser sends it a
+    message (the connection callbacks run before viser's senders start)."""
+    websock = getattr(server, "_websock_server", None)
+    live = getattr(websock, "_live_connections", None)
+    register = getattr(websock, "on_client_connect", None)
+    if not isinstance(live, dict) or register is None:
+        raise RuntimeError("this viser release offers no way to check the view's secret; "
+                           "refusing to serve the 3D view on an open port")
+    expected = secret.encode()
+
+    async def check(conn: Any) -> None:
+        connection = live.get(conn.client_id)
+        request = getattr(connection, "request", None)
+        sent = request.headers.get(SECRET_HEADER, "") if request is not None else ""
+        if connection is not None and not hmac.compare_digest(sent.encode(), expected):
+            log.warning("viewer on port %d: refused a connection without the view's secret",
+                        server.get_port())
+            await connection.close(_CLOSE_POLICY, "not allowed")
+
+    register(check)
+
+
 class SessionScene:
     """A viser server on loopback with the session's legs (URDF text by leg)."""
 
@@ -249,6 +288,13 @@ class SessionScene:
                           "(it moves to the next free port silently); choose a free port")
         self.port = bound
         self.host = host
+        #: Sent by the console's proxy in every handshake (SECRET_HEADER); never logged.
+        self.secret = secrets.token_urlsafe(32)
+        try:
+            _guard_handshakes(self.server, self.secret)
+        except Exception:
+            self.server.stop()
+            raise
         self._lock = threading.Lock()
         self.pose_updates = 0
         self.server.gui.configure_theme(show_logo=False,
@@ -296,4 +342,4 @@ class SessionScene:
         self.server.stop()
 
 
-__all__ = ["GHOST_RGBA", "LegView", "SessionScene", "check_loopback"]
+__all__ = ["GHOST_RGBA", "SECRET_HEADER", "LegView", "SessionScene", "check_loopback"]
