@@ -12,19 +12,29 @@ $(STAMP): pyproject.toml web/package-lock.json
 	cd web && npm ci --no-audit --no-fund --silent
 	touch $(STAMP)
 
-.PHONY: install demo test test-live bench mutate
+.PHONY: install demo test test-live bench mutate browser
 install: $(STAMP)
+
+# The browser end-to-end tests drive Debian's Chromium (nothing downloads a browser): as
+# root (CI, a fresh machine) it is installed here; otherwise stop at once with the command.
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else \
+	    echo "make test needs Chromium for the browser tests: run  sudo apt-get install -y chromium"; exit 1; \
+	  fi; }
 
 demo: $(STAMP)
 	$(BIN)/exoconsole serve --demo
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest
 
 # The live session in the browser alone (real-time loop, E-STOP within 1 s; also in `make test`).
-test-live: $(STAMP)
+test-live: $(STAMP) browser
 	$(BIN)/python -m pytest tests/test_e2e_live.py
 
 bench: $(STAMP)
