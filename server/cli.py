@@ -4,7 +4,7 @@
     exoconsole run --routine acl [--legs left|right|both] [--pace realtime|fast]
                    [--fault KIND@T[:MAG[:JOINT[:LEG]]]] [--json]
     exoconsole faults [--signals] [--fault KIND@T[:MAG] [--legs one|both]] [--json]
-    exoconsole bench [sim|loop|estop|api|live] [--legs one|both] [--json]
+    exoconsole bench [sim|loop|estop|api|live|crash] [--legs one|both] [--json]
     exoconsole controllers
     exoconsole schema [--json]
     exoconsole reproduce [--out DIR] [--quick] [--json]
@@ -230,8 +230,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     elif args.which == "estop":
         from server.bench_runtime import bench_estop
 
-        check_range("--trials", args.trials, 1, 10000)
-        report = bench_estop(args.trials, legs=args.legs)
+        trials = 100 if args.trials is None else args.trials
+        check_range("--trials", trials, 1, 10000)
+        report = bench_estop(trials, legs=args.legs)
         h = report["periods_to_hold"]
         text = (f"e-stop to hold torque: median {h['median']} periods, max {h['max']} "
                 f"({report['trials']} trials)\n")
@@ -249,6 +250,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
                  f"{rb['binary_ms_median']:.0f} ms binary; live WebSocket p99 "
                  f"{ws['p99']:.1f} ms with 3 viewers; load average "
                  f"{report['load_average_1_5_15']['start'][0]:.1f}\n")
+    elif args.which == "crash":
+        from server.bench_crash import bench_crash
+
+        trials = 5 if args.trials is None else args.trials
+        check_range("--trials", trials, 1, 100)
+        report = bench_crash(trials)
+        n, t, lost = report["noticed_s"], report["torque_off_s"], report["lost_s"]
+        text = (f"kill -9 of the server, {report['valid_trials']} of {trials} trials "
+                f"valid: the loop saw its host gone after "
+                f"median {n['median'] * 1e3:.1f} ms (max {n['max'] * 1e3:.1f}); torque off "
+                f"after {t['median']:.2f} s (max {t['max']:.2f}); samples lost median "
+                f"{lost['median'] * 1e3:.0f} ms, max {lost['max'] * 1e3:.0f} ms (flush "
+                f"{report['flush_seconds']} s); the faulted session's fault kept in "
+                f"{report['faulted_session_kept']} of {report['valid_trials']}\n")
     elif args.which == "live":
         from server.bench_live import bench_live
 
@@ -558,17 +573,21 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
 
     bench = sub.add_parser("bench", help="benchmarks (figures explained in the README)")
-    bench.add_argument("which", nargs="?", choices=("sim", "loop", "estop", "api", "live"),
+    bench.add_argument("which", nargs="?",
+                       choices=("sim", "loop", "estop", "api", "live", "crash"),
                        default="sim",
                        help="sim: simulator speed; loop: real-time loop lateness under load; "
                             "estop: periods from an e-stop to the hold torque; api: the "
                             "server's latency, readback and live WebSocket; live: the "
-                            "browser console watching a real-time session")
+                            "browser console watching a real-time session; crash: kill -9 "
+                            "of the server mid-session (samples lost, torque-off time, a "
+                            "faulted session's record after the restart)")
     bench.add_argument("--duration", type=float, default=None,
                        help="sim: simulated seconds per run; loop: seconds of real time "
                             "(default 60 for both); live: seconds watched (default 20)")
     bench.add_argument("--runs", type=int, default=5, help="sim: runs per controller")
-    bench.add_argument("--trials", type=int, default=100, help="estop: e-stops")
+    bench.add_argument("--trials", type=int, default=None,
+                       help="estop: e-stops (default 100); crash: server kills (default 5)")
     bench.add_argument("--legs", choices=("one", "both"), default="one",
                        help="loop, estop: one leg or a bilateral session (both legs)")
     bench.add_argument("--no-load", action="store_true",

@@ -269,3 +269,49 @@ def test_a_loop_started_with_termination_signals_blocked_still_honours_them(sig:
         result = sp.wait(timeout=20)
     assert result is not None and result["fault"] == "terminated", result
     assert result["stop_phases"] == ["hold", "release", "off"]
+
+
+def test_a_host_that_ends_an_idle_session_on_purpose_leaves_it_stopped_not_host_lost() -> None:
+    """The console's Stop of a session that never started: the host says so
+    (``release``), then closes the pipe; nothing moved, so nothing is a fault."""
+    sp = SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0), limits=ROOM))
+    sp.start()
+    sp.release()
+    sp.close()
+    result = sp.result(2.0)
+    assert result is not None
+    assert (result["state"], result["fault"], result["message"]) == ("stopped", "none", "")
+    assert result["host_lost_at"] == {"period": None, "clock": None}
+    assert sp.fault is Fault.NONE and not sp.watchdog_fired
+
+
+def test_a_release_does_not_end_a_moving_leg_without_its_stop() -> None:
+    """Released or not, a host that goes while the leg moves is a lost host: a category-1
+    stop, and the outcome says in which period the loop saw it."""
+    sp = SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0), limits=ROOM))
+    sp.start()
+    sp.send("start")
+    assert _wait_for(lambda: sp.state is SessionState.RUNNING, 20, sp)
+    sp.release()
+    gone = time.perf_counter()
+    sp.close()
+    result = sp.result(2.0)
+    assert result is not None
+    assert (result["state"], result["fault"]) == ("faulted", "host_lost"), result
+    assert result["stop_phases"] == ["hold", "release", "off"]
+    seen, off = result["host_lost_at"], result["torque_off_at"]
+    assert seen["period"] is not None and off["period"] > seen["period"]
+    # The loop polls its pipe every period: it saw the end within its heartbeat timeout.
+    assert 0.0 <= seen["clock"] - gone <= ROOM.heartbeat_timeout, seen["clock"] - gone
+
+
+def test_the_loop_publishes_its_fault_message_the_moment_it_faults() -> None:
+    with SessionProcess(RuntimeConfig(session=SessionConfig(duration=30.0),
+                                      limits=ROOM)) as sp:
+        sp.start()
+        assert sp.message() is None  # nothing to say yet
+        sp.send("start")
+        assert _wait_for(lambda: sp.fault is Fault.HEARTBEAT, 10, sp, heartbeat=False)
+        got = sp.message()
+        assert got is not None
+        assert got[1] == "the heartbeat from the watching console or script stopped"

@@ -58,8 +58,9 @@ def test_scripted_session_example_runs_against_a_live_server(tmp_path: Path) -> 
     with live_server(tmp_path / "data") as server:
         token = server.admin_token()
         out = tmp_path / "out"
+        # ``--token=…``: a token may begin with "-", which argparse takes for an option.
         proc = subprocess.run([sys.executable, str(REPO / "examples" / "scripted_session.py"),
-                               "--url", server.url, "--token", token, "--out", str(out),
+                               "--url", server.url, f"--token={token}", "--out", str(out),
                                "--duration", "6"], capture_output=True, text=True,
                               timeout=300, cwd=REPO)
         assert proc.returncode == 0, proc.stdout + proc.stderr

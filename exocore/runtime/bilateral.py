@@ -33,11 +33,12 @@ in doubt, so it holds and releases even when the faulted leg's stop is category 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from exocore.faults import LATCHED, Command, SessionState
 from exocore.routines.base import SessionTrajectory
-from exocore.runtime.channels import FAULT, STATE, TORQUE_ON
+from exocore.runtime.channels import FAULT, STATE, TORQUE_ON, MessageSlot
 from exocore.runtime.loop import ControlLoop, QueueCommands
 from exocore.supervisor import SupervisorState
 
@@ -63,7 +64,8 @@ class BilateralLoop:
     :func:`~exocore.runtime.loop.run_loop` needs of a loop, for both."""
 
     def __init__(self, legs: tuple[ControlLoop, ControlLoop], commands: Any,
-                 stops: Any | None = None, names: tuple[str, str] = LEG_NAMES) -> None:
+                 stops: Any | None = None, names: tuple[str, str] = LEG_NAMES,
+                 note: MessageSlot | None = None) -> None:
         if len(legs) != 2:
             raise ValueError("a bilateral loop has two legs")
         if legs[0].period != legs[1].period:
@@ -83,6 +85,8 @@ class BilateralLoop:
         self.origin: int | None = None  # the leg whose fault stopped both
         self.host_lost = False
         self.must_exit = False
+        self.note = note
+        self._noted = tuple(leg.fault_message for leg in legs)
 
     # ------------------------------------------------------------ run_loop's view
     @property
@@ -137,6 +141,24 @@ class BilateralLoop:
         return out
 
     @property
+    def host_lost_at(self) -> int:
+        return max(leg.host_lost_at for leg in self.legs)
+
+    @property
+    def host_lost_clock(self) -> float:
+        seen = [leg.host_lost_clock for leg in self.legs if leg.host_lost_at >= 0]
+        return max(seen) if seen else math.nan
+
+    @property
+    def torque_off_at(self) -> int:
+        return max(leg.torque_off_at for leg in self.legs)
+
+    @property
+    def torque_off_clock(self) -> float:
+        seen = [leg.torque_off_clock for leg in self.legs if leg.torque_off_at >= 0]
+        return max(seen) if seen else math.nan
+
+    @property
     def stop_phases_seen(self) -> int:
         return self.legs[0].stop_phases_seen | self.legs[1].stop_phases_seen
 
@@ -157,7 +179,6 @@ class BilateralLoop:
             pending = self.commands.poll()
         except EOFError:
             pending = []
-            self.host_lost = True
             for fan in self._fanned:
                 fan.closed = True  # each leg sees its host gone, in this period
             self.commands = QueueCommands()
@@ -175,6 +196,8 @@ class BilateralLoop:
         idle_before = all(leg.state is SessionState.IDLE for leg in legs)
         for leg in legs:
             leg._decide(wall, lateness, missed)
+        # Each leg tells its host's end from a deliberate one (ControlLoop._host_gone).
+        self.host_lost = self.host_lost or any(leg.host_lost for leg in legs)
         if idle_before and all(leg.state is SessionState.LEAD_IN for leg in legs):
             self._share_lead_in()
         tripped = [i for i in (0, 1) if legs[i].state in LATCHED and not latched_before[i]]
@@ -186,6 +209,11 @@ class BilateralLoop:
                 cause = legs[i].sup.fault
                 legs[other].join_stop(f"the {self.names[i]} leg stopped ({cause.slug}: "
                                       f"{legs[i].fault_message})")
+        noted = tuple(leg.fault_message for leg in legs)
+        if self.note is not None and any(
+                a is not b for a, b in zip(noted, self._noted, strict=True)):
+            self._noted = noted
+            self.note.publish(self.fault_message)
         for leg in legs:
             leg._act(wall, lateness)
         if self.origin is not None and all(leg.state not in LATCHED for leg in legs):

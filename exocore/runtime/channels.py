@@ -10,7 +10,10 @@ a spawned child receives by file descriptor), so the loop never blocks on them:
   miss frames, never see a torn one, and never slow the writer.
 * :class:`StatusBlock` — the loop's liveness counter (read by the watchdog), its state and
   fault, and the e-stop timing marks; plus :class:`FlightRecorder`, the last seconds of
-  samples, frozen at a fault.
+  samples, frozen at a fault;
+* :class:`MessageSlot` — the session's fault message as the loop words it, behind a
+  sequence lock, so the parent can record it the moment the fault latches (a parent that
+  dies before the loop's outcome arrives must not lose it).
 
 Commands go the other way over a ``multiprocessing`` pipe that the loop polls without waiting.
 
@@ -136,9 +139,12 @@ class LatestSample:
 #: STOP_SIGNAL: the number of the first termination signal the loop or its watchdog received
 #: (0: none); the loop polls it every period and stops (see exocore.runtime.process).
 #: WATCHDOG_UP: 1 once the watchdog runs in its own session with its handlers installed.
+#: HOST_RELEASED: 1 once the parent ends the session on purpose (it then closes the command
+#: pipe): a loop that has not started moving ends ``stopped`` at that end-of-file, not
+#: ``host_lost`` (see exocore.runtime.loop.ControlLoop._host_gone).
 ALIVE, STATE, FAULT, FAULT_JOINT, EXITED, PERIOD, TORQUE_ON, ESTOP_SEEN, ESTOP_HELD, \
     ESTOP_OFF, PID, READY, ESTOP_SENT, WATCHDOG_FIRED, RATE_MHZ, STOP_SIGNAL, \
-    WATCHDOG_UP = range(17)
+    WATCHDOG_UP, HOST_RELEASED = range(18)
 _STATUS_SLOTS = 24
 
 
@@ -160,6 +166,46 @@ class StatusBlock:
 
     def __setitem__(self, i: int, v: int) -> None:
         self.slots[i] = v
+
+
+class MessageSlot:
+    """A short text (the session's fault message) behind a sequence lock: the loop writes it
+    when it changes (a few times a session, never every period), the parent polls
+    :attr:`version` every drain and reads it only when that moved."""
+
+    SIZE = 2048  # [bytes] of UTF-8; a longer message is cut (at a character boundary)
+
+    def __init__(self, raw: Any | None = None) -> None:
+        self.raw = raw if raw is not None else _shared_bytes(16 + self.SIZE)
+        self._header = np.frombuffer(self.raw, dtype=np.int64, count=2)  # seq, length
+        self._bytes = np.frombuffer(self.raw, dtype=np.uint8, count=self.SIZE, offset=16)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (MessageSlot, (self.raw,))
+
+    @property
+    def version(self) -> int:
+        """Even, and larger after every publish (0: nothing published yet)."""
+        return int(self._header[0])
+
+    def publish(self, text: str) -> None:
+        data = text.encode("utf-8")[:self.SIZE]
+        self._header[0] += 1
+        self._bytes[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+        self._header[1] = len(data)
+        self._header[0] += 1
+
+    def read(self, retries: int = 100) -> tuple[int, str] | None:
+        """(version, text) read consistently; None if the writer kept it busy throughout."""
+        for _ in range(retries):
+            s1 = int(self._header[0])
+            if s1 % 2:
+                continue
+            n = int(self._header[1])
+            data = self._bytes[:n].tobytes()
+            if int(self._header[0]) == s1:
+                return s1, data.decode("utf-8", errors="ignore")
+        return None
 
 
 class FlightRecorder:

@@ -58,6 +58,7 @@ from exocore.runtime.channels import (
     EXITED,
     FAULT,
     FAULT_JOINT,
+    HOST_RELEASED,
     PERIOD,
     RATE_MHZ,
     READY,
@@ -65,6 +66,7 @@ from exocore.runtime.channels import (
     TORQUE_ON,
     FlightRecorder,
     LatestSample,
+    MessageSlot,
     SampleRing,
     StatusBlock,
 )
@@ -245,7 +247,8 @@ class ControlLoop:
     def __init__(self, parts: LoopParts, bridge: Bridge, clock: Clock, config: LoopConfig,
                  ring: SampleRing, latest: LatestSample, status: StatusBlock,
                  flight: FlightRecorder, commands: CommandSource,
-                 stops: StopSource | None = None, leg: int = 0) -> None:
+                 stops: StopSource | None = None, leg: int = 0,
+                 note: MessageSlot | None = None) -> None:
         caps = bridge.capabilities
         if config.pace == "fast" and not caps.simulated:
             raise ConfigError("pace", "the 'fast' pace runs only on the simulator; hardware "
@@ -319,6 +322,16 @@ class ControlLoop:
         self.tau_meas = np.full(2, math.nan)
         self._bridge_error = ""
         self.host_lost = False
+        # The host ended a session that never moved (see _host_gone): it leaves ``stopped``.
+        self.released = False
+        # Where the host's end was seen and torque last went off: period index and clock
+        # reading (-1 / NaN: never), reported with the outcome, so a crash's cost can be
+        # measured from the loop's side (``exoconsole bench crash``).
+        self.host_lost_at, self.host_lost_clock = -1, math.nan
+        self.torque_off_at, self.torque_off_clock = -1, math.nan
+        # The fault message as last published to the parent (``note``).
+        self.note = note
+        self._noted = self.fault_message
         self.calibrated = not caps.needs_homing or bridge.is_homed()
         self.torque_on_at = math.nan  # [s] session time torque was last switched on
 
@@ -363,6 +376,22 @@ class ControlLoop:
             self.stop_phase = STOP_NONE
             self.fault_message = ""
         self.state = tr.state
+
+    def _host_gone(self) -> None:
+        """The command pipe's end-of-file. A host that let go on purpose (it set
+        ``HOST_RELEASED`` first: the console's Stop of a session that was never started)
+        ends a loop that has not moved as ``stopped``: nothing needs making safe, and it is
+        not a fault. Any other end — the host died, or it let go of a leg in motion or
+        mid-stop — is ``host_lost``, a category-1 stop."""
+        self.commands = QueueCommands()  # nothing more will come
+        if self.status[HOST_RELEASED] and self.state is SessionState.IDLE \
+                and not self.torque_on:
+            self.state = SessionState.STOPPED
+            self.released = True
+            return
+        self.host_lost = True
+        self.host_lost_at, self.host_lost_clock = self.k, self.clock.now()
+        self._fault(Fault.HOST_LOST, FAULT_MESSAGES[Fault.HOST_LOST])
 
     def _note_estop(self, cause: Fault) -> None:
         """The session's message for an e-stop. An e-stop during a fault's stop keeps the
@@ -504,6 +533,7 @@ class ControlLoop:
     def _torque_off(self) -> None:
         self.bridge.disable()
         self.torque_on = False
+        self.torque_off_at, self.torque_off_clock = self.k, self.clock.now()
         self.tau_sent[:] = 0.0
         if self.status[ESTOP_OFF] < 0 and self.state is SessionState.ESTOPPED:
             self.status[ESTOP_OFF] = self.k
@@ -569,9 +599,7 @@ class ControlLoop:
             for command, sent in self.commands.poll():
                 self._handle(command, sent)
         except EOFError:
-            self.host_lost = True
-            self._fault(Fault.HOST_LOST, "the process that started the session is gone")
-            self.commands = QueueCommands()  # nothing more will come
+            self._host_gone()
         if self.stops is not None:
             request = self.stops.poll()
             if request is not None:
@@ -660,6 +688,10 @@ class ControlLoop:
             self.tau_sent[:] = 0.0
         if self.state in ACTIVE and self.stop_phase == STOP_NONE:
             self._phase_events()
+        if self.note is not None and self.fault_message is not self._noted:
+            # Before the period's sample: a parent that sees the fault finds its words.
+            self._noted = self.fault_message
+            self.note.publish(self._noted)
         self._record(t, wall, lateness, self.clock.now() - wall)
         if self._freeze_cause:
             # Frozen after recording, so the flight recorder holds the sample of the period
@@ -671,7 +703,7 @@ class ControlLoop:
         # Over, or latched with nobody to acknowledge (a fast run, a lost host).
         over = self.state in TERMINAL or (self.state in LATCHED and (
             self.cfg.exit_when_latched or self.host_lost or self.must_exit))
-        if over and not self.torque_on and self.cfg.exit_when_done:
+        if over and not self.torque_on and (self.cfg.exit_when_done or self.released):
             self.done = True
 
     def open(self) -> None:

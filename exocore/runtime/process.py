@@ -27,7 +27,10 @@ category-1 stop, then leaves (never a ``KeyboardInterrupt`` in the middle of a p
 would cut torque at once). The handlers are installed only in these child processes, never in
 the process that imports this module. Each death is covered by another process:
 
-* the console dies (any signal): the command pipe's end-of-file — ``host_lost``, category 1;
+* the console dies (any signal): the command pipe's end-of-file — ``host_lost``, category 1,
+  seen in the next period (the pipe is polled every period; the console's processes hold
+  its only write end); the loop's outcome names that period and the one torque went off
+  (``host_lost_at``, ``torque_off_at``: period index and clock reading);
 * the loop dies (SIGKILL, a crash): the watchdog runs the bridge's failsafe;
 * the watchdog dies: the loop holds the read end of a pipe whose only write end the watchdog
   holds (the *lifeline*); its end-of-file latches ``watchdog_lost`` and the loop stops the
@@ -59,6 +62,7 @@ from exocore.runtime.channels import (
     ALIVE,
     EXITED,
     FAULT,
+    HOST_RELEASED,
     RATE_MHZ,
     READY,
     STATE,
@@ -67,6 +71,7 @@ from exocore.runtime.channels import (
     WATCHDOG_UP,
     FlightRecorder,
     LatestSample,
+    MessageSlot,
     SampleRing,
     StatusBlock,
 )
@@ -285,9 +290,17 @@ def _try_realtime_priority() -> bool:
         return False
 
 
+def _at(period: int, clock: float) -> dict[str, float | int | None]:
+    """A moment of the loop for its outcome: period index and clock reading (None: never)."""
+    if period < 0:
+        return {"period": None, "clock": None}
+    return {"period": int(period), "clock": float(clock) if math.isfinite(clock) else None}
+
+
 def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
                status: StatusBlock, flight: FlightRecorder, commands: Any, results: Any,
-               cpu: int | None, realtime_priority: bool, lifeline: Any) -> None:
+               cpu: int | None, realtime_priority: bool, lifeline: Any,
+               note: MessageSlot | None = None) -> None:
     _own_session_and_stop_handlers(status)
     logging.basicConfig(level=logging.WARNING)
     _pin(cpu)
@@ -296,7 +309,7 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     clock = ManualClock() if cfg.pace == "fast" else MonotonicClock()
     bridges = make_bridges(cfg, plan, clock)
     loop = make_loop(cfg, parts, bridges, clock, ring, latest, status, flight,
-                     PipeCommands(commands), StopRequests(status, lifeline))
+                     PipeCommands(commands), StopRequests(status, lifeline), note)
     ring.touch()
     # Warm the compiled kernels before the first deadline (numba loads from its cache).
     for leg in parts:
@@ -314,7 +327,12 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
               "skips": [list(g) for g in outcome.skips],
               "stop_phases": [name for i, name in enumerate(STOP_PHASE_NAMES)
                               if loop.stop_phases_seen >> i & 1 and i > 0],
-              "realtime_priority": rt}
+              "realtime_priority": rt,
+              # When the loop saw its host gone and when torque last went off (its clock is
+              # the machine's CLOCK_MONOTONIC at the real-time pace: comparable with the
+              # parent's and any other process's time.perf_counter()).
+              "host_lost_at": _at(loop.host_lost_at, loop.host_lost_clock),
+              "torque_off_at": _at(loop.torque_off_at, loop.torque_off_clock)}
     delivered = False
     with contextlib.suppress(BrokenPipeError, OSError):
         results.send(report)
@@ -380,6 +398,7 @@ class SessionProcess:
         self.status = StatusBlock()
         self.flight = FlightRecorder(max(1, round(config.loop.flight_seconds * nominal_rate)),
                                      sections=self.n_legs)
+        self.note = MessageSlot()
         # At the fast pace (simulator only, nothing attached to a patient) the loop runs at
         # normal priority (realtime_priority_wanted) and a busy machine may hold it off its
         # CPU for longer than a real-time stall limit: the watchdog then watches for a dead
@@ -404,7 +423,8 @@ class SessionProcess:
             proc = _CTX.Process(
                 target=_loop_main, name="exocore-loop",
                 args=(self.config.to_dict(), self.ring, self.latest_slot, self.status,
-                      self.flight, recv_cmd, send_res, self._cpu, self._rt, life_read),
+                      self.flight, recv_cmd, send_res, self._cpu, self._rt, life_read,
+                      self.note),
                 daemon=True)
             with single_threaded_blas():  # the loop's core is its own (exocore.spawn)
                 proc.start()
@@ -446,6 +466,20 @@ class SessionProcess:
 
     def heartbeat(self) -> None:
         self.send(Command.HEARTBEAT)
+
+    def release(self) -> None:
+        """Say that the next end of the command pipe is on purpose (call before
+        :meth:`close`): a loop that has not started moving then ends ``stopped`` instead of
+        latching ``host_lost``. A loop that moves or is mid-stop still takes it as a lost
+        host (a category-1 stop): only a Stop command ends motion."""
+        self.status[HOST_RELEASED] = 1
+
+    def message(self) -> tuple[int, str] | None:
+        """(version, the loop's current fault message) — the version moves at each change;
+        None before the loop has published anything."""
+        if self.note.version == 0:
+            return None
+        return self.note.read()
 
     def drain(self) -> np.ndarray:
         return self.ring.drain()

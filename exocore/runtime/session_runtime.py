@@ -33,7 +33,13 @@ from exocore.config import (
     param,
 )
 from exocore.runtime.bilateral import BilateralLoop
-from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
+from exocore.runtime.channels import (
+    FlightRecorder,
+    LatestSample,
+    MessageSlot,
+    SampleRing,
+    StatusBlock,
+)
 from exocore.runtime.loop import (
     CommandSource,
     ControlLoop,
@@ -247,18 +253,18 @@ def failsafe_for(config: RuntimeConfig) -> Callable[[], None] | None:
 def make_loop(config: RuntimeConfig, parts: tuple[LoopParts, ...],
               bridges: tuple[Bridge, ...], clock: Clock, ring: SampleRing,
               latest: LatestSample, status: StatusBlock, flight: FlightRecorder,
-              commands: CommandSource, stops: StopSource | None = None
-              ) -> ControlLoop | BilateralLoop:
+              commands: CommandSource, stops: StopSource | None = None,
+              note: MessageSlot | None = None) -> ControlLoop | BilateralLoop:
     """The session's loop: one leg's :class:`ControlLoop`, or both legs' in a
     :class:`BilateralLoop` (each leg freezing into its own flight-recorder section)."""
     names = ("left", "right") if len(parts) > 1 else (config.session.legs,)
     if len(parts) == 1:
         return ControlLoop(parts[0], bridges[0], clock, config.loop, ring, latest, status,
-                           flight, commands, stops, leg=LEG_CODES[names[0]])
+                           flight, commands, stops, leg=LEG_CODES[names[0]], note=note)
     if flight.sections < len(parts):
         raise ConfigError("flight", "a bilateral session needs one flight-recorder section "
                                     "per leg")
     legs = tuple(ControlLoop(p, b, clock, config.loop, ring, latest, status,
                              flight.section(i), QueueCommands(), leg=LEG_CODES[n])  # type: ignore[arg-type]
                  for i, (p, b, n) in enumerate(zip(parts, bridges, names, strict=True)))
-    return BilateralLoop((legs[0], legs[1]), commands, stops)
+    return BilateralLoop((legs[0], legs[1]), commands, stops, note=note)

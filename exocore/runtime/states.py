@@ -20,6 +20,7 @@ why a stop is category 0 or 1 is explained there. Transitions happen two ways:
     lead_in / running / paused ──stop──▶ lead_out (a controlled ramp to rest) ─┘
     any live state ──estop──▶ estopped   any active state ──(fault)──▶ faulted
     faulted / estopped ──acknowledge──▶ idle   (never moves; a new start does)
+    idle ──(the host ends the session on purpose: SessionProcess.release)──▶ stopped
     any state ──(marked from outside, e.g. after a crash)──▶ interrupted
 """
 

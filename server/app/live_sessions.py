@@ -4,10 +4,19 @@ Each :class:`LiveSession` holds the core's :class:`~exocore.runtime.process.Sess
 (the loop in its own process, with its watchdog) and one drain thread that
 
 * drains the lossless sample ring every few milliseconds,
-* writes the samples to SQLite in chunks of about one second (and at least every
-  ``flush_seconds`` of wall time, so a killed server loses at most that much),
+* writes the samples to SQLite in chunks of about one second, and everything it holds
+  every half ``flush_seconds`` of wall time: a recorded sample is committed within
+  ``flush_seconds`` even when the drain's turn and the commit (an fsync on a busy disk) take
+  up to half of it, so a killed server loses at most that much (measured:
+  ``exoconsole bench crash``),
 * sends decimated samples, state changes and faults to every WebSocket viewer,
-* records state changes and faults as events, and the outcome when the loop exits.
+* records state changes and faults as events, and the session's status, fault, fault
+  message and stop category in its row, each the moment it changes (not only when the loop
+  exits: a server killed after a fault must leave the fault written), and the loop's
+  outcome when it exits.
+
+Each chunk's write also moves the session's ``last_sample_at`` (the Unix time of its newest
+stored sample): a session a killed server left running is ended there at the next start.
 
 Heartbeats: a real-time session needs the client's heartbeat (the browser page or the
 script sends it; the server forwards each one to the loop), so a closed tab or a dead
@@ -15,7 +24,9 @@ script stops the leg. At the fast pace nothing is attached to a patient, the loo
 require one, and the drain thread sends them itself.
 
 If the server process dies, the loop sees its command pipe close and makes itself safe
-(the runtime's ``host_lost``); the next start marks the session ``interrupted``.
+(the runtime's ``host_lost``); the next start marks the session ``interrupted``. When the
+server ends a session itself (Stop, unattended, shutdown) it says so first
+(:meth:`SessionProcess.release`): a loop that never started moving then ends ``stopped``.
 
 Unattended sessions end. A latched (faulted, e-stopped) or idle real-time session keeps its
 1 kHz loop running, at real-time priority on a CPU of its own, until it is acknowledged or
@@ -130,6 +141,8 @@ class LiveSession:
         self.legs: tuple[str, ...] = ("left", "right") if leg == "both" else (leg,)
         self.store = store
         self.flush_seconds = flush_seconds
+        # See the module docstring: half the bound for the cadence, half for the write.
+        self.flush_every = flush_seconds / 2.0
         self.process = SessionProcess(config)
         rate = 1.0 / config.session.dt
         self.chunk_samples = max(1, round(rate))  # about one second per chunk
@@ -149,6 +162,11 @@ class LiveSession:
         self._seq: dict[str, int] = {}
         self._last_write: Any = None  # the newest queued chunk write (awaited at the end)
         self._started_sent = False
+        # What the session's row says so far (written as it changes, see _watch_state).
+        self._stop = recordings.StopCategory()
+        self._message = ""
+        self._message_version = 0
+        self._row_fault: str | None = None
         self.unattended_end_s = unattended_end_s
         self._attended_at = time.monotonic()  # the last client heartbeat or command
 
@@ -246,12 +264,19 @@ class LiveSession:
     def _flush(self, leg: str, arr: np.ndarray) -> list[Any]:
         """Queue ``arr`` as chunks on the writer; the writes' futures (not awaited here)."""
         writes = []
+        realtime = self.config.pace == "realtime"
         for start in range(0, arr.size, self.chunk_samples):
             chunk = arr[start:start + self.chunk_samples]
             seq = self._seq.get(leg, 0)
+            # The newest sample's Unix time: at the real-time pace its ``wall`` is the
+            # loop's perf_counter (CLOCK_MONOTONIC, shared by every process here), mapped by
+            # this process's offset; a fast-pace wall is simulated time, so now it is.
+            now = time.time()
+            at = now - time.perf_counter() + float(chunk["wall"][-1]) if realtime else now
             writes.append(self.store.add_chunk(self.session_id, leg, seq, float(chunk["t"][0]),
                                                float(chunk["t"][-1]), int(chunk.size),
-                                               SAMPLE_CODEC, encode_chunk(chunk)))
+                                               SAMPLE_CODEC, encode_chunk(chunk),
+                                               last_sample_at=min(at, now)))
             self._seq[leg] = seq + 1
         if writes:
             self._last_write = writes[-1]  # one writer thread, in order: the newest suffices
@@ -269,22 +294,53 @@ class LiveSession:
         })
 
     def _watch_state(self, arr: np.ndarray) -> None:
+        """Record what changed in this drain, at once: the row's status, fault, fault
+        message and stop category, and a ``fault`` / ``state`` event. Queued on the writer
+        (never awaited here), in order with the chunks."""
         # A change within one drain (a few ms) is reported as the state it ended in.
         state = STATES[int(arr["state"][-1])]
+        t = float(arr["t"][-1])
         # The newest sample of each leg (a bilateral loop writes both legs every period).
         fault = session_fault(arr["fault"][-len(self.legs):].tolist())
+        row: dict[str, Any] = {}
         if fault is not Fault.NONE and fault is not self.fault:
             self.store.add_event(self.session_id, "fault", {"fault": fault.name.lower()},
-                                 t=float(arr["t"][-1]), wait=False)
-            self._broadcast({"type": "alarm", "fault": fault.name.lower(),
-                             "t": float(arr["t"][-1])})
+                                 t=t, wait=False)
+            self._broadcast({"type": "alarm", "fault": fault.name.lower(), "t": t})
         self.fault = fault
+        # The row holds the session's current fault, as the loop's outcome will (None once
+        # acknowledged); the events keep every one.
+        row_fault = None if fault is Fault.NONE else fault.name.lower()
+        if row_fault != self._row_fault:
+            self._row_fault = row_fault
+            row["fault"] = row_fault
+        self._read_message(row)
+        # The stop category is the first leg's, as the end of the session reads it.
+        first = self.split_legs(arr)[self.legs[0]]
+        category = self._stop.category
+        if self._stop.feed(first) != category:
+            row["stop_category"] = self._stop.category
         if state is not self.state:
             self.state = state
-            self.store.update_session(self.session_id, wait=False, status=state.value)
-            self.store.add_event(self.session_id, "state", {"state": state.value},
-                                 t=float(arr["t"][-1]), wait=False)
+            row["status"] = state.value
+        if row:
+            self.store.update_session(self.session_id, wait=False, **row)
+        if "status" in row:
+            self.store.add_event(self.session_id, "state", {"state": state.value}, t=t,
+                                 wait=False)
             self._broadcast({"type": "state", **self.snapshot()})
+
+    def _read_message(self, row: dict[str, Any]) -> None:
+        """The loop's fault message, into ``row`` when it changed (see MessageSlot)."""
+        if self.process.note.version == self._message_version:
+            return
+        got = self.process.message()
+        if got is None:  # being rewritten this instant: the next drain reads it
+            return
+        self._message_version, message = got
+        if message != self._message:
+            self._message = message
+            row["fault_message"] = message or None
 
     def _drain(self) -> None:
         pending: dict[str, list[np.ndarray]] = {leg: [] for leg in self.legs}
@@ -296,7 +352,10 @@ class LiveSession:
             while True:
                 alive = self.process.alive()
                 if self._closing.is_set() and alive:
-                    self.process.close(timeout=10.0)  # host gone: the loop makes itself safe
+                    # Ended from here, on purpose: a loop that never moved ends ``stopped``;
+                    # one that moves makes itself safe (host gone, a category-1 stop).
+                    self.process.release()
+                    self.process.close(timeout=10.0)
                     alive = False
                 arr = self.process.drain()
                 if arr.size:
@@ -315,7 +374,7 @@ class LiveSession:
                                        else parts[0])
                             live[leg] = []
                     last_live = now
-                due = now - last_flush >= self.flush_seconds
+                due = now - last_flush >= self.flush_every
                 for leg, parts in pending.items():
                     n = sum(p.size for p in parts)
                     if not n or (n < self.chunk_samples and not due):

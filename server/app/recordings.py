@@ -77,21 +77,46 @@ def clinical_degrees(device: DeviceSpec, q: np.ndarray) -> np.ndarray:
     return np.degrees(device.to_clinical(q))
 
 
+_ESTOPPED_CODES = [i for i, s in enumerate(STATES) if s is SessionState.ESTOPPED]
+
+
+class StopCategory:
+    """The stop category (IEC 60204-1) of a recording fed in order, batch by batch: what
+    :func:`stop_category` says of the whole. The recorder keeps one per session and stores
+    the category the moment it changes, so a server that dies mid-session leaves it written."""
+
+    def __init__(self) -> None:
+        self.latched = False  # a latched fault (or an e-stop) has been seen
+        self.phases: set[int] = set()  # stop phases since then
+
+    def feed(self, samples: np.ndarray) -> str | None:
+        """Take the next samples; the category so far."""
+        if samples.size:
+            if not self.latched:
+                marked = np.flatnonzero((samples["fault"] != 0)
+                                        | np.isin(samples["state"], _ESTOPPED_CODES))
+                if marked.size:
+                    self.latched = True
+                    samples = samples[int(marked[0]):]
+            if self.latched:
+                self.phases.update(np.unique(samples["stop_phase"]).tolist())
+        return self.category
+
+    @property
+    def category(self) -> str | None:
+        if not self.latched:
+            return None
+        controlled = {STOP_HOLD, STOP_RELEASE, STOP_OFF} & self.phases
+        if STOP_CUT in self.phases:
+            return "1 then 0" if controlled else "0"
+        # A leg already still skips the hold and is released, then torque off: category 1.
+        return "1" if controlled else None
+
+
 def stop_category(samples: np.ndarray) -> str | None:
     """The stop that followed the first latched fault (IEC 60204-1 categories), as the
     fault campaign reports it; None when nothing latched."""
-    marked = np.flatnonzero(samples["fault"] != 0) if samples.size else np.empty(0, int)
-    states = samples["state"] if samples.size else np.empty(0)
-    estop = [i for i, s in enumerate(STATES) if s is SessionState.ESTOPPED]
-    if not marked.size and not np.isin(states, estop).any():
-        return None
-    first = int(marked[0]) if marked.size else int(np.flatnonzero(np.isin(states, estop))[0])
-    phases = set(samples["stop_phase"][first:].tolist())
-    controlled = {STOP_HOLD, STOP_RELEASE, STOP_OFF} & phases
-    if STOP_CUT in phases:
-        return "1 then 0" if controlled else "0"
-    # A leg already still skips the hold and is released, then torque off: category 1.
-    return "1" if controlled else None
+    return StopCategory().feed(samples)
 
 
 def skipped_periods(samples: np.ndarray) -> int:

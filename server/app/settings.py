@@ -56,7 +56,9 @@ class Settings(BaseSettings):
                                    description="Argon2id memory [KiB]")
     max_running_sessions: int = Field(default=4, ge=1, le=32)
     flush_seconds: float = Field(default=0.25, gt=0, le=1.0,
-                                 description="samples reach the database at least this often")
+                                 description="[s] a recorded sample is stored within this "
+                                             "long (the recorder commits every half of it): "
+                                             "a killed server loses at most this much")
     live_rate_hz: float = Field(default=100.0, ge=30, le=1000,
                                 description="rate of the decimated samples sent to viewers")
     unattended_end_s: float = Field(

@@ -304,31 +304,43 @@ class Store:
 
         Running means not ended (``ended_at`` unset), whatever the status says: a faulted or
         e-stopped session whose loop still waited for an acknowledgement when the server
-        died was left ``faulted`` and never ended (the crash test caught one that had faulted
-        on timing before the kill). Its fault and stop category stay in their columns. A
+        died was left ``faulted`` and never ended. Its fault, message and stop category stay
+        in their columns (the recorder writes them as they happen). It ends at its last
+        stored sample (``last_sample_at``, written with each chunk), or, with none stored,
+        at its last event, start or creation: when it was last known to run, not now. A
         ``failed`` start never ran and stays as it is."""
 
         def fn(c: sqlite3.Connection) -> list[int]:
-            ids = [int(r[0]) for r in c.execute(
-                "SELECT id FROM sessions WHERE ended_at IS NULL AND status != 'failed'"
-            ).fetchall()]
+            rows = c.execute(
+                "SELECT id, COALESCE(last_sample_at, (SELECT MAX(at) FROM events e WHERE "
+                "e.session_id = s.id), started_at, created_at) FROM sessions s "
+                "WHERE ended_at IS NULL AND status != 'failed'").fetchall()
             now = time.time()
-            for sid in ids:
-                c.execute("UPDATE sessions SET status = 'interrupted', ended_at = "
-                          "COALESCE(ended_at, ?) WHERE id = ?", (now, sid))
+            for sid, last in rows:
+                c.execute("UPDATE sessions SET status = 'interrupted', ended_at = ? "
+                          "WHERE id = ?", (last, sid))
                 c.execute("INSERT INTO events (session_id, at, kind, detail) VALUES "
                           "(?, ?, 'interrupted', ?)", (sid, now, _dump(
-                              {"reason": "the server stopped while the session ran"})))
-            return ids
+                              {"reason": "the server stopped while the session ran",
+                               "last_sample_at": last})))
+            return [int(r[0]) for r in rows]
         return self.db.write(fn)
 
     # -- samples ----------------------------------------------------------------------------
     def add_chunk(self, session_id: int, leg: str, seq: int, t0: float, t1: float, n: int,
-                  codec: str, data: bytes) -> Any:
-        """Queued (not awaited): the drain thread must not wait on the disk."""
-        return self.db.submit(lambda c: c.execute(
-            "INSERT INTO sample_chunks (session_id, leg, seq, t0, t1, n, codec, data) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, ?)", (session_id, leg, seq, t0, t1, n, codec, data)))
+                  codec: str, data: bytes, last_sample_at: float | None = None) -> Any:
+        """Queued (not awaited): the drain thread must not wait on the disk. With
+        ``last_sample_at`` (the Unix time of the chunk's newest sample) the session's
+        ``last_sample_at`` moves in the same transaction, so it never names a sample that
+        was not stored."""
+        def fn(c: sqlite3.Connection) -> None:
+            c.execute("INSERT INTO sample_chunks (session_id, leg, seq, t0, t1, n, codec, "
+                      "data) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                      (session_id, leg, seq, t0, t1, n, codec, data))
+            if last_sample_at is not None:
+                c.execute("UPDATE sessions SET last_sample_at = MAX(COALESCE(last_sample_at, "
+                          "?), ?) WHERE id = ?", (last_sample_at, last_sample_at, session_id))
+        return self.db.submit(fn)
 
     def chunks(self, session_id: int, leg: str | None, t0: float | None,
                t1: float | None) -> list[dict[str, Any]]:

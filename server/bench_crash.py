@@ -1,0 +1,268 @@
+"""``exoconsole bench crash``: what a ``kill -9`` of the server costs a running session.
+
+Each trial starts ``exoconsole serve`` in its own process (loopback port, fresh data
+folder) and, through the REST API, two real-time simulated sessions that get the client's
+heartbeat as the console page sends it: A, whose simulated bridge stalls one read (60 ms,
+past its 30 ms stall limit and short of the watchdog's 100 ms) so that it faults and waits,
+latched, for an acknowledgement; and B, which runs its routine. Once A has faulted the
+server is SIGKILLed at a random moment (seeded) of B's routine, so the kill falls anywhere
+in the recorder's flush cycle. Measured per trial:
+
+* ``noticed_s`` — from the SIGKILL to the moment B's loop saw its host gone (its command
+  pipe's end-of-file; the loop's clock is CLOCK_MONOTONIC, as this process's
+  ``time.perf_counter``);
+* ``torque_off_s`` — from the SIGKILL to B's torque off: its category-1 stop (brake and
+  hold until still, then the hold torque ramps down over ``release_time``);
+* ``loop_exit_s`` — from the SIGKILL to B's loop process gone;
+* ``lost_s`` — per session (A and B), the session time of the period in which the loop saw
+  its host gone minus that of the newest stored sample: recorded before the server died,
+  never stored. (What the loop records after that, its stop, has no one to store it.)
+
+Both figures come from the loop's own outcome, which it logs as its last words when its host
+is gone (``exocore-loop outcome: {...}``, to the server's log it inherited). The server is
+then restarted on the same folder and reads back A: its fault, message and stop category as
+before the kill, and B's ``ended_at`` against its last stored sample.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import re
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from exocore.runtime.process import LAST_WORDS
+
+PASSWORD = "bench crash password"
+#: [s] the recorder's bound passed to the server (EXO_FLUSH_SECONDS).
+FLUSH_SECONDS = 0.25
+PERIOD = 0.001  # [s] the sessions' control period
+#: A's fault: one read of its simulated bridge blocks this long, past its stall limit.
+STALL = {"kind": "stalled_loop", "start": 1.0, "magnitude": 0.06}
+#: Room for a shared machine's timing where timing is not measured (as the tests give).
+ROOM = {"overrun_budget": 1000, "stall_time": 0.2}
+PATIENT = {"code": "CRASH-1", "sex": "female", "height_m": 1.68, "mass_kg": 64.0,
+           "affected_side": "right"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class _Server:
+    """``exoconsole serve`` on ``data`` (its output, the loops' last words included, in
+    ``log``)."""
+
+    def __init__(self, data: Path, log: Path) -> None:
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = log
+        data.mkdir(parents=True, exist_ok=True)
+        self._out = open(log, "a")  # noqa: SIM115 - closed in kill()/stop()
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "EXO_FLUSH_SECONDS": str(FLUSH_SECONDS)}
+        self.proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port",
+                                      str(self.port), "--data-dir", str(data)],
+                                     stdout=self._out, stderr=subprocess.STDOUT, env=env)
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{self.url}/api/v1/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the server did not start: {log.read_text()}")
+            time.sleep(0.1)
+
+    def token(self) -> str:
+        m = re.search(r"setup\?token=([A-Za-z0-9_-]+)", self.log.read_text())
+        if m is None:
+            raise RuntimeError("no setup link in the server's output")
+        with httpx.Client(base_url=self.url) as c:
+            c.post("/api/v1/setup", json={"token": m.group(1), "clinic": "Bench",
+                                          "username": "bench", "password": PASSWORD}
+                   ).raise_for_status()
+            r = c.post("/api/v1/auth/login", json={"username": "bench", "password": PASSWORD})
+            r.raise_for_status()
+            t = c.post("/api/v1/auth/tokens", json={"name": "bench"},
+                       headers={"X-CSRF-Token": r.json()["csrf_token"]})
+            return str(t.raise_for_status().json()["token"])
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait(10)
+        self._out.close()
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self._out.close()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _row(api: httpx.Client, sid: int) -> dict[str, Any]:
+    return dict(api.get(f"/api/v1/sessions/{sid}").raise_for_status().json())
+
+
+def _wait(api: httpx.Client, sid: int, ok: Any, seconds: float) -> dict[str, Any]:
+    deadline = time.monotonic() + seconds
+    while True:
+        row = _row(api, sid)
+        if ok(row) or time.monotonic() > deadline:
+            return row
+        time.sleep(0.05)
+
+
+def _last_words(log: Path) -> list[dict[str, Any]]:
+    return [json.loads(line.split(LAST_WORDS, 1)[1]) for line in log.read_text().splitlines()
+            if LAST_WORDS in line]
+
+
+def _trial(folder: Path, rng: random.Random) -> dict[str, Any]:
+    data, log = folder / "data", folder / "server.log"
+    server = _Server(data, log)
+    stop_beating = threading.Event()
+    try:
+        token = server.token()
+        auth = {"Authorization": f"Bearer {token}"}
+        api = httpx.Client(base_url=server.url, headers=auth, timeout=60)
+        pid = api.post("/api/v1/patients", json=PATIENT).raise_for_status().json()["id"]
+        sids: list[int] = []
+
+        def beat() -> None:
+            with httpx.Client(base_url=server.url, headers=auth, timeout=5) as hb:
+                while not stop_beating.is_set():
+                    for sid in list(sids):
+                        try:
+                            hb.post(f"/api/v1/sessions/{sid}/heartbeat")
+                        except httpx.HTTPError:
+                            return
+                    stop_beating.wait(0.1)
+
+        beater = threading.Thread(target=beat, daemon=True)
+        beater.start()
+        body = {"patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60.0}
+        a = api.post("/api/v1/sessions", json={
+            **body, "limits": {**ROOM, "stall_time": 0.03},
+            "simulator": {"faults": [STALL]}}).raise_for_status().json()
+        sids.append(a["id"])
+        b = api.post("/api/v1/sessions", json={**body, "limits": ROOM}
+                     ).raise_for_status().json()
+        sids.append(b["id"])
+        _wait(api, a["id"], lambda r: r["status"] == "faulted", 20)
+        before = _wait(api, a["id"], lambda r: r["stop_category"] is not None, 5)
+        _wait(api, b["id"], lambda r: r["status"] == "running", 20)
+        time.sleep(rng.uniform(0.3, 1.3))  # anywhere in the flush cycle
+        b_state = _row(api, b["id"])["status"]
+        killed = time.perf_counter()
+        server.kill()
+        stop_beating.set()
+        loops = {a["id"]: a["live"]["loop_pid"], b["id"]: b["live"]["loop_pid"]}
+        gone: dict[int, float] = {}
+        deadline = time.monotonic() + 30
+        while len(gone) < len(loops) and time.monotonic() < deadline:
+            for sid, lp in loops.items():
+                if sid not in gone and not _alive(lp):
+                    gone[sid] = time.perf_counter()
+            time.sleep(0.002)
+        beater.join(10)
+        api.close()
+    finally:
+        stop_beating.set()
+        if server.proc.poll() is None:
+            server.kill()
+    words = _last_words(log)
+    restarted = _Server(data, log)
+    try:
+        with httpx.Client(base_url=restarted.url, headers=auth, timeout=60) as api:
+            after = {sid: _row(api, sid) for sid in loops}
+            stored = {sid: next(iter(api.get(f"/api/v1/sessions/{sid}/samples",
+                                             params={"channels": "t,wall"}
+                                             ).raise_for_status().json()["legs"].values()))
+                      for sid in loops}
+    finally:
+        restarted.stop()
+    offset = time.time() - time.perf_counter()
+    by_fault = {w["fault"]: w for w in words}
+    wa, wb = by_fault.get("stall"), by_fault.get("host_lost")
+    if wa is None or wb is None or wa["host_lost_at"]["period"] is None \
+            or wb["host_lost_at"]["period"] is None:
+        # A loop that ended before the kill (on a shared machine, a stall long enough for
+        # the watchdog to end it) measures nothing: the trial is void, and says why.
+        return {"void": "a loop ended before the server was killed, or A never faulted",
+                "last_words": words}
+
+    def lost(sid: int, w: dict[str, Any]) -> float:
+        return float(w["host_lost_at"]["period"] * PERIOD - stored[sid]["t"][-1])
+
+    kept = {k: after[a["id"]][k] for k in ("fault", "fault_message", "stop_category")}
+    return {
+        "b_state_at_kill": b_state,
+        "noticed_s": wb["host_lost_at"]["clock"] - killed,
+        "a_noticed_s": wa["host_lost_at"]["clock"] - killed,
+        "torque_off_s": wb["torque_off_at"]["clock"] - killed,
+        "loop_exit_s": gone.get(b["id"], float("nan")) - killed,
+        "b_stop_phases": wb["stop_phases"],
+        "lost_s": {"a": lost(a["id"], wa), "b": lost(b["id"], wb)},
+        "ended_at_minus_last_sample_s": after[b["id"]]["ended_at"]
+        - (offset + stored[b["id"]]["wall"][-1]),
+        "a_before_kill": {k: before[k] for k in kept},
+        "a_after_restart": {"status": after[a["id"]]["status"], **kept},
+        "a_kept": kept == {k: before[k] for k in kept} and kept["fault"] is not None,
+    }
+
+
+def _summary(values: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(values), "max": max(values), "min": min(values)}
+
+
+def bench_crash(trials: int = 5, seed: int = 0) -> dict[str, Any]:
+    """``trials`` crash trials (see the module docstring); medians and maxima."""
+    rng = random.Random(seed)
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="exo-bench-crash-") as tmp:
+        for i in range(trials):
+            runs.append(_trial(Path(tmp) / f"trial-{i}", rng))
+    void = [r for r in runs if "void" in r]
+    runs = [r for r in runs if "void" not in r]
+    if not runs:
+        raise RuntimeError(f"every trial was void: {void}")
+    lost = [r["lost_s"][k] for r in runs for k in ("a", "b")]
+    return {
+        "trials": trials, "valid_trials": len(runs), "void_trials": void, "seed": seed,
+        "flush_seconds": FLUSH_SECONDS,
+        "noticed_s": _summary([r["noticed_s"] for r in runs]),
+        "torque_off_s": _summary([r["torque_off_s"] for r in runs]),
+        "loop_exit_s": _summary([r["loop_exit_s"] for r in runs]),
+        "lost_s": _summary(lost),
+        "ended_at_minus_last_sample_s": _summary(
+            [abs(r["ended_at_minus_last_sample_s"]) for r in runs]),
+        "faulted_session_kept": sum(r["a_kept"] for r in runs),
+        "runs": runs,
+        "load_average_1_5_15": list(os.getloadavg()),
+    }
