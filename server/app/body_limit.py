@@ -97,7 +97,3 @@ async def _refuse(scope: Scope, receive: Receive, send: Send, limit: int) -> Non
         headers={"Connection": "close"})
     await response(scope, receive, send)
 
-
-#: What the OpenAPI says of the 413 (the routes with a request body document it).
-TOO_LARGE = {413: {"description": f"request body over its limit ({JSON_BODY_LIMIT} bytes "
-                                  "for a JSON document)"}}

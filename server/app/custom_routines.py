@@ -204,6 +204,7 @@ def parse_mot(body: bytes, joints: tuple[str, str], side: Side) -> ParsedRoutine
     if end is None:
         raise UploadError("not an OpenSim .mot: no 'endheader' line")
     degrees: bool | None = None
+    counts: dict[str, tuple[int, int]] = {}  # nRows / nColumns: (value, header line)
     for number, ln in enumerate(lines[:end], start=1):
         key, _, setting = ln.partition("=")
         if key.strip().lower() == "indegrees":
@@ -211,6 +212,9 @@ def parse_mot(body: bytes, joints: tuple[str, str], side: Side) -> ParsedRoutine
                 raise UploadError(f"line {number}: inDegrees must be yes or no, got "
                                   f"{setting.strip()!r}", number)
             degrees = setting.strip().lower() == "yes"
+        count = _header_count(ln, number)
+        if count is not None:
+            counts[count[0]] = (count[1], number)
     if degrees is None:
         raise UploadError(f"line {end + 1}: the header must say inDegrees=yes or "
                           "inDegrees=no before endheader", end + 1)
@@ -247,7 +251,38 @@ def parse_mot(body: bytes, joints: tuple[str, str], side: Side) -> ParsedRoutine
                 row.append((value * unit - offset) / sign)
         rows.append(row)
         where.append(line)
+    # A header that disagrees with its table is a damaged or hand-edited file (rows lost
+    # or pasted in, a column dropped): refused, not read as whatever the table holds.
+    for field, found, what in (("nRows", len(rows), "data rows"),
+                               ("nColumns", len(names), "column labels")):
+        if field in counts and counts[field][0] != found:
+            value, number = counts[field]
+            raise UploadError(f"line {number}: the header says {field}={value}, the file "
+                              f"has {found} {what} (line {head_line} on)", number, field)
     return ParsedRoutine(rows, where, [names[c] for c in cols])
+
+
+#: The .mot header lines that count the table: ``nRows=N`` / ``nColumns=N`` (OpenSim 4) and
+#: the older ``datarows N`` / ``datacolumns N``.
+_MOT_COUNTS = {"nrows": "nRows", "datarows": "nRows", "ncolumns": "nColumns",
+               "datacolumns": "nColumns"}
+
+
+def _header_count(line: str, number: int) -> tuple[str, int] | None:
+    """(nRows or nColumns, its value) when the header line states one, else None; a count
+    that is not a whole number of at least 1 is refused at its line."""
+    text = line.strip()
+    key, sep, value = text.partition("=")
+    if not sep:
+        key, _, value = text.partition(" ")
+    field = _MOT_COUNTS.get(key.strip().lower())
+    if field is None:
+        return None
+    value = value.strip()
+    if re.fullmatch(r"[0-9]{1,9}", value) is None or int(value) < 1:
+        raise UploadError(f"line {number}: {field} must be a whole number of at least 1, "
+                          f"got {value!r}", number, field)
+    return field, int(value)
 
 
 def parse_upload(body: bytes, source_format: Literal["csv", "mot"], device: str,

@@ -5,8 +5,11 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import HTTPException, status
+from pydantic import BaseModel
 
 from exocore.validation import ConfigError
+from server.app.body_limit import JSON_BODY_LIMIT
+from server.app.custom_routines import MAX_UPLOAD_BYTES
 from server.app.session_configs import error_loc
 
 
@@ -20,3 +23,32 @@ def from_config_error(err: ConfigError, nested: dict[str, dict[str, Any]] | None
                       ) -> HTTPException:
     """The core's ConfigError as a 422 whose ``loc`` is its dotted field path."""
     return unprocessable(error_loc(err.field, nested), str(err), "config_error")
+
+
+class ErrorOut(BaseModel):
+    """An error that is not a field's: what went wrong, in words."""
+
+    detail: str
+
+
+#: The answers a route may give besides its success and the 422 (which FastAPI documents
+#: itself, with its schema, on every route with a parameter or a body: ``detail[].loc`` names
+#: the field), for the OpenAPI's ``responses=`` (so clients and fuzzers know them).
+_ANSWERS: dict[int, str] = {
+    401: "not logged in (no, or a wrong, cookie or API token)",
+    404: "no such object in the caller's clinic (another clinic's answers the same)",
+    409: "the object's state does not allow it (archived, not running, too many running)",
+    413: f"request body over its limit: {JSON_BODY_LIMIT} bytes for a JSON document, "
+         f"{MAX_UPLOAD_BYTES} for a routine upload (the detail says it)",
+    429: "too many attempts: wait (Retry-After) and try again",
+}
+
+
+def answers(*codes: int, **described: str) -> dict[int | str, dict[str, Any]]:
+    """``responses=`` for a route that may answer ``codes``; ``described``: a code's own
+    description (``_409="the patient is archived"``)."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in codes:
+        out[code] = {"model": ErrorOut,
+                     "description": described.get(f"_{code}", _ANSWERS[code])}
+    return out

@@ -8,16 +8,40 @@ everything else SI: m, kg, s, N·m).
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    GetCoreSchemaHandler,
+    GetPydanticSchema,
+    ValidationInfo,
+    field_validator,
+)
+from pydantic_core import CoreSchema
+from pydantic_core import core_schema as cs
 
 from exocore.anthropometry import BodyMeasurements
+from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
+from exocore.bridges.simulated import SimulatorBridgeConfig
+from exocore.config import json_schema
+from exocore.runtime.session_runtime import LimitOverrides
+from exocore.session import SessionConfig
 from exocore.validation import ConfigError
+from server.app.session_configs import MANAGED_FIELDS
+
+#: The largest id a body may name (SQLite's rowid is a signed 64-bit integer).
+MAX_ID = 2**63 - 1
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    """A request document. Strict: pydantic's lax mode reads ``true`` as 1 for a number
+    and ``1`` as ``True`` for a flag, so a client's type error would be stored as a value
+    it never meant; strict refuses it with the field named. (An integer is still a valid
+    float: JSON has one number type.)"""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 # -- setup, auth, users --------------------------------------------------------------------
@@ -61,16 +85,25 @@ class TokenOut(BaseModel):
     token: str | None = Field(None, description="shown once, at creation")
 
 
+#: The roles (docs/security.md): a therapist works with their clinic's patients; a clinic
+#: admin also manages their clinic's users, tokens and audit; the system administrator (the
+#: account made at setup) creates clinics and manages users and audit across clinics.
+Role = Literal["therapist", "admin", "system"]
+
+
 class UserIn(Strict):
     username: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
     password: str = Field(min_length=10, max_length=200)
-    role: Literal["admin", "therapist"] = "therapist"
-    clinic_id: int = Field(ge=1)
+    role: Role = "therapist"
+    clinic_id: int | None = Field(None, ge=1, le=2**63 - 1,
+                                  description="default: the administrator's own clinic "
+                                              "(a clinic admin may name only their own)")
 
 
 class UserPatch(Strict):
     password: str | None = Field(None, min_length=10, max_length=200)
     disabled: bool | None = None
+    role: Role | None = None
 
 
 class UserOut(BaseModel):
@@ -197,19 +230,57 @@ class PatientVersion(BaseModel):
 
 
 # -- sessions ------------------------------------------------------------------------------
+def core_section(name: str, schema: dict[str, Any]) -> GetPydanticSchema:
+    """For ``Annotated[dict[str, Any], core_section(...)]``: a free-form object the core
+    validates (its ``from_dict``: a ConfigError names the field, a 422), published in the
+    OpenAPI as the component ``name`` with the core's own declared fields, units and ranges
+    (``schema``), so clients and fuzzers see them."""
+    published = {k: v for k, v in schema.items() if k != "x-controllers"}
+
+    def core(source: Any, handler: GetCoreSchemaHandler) -> CoreSchema:
+        inner = cs.dict_schema(keys_schema=cs.str_schema(), values_schema=cs.any_schema())
+        return {**inner, "ref": name,
+                "metadata": {"pydantic_js_functions": [lambda _c, _h: dict(published)]}}
+
+    return GetPydanticSchema(core)
+
+
+def _without(schema: dict[str, Any], names: frozenset[str] | set[str]) -> dict[str, Any]:
+    """``schema`` without the properties ``names`` (set elsewhere in the request)."""
+    props = {k: v for k, v in schema["properties"].items() if k not in names}
+    out = {**schema, "properties": props}
+    if "required" in out:
+        out["required"] = [r for r in out["required"] if r not in names]
+    return out
+
+
+_FAULT = json_schema(SimulatorBridgeConfig)["properties"]["faults"]["items"]
+SessionOptions = Annotated[dict[str, Any], core_section("SessionOptions", {
+    **_without(json_schema(SessionConfig), MANAGED_FIELDS), "title": "SessionOptions",
+    "description": "further SessionConfig fields (the core's; the request's own fields and "
+                   "the patient profile set the others)"})]
+SessionLimits = Annotated[dict[str, Any], core_section("LimitOverrides", {
+    **_without(json_schema(LimitOverrides), {"torque_cap"}),
+    "description": "the supervisor's limits (the core's LimitOverrides; torque caps come "
+                   "from the patient profile's torque_caps)"})]
+HardwareConfig = Annotated[dict[str, Any], core_section(
+    "KneeAnkleHardwareConfig", json_schema(KneeAnkleHardwareConfig))]
+FaultInjection = Annotated[dict[str, Any], core_section("FaultInjection", _FAULT)]
+
+
 class SimulatorIn(Strict):
     position_noise: float = Field(2e-4, ge=0.0, le=0.1, description="[rad] encoder noise")
     seed: int = Field(0, ge=0, le=2**53)
     settle: bool = True
-    faults: list[dict[str, Any]] = Field(default_factory=list,
+    faults: list[FaultInjection] = Field(default_factory=list,
                                          description="fault injections (exoconsole faults)")
 
 
 class SessionIn(Strict):
-    patient_id: int = Field(ge=1)
+    patient_id: int = Field(ge=1, le=MAX_ID, description="the patient's id (1 to 2^63 - 1)")
     routine: Literal["acl", "gait", "custom"] = "acl"
     custom_routine_id: int | None = Field(
-        None, ge=1, le=2**62, description="routine 'custom': one of the patient's uploaded "
+        None, ge=1, le=MAX_ID, description="routine 'custom': one of the patient's uploaded "
                                           "routines (GET /patients/{id}/routines)")
     controller: str | None = Field(None, max_length=32, description="default: the routine's")
     gains: dict[str, float | bool | list[float]] = Field(default_factory=dict)
@@ -223,12 +294,12 @@ class SessionIn(Strict):
                                      description="[s] routine duration (else repetitions)")
     repetitions: int | None = Field(None, ge=1, le=1000)
     simulator: SimulatorIn = Field(default_factory=lambda: SimulatorIn())
-    hardware: dict[str, Any] | None = Field(None, description="the knee_ankle or "
+    hardware: HardwareConfig | None = Field(None, description="the knee_ankle or "
                                                               "emulated_rig bridge's "
                                                               "configuration")
-    options: dict[str, Any] = Field(default_factory=dict,
+    options: SessionOptions = Field(default_factory=dict,
                                     description="further SessionConfig fields (advanced)")
-    limits: dict[str, Any] = Field(
+    limits: SessionLimits = Field(
         default_factory=dict,
         description="the supervisor's limits for this session, as the core's LimitOverrides "
                     "(advanced; units and ranges: runtime_config.limits in GET "
@@ -294,7 +365,8 @@ class SessionPage(BaseModel):
 
 
 class SessionPatch(Strict):
-    notes: str | None = Field(None, max_length=20000)
+    # Not nullable: the notes column is text (absent: unchanged; "": cleared).
+    notes: str = Field("", max_length=20000, description="absent: unchanged; '' clears")
     pain_score: int | None = Field(None, ge=0, le=10, description="0 (none) to 10")
     comfort_score: int | None = Field(None, ge=0, le=10, description="0 to 10 (best)")
 

@@ -44,6 +44,7 @@ from exocore.session import ROUTINE_DEVICES, SessionConfig
 from server.app import recordings
 from server.app.access import UserDep, authenticate, session_for
 from server.app.console import Console
+from server.app.ids import MAX_ROWID, SessionId
 from server.viewer.origin import viewer_base, with_port
 from server.viewer.proxy import ViewerRegistry, proxy_socket, refuse, viewer_page
 from server.viewer.scene import SessionScene
@@ -203,13 +204,23 @@ def _clinic_may_watch(console: Console, conn: HTTPConnection, view_id: str,
     if who is None:
         return None
     if view_id.startswith("live-"):
-        try:
-            row = console.store.get_session(int(view_id[5:]))
-        except ValueError:
+        session_id = live_session_id(view_id)
+        if session_id is None:
             return False
+        row = console.store.get_session(session_id)
         return row is not None and row["clinic_id"] == who.clinic_id
     replay = views.replays.get(view_id)
     return replay is not None and replay.clinic_id == who.clinic_id
+
+
+def live_session_id(view_id: str) -> int | None:
+    """The session of a live view's id (``live-<session id>``, ASCII digits, 1 to 2^63 - 1:
+    past that SQLite's integer overflows); None for anything else."""
+    digits = view_id[5:] if view_id.startswith("live-") else ""
+    if not (digits.isascii() and digits.isdigit()) or len(digits) > 19:
+        return None
+    session_id = int(digits)
+    return session_id if 1 <= session_id <= MAX_ROWID else None
 
 
 def _refusal(allowed: bool | None, view_id: str) -> HTTPException:
@@ -225,8 +236,8 @@ async def _open_live(request: HTTPConnection, view_id: str) -> SessionScene | No
     if scene is not None or not view_id.startswith("live-"):
         return scene
     console: Console = request.app.state.console
-    session_id = int(view_id[5:])
-    if console.sessions.get(session_id) is None:
+    session_id = live_session_id(view_id)
+    if session_id is None or console.sessions.get(session_id) is None:
         return None
     row = await run_in_threadpool(console.store.get_session, session_id)
     if row is None:
@@ -346,7 +357,8 @@ class ReplayOut(BaseModel):
 
 
 class SeekIn(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    # Strict: lax mode reads true as 1.0 s.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
     t: float = Field(ge=0.0, le=1e6, description="[s] session time")
 
 
@@ -373,7 +385,7 @@ def _pose_at(scene: SessionScene, replay: _Replay, t: float) -> None:
 
 
 @router.post("/viewer/replay/{session_id}", status_code=201)
-async def open_replay(session_id: int, request: Request, who: UserDep) -> ReplayOut:
+async def open_replay(session_id: SessionId, request: Request, who: UserDep) -> ReplayOut:
     console: Console = request.app.state.console
     views = views_of(request.app)
     row = await run_in_threadpool(session_for, console, who, session_id)

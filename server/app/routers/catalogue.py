@@ -21,10 +21,11 @@ from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
 from server.app.access import ConsoleDep, UserDep
 from server.app.custom_routines import SIDES
+from server.app.errors import answers
 from server.app.schemas import PatientIn, SessionIn
 from server.app.session_configs import ROUTINE_JOINTS, ROUTINE_LINKS
 
-router = APIRouter(prefix="/api/v1", tags=["catalogue"])
+router = APIRouter(prefix="/api/v1", tags=["catalogue"], responses=answers(401))
 
 _DEFAULTS = SessionConfig()
 

@@ -29,6 +29,7 @@ from fastapi.concurrency import run_in_threadpool
 from exocore.runtime.states import Command
 from server.app.access import accept_session_socket
 from server.app.console import Console
+from server.app.routers.live import refused_id
 
 router = APIRouter(tags=["live"])
 #: The one message besides a beat: the page's E-STOP, sent here too (see the module doc).
@@ -39,6 +40,8 @@ ENDED_CHECK = 0.5
 
 @router.websocket("/api/v1/sessions/{session_id}/heartbeat")
 async def heartbeat(ws: WebSocket, session_id: int) -> None:
+    if await refused_id(ws, session_id):
+        return
     accepted = await accept_session_socket(ws, session_id)
     if accepted is None:
         return

@@ -20,10 +20,22 @@ import json
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from server.app.access import accept_session_socket
+from server.app.access import POLICY_VIOLATION, accept_session_socket
+from server.app.ids import MAX_ROWID
 from server.app.live_sessions import SessionEndedError
 
 router = APIRouter(tags=["live"])
+
+
+async def refused_id(ws: WebSocket, session_id: int) -> bool:
+    """True (and the socket accepted and closed with 1008, as any other refusal) when
+    ``session_id`` cannot name a stored session: outside 1 to 2^63 - 1 it would overflow
+    SQLite's integer before the session could be looked up."""
+    if 1 <= session_id <= MAX_ROWID:
+        return False
+    await ws.accept()
+    await ws.close(POLICY_VIOLATION, f"no session {session_id} (ids are 1 to 2^63 - 1)")
+    return True
 
 
 def _json(message: dict[str, object]) -> str:
@@ -35,6 +47,8 @@ def _json(message: dict[str, object]) -> str:
 
 @router.websocket("/api/v1/sessions/{session_id}/live")
 async def live(ws: WebSocket, session_id: int) -> None:
+    if await refused_id(ws, session_id):
+        return
     accepted = await accept_session_socket(ws, session_id)
     if accepted is None:
         return

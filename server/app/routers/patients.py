@@ -13,10 +13,11 @@ from fastapi import APIRouter, HTTPException, Query, status
 
 from exocore.session import ROUTINE_DEVICES
 from server.app.access import ConsoleDep, UserDep, patient_for
-from server.app.errors import unprocessable
+from server.app.errors import answers, unprocessable
+from server.app.ids import PatientId
 from server.app.schemas import PatientIn, PatientOut, PatientPage, PatientVersion
 
-router = APIRouter(prefix="/api/v1/patients", tags=["patients"])
+router = APIRouter(prefix="/api/v1/patients", tags=["patients"], responses=answers(401))
 
 
 def patient_out(row: dict[str, Any]) -> PatientOut:
@@ -36,7 +37,7 @@ def list_patients(who: UserDep, console: ConsoleDep,
                        limit=limit)
 
 
-@router.post("", status_code=201, responses={409: {"description": "code taken"}})
+@router.post("", status_code=201, responses=answers(413))
 def create_patient(body: PatientIn, who: UserDep, console: ConsoleDep) -> PatientOut:
     if console.store.patient_code_taken(who.clinic_id, body.code, None):
         raise unprocessable(["body", "code"], f"patient code {body.code!r} is already used "
@@ -48,15 +49,16 @@ def create_patient(body: PatientIn, who: UserDep, console: ConsoleDep) -> Patien
     return patient_out(patient_for(console, who, pid))
 
 
-@router.get("/{patient_id}")
-def read_patient(patient_id: int, who: UserDep, console: ConsoleDep) -> PatientOut:
+@router.get("/{patient_id}", responses=answers(404))
+def read_patient(patient_id: PatientId, who: UserDep, console: ConsoleDep) -> PatientOut:
     row = patient_for(console, who, patient_id)
     console.store.audit(who.user_id, "read", "patient", patient_id)
     return patient_out(row)
 
 
-@router.put("/{patient_id}")
-def update_patient(patient_id: int, body: PatientIn, who: UserDep,
+@router.put("/{patient_id}", responses=answers(
+    404, 409, 413, _409="the patient is archived"))
+def update_patient(patient_id: PatientId, body: PatientIn, who: UserDep,
                    console: ConsoleDep) -> PatientOut:
     row = patient_for(console, who, patient_id)
     if row["archived"]:
@@ -75,24 +77,24 @@ def update_patient(patient_id: int, body: PatientIn, who: UserDep,
     return patient_out(patient_for(console, who, patient_id))
 
 
-@router.post("/{patient_id}/archive")
-def archive_patient(patient_id: int, who: UserDep, console: ConsoleDep) -> PatientOut:
+@router.post("/{patient_id}/archive", responses=answers(404))
+def archive_patient(patient_id: PatientId, who: UserDep, console: ConsoleDep) -> PatientOut:
     patient_for(console, who, patient_id)
     console.store.archive_patient(patient_id)
     console.store.audit(who.user_id, "archive", "patient", patient_id)
     return patient_out(patient_for(console, who, patient_id))
 
 
-@router.get("/{patient_id}/versions")
-def patient_versions(patient_id: int, who: UserDep, console: ConsoleDep
+@router.get("/{patient_id}/versions", responses=answers(404))
+def patient_versions(patient_id: PatientId, who: UserDep, console: ConsoleDep
                      ) -> list[PatientVersion]:
     patient_for(console, who, patient_id)
     console.store.audit(who.user_id, "read_versions", "patient", patient_id)
     return [PatientVersion(**v) for v in console.store.patient_versions(patient_id)]
 
 
-@router.get("/{patient_id}/progress")
-def patient_progress(patient_id: int, who: UserDep, console: ConsoleDep) -> dict[str, Any]:
+@router.get("/{patient_id}/progress", responses=answers(404))
+def patient_progress(patient_id: PatientId, who: UserDep, console: ConsoleDep) -> dict[str, Any]:
     """Per session, oldest first: date, routine, status, length, pain and comfort scores,
     and per joint (``left_knee``/``right_knee`` … for both legs) its tracking RMS (degrees),
     peak torque, and ROM: reached (the measured angle's min and max over the session's

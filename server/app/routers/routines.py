@@ -23,10 +23,11 @@ from exocore.validation import ConfigError
 from server.app import custom_routines as cr
 from server.app.access import ConsoleDep, Principal, UserDep, patient_for
 from server.app.console import Console
-from server.app.errors import unprocessable
+from server.app.errors import answers, unprocessable
+from server.app.ids import PatientId, RoutineId
 from server.app.session_configs import plan_session
 
-router = APIRouter(prefix="/api/v1/patients", tags=["routines"])
+router = APIRouter(prefix="/api/v1/patients", tags=["routines"], responses=answers(401))
 
 _UPLOAD_BODY: dict[str, Any] = {
     "requestBody": {"required": True, "content": {
@@ -76,9 +77,10 @@ def _routine_for(console: Console, who: Principal, patient_id: int, routine_id: 
 
 
 @router.post("/{patient_id}/routines", status_code=201, openapi_extra=_UPLOAD_BODY,
-             responses={422: {"description": "refused: the line, column and allowed range"}})
+             responses={**answers(404, 413),
+                        422: {"description": "refused: the line, column and allowed range"}})
 async def upload_routine(
-        patient_id: int, request: Request, who: UserDep, console: ConsoleDep,
+        patient_id: PatientId, request: Request, who: UserDep, console: ConsoleDep,
         name: Annotated[str | None, Query(min_length=1, max_length=120,
                                           description="required")] = None,
         device: Annotated[Literal["knee_ankle", "gait_hip_knee"] | None, Query(
@@ -118,8 +120,8 @@ async def upload_routine(
     return cr.describe(row)
 
 
-@router.get("/{patient_id}/routines")
-def list_routines(patient_id: int, who: UserDep, console: ConsoleDep) -> dict[str, Any]:
+@router.get("/{patient_id}/routines", responses=answers(404))
+def list_routines(patient_id: PatientId, who: UserDep, console: ConsoleDep) -> dict[str, Any]:
     patient_for(console, who, patient_id)
     rows = console.store.custom_routines(patient_id)
     console.store.audit(who.user_id, "list", "custom_routine", None,
@@ -127,8 +129,8 @@ def list_routines(patient_id: int, who: UserDep, console: ConsoleDep) -> dict[st
     return {"items": [cr.describe(r) for r in rows]}
 
 
-@router.get("/{patient_id}/routines/{routine_id}")
-def read_routine(patient_id: int, routine_id: int, who: UserDep, console: ConsoleDep
+@router.get("/{patient_id}/routines/{routine_id}", responses=answers(404))
+def read_routine(patient_id: PatientId, routine_id: RoutineId, who: UserDep, console: ConsoleDep
                  ) -> dict[str, Any]:
     row = _routine_for(console, who, patient_id, routine_id)
     console.store.audit(who.user_id, "read", "custom_routine", routine_id)

@@ -23,7 +23,8 @@ from exocore.validation import ConfigError
 from server.app import exports, recordings
 from server.app.access import ConsoleDep, Principal, UserDep, patient_for, session_for
 from server.app.console import Console
-from server.app.errors import from_config_error, unprocessable
+from server.app.errors import ErrorOut, answers, from_config_error, unprocessable
+from server.app.ids import MAX_ROWID, SessionId
 from server.app.live_sessions import SessionEndedError
 from server.app.preview import preview
 from server.app.routers.routines import custom_routine_for
@@ -39,7 +40,7 @@ from server.app.schemas import (
 )
 from server.app.session_configs import PlannedSession, plan_session
 
-router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"])
+router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"], responses=answers(401))
 
 #: Commands the API forwards to the loop, and who is audited for them.
 AUDITED_COMMANDS = frozenset({"start", "stop", "estop", "acknowledge"})
@@ -83,7 +84,7 @@ def session_out(row: dict[str, Any], console: Console) -> SessionOut:
                       bilateral_note=note, live=live.snapshot() if live else None)
 
 
-@router.post("/preview")
+@router.post("/preview", responses=answers(404, 413))
 async def preview_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> PreviewOut:
     """Simulate the exact configuration on the patient's model; the result (and whether it
     passed) is stored: a hardware start needs a passing one."""
@@ -104,8 +105,8 @@ async def preview_session(body: SessionIn, who: UserDep, console: ConsoleDep) ->
 
 
 @router.post("", status_code=201,
-             responses={409: {"description": "too many sessions running"},
-                        503: {"description": "the loop could not start"}})
+             responses={**answers(404, 409, 413, _409="too many sessions running"),
+                        503: {"model": ErrorOut, "description": "the loop could not start"}})
 def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> SessionOut:
     patient, planned = _plan(console, who, body)
     preview_id = console.store.passing_preview(patient["id"], planned.config_hash)
@@ -157,7 +158,7 @@ def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> Sessio
 
 @router.get("")
 def list_sessions(who: UserDep, console: ConsoleDep,
-                  patient_id: Annotated[int | None, Query(ge=1, le=2**62)] = None,
+                  patient_id: Annotated[int | None, Query(ge=1, le=MAX_ROWID)] = None,
                   status_: Annotated[str | None, Query(alias="status", max_length=20)] = None,
                   offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
                   limit: Annotated[int, Query(ge=1, le=500)] = 50) -> SessionPage:
@@ -169,15 +170,15 @@ def list_sessions(who: UserDep, console: ConsoleDep,
                        offset=offset, limit=limit)
 
 
-@router.get("/{session_id}")
-def read_session(session_id: int, who: UserDep, console: ConsoleDep) -> SessionOut:
+@router.get("/{session_id}", responses=answers(404))
+def read_session(session_id: SessionId, who: UserDep, console: ConsoleDep) -> SessionOut:
     row = session_for(console, who, session_id)
     console.store.audit(who.user_id, "read", "session", session_id)
     return session_out(row, console)
 
 
-@router.patch("/{session_id}")
-def update_session(session_id: int, body: SessionPatch, who: UserDep,
+@router.patch("/{session_id}", responses=answers(404, 413))
+def update_session(session_id: SessionId, body: SessionPatch, who: UserDep,
                    console: ConsoleDep) -> SessionOut:
     session_for(console, who, session_id)
     values = body.model_dump(exclude_unset=True)
@@ -219,12 +220,12 @@ def _command(session_id: int, command: Command, who: Principal, console: Console
 
 
 def _command_route(command: Command) -> None:
-    def handler(session_id: int, who: UserDep, console: ConsoleDep) -> CommandOut:
+    def handler(session_id: SessionId, who: UserDep, console: ConsoleDep) -> CommandOut:
         return _command(session_id, command, who, console)
     handler.__name__ = f"{command.value}_session"
     handler.__doc__ = f"Send '{command.value}' to the session's control loop."
     router.add_api_route(f"/{{session_id}}/{command.value}", handler, methods=["POST"],
-                         responses={409: {"description": "the session is not running"}})
+                         responses=answers(404, 409, _409="the session is not running"))
 
 
 for _cmd in (Command.START, Command.PAUSE, Command.RESUME, Command.STOP, Command.ESTOP,
@@ -232,8 +233,8 @@ for _cmd in (Command.START, Command.PAUSE, Command.RESUME, Command.STOP, Command
     _command_route(_cmd)
 
 
-@router.post("/{session_id}/markers", status_code=201)
-def add_marker(session_id: int, body: MarkerIn, who: UserDep, console: ConsoleDep
+@router.post("/{session_id}/markers", status_code=201, responses=answers(404, 413))
+def add_marker(session_id: SessionId, body: MarkerIn, who: UserDep, console: ConsoleDep
                ) -> EventOut:
     session_for(console, who, session_id)
     live = console.sessions.get(session_id)
@@ -244,9 +245,9 @@ def add_marker(session_id: int, body: MarkerIn, who: UserDep, console: ConsoleDe
     return EventOut(**console.store.events(session_id)[-1])
 
 
-@router.get("/{session_id}/events")
-def events(session_id: int, who: UserDep, console: ConsoleDep,
-           after_id: Annotated[int, Query(ge=0, le=2**62)] = 0) -> list[EventOut]:
+@router.get("/{session_id}/events", responses=answers(404))
+def events(session_id: SessionId, who: UserDep, console: ConsoleDep,
+           after_id: Annotated[int, Query(ge=0, le=MAX_ROWID)] = 0) -> list[EventOut]:
     session_for(console, who, session_id)
     console.store.audit(who.user_id, "read_events", "session", session_id)
     return [EventOut(**e) for e in console.store.events(session_id, after_id)]
@@ -261,8 +262,9 @@ def _server_timing(began: float) -> str:
 @router.get("/{session_id}/samples",
             responses={200: {"content": {"application/json": {},
                                          "application/octet-stream": {}},
-                             "description": "JSON columns, or the raw sample records"}})
-def samples(session_id: int, who: UserDep, console: ConsoleDep,
+                             "description": "JSON columns, or the raw sample records"},
+                       **answers(404)})
+def samples(session_id: SessionId, who: UserDep, console: ConsoleDep,
             t0: Annotated[float | None, Query(ge=0, le=1e6)] = None,
             t1: Annotated[float | None, Query(ge=0, le=1e6)] = None,
             every: Annotated[int, Query(ge=1, le=100000)] = 1,
@@ -321,8 +323,8 @@ def samples(session_id: int, who: UserDep, console: ConsoleDep,
 @router.get("/{session_id}/export/{kind}",
             responses={200: {"content": {"text/csv": {}, "application/octet-stream": {},
                                          "application/zip": {}, "text/plain": {}},
-                             "description": "the export file"}})
-def export(session_id: int, kind: Literal["csv", "mcap", "mot", "bundle"], who: UserDep,
+                             "description": "the export file"}, **answers(404)})
+def export(session_id: SessionId, kind: Literal["csv", "mcap", "mot", "bundle"], who: UserDep,
            console: ConsoleDep) -> Response:
     row = session_for(console, who, session_id)
     patient = patient_for(console, who, int(row["patient_id"]))
