@@ -127,7 +127,10 @@ def shot(page: Page, name: str, full_page: bool = True) -> None:
 
 def serious_violations(page: Page) -> list[dict[str, Any]]:
     """axe-core's WCAG 2.1 A/AA checks; the viser iframe is its own (third-party) page."""
-    page.add_script_tag(path=str(AXE))
+    # From the console's own origin (web/node_modules, which the console serves): an inline
+    # copy is refused by the console's Content-Security-Policy (script-src 'self').
+    assert AXE.is_file(), f"{AXE} missing: run make install"
+    page.add_script_tag(url="/node_modules/axe-core/axe.min.js")
     result = page.evaluate("""async () => {
         const r = await axe.run({exclude: [['iframe']]},
                                 {runOnly: ['wcag2a', 'wcag2aa', 'wcag21a', 'wcag21aa']});

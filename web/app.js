@@ -1,7 +1,8 @@
 // The therapist's console: a hash-routed single page of plain ES modules (no build step).
 import { ApiError, exportUrl, get, liveSocketUrl, patch, post, put, setCsrf, upload, viewerPost } from "./api.js";
 import { LiveCharts, progressChart, replayCharts, romProgressCharts } from "./charts.js";
-import { h, fieldFromSchema, resolveRef, setFieldError, showFieldErrors, clearFieldErrors } from "./dom.js";
+import { h, checkNumberFields, describedUnit, fieldFromSchema, isNumberField, numberInput, readNumberInput, resolveRef, setFieldError,
+  showFieldErrors, specFromSchema, clearFieldErrors } from "./dom.js";
 
 const main = document.getElementById("main");
 let me = null;
@@ -215,7 +216,7 @@ async function patientForm(id) {
           }
           fs.append(inner);
         } else {
-          fs.append(fieldFromSchema(schema, `${name}.${sub}`, sub, sprop, (values[name] || {})[sub]));
+          fs.append(fieldFromSchema(schema, `${name}.${sub}`, sub, sprop, (values[name] || {})[sub], describedUnit(resolved)));
         }
       }
       form.append(fs);
@@ -230,7 +231,10 @@ async function patientForm(id) {
     ev.preventDefault();
     clearFieldErrors(form);
     box.hidden = true;
-    const body = collect(form);
+    // A number field whose text is not a number in range is refused at the field and
+    // nothing is sent: the server would store its default in the place of what was typed.
+    const { values: body, ok } = collect(form);
+    if (!ok) return;
     try {
       const saved = existing ? await put(`/patients/${id}`, body) : await post("/patients", body);
       location.hash = `#/patients/${saved.id}`;
@@ -245,23 +249,31 @@ async function patientForm(id) {
   show(form);
 }
 
-/** The form's values as the API's nested document; empty optional fields are left out. */
-function collect(form) {
+/** The form's values as the API's nested document and whether every number field reads as
+ * a number in range (each refusal is then shown at its field, the first focused). A field
+ * the user left or made empty is left out (the server's default, or none); a number field
+ * whose text does not read is never left out silently: ok is then false. ``quiet``: check
+ * without showing anything (to compare configurations). */
+function collect(form, quiet = false) {
   const out = {};
-  for (const el of form.querySelectorAll("[data-path]")) {
+  const fields = [...form.querySelectorAll("[data-path]")].filter((el) => !el.disabled);
+  const ok = quiet ? fields.filter(isNumberField).every((el) => !readNumberInput(el).error)
+    : checkNumberFields(form, fields);
+  for (const el of fields) {
     let value;
     if (el.type === "checkbox") value = el.checked;
-    else if (el.value === "") continue;
-    else if (el.dataset.kind === "number") value = Number(el.value);
-    else if (el.dataset.kind === "integer") value = Number.parseInt(el.value, 10);
-    else if (el.dataset.kind === "list") value = el.value.split(",").map((v) => Number(v.trim()));
+    else if (isNumberField(el)) {
+      const r = readNumberInput(el);
+      if (r.error || r.empty) continue;
+      value = r.value;
+    } else if (el.value === "") continue;
     else value = el.value;
     const parts = el.dataset.path.split(".");
     let node = out;
     for (const p of parts.slice(0, -1)) node = node[p] = node[p] || {};
     node[parts.at(-1)] = value;
   }
-  return out;
+  return { values: out, ok };
 }
 
 async function patientPage(id) {
@@ -307,7 +319,7 @@ function romSection(profile, devices) {
       const scaleLo = Math.min(dlo, measured ? measured.min_deg : dlo) - 10;
       const scaleHi = Math.max(dhi, measured ? measured.max_deg : dhi) + 10;
       const pct = (v) => `${(100 * (v - scaleLo)) / (scaleHi - scaleLo)}%`;
-      const bar = (cls, a, b, label) => h("span", { class: `rom ${cls}`, title: label, style: `left:${pct(a)};width:calc(${pct(b)} - ${pct(a)})` });
+      const bar = (cls, a, b, label) => h("span", { class: `rom ${cls}`, title: label, style: { left: pct(a), width: `calc(${pct(b)} - ${pct(a)})` } });
       rows.push(h("div", { class: "rom-row" },
         h("span", { class: "rom-label" }, `${device.name.replace("_", "–")} ${joint.name}`),
         h("div", { class: "rom-track", role: "img", "aria-label": `${joint.name}: device ${dlo}° to ${dhi}°, ${measured ? `measured ${measured.min_deg}° to ${measured.max_deg}°, ` : ""}effective ${lo}° to ${hi}°` },
@@ -348,9 +360,9 @@ function progressSection(progress) {
 
 // -- new session with preview -------------------------------------------------------------
 async function newSession(patientId) {
-  const [patient, routines, controllers, devices, imported, uploadParams] = await Promise.all([
+  const [patient, routines, controllers, devices, imported, uploadParams, published] = await Promise.all([
     get(`/patients/${patientId}`), get("/routines"), get("/controllers"), get("/devices"),
-    get(`/patients/${patientId}/routines`).catch(() => ({ items: [] })), uploadParameters()]);
+    get(`/patients/${patientId}/routines`).catch(() => ({ items: [] })), uploadParameters(), schemas()]);
   const box = errorBox();
   // The patient's imported routines are choices beside the built-in ones ("custom:<id>";
   // the request then says routine "custom" and custom_routine_id).
@@ -372,8 +384,11 @@ async function newSession(patientId) {
     ...devices.bridges.map((b) => h("option", { value: b.name }, `${b.name} (${b.kind})`)));
   const paceSel = h("select", { name: "pace", "data-path": "pace" },
     h("option", { value: "realtime" }, "real time"), h("option", { value: "fast" }, "fast (simulator only)"));
-  const reps = h("input", { name: "repetitions", type: "number", min: 1, max: 1000, step: 1, "data-path": "repetitions", "data-kind": "integer", value: 2 });
-  const duration = h("input", { name: "duration_s", type: "number", min: 1, max: 36000, step: "any", "data-path": "duration_s", "data-kind": "number" });
+  // Their ranges are the server's own (its published session schema).
+  const sessionSchema = published.session;
+  const sessionSpec = (name, label, unit) => ({ ...specFromSchema(resolveRef(sessionSchema, sessionSchema.properties[name]), unit), label });
+  const reps = numberInput({ name: "repetitions", "data-path": "repetitions", value: 2 }, sessionSpec("repetitions", "Repetitions"));
+  const duration = numberInput({ name: "duration_s", "data-path": "duration_s" }, sessionSpec("duration_s", "Duration", "s"));
   const gains = h("details", {}, h("summary", {}, "Advanced: controller gains"), h("div", { id: "gains" }));
   const params = h("div", { id: "routine-params" });
   const customOf = () => (routineSel.value.startsWith("custom:") ? customs.get(Number(routineSel.value.slice(7))) : null);
@@ -405,11 +420,12 @@ async function newSession(patientId) {
     for (const g of (c && c.gains) || []) {
       const id = `f-gain-${g.name}`;
       const many = Array.isArray(g.default);
+      const unitName = g.unit || undefined;
       const input = typeof g.default === "boolean"
         ? h("input", { id, type: "checkbox", checked: g.default })
-        : h("input", { id, type: many ? "text" : "number", step: "any", min: many ? undefined : g.min, max: many ? undefined : g.max,
-          value: many ? g.default.join(", ") : g.default, inputmode: "decimal" });
-      const mark = () => { input.dataset.path = `gains.${g.name}`; input.dataset.kind = many ? "list" : (typeof g.default === "boolean" ? "" : "number"); };
+        : numberInput({ id, value: many ? g.default.join(", ") : g.default },
+          { kind: many ? "list" : "number", label: g.name, unit: unitName, min: g.min ?? undefined, max: g.max ?? undefined });
+      const mark = () => { input.dataset.path = `gains.${g.name}`; };
       input.addEventListener("input", mark);
       input.addEventListener("change", mark);
       const unit = g.unit ? ` [${g.unit}]` : "";
@@ -430,8 +446,12 @@ async function newSession(patientId) {
       labelled("Repetitions", reps, "cycles; or give a duration"), labelled("Duration [s]", duration, "overrides repetitions")),
     params, gains, box, h("div", { class: "actions" }, previewBtn, startSim));
   let passedHash = null;
-  const body = () => {
-    const out = { patient_id: patientId, ...collect(form) };
+  // The request's body, or null when a number field does not read (each refusal shown at
+  // its field unless quiet): nothing is sent then.
+  const body = (quiet = false) => {
+    const { values, ok } = collect(form, quiet);
+    if (!ok) return null;
+    const out = { patient_id: patientId, ...values };
     const custom = customOf();
     if (custom) {
       out.routine = "custom";
@@ -442,7 +462,8 @@ async function newSession(patientId) {
   };
   function syncStart() {
     const hardware = deviceSel.value !== "sim";
-    const ok = !hardware || passedHash === JSON.stringify(body());
+    const now = body(true);
+    const ok = !hardware || (now !== null && passedHash === JSON.stringify(now));
     startSim.disabled = !ok;
     startSim.textContent = hardware ? "Start on hardware" : "Start simulated session";
     startSim.title = ok ? "" : "a hardware start needs a passing preview of this exact configuration";
@@ -450,10 +471,12 @@ async function newSession(patientId) {
   form.addEventListener("change", syncStart);
   previewBtn.addEventListener("click", async () => {
     box.hidden = true; clearFieldErrors(form);
+    const sent = body();
+    if (sent === null) return;
     previewBtn.disabled = true; previewBtn.textContent = "Previewing…";
     try {
-      const res = await post("/sessions/preview", body());
-      passedHash = res.passed ? JSON.stringify(body()) : null;
+      const res = await post("/sessions/preview", sent);
+      passedHash = res.passed ? JSON.stringify(sent) : null;
       renderPreview(previewOut, res);
     } catch (err) {
       if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
@@ -465,13 +488,15 @@ async function newSession(patientId) {
   form.addEventListener("submit", async (ev) => {
     ev.preventDefault();
     box.hidden = true; clearFieldErrors(form);
+    const sent = body();
+    if (sent === null) return;
     startSim.disabled = true;
     try {
       // Created idle; the heartbeat runs before the start command, so a start never waits
       // for the live page to load (the loop faults after 1 s without a heartbeat). Starting
       // at once matters too: an unpowered simulated leg left idle swings, and a start from
       // a moving leg is refused or trips the tracking limit.
-      const s = await post("/sessions", { ...body(), start: false });
+      const s = await post("/sessions", { ...sent, start: false });
       startHeartbeat(s.id);
       await post(`/sessions/${s.id}/start`);
       location.hash = `#/sessions/${s.id}/live`;
@@ -754,18 +779,29 @@ async function summary(id) {
   const [s, events] = await Promise.all([get(`/sessions/${id}`), get(`/sessions/${id}/events`)]);
   const patient = await get(`/patients/${s.patient_id}`);
   const notes = h("textarea", { name: "notes", id: "f-notes", rows: 4 }, s.notes || "");
-  const pain = h("input", { name: "pain_score", id: "f-pain", type: "number", min: 0, max: 10, value: s.pain_score ?? "" });
-  const comfort = h("input", { name: "comfort_score", id: "f-comfort", type: "number", min: 0, max: 10, value: s.comfort_score ?? "" });
+  const score = (name, id, label) => numberInput({ name, id, "data-path": name, value: s[name] ?? "" },
+    { kind: "integer", label, min: 0, max: 10 });
+  const pain = score("pain_score", "f-pain", "Pain");
+  const comfort = score("comfort_score", "f-comfort", "Comfort");
   const saved = h("span", { role: "status" });
-  const form = h("form", { class: "card no-print-controls" }, h("h2", {}, "Notes"),
+  const form = h("form", { class: "card no-print-controls", novalidate: true }, h("h2", {}, "Notes"),
     labelled("Therapist notes", notes), labelled("Pain (0–10)", pain), labelled("Comfort (0–10)", comfort),
     h("button", { type: "submit" }, "Save notes"), saved);
   form.addEventListener("submit", async (ev) => {
     ev.preventDefault();
-    const body = { notes: notes.value };
-    if (pain.value !== "") body.pain_score = Number(pain.value);
-    if (comfort.value !== "") body.comfort_score = Number(comfort.value);
-    try { await patch(`/sessions/${id}`, body); saved.textContent = "Saved."; } catch (err) { saved.textContent = err.message; }
+    clearFieldErrors(form);
+    saved.textContent = "";
+    const { values, ok } = collect(form);
+    if (!ok) return;
+    // An emptied score is left out of the change: the stored one stays.
+    const body = { notes: notes.value, ...values };
+    try {
+      await patch(`/sessions/${id}`, body);
+      saved.textContent = "Saved.";
+    } catch (err) {
+      if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
+      saved.textContent = err.message;
+    }
   });
   show(
     h("div", { class: "toolbar no-print" },

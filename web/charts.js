@@ -244,7 +244,7 @@ export function romProgressCharts(progress) {
   if (!legs.length) return null;
   const element = h("div", { class: "rom-progress", id: "rom-progress" });
   const legend = h("p", { class: "legend" },
-    ...legs.flatMap((leg) => [h("span", { class: "swatch", style: `background:${REACHED[leg] || ACTUAL}` }), `reached, ${leg} leg `]),
+    ...legs.flatMap((leg) => [h("span", { class: "swatch", style: { background: REACHED[leg] || ACTUAL } }), `reached, ${leg} leg `]),
     h("span", { class: "swatch band" }), "effective ROM ",
     h("span", { class: "swatch dashed" }), "measured ROM");
   element.append(legend);

@@ -1,11 +1,21 @@
 // Small DOM builders and the form fields generated from the server's published JSON schema.
+import { badInputError, parseNumber, parseNumberList } from "./numbers.js";
 
+// The console runs under a Content-Security-Policy without 'unsafe-inline': an inline
+// event handler attribute or a style attribute would be refused by the browser (the bar or
+// button silently broken), so h() takes handlers as functions and styles as an object of
+// CSSOM properties only, and refuses the string forms outright.
 export function h(tag, attrs = {}, ...children) {
   const el = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs || {})) {
     if (v === undefined || v === null || v === false) continue;
-    if (k.startsWith("on") && typeof v === "function") el.addEventListener(k.slice(2), v);
-    else if (v === true) el.setAttribute(k, "");
+    if (k.startsWith("on")) {
+      if (typeof v !== "function") throw new TypeError(`h(${tag}): ${k} must be a function (no inline handlers)`);
+      el.addEventListener(k.slice(2), v);
+    } else if (k === "style") {
+      if (typeof v !== "object") throw new TypeError(`h(${tag}): style must be an object of properties (no style attribute)`);
+      Object.assign(el.style, v);
+    } else if (v === true) el.setAttribute(k, "");
     else el.setAttribute(k, String(v));
   }
   for (const c of children.flat()) {
@@ -30,13 +40,19 @@ export function resolveRef(root, prop) {
 }
 
 const UNIT = /\[([^\]]+)\]/;
+
+/** The unit a schema object's description gives its fields ("… [N·m] …"), if one. */
+export function describedUnit(p) {
+  const m = (p.description || "").match(UNIT);
+  return m && !m[1].includes(",") ? m[1] : undefined;
+}
 // SI suffixes of field names (the API's convention: the unit is in the name), for labels.
 const SUFFIX_UNITS = [["_deg", "°"], ["_nm", "N·m"], ["_kg", "kg"], ["_hz", "Hz"], ["_cm", "cm"], ["_m", "m"], ["_s", "s"]];
 
 /** A field's label: the schema's own title when it wrote one, else the field name in words
  * without its unit suffix (pydantic's automatic "Height M" reads badly); the unit from the
  * description's "[unit]", else from the suffix. */
-export function fieldLabel(name, p) {
+export function fieldLabel(name, p, parentUnit) {
   const words = name.split("_").filter(Boolean);
   const automatic = words.map((w) => w[0].toUpperCase() + w.slice(1)).join(" ");
   const described = (p.description || "").match(UNIT);
@@ -46,17 +62,33 @@ export function fieldLabel(name, p) {
     let base = name;
     const suffix = SUFFIX_UNITS.find(([suf]) => base.endsWith(suf) && base.length > suf.length);
     if (suffix) { base = base.slice(0, -suffix[0].length); unit = unit || suffix[1]; }
-    text = base.replaceAll("_", " ").replace(/\brom\b/gi, "ROM");
-    text = text[0].toUpperCase() + text.slice(1);
+    text = inWords(base);
   }
-  return { text: unit ? `${text} [${unit}]` : text, unit };
+  // A group's fields may share the unit its own description gives ("torque caps [N·m]").
+  unit = unit || parentUnit || null;
+  return { text: unit ? `${text} [${unit}]` : text, unit, name: text };
+}
+
+/** A field name in words, abbreviations in capitals: "acl_grade" → "ACL grade". */
+function inWords(name) {
+  const text = name.replaceAll("_", " ").replace(/\brom\b/gi, "ROM").replace(/\bacl\b/gi, "ACL");
+  return text[0].toUpperCase() + text.slice(1);
+}
+
+/** The name an error message gives a field: its label, after its parents' names for a
+ * nested one ("Torque caps knee", "ROM knee min"), so that it says which of several. */
+function errorName(path, name) {
+  const parents = path.split(".").slice(0, -1);
+  if (!parents.length) return name;
+  const lead = inWords(parents.join(" "));
+  return `${lead} ${/^[A-Z]{2}/.test(name) ? name : name[0].toLowerCase() + name.slice(1)}`;
 }
 
 /** One labelled input for a schema property: type, range, unit and help from the schema. */
-export function fieldFromSchema(root, path, name, prop, value) {
+export function fieldFromSchema(root, path, name, prop, value, parentUnit) {
   const p = resolveRef(root, prop);
   const id = `f-${path.replaceAll(".", "-")}`;
-  const { text: label, unit } = fieldLabel(name, p);
+  const { text: label, unit, name: labelName } = fieldLabel(name, p, parentUnit);
   let input;
   if (p.enum) {
     input = h("select", { id, name: path, "data-path": path },
@@ -65,19 +97,10 @@ export function fieldFromSchema(root, path, name, prop, value) {
   } else if (p.type === "boolean") {
     input = h("input", { id, name: path, type: "checkbox", "data-path": path, checked: value ?? p.default });
   } else if (p.type === "number" || p.type === "integer") {
-    const lo = p.minimum ?? p.exclusiveMinimum;
-    const hi = p.maximum ?? p.exclusiveMaximum;
-    input = h("input", { id, name: path, type: "number", "data-path": path, "data-kind": p.type,
-      step: p.type === "integer" ? 1 : "any", min: lo, max: hi, value: value ?? p.default ?? "" });
-    input.addEventListener("input", () => {
-      // Ranges checked as you type; the server still has the last word.
-      const v = Number(input.value);
-      const msg = input.value === "" ? "" :
-        (lo !== undefined && (p.exclusiveMinimum !== undefined ? v <= lo : v < lo)) ||
-        (hi !== undefined && (p.exclusiveMaximum !== undefined ? v >= hi : v > hi))
-          ? `allowed ${lo ?? "−∞"} … ${hi ?? "∞"}${unit ? ` ${unit}` : ""}` : "";
-      setFieldError(input, msg);
-    });
+    // A field that always has a value (not nullable, with a default) cannot be emptied: left
+    // out, the server would store its default in the place of the value it had.
+    input = numberInput({ id, name: path, "data-path": path, value: value ?? p.default ?? "" },
+      { ...specFromSchema(p, unit), label: errorName(path, labelName), required: !p.nullable && p.default !== undefined });
   } else {
     input = h("input", { id, name: path, type: "text", "data-path": path, value: value ?? p.default ?? "",
       maxlength: p.maxLength, pattern: p.pattern });
@@ -122,4 +145,85 @@ export function showFieldErrors(form, errors) {
 
 export function clearFieldErrors(form) {
   for (const el of form.querySelectorAll("[aria-invalid]")) setFieldError(el, "");
+}
+
+// -- number fields ----------------------------------------------------------------------
+// Every number field of the console is a text input read by numbers.js: what the user typed
+// stays on screen as typed (an <input type=number> drops letters, or reads "" for "1e"), and
+// it is either the number sent or refused at the field. The declaration the reader needs is
+// on the element itself (data-kind, data-label, data-min, …), so a form checks its fields
+// without knowing where they came from.
+
+/** A number field's spec from a JSON-schema property (pydantic's ge/gt/le/lt). */
+export function specFromSchema(p, unit) {
+  return {
+    kind: p.type === "integer" ? "integer" : "number", unit: unit || undefined,
+    min: p.minimum ?? p.exclusiveMinimum, max: p.maximum ?? p.exclusiveMaximum,
+    minExclusive: p.minimum === undefined && p.exclusiveMinimum !== undefined,
+    maxExclusive: p.maximum === undefined && p.exclusiveMaximum !== undefined,
+  };
+}
+
+/** A text input for a number (kind "number" or "integer") or a comma-separated list of
+ * numbers (kind "list"), checked as the user types. */
+export function numberInput(attrs, spec) {
+  const kind = spec.kind || "number";
+  const signed = spec.min === undefined || spec.min === null || spec.min < 0;
+  const input = h("input", {
+    type: "text", autocomplete: "off", spellcheck: "false",
+    inputmode: kind === "list" || signed ? "text" : (kind === "integer" ? "numeric" : "decimal"),
+    ...attrs,
+    "data-kind": kind, "data-label": spec.label, "data-unit": spec.unit,
+    "data-min": spec.min, "data-max": spec.max,
+    "data-min-exclusive": spec.minExclusive ? "true" : undefined,
+    "data-max-exclusive": spec.maxExclusive ? "true" : undefined,
+    "data-required": spec.required ? "true" : undefined,
+  });
+  // Checked as you type (the server still has the last word); an emptied field is not an
+  // error here, it is one at submit only if the field is required.
+  input.addEventListener("input", () => {
+    const r = readNumberInput(input);
+    setFieldError(input, r.error && !r.emptyRequired ? r.error : "");
+  });
+  return input;
+}
+
+export const isNumberField = (el) => ["number", "integer", "list"].includes(el.dataset.kind);
+
+function specOf(el) {
+  const d = el.dataset;
+  const num = (v) => (v === undefined || v === "" ? undefined : Number(v));
+  return {
+    label: d.label || el.name || el.id, unit: d.unit || undefined,
+    kind: d.kind === "integer" ? "integer" : "number",
+    min: num(d.min), max: num(d.max),
+    minExclusive: d.minExclusive === "true", maxExclusive: d.maxExclusive === "true",
+    required: d.required === "true",
+  };
+}
+
+/** A number field's reading: {value}, {empty: true} (the user left or made it empty) or
+ * {error} (nothing may be sent for the form). */
+export function readNumberInput(el) {
+  const spec = specOf(el);
+  // An <input type=number> holding text it cannot read reports "" and badInput: that is
+  // something typed, not an empty field.
+  if (el.validity && el.validity.badInput) return { error: badInputError(spec) };
+  const r = el.dataset.kind === "list" ? parseNumberList(el.value, spec) : parseNumber(el.value, spec);
+  if (r.error && el.value.trim() === "") r.emptyRequired = true;
+  return r;
+}
+
+/** Check every enabled number field of the form (or of the given list); show each refusal
+ * at its field, focus the first; true when all are valid. */
+export function checkNumberFields(form, fields) {
+  let first = null;
+  for (const el of fields || form.querySelectorAll("[data-kind]")) {
+    if (!isNumberField(el) || el.disabled) continue;
+    const r = readNumberInput(el);
+    setFieldError(el, r.error || "");
+    if (r.error && !first) first = el;
+  }
+  if (first) first.focus();
+  return first === null;
 }
