@@ -2,10 +2,11 @@
 
 The console's own pages are plain ES modules and a stylesheet: its Content-Security-Policy
 admits scripts, styles and connections of its own origin only (no inline script or style,
-no ``eval``), frames only from the 3D viewer's origin, and lets no other site frame it. The
-viewer's origin serves viser's self-contained client, whose one HTML page carries its
-scripts and styles inline: there the policy names who may frame it (the console) and what
-it may reach (its own origin, whose WebSocket the console proxies), nothing more.
+no ``eval``), frames only from itself (``/viewer/{view}/``, which redirects) and the 3D
+viewer's origin, and lets no other site frame it. The viewer's origin serves viser's
+self-contained client, whose one HTML page carries its scripts and styles inline and
+compiles WebAssembly: there the policy names who may frame it (the console) and what it may
+reach (its own origin, whose WebSocket the console proxies), nothing more.
 
 Everything under ``/api/`` is patient data or an export of it: ``Cache-Control: no-store``
 keeps it out of the browser's and any proxy's caches. FastAPI's ``/docs`` page loads its
@@ -50,14 +51,16 @@ def console_policy(scope: Scope) -> str:
     frames = _origins(scope, viewer_port)
     return ("default-src 'self'; script-src 'self'; style-src 'self'; "
             "img-src 'self' data: blob:; font-src 'self'; connect-src 'self'; "
-            f"worker-src 'self' blob:; frame-src {frames or chr(39) + 'none' + chr(39)}; "
+            f"worker-src 'self' blob:; frame-src 'self' {frames}; "
             "frame-ancestors 'none'; object-src 'none'; base-uri 'none'; "
             "form-action 'self'")
 
 
 def viewer_policy(scope: Scope, console_port: int) -> str:
     framers = _origins(scope, console_port)
-    return ("default-src 'self'; script-src 'self' 'unsafe-inline' blob:; "
+    # viser's client compiles WebAssembly (its scene decoders): 'wasm-unsafe-eval' allows that
+    # and nothing else of eval.
+    return ("default-src 'self'; script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval' blob:; "
             "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
             "font-src 'self' data:; connect-src 'self' blob: data:; worker-src 'self' blob:; "
             f"frame-ancestors {framers or chr(39) + 'none' + chr(39)}; object-src 'none'; "

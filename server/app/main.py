@@ -30,8 +30,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from exocore.catalogue import default_catalogue
 from exocore.validation import ConfigError
-from server.app.console import Console
 from server.app.body_limit import BodyLimit
+from server.app.console import Console
 from server.app.errors import from_config_error
 from server.app.headers import SecurityHeaders
 from server.app.live_sessions import RunningSessions
