@@ -36,6 +36,7 @@ class ErrorOut(BaseModel):
 #: the field), for the OpenAPI's ``responses=`` (so clients and fuzzers know them).
 _ANSWERS: dict[int, str] = {
     401: "not logged in (no, or a wrong, cookie or API token)",
+    403: "not allowed to the caller's role, or a cookie request without its X-CSRF-Token",
     404: "no such object in the caller's clinic (another clinic's answers the same)",
     409: "the object's state does not allow it (archived, not running, too many running)",
     413: f"request body over its limit: {JSON_BODY_LIMIT} bytes for a JSON document, "

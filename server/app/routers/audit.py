@@ -8,9 +8,10 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from server.app.access import AdminDep, ConsoleDep
+from server.app.errors import answers
 from server.app.schemas import AuditOut, AuditPage
 
-router = APIRouter(prefix="/api/v1", tags=["audit"])
+router = APIRouter(prefix="/api/v1", tags=["audit"], responses=answers(401, 403))
 
 
 @router.get("/audit")

@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 
 from server.app.access import SESSION_COOKIE, ConsoleDep, Principal, UserDep, principal
 from server.app.account_schemas import PasswordIn
+from server.app.errors import answers
 from server.app.ids import TokenId
 from server.app.schemas import LoginIn, Me, TokenIn, TokenOut
 from server.app.security import new_token, token_hash
@@ -29,9 +30,10 @@ def client_address(request: Request) -> str:
     return request.client.host if request.client else "unknown"
 
 
-@router.post("/login", responses={401: {"description": "wrong credentials"},
-                                  429: {"description": "too many failed attempts from this "
-                                                       "address; Retry-After says when"}})
+@router.post("/login", responses=answers(
+    401, 413, 429, _401="wrong username or password",
+    _429="too many failed sign-ins from this address, or of this account from it: wait "
+    "Retry-After seconds"))
 def login(body: LoginIn, request: Request, response: Response, console: ConsoleDep) -> Me:
     address = client_address(request)
     wait = console.limiter.retry_after(body.username, address)
@@ -65,7 +67,7 @@ def login(body: LoginIn, request: Request, response: Response, console: ConsoleD
     return _me(console, principal(user, "cookie", csrf, token_hash(cookie)), csrf)
 
 
-@router.post("/logout", status_code=204)
+@router.post("/logout", status_code=204, responses=answers(401, 403))
 def logout(request: Request, response: Response, who: UserDep, console: ConsoleDep) -> None:
     cookie = request.cookies.get(SESSION_COOKIE)
     if cookie:
@@ -74,13 +76,13 @@ def logout(request: Request, response: Response, who: UserDep, console: ConsoleD
     console.store.audit(who.user_id, "logout", "user", who.user_id)
 
 
-@router.get("/me")
+@router.get("/me", responses=answers(401))
 def me(who: UserDep, console: ConsoleDep) -> Me:
     return _me(console, who, who.csrf)
 
 
-@router.post("/password", status_code=204,
-             responses={403: {"description": "the current password is wrong"}})
+@router.post("/password", status_code=204, responses=answers(
+    401, 403, 413, _403="current_password is wrong, or no X-CSRF-Token"))
 def change_password(body: PasswordIn, who: UserDep, console: ConsoleDep) -> None:
     """Change one's own password: every other browser session and every API token of the
     user ends at once (this browser session stays)."""
@@ -94,7 +96,7 @@ def change_password(body: PasswordIn, who: UserDep, console: ConsoleDep) -> None
     console.store.audit(who.user_id, "password_changed", "user", who.user_id)
 
 
-@router.post("/tokens", status_code=201)
+@router.post("/tokens", status_code=201, responses=answers(401, 403, 413))
 def create_token(body: TokenIn, who: UserDep, console: ConsoleDep) -> TokenOut:
     token = new_token()
     row = console.accounts.create_api_token(who.user_id, body.name, token_hash(token))
@@ -102,14 +104,14 @@ def create_token(body: TokenIn, who: UserDep, console: ConsoleDep) -> TokenOut:
     return TokenOut(id=row.id, name=row.name, created_at=row.created_at, token=token)
 
 
-@router.get("/tokens")
+@router.get("/tokens", responses=answers(401))
 def list_tokens(who: UserDep, console: ConsoleDep) -> list[TokenOut]:
     return [TokenOut(id=t.id, name=t.name, created_at=t.created_at, revoked_at=t.revoked_at)
             for t in console.accounts.api_tokens(who.user_id)]
 
 
-@router.delete("/tokens/{token_id}", status_code=204,
-               responses={404: {"description": "no active token of yours with this id"}})
+@router.delete("/tokens/{token_id}", status_code=204, responses=answers(
+    401, 403, 404, _404="no active token of yours with this id"))
 def revoke_token(token_id: TokenId, who: UserDep, console: ConsoleDep) -> None:
     if not console.accounts.revoke_api_token(who.user_id, token_id):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no active token {token_id}")

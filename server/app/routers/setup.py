@@ -7,6 +7,7 @@ import hmac
 from fastapi import APIRouter, HTTPException, status
 
 from server.app.access import ConsoleDep
+from server.app.errors import answers
 from server.app.schemas import Me, SetupIn, SetupStatus
 from server.app.settings import RESEARCH_NOTICE
 
@@ -18,7 +19,8 @@ def setup_status(console: ConsoleDep) -> SetupStatus:
     return SetupStatus(needed=console.needs_setup, notice=RESEARCH_NOTICE)
 
 
-@router.post("", status_code=201)
+@router.post("", status_code=201, responses=answers(
+    403, 409, 413, _403="wrong setup token", _409="setup has already been done"))
 def setup(body: SetupIn, console: ConsoleDep) -> Me:
     token = console.setup_token
     if token is None:

@@ -8,20 +8,19 @@ role. Another clinic's user answers 404 like a missing one (and the attempt is a
 from __future__ import annotations
 
 import sqlite3
-from typing import Any
 
 from fastapi import APIRouter, HTTPException, status
 
 from server.app.access import AdminDep, ConsoleDep, SystemDep, refuse_other_clinic, user_for
 from server.app.account_schemas import UserTokenOut
+from server.app.errors import answers
 from server.app.ids import TokenId, UserId
 from server.app.schemas import ClinicIn, ClinicOut, UserIn, UserOut, UserPatch
 from server.storage.accounts import User
 
-router = APIRouter(prefix="/api/v1", tags=["users"])
+router = APIRouter(prefix="/api/v1", tags=["users"], responses=answers(401, 403))
 
-_NOT_FOUND: dict[int | str, dict[str, Any]] = {
-    404: {"description": "no such user in your reach"}}
+_NOT_FOUND = answers(404, _404="no such user in your reach")
 
 
 def _out(user: User) -> UserOut:
@@ -36,10 +35,9 @@ def list_users(who: AdminDep, console: ConsoleDep) -> list[UserOut]:
     return [_out(u) for u in console.accounts.users(who.clinic_scope)]
 
 
-@router.post("/users", status_code=201, responses={
-    403: {"description": "only the system administrator grants the system role"},
-    404: {"description": "no such clinic in your reach"},
-    409: {"description": "the username is taken"}})
+@router.post("/users", status_code=201, responses=answers(
+    403, 404, 409, 413, _403="administrators only; only the system administrator grants the "
+    "system role", _404="no such clinic in your reach", _409="the username is taken"))
 def create_user(body: UserIn, who: AdminDep, console: ConsoleDep) -> UserOut:
     clinic_id = who.clinic_id if body.clinic_id is None else body.clinic_id
     if who.clinic_scope is not None and clinic_id != who.clinic_scope:
@@ -64,11 +62,10 @@ def create_user(body: UserIn, who: AdminDep, console: ConsoleDep) -> UserOut:
     return _out(user)
 
 
-@router.patch("/users/{user_id}", responses={
-    **_NOT_FOUND,
-    403: {"description": "only the system administrator grants the system role"},
-    409: {"description": "you cannot disable yourself or change your own role, and the "
-                         "last system administrator stays"}})
+@router.patch("/users/{user_id}", responses=answers(
+    403, 404, 409, 413, _403="administrators only; only the system administrator grants the "
+    "system role", _404="no such user in your reach", _409="you cannot disable yourself or "
+    "change your own role, and the last system administrator stays"))
 def update_user(user_id: UserId, body: UserPatch, who: AdminDep,
                 console: ConsoleDep) -> UserOut:
     """A password reset, disabling or a role change ends the user's browser sessions and
@@ -104,8 +101,8 @@ def list_user_tokens(user_id: UserId, who: AdminDep,
                          revoked_at=t.revoked_at) for t in console.accounts.api_tokens(user.id)]
 
 
-@router.delete("/users/{user_id}/tokens/{token_id}", status_code=204, responses={
-    404: {"description": "no such user in your reach, or no active token of theirs"}})
+@router.delete("/users/{user_id}/tokens/{token_id}", status_code=204, responses=answers(
+    404, _404="no such user in your reach, or no active token of theirs"))
 def revoke_user_token(user_id: UserId, token_id: TokenId, who: AdminDep,
                       console: ConsoleDep) -> None:
     user = user_for(console, who, user_id)
@@ -123,8 +120,8 @@ def list_clinics(who: AdminDep, console: ConsoleDep) -> list[ClinicOut]:
             for c in console.accounts.clinics(only=who.clinic_scope)]
 
 
-@router.post("/clinics", status_code=201,
-             responses={409: {"description": "a clinic of that name exists"}})
+@router.post("/clinics", status_code=201, responses=answers(
+    403, 409, 413, _403="the system administrator only", _409="a clinic of that name exists"))
 def create_clinic(body: ClinicIn, who: SystemDep, console: ConsoleDep) -> ClinicOut:
     try:
         clinic = console.accounts.create_clinic(body.name)
