@@ -2,8 +2,9 @@
 
 The world: the system administrator (made at setup, in the clinic "Head office"), and in
 clinics A and B an admin and a therapist each; clinic A holds a patient, a session, a custom
-routine, an API token and audit entries. Every identity of clinic B, and clinic A's own
-therapist where the route is an administrator's, is sent at every route with clinic A's ids
+routine, an API token and audit entries. Every identity of clinic B, clinic A's own
+therapist where the route is an administrator's, and the system administrator where it is
+not (patient data stays per clinic for every role), is sent at every route with clinic A's ids
 and bodies that name clinic A's objects: an unauthorised 2xx is any 2xx that reaches a
 clinic-A object, and lists must not show clinic A's rows. ``-s`` prints the matrix.
 """
@@ -139,6 +140,8 @@ def test_no_identity_of_another_clinic_reaches_clinic_a(clinics: dict[str, Any])
             names = ["admin_B", "therapist_B"]
             if ADMIN_ONLY.match(route.path):
                 names.append("therapist_A")
+            else:  # patient data stays per clinic, for the system administrator too
+                names.append("system")
             for name in names:
                 client, h = clients_of(clinics, name)
                 r = client.request(method, path, json=body, headers=h)
