@@ -9,7 +9,7 @@ simulator (both legs in one real-time loop), waits for it to end, and writes the
 (JSON), the full-rate CSV and the full-rate sample records (``.npy``) into ``--out``.
 
 The records come as ``format=blosc2``: the stored compressed chunks, streamed, each decoded
-into its place as it arrives (``server.app.exports.fetch_records``; the README's *Sample
+into its place as it arrives (``server.app.services.exports.fetch_records``; the README's *Sample
 formats* describes the stream for other languages). A whole 60 s bilateral session is
 28 MB of records and arrives as 15 MB; ``r.content`` followed by a decode is slower (it
 holds the whole body, then copies it again).
@@ -27,7 +27,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from server.app.exports import fetch_records
+from server.app.services.exports import fetch_records
 
 
 def run(url: str, token: str, out: Path, duration: float) -> dict[str, object]:

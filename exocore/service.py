@@ -254,7 +254,7 @@ def bench_sim(duration: float, runs: int, catalogue: Catalogue | None = None,
               ) -> dict[str, Any]:
     """Real-time factor of whole simulated sessions, per controller (median of ``runs``).
 
-    ``stages`` (the CLI passes ``server.bench_stages.stage_breakdown``) adds each case's
+    ``stages`` (the CLI passes ``server.bench.stages.stage_breakdown``) adds each case's
     per-stage seconds of one leg under ``"stages"``: reference, controller, sensor and
     observer, plant, recording, with the NumPy reference the compiled one replaced.
     """

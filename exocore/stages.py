@@ -5,7 +5,7 @@ observer, the controller, the recording and the RK4 plant at every sample, so it
 timed stage by stage without a clock inside it. Instead each stage is *replayed* here, compiled
 the same way, over the inputs the full run recorded: the controller over the measurements and
 references it saw, the sensor model and observer over the true positions and the commanded
-torques, the plant over the applied torques. ``server.bench_stages`` times each replay (the
+torques, the plant over the applied torques. ``server.bench.stages`` times each replay (the
 clock stays out of :mod:`exocore`); the recording's share is what remains of the whole loop.
 Each replay returns a checksum so the compiler cannot drop the work.
 """

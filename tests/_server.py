@@ -18,8 +18,8 @@ import httpx
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
+from server.app.core.settings import Settings
 from server.app.main import create_app
-from server.app.settings import Settings
 
 PASSWORD = "correct horse battery"
 PATIENT: dict[str, Any] = {"code": "P-001", "sex": "female", "height_m": 1.68, "mass_kg": 64.0,

@@ -17,7 +17,7 @@ import pytest
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.session import SessionConfig
 from exocore.validation import ConfigError
-from server.cli import main
+from server.cli.main import main
 
 NAN, INF = math.nan, math.inf
 TABLE = [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
@@ -385,7 +385,7 @@ def test_representative_valid_inputs_still_run(tmp_path: Path,
 def test_every_flag_named_for_a_field_exists() -> None:
     import argparse
 
-    from server.cli import FLAG_OF_FIELD, build_parser
+    from server.cli.main import FLAG_OF_FIELD, build_parser
 
     parser = build_parser()
     flags: set[str] = set()

@@ -239,7 +239,7 @@ def test_importing_the_server_changes_no_environment_variable() -> None:
     import sys
 
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
-    code = ("import os; before = dict(os.environ); import server, server.cli, exocore.service;"
+    code = ("import os; before = dict(os.environ); import server, server.cli.main, exocore.service;"
             " print(dict(os.environ) == before)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env, check=True, timeout=120)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from exocore.catalogue import default_catalogue
-from server.cli import main
+from server.cli.main import main
 
 METRIC_FIELDS = {"mae", "rmse", "std", "max_abs", "torque_peak", "torque_rms",
                  "saturation_fraction", "chattering"}

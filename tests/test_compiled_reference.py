@@ -11,7 +11,7 @@ import pytest
 from exocore.routines.base import SessionTrajectory
 from exocore.routines.compiled import compile_trajectory, session_reference
 from exocore.session import SessionConfig, build_session, paper_config
-from server.cli import main
+from server.cli.main import main
 
 CASES = [
     SessionConfig(routine="gait", controller="antsmc"),

@@ -27,7 +27,7 @@ shared 2-core machine its sessions faulted on timing; the causes found and fixed
   acknowledged or stopped, so the next test ran two loops on the 2 cores (the keyboard
   test's view drew 5 frames in 6.5 s and its E-STOP showed after 880 ms; 0.6 s and 90 ms
   once the first was ended). Every session is now ended (end_session) before the next one,
-  and the console ends unattended ones by itself (server/app/live_sessions.py);
+  and the console ends unattended ones by itself (server/app/services/live_sessions.py);
 * a test that failed left its session running: the next tests ran two and three loops and
   failed on timing one after another (CI, 22 Dec: an ``overrun`` fault 70 ms into
   ``running``, not then counted as a timing fault, failed the first). After each test,

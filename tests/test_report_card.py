@@ -140,7 +140,7 @@ def test_dask_cluster_gives_the_local_csv_bit_for_bit() -> None:
 
 def test_cli_report_card_writes_one_table(tmp_path: Any, capsys: pytest.CaptureFixture[str]
                                           ) -> None:
-    from server.cli import main
+    from server.cli.main import main
 
     out = tmp_path / "card"
     argv = ["sweep", "--controllers", "pd,smc", "--routine", "gait", "--patients", "2",

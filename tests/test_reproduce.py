@@ -24,7 +24,7 @@ from exocore.lab import reproduce as rp
 from exocore.metrics import SCHEMA_VERSION, JointMetrics
 from exocore.session import build_session, paper_config, run_session
 from exocore.validation import ConfigError
-from server.cli_reproduce import add_parser
+from server.cli.reproduce import add_parser
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXPERIMENTS = ("paper000_acl_thosmc", "paper001_table3", "paper001_figs7_10",

@@ -20,7 +20,7 @@ from fastapi.testclient import TestClient
 
 from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.states import STATES
-from server.app import exports
+from server.app.services import exports
 from server.storage import (
     LZ4_CODEC,
     SAMPLE_CODEC,

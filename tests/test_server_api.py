@@ -20,9 +20,9 @@ from fastapi.testclient import TestClient
 
 from exocore.preview import preview_limits
 from exocore.runtime.states import STATES, Fault, SessionState
-from server.app.live_sessions import session_fault
-from server.app.security import Passwords
-from server.app.session_configs import plan_session
+from server.app.core.security import Passwords
+from server.app.services.live_sessions import session_fault
+from server.app.services.session_configs import plan_session
 from server.storage import Database, DatabaseTooNewError
 from tests._server import PASSWORD, PATIENT, bearer, build_app, do_setup, login
 

@@ -191,7 +191,7 @@ def test_a_bool_score_in_a_session_patch_is_refused(api: dict[str, Any]) -> None
 # -- body limits -----------------------------------------------------------------------------
 def test_a_json_body_over_the_limit_is_a_413_before_it_is_parsed(
         api: dict[str, Any]) -> None:
-    from server.app.body_limit import JSON_BODY_LIMIT
+    from server.app.core.body_limit import JSON_BODY_LIMIT
 
     c, h = api["c"], api["h"]
     huge = b'{"code": "P-002", "name": "' + b"x" * (50 * 1024 * 1024) + b'"}'
@@ -220,8 +220,8 @@ def test_a_json_body_over_the_limit_is_a_413_before_it_is_parsed(
 
 def test_a_routine_upload_may_be_larger_than_a_json_body_up_to_its_own_limit(
         api: dict[str, Any]) -> None:
-    from server.app.body_limit import JSON_BODY_LIMIT
-    from server.app.custom_routines import MAX_UPLOAD_BYTES
+    from server.app.core.body_limit import JSON_BODY_LIMIT
+    from server.app.services.custom_routines import MAX_UPLOAD_BYTES
 
     c, h = api["c"], api["h"]
     url = f"/api/v1/patients/{api['pid']}/routines"
@@ -365,7 +365,7 @@ def _run_asgi(app: Any, headers: list[tuple[bytes, bytes]], chunks: list[bytes],
 
 
 def test_body_limit_counts_a_chunked_body_and_hands_a_small_one_on_whole() -> None:
-    from server.app.body_limit import BodyLimit
+    from server.app.core.body_limit import BodyLimit
 
     seen: list[bytes] = []
 

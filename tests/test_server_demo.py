@@ -7,7 +7,7 @@ from pathlib import Path
 
 from fastapi.testclient import TestClient
 
-from server.app.demo import DEMO_PASSWORD, DEMO_USER, PATIENTS
+from server.app.services.demo import DEMO_PASSWORD, DEMO_USER, PATIENTS
 from tests._server import build_app, login
 
 

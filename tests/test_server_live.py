@@ -20,7 +20,7 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from server.app.exports import read_lz4_stream
+from server.app.services.exports import read_lz4_stream
 from tests._server import TIMING_ROOM, LiveServer, live_server
 
 REPO = Path(__file__).resolve().parents[1]

@@ -154,9 +154,9 @@ def test_session_requests_generated_from_the_openapi_are_planned_or_refused_by_n
     from fastapi import HTTPException
     from pydantic import ValidationError
 
-    from server.app.access import authenticate
+    from server.app.core.access import authenticate
+    from server.app.core.schemas import SessionIn
     from server.app.routers.sessions import _plan
-    from server.app.schemas import SessionIn
 
     app = build_app(tmp_path)
     with TestClient(app) as client:

@@ -34,7 +34,7 @@ from exocore.session import (
 )
 from exocore.simulator import SimulationConfig, simulate
 from exocore.validation import ConfigError
-from server.cli import main
+from server.cli.main import main
 
 QUANTISED = SENSOR_PRESETS["quantised"]  # 12-bit encoder, exact velocity (a tachometer)
 #: Two 6 s gait cycles, past the 9 s amplitude ramp.

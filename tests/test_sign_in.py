@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from server.app.security import LoginThrottle
+from server.app.core.security import LoginThrottle
 from tests._server import PASSWORD, bearer, build_app, do_setup, login
 
 

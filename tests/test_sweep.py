@@ -23,7 +23,7 @@ from exocore.lab.sweep import (
 )
 from exocore.models import gait_hip_knee
 from exocore.validation import ConfigError
-from server.cli_sweep import add_parser, spec_from_args
+from server.cli.sweep import add_parser, spec_from_args
 
 #: A few seconds of routine with short transitions: enough to exercise every path quickly.
 SHORT: dict[str, Any] = {"duration": 2.0, "lead_in": 0.5, "lead_out": 0.5}

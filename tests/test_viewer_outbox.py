@@ -1,11 +1,11 @@
-"""A live viewer's outbox (server.app.live_sessions.Viewer): samples are capped and dropped
+"""A live viewer's outbox (server.app.services.live_sessions.Viewer): samples are capped and dropped
 beyond the cap; state changes, alarms and the end are never dropped and come first."""
 
 from __future__ import annotations
 
 import asyncio
 
-from server.app.live_sessions import VIEWER_QUEUE, Viewer
+from server.app.services.live_sessions import VIEWER_QUEUE, Viewer
 
 
 def test_state_overtakes_a_full_backlog_of_samples_and_is_never_dropped() -> None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import FastAPI, Request, Response
 from fastapi.exceptions import RequestValidationError
@@ -30,11 +29,12 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from exocore.catalogue import default_catalogue
 from exocore.validation import ConfigError
-from server.app.body_limit import BodyLimit
-from server.app.console import Console
-from server.app.errors import from_config_error
-from server.app.headers import SecurityHeaders
-from server.app.live_sessions import RunningSessions
+from server.app.core.body_limit import BodyLimit
+from server.app.core.console import Console
+from server.app.core.errors import from_config_error
+from server.app.core.headers import SecurityHeaders
+from server.app.core.security import LoginThrottle, Passwords
+from server.app.core.settings import RESEARCH_NOTICE, Settings
 from server.app.routers import (
     audit,
     auth,
@@ -48,8 +48,8 @@ from server.app.routers import (
     setup,
     users,
 )
-from server.app.security import LoginThrottle, Passwords
-from server.app.settings import RESEARCH_NOTICE, Settings
+from server.app.services.live_sessions import RunningSessions
+from server.assets import web_dir
 from server.storage import Database, Store
 from server.storage.accounts import Accounts
 from server.viewer import console_views
@@ -57,7 +57,8 @@ from server.viewer.origin import ORIGIN_AGENT_CLUSTER, ViewerListener, viewer_ap
 
 logger = logging.getLogger(__name__)
 
-REPO_WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+#: The static console: the checkout's ``web/``, or the installed package's copy.
+WEB_DIR = web_dir()
 NOTICE_HEADER = "X-Research-Use"
 #: Paths that answer before setup (everything else under /api and the docs waits).
 OPEN_BEFORE_SETUP = ("/api/v1/health", "/api/v1/setup")
@@ -124,7 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             logger.warning("sessions interrupted by the previous server's end: %s",
                            console.interrupted_at_start)
         if settings.demo:
-            from server.app.demo import seed_demo
+            from server.app.services.demo import seed_demo
             seed_demo(console)
         if store.count_users() == 0:
             console.new_setup_token()
@@ -174,7 +175,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                    live, heartbeat, console_views):
         app.include_router(module.router)
 
-    web_dir = settings.web_dir or REPO_WEB_DIR
+    web_dir = settings.web_dir or WEB_DIR
     if (web_dir / "index.html").is_file():
         app.mount("/", StaticFiles(directory=web_dir, html=True), name="web")
     return app

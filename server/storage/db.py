@@ -26,12 +26,14 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
+from server.assets import migrations_dir
+
 logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
-#: The repository's migrations (the package is installed in place, see pyproject.toml).
-MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
+#: The migrations: the checkout's ``migrations/``, or the installed package's copy.
+MIGRATIONS_DIR = migrations_dir()
 _MIGRATION_NAME = re.compile(r"^(\d{4})_[a-z0-9_]+\.sql$")
 #: [s] how long a connection waits for a lock before failing (readers during a checkpoint).
 BUSY_TIMEOUT_MS = 5000

@@ -41,10 +41,10 @@ from starlette.requests import HTTPConnection
 
 from exocore.models.device import DeviceSpec
 from exocore.session import ROUTINE_DEVICES, SessionConfig
-from server.app import recordings
-from server.app.access import UserDep, authenticate, session_for
-from server.app.console import Console
-from server.app.ids import MAX_ROWID, SessionId
+from server.app.core.access import UserDep, authenticate, session_for
+from server.app.core.console import Console
+from server.app.core.ids import MAX_ROWID, SessionId
+from server.app.services import recordings
 from server.viewer.origin import viewer_base, with_port
 from server.viewer.proxy import ViewerRegistry, proxy_socket, refuse, viewer_page
 from server.viewer.scene import SessionScene

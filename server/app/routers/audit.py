@@ -7,9 +7,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from server.app.access import AdminDep, ConsoleDep
-from server.app.errors import answers
-from server.app.schemas import AuditOut, AuditPage
+from server.app.core.access import AdminDep, ConsoleDep
+from server.app.core.errors import answers
+from server.app.core.schemas import AuditOut, AuditPage
 
 router = APIRouter(prefix="/api/v1", tags=["audit"], responses=answers(401, 403))
 

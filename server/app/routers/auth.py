@@ -6,13 +6,13 @@ import time
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
-from server.app.access import SESSION_COOKIE, ConsoleDep, Principal, UserDep, principal
-from server.app.account_schemas import PasswordIn
-from server.app.errors import answers
-from server.app.ids import TokenId
-from server.app.schemas import LoginIn, Me, TokenIn, TokenOut
-from server.app.security import new_token, token_hash
-from server.app.settings import RESEARCH_NOTICE
+from server.app.core.access import SESSION_COOKIE, ConsoleDep, Principal, UserDep, principal
+from server.app.core.account_schemas import PasswordIn
+from server.app.core.errors import answers
+from server.app.core.ids import TokenId
+from server.app.core.schemas import LoginIn, Me, TokenIn, TokenOut
+from server.app.core.security import new_token, token_hash
+from server.app.core.settings import RESEARCH_NOTICE
 
 router = APIRouter(prefix="/api/v1/auth", tags=["auth"])
 

@@ -19,11 +19,11 @@ from exocore.routines import table
 from exocore.routines.acl import PAPER_CYCLE
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, SessionConfig
-from server.app.access import ConsoleDep, UserDep
-from server.app.custom_routines import SIDES
-from server.app.errors import answers
-from server.app.schemas import PatientIn, SessionIn
-from server.app.session_configs import ROUTINE_JOINTS, ROUTINE_LINKS
+from server.app.core.access import ConsoleDep, UserDep
+from server.app.core.errors import answers
+from server.app.core.schemas import PatientIn, SessionIn
+from server.app.services.custom_routines import SIDES
+from server.app.services.session_configs import ROUTINE_JOINTS, ROUTINE_LINKS
 
 router = APIRouter(prefix="/api/v1", tags=["catalogue"], responses=answers(401))
 
@@ -87,7 +87,7 @@ CUSTOM: dict[str, Any] = {
     "upload": "POST /api/v1/patients/{patient_id}/routines?name=…&device=…&format=csv|mot"
               "&side=r|l|both",
     # side: one leg's columns (r, l) or each leg's own (both: a two-leg table, for
-    # sessions of both legs); server.app.custom_routines names the columns.
+    # sessions of both legs); server.app.services.custom_routines names the columns.
     "sides": list(SIDES),
     "session": "routine 'custom' with custom_routine_id",
     "parameters": [

@@ -7,8 +7,8 @@ from importlib.metadata import version
 from fastapi import APIRouter
 from pydantic import BaseModel
 
-from server.app.access import ConsoleDep
-from server.app.settings import RESEARCH_NOTICE
+from server.app.core.access import ConsoleDep
+from server.app.core.settings import RESEARCH_NOTICE
 
 router = APIRouter(prefix="/api/v1", tags=["health"])
 

@@ -27,8 +27,8 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 
 from exocore.runtime.states import Command
-from server.app.access import accept_session_socket
-from server.app.console import Console
+from server.app.core.access import accept_session_socket
+from server.app.core.console import Console
 from server.app.routers.live import refused_id
 
 router = APIRouter(tags=["live"])

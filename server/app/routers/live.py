@@ -20,9 +20,9 @@ import json
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from server.app.access import POLICY_VIOLATION, accept_session_socket
-from server.app.ids import MAX_ROWID
-from server.app.live_sessions import SessionEndedError
+from server.app.core.access import POLICY_VIOLATION, accept_session_socket
+from server.app.core.ids import MAX_ROWID
+from server.app.services.live_sessions import SessionEndedError
 
 router = APIRouter(tags=["live"])
 

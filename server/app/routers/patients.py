@@ -12,10 +12,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, HTTPException, Query, status
 
 from exocore.session import ROUTINE_DEVICES
-from server.app.access import ConsoleDep, UserDep, patient_for
-from server.app.errors import answers, unprocessable
-from server.app.ids import PatientId
-from server.app.schemas import PatientIn, PatientOut, PatientPage, PatientVersion
+from server.app.core.access import ConsoleDep, UserDep, patient_for
+from server.app.core.errors import answers, unprocessable
+from server.app.core.ids import PatientId
+from server.app.core.schemas import PatientIn, PatientOut, PatientPage, PatientVersion
 
 router = APIRouter(prefix="/api/v1/patients", tags=["patients"], responses=answers(401))
 

@@ -20,12 +20,12 @@ from fastapi.concurrency import run_in_threadpool
 from exocore.routines.table import check_table
 from exocore.session import ROUTINE_DEVICES
 from exocore.validation import ConfigError
-from server.app import custom_routines as cr
-from server.app.access import ConsoleDep, Principal, UserDep, patient_for
-from server.app.console import Console
-from server.app.errors import answers, unprocessable
-from server.app.ids import PatientId, RoutineId
-from server.app.session_configs import plan_session
+from server.app.core.access import ConsoleDep, Principal, UserDep, patient_for
+from server.app.core.console import Console
+from server.app.core.errors import answers, unprocessable
+from server.app.core.ids import PatientId, RoutineId
+from server.app.services import custom_routines as cr
+from server.app.services.session_configs import plan_session
 
 router = APIRouter(prefix="/api/v1/patients", tags=["routines"], responses=answers(401))
 

@@ -1,7 +1,7 @@
 """``/api/v1/sessions``: preview, create and start, control, notes, samples, events, export.
 
 A session is created from a patient and a request (:class:`SessionIn`); the exact runtime
-configuration is planned from both (:mod:`server.app.session_configs`) and stored with the
+configuration is planned from both (:mod:`server.app.services.session_configs`) and stored with the
 session before its loop starts. A hardware start needs a passing preview of that exact
 configuration (same hash) for that patient; the simulator does not (it is the preview's own
 machine).
@@ -20,15 +20,11 @@ from fastapi.responses import StreamingResponse
 
 from exocore.runtime.states import Command
 from exocore.validation import ConfigError
-from server.app import exports, recordings
-from server.app.access import ConsoleDep, Principal, UserDep, patient_for, session_for
-from server.app.console import Console
-from server.app.errors import ErrorOut, answers, from_config_error, unprocessable
-from server.app.ids import MAX_ROWID, SessionId
-from server.app.live_sessions import SessionEndedError
-from server.app.preview import preview
-from server.app.routers.routines import custom_routine_for
-from server.app.schemas import (
+from server.app.core.access import ConsoleDep, Principal, UserDep, patient_for, session_for
+from server.app.core.console import Console
+from server.app.core.errors import ErrorOut, answers, from_config_error, unprocessable
+from server.app.core.ids import MAX_ROWID, SessionId
+from server.app.core.schemas import (
     CommandOut,
     EventOut,
     MarkerIn,
@@ -38,7 +34,11 @@ from server.app.schemas import (
     SessionPage,
     SessionPatch,
 )
-from server.app.session_configs import PlannedSession, plan_session
+from server.app.routers.routines import custom_routine_for
+from server.app.services import exports, recordings
+from server.app.services.live_sessions import SessionEndedError
+from server.app.services.preview import preview
+from server.app.services.session_configs import PlannedSession, plan_session
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"], responses=answers(401))
 
@@ -277,7 +277,7 @@ def samples(session_id: SessionId, who: UserDep, console: ConsoleDep,
     clinical degrees) per leg. Binary: the core's sample records (numpy dtype in the
     ``X-Sample-Dtype`` header), legs one after another (``X-Leg-Counts``). ``lz4`` and
     ``blosc2``: the whole recording's compressed chunks, framed (see
-    :func:`server.app.exports.chunk_frames`; ``blosc2`` is the smaller and faster)."""
+    :func:`server.app.services.exports.chunk_frames`; ``blosc2`` is the smaller and faster)."""
     row = session_for(console, who, session_id)
     if t0 is not None and t1 is not None and t1 < t0:
         raise unprocessable(["query", "t1"], f"t1 ({t1:g} s) is before t0 ({t0:g} s)")

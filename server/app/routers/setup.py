@@ -6,10 +6,10 @@ import hmac
 
 from fastapi import APIRouter, HTTPException, status
 
-from server.app.access import ConsoleDep
-from server.app.errors import answers
-from server.app.schemas import Me, SetupIn, SetupStatus
-from server.app.settings import RESEARCH_NOTICE
+from server.app.core.access import ConsoleDep
+from server.app.core.errors import answers
+from server.app.core.schemas import Me, SetupIn, SetupStatus
+from server.app.core.settings import RESEARCH_NOTICE
 
 router = APIRouter(prefix="/api/v1/setup", tags=["setup"])
 

@@ -11,11 +11,11 @@ import sqlite3
 
 from fastapi import APIRouter, HTTPException, status
 
-from server.app.access import AdminDep, ConsoleDep, SystemDep, refuse_other_clinic, user_for
-from server.app.account_schemas import UserTokenOut
-from server.app.errors import answers
-from server.app.ids import TokenId, UserId
-from server.app.schemas import ClinicIn, ClinicOut, UserIn, UserOut, UserPatch
+from server.app.core.access import AdminDep, ConsoleDep, SystemDep, refuse_other_clinic, user_for
+from server.app.core.account_schemas import UserTokenOut
+from server.app.core.errors import answers
+from server.app.core.ids import TokenId, UserId
+from server.app.core.schemas import ClinicIn, ClinicOut, UserIn, UserOut, UserPatch
 from server.storage.accounts import User
 
 router = APIRouter(prefix="/api/v1", tags=["users"], responses=answers(401, 403))

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 from urllib.parse import urlsplit
 
 from exocore.catalogue import Catalogue
-from server.app.live_sessions import RunningSessions
-from server.app.security import LoginThrottle, Passwords
-from server.app.settings import Settings
+from server.app.core.security import LoginThrottle, Passwords
+from server.app.core.settings import Settings
+from server.app.services.live_sessions import RunningSessions
 from server.storage import Database, Store
 from server.storage.accounts import Accounts
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from exocore.runtime.samples import SAMPLE_DTYPE
 from exocore.runtime.states import STATES
-from server.app import recordings
+from server.app.services import recordings
 from server.storage import LZ4_CODEC, SAMPLE_CODEC, transcode
 
 if TYPE_CHECKING:

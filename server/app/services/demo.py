@@ -18,10 +18,10 @@ import numpy as np
 from exocore.runtime.samples import LEG_CODES, N_INTERNALS, empty_samples
 from exocore.runtime.states import STATES, SessionState
 from exocore.session import ROUTINE_DEVICES, SessionResult, run_session
-from server.app import recordings
-from server.app.console import Console
-from server.app.schemas import PatientIn
-from server.app.session_configs import plan_session
+from server.app.core.console import Console
+from server.app.core.schemas import PatientIn
+from server.app.services import recordings
+from server.app.services.session_configs import plan_session
 from server.storage import SAMPLE_CODEC, encode_chunk
 
 logger = logging.getLogger(__name__)

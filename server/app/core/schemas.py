@@ -29,7 +29,7 @@ from exocore.config import json_schema
 from exocore.runtime.session_runtime import LimitOverrides
 from exocore.session import SessionConfig
 from exocore.validation import ConfigError
-from server.app.session_configs import MANAGED_FIELDS
+from server.app.services.session_configs import MANAGED_FIELDS
 
 #: The largest id a body may name (SQLite's rowid is a signed 64-bit integer).
 MAX_ID = 2**63 - 1

@@ -41,7 +41,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from server.bench_api import _pct, _Server, _wait_end
+from server.bench.api import _pct, _Server, _wait_end
 
 CHROMIUM = "/usr/bin/chromium"
 #: As tests/e2e_browser.py launches it (Playwright adds its own anti-throttling switches).

@@ -8,9 +8,9 @@ from fastapi import HTTPException, status
 from pydantic import BaseModel
 
 from exocore.validation import ConfigError
-from server.app.body_limit import JSON_BODY_LIMIT
-from server.app.custom_routines import MAX_UPLOAD_BYTES
-from server.app.session_configs import error_loc
+from server.app.core.body_limit import JSON_BODY_LIMIT
+from server.app.services.custom_routines import MAX_UPLOAD_BYTES
+from server.app.services.session_configs import error_loc
 
 
 def unprocessable(loc: list[str | int], message: str, kind: str = "value_error"

@@ -41,7 +41,7 @@ import httpx
 import numpy as np
 
 from exocore.runtime.samples import SAMPLE_DTYPE
-from server.app.exports import (
+from server.app.services.exports import (
     fetch_records_and_response,
     read_blosc2_stream,
     read_lz4_stream,

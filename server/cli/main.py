@@ -44,9 +44,10 @@ from exocore.session import (
 )
 from exocore.tables import load_disturbance_table, load_force_table
 from exocore.validation import ConfigError, check_range
-from server import cli_serve, cli_sweep
-from server.cli_reproduce import add_parser as add_reproduce_parser
-from server.options import check_output_file, join_negative_values, parse_gain, write_file
+from server.cli import serve as cli_serve
+from server.cli import sweep as cli_sweep
+from server.cli.options import check_output_file, join_negative_values, parse_gain, write_file
+from server.cli.reproduce import add_parser as add_reproduce_parser
 
 log = logging.getLogger("exoconsole")
 
@@ -216,7 +217,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.which == "loop":
-        from server.bench_runtime import bench_loop
+        from server.bench.runtime import bench_loop
 
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 1.0, 3600.0, "s")
@@ -228,7 +229,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 f"{report['missed_deadlines']} of {report['periods']}; skipped periods "
                 f"{report['skipped_periods']} ({report['legs']} leg(s))\n")
     elif args.which == "estop":
-        from server.bench_runtime import bench_estop
+        from server.bench.runtime import bench_estop
 
         trials = 100 if args.trials is None else args.trials
         check_range("--trials", trials, 1, 10000)
@@ -237,7 +238,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         text = (f"e-stop to hold torque: median {h['median']} periods, max {h['max']} "
                 f"({report['trials']} trials)\n")
     elif args.which == "api":
-        from server.bench_api import bench_api
+        from server.bench.api import bench_api
 
         report = bench_api()
         ws = report["live_websocket"]["sample_to_client_ms"]
@@ -251,7 +252,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                  f"{ws['p99']:.1f} ms with 3 viewers; load average "
                  f"{report['load_average_1_5_15']['start'][0]:.1f}\n")
     elif args.which == "crash":
-        from server.bench_crash import bench_crash
+        from server.bench.crash import bench_crash
 
         trials = 5 if args.trials is None else args.trials
         check_range("--trials", trials, 1, 100)
@@ -265,7 +266,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 f"{report['flush_seconds']} s); the faulted session's fault kept in "
                 f"{report['faulted_session_kept']} of {report['valid_trials']}\n")
     elif args.which == "live":
-        from server.bench_live import bench_live
+        from server.bench.live import bench_live
 
         watched = 20.0 if args.duration is None else args.duration
         check_range("--duration", watched, 5.0, 600.0, "s")
@@ -281,7 +282,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 0.5, 3600.0, "s")
         check_range("--runs", args.runs, 1, 1000)
-        from server.bench_stages import stage_breakdown
+        from server.bench.stages import stage_breakdown
 
         report = bench_sim(duration, args.runs, default_catalogue(), stages=stage_breakdown)
         text = "".join(f"{c['controller']:<8}{c['routine']:<6} real-time factor "
@@ -694,10 +695,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"exoconsole: {exc}\n")
         return 2
     return code
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
 
 
 __all__ = ["build_parser", "main"]

@@ -23,8 +23,8 @@ from typing import Annotated, Any
 from fastapi import Depends, HTTPException, Request, WebSocket, status
 from starlette.concurrency import run_in_threadpool
 
-from server.app.console import Console
-from server.app.security import token_hash
+from server.app.core.console import Console
+from server.app.core.security import token_hash
 from server.storage.accounts import User
 
 SESSION_COOKIE = "exo_session"

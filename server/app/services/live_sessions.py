@@ -58,7 +58,7 @@ from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig
 from exocore.runtime.states import STATES, Command, Fault, SessionState
 from exocore.session import ROUTINE_DEVICES
-from server.app import recordings
+from server.app.services import recordings
 from server.storage import SAMPLE_CODEC, Store, encode_chunk
 
 logger = logging.getLogger(__name__)
@@ -68,9 +68,9 @@ DRAIN_INTERVAL = 0.004
 #: [s] the live samples of a leg go out at most this often, in one message (still every
 #: sample decimated to ``live_rate_hz``). Why: one message per drain was ~250 a second per
 #: leg, each parsed and handled on the viewer page's main thread, and with both legs that
-#: backlog held the state message behind it — CI saw a bilateral E-STOP shown more than 1 s
-#: after the loop had stopped (22 Dec 2026). 20 ms adds at most that to a sample's way to
-#: the viewer (bench api's target is p99 < 50 ms).
+#: backlog could hold the state message behind it, so that a bilateral E-STOP showed more
+#: than 1 s after the loop had stopped. 20 ms adds at most that to a sample's way to the
+#: viewer (bench api's target is p99 < 50 ms).
 LIVE_BATCH = 0.02
 #: [s] the drain thread's own heartbeat at the fast pace.
 FAST_HEARTBEAT = 0.2

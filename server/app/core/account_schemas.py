@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field
 
-from server.app.schemas import Strict
+from server.app.core.schemas import Strict
 
 
 class PasswordIn(Strict):

@@ -3,7 +3,7 @@
 Without a limit a client's 50 MB JSON document is read whole and parsed into Python objects
 (about twice its size again) before pydantic refuses it. The request documents of this API
 are small (a patient profile, a session request: a few kB); a custom routine's upload is the
-largest body (:data:`server.app.custom_routines.MAX_UPLOAD_BYTES`).
+largest body (:data:`server.app.services.custom_routines.MAX_UPLOAD_BYTES`).
 
 Pure ASGI middleware, so nothing is read that is not needed: a ``Content-Length`` over the
 limit is refused before one byte of the body is read; a body without one (chunked) is read
@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server.app.custom_routines import MAX_UPLOAD_BYTES
+from server.app.services.custom_routines import MAX_UPLOAD_BYTES
 
 #: [bytes] the largest request body by default: a JSON request document.
 JSON_BODY_LIMIT = 1024 * 1024

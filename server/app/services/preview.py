@@ -76,7 +76,7 @@ def core_limits(runtime: RuntimeConfig, rehearsal: SessionResult | None = None
 
     Decision: a miss of the clinical targets (:data:`exocore.preview.TARGET_KINDS`: tracking
     MAE above 0.5°, chattering above 250 N·m/s) is served as a warning, not a violation. It
-    makes the configuration recognisable before it runs (issue 12) without refusing a
+    makes the configuration recognisable before it runs without refusing a
     hardware start the therapist may still want; safety limits stay violations."""
     caps = runtime.limits.torque_cap
     result = preview_limits(runtime.session, caps, closed_loop=rehearsal is not None,

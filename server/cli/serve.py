@@ -12,8 +12,8 @@ from typing import Any
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from server.app.core.settings import Settings
     from server.app.main import create_app
-    from server.app.settings import Settings
 
     overrides: dict[str, Any] = {}
     for name in ("host", "port", "viewer_port", "data_dir"):
@@ -42,7 +42,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def _on_loopback(settings: Any) -> bool:
     from urllib.parse import urlsplit
 
-    from server.app.console import is_loopback
+    from server.app.core.console import is_loopback
 
     return is_loopback(settings.host) and is_loopback(
         urlsplit(settings.base_url).hostname or "")

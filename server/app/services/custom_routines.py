@@ -12,7 +12,7 @@ The upload is text (the request body). What is read:
   angle columns); ``side=r``/``l`` reads the plain columns, or that side's when the file has
   no plain ones. Other columns are ignored. Blank lines and lines starting with ``#`` are
   skipped.
-* **OpenSim .mot** (gait2392 names and signs, as :mod:`server.app.exports` writes them) —
+* **OpenSim .mot** (gait2392 names and signs, as :mod:`server.app.services.exports` writes them) —
   the header up to ``endheader`` (it must say ``inDegrees=yes`` or ``no``), the column
   labels, then tab- or space-separated rows: ``time`` and ``hip_flexion_<s>``,
   ``knee_angle_<s>`` (minus our knee flexion), ``ankle_angle_<s>`` (our ankle angle − 90°),
@@ -41,7 +41,7 @@ from typing import Any, Literal
 from exocore.routines.table import TWO_LEGS
 from exocore.session import ROUTINE_DEVICES
 from exocore.validation import ConfigError
-from server.app.exports import OPENSIM_COORDINATES
+from server.app.services.exports import OPENSIM_COORDINATES
 
 #: Device name (as ``GET /devices`` lists them) → the core routine whose device it is.
 DEVICE_ROUTINES = {device.name: routine for routine, device in ROUTINE_DEVICES.items()}

@@ -1,7 +1,7 @@
 """The ``exoconsole`` console script: the process edge, where configuration from the
 environment belongs.
 
-Before numpy loads (``server.cli`` is imported after): one BLAS thread for this process,
+Before numpy loads (``server.cli.main`` is imported after): one BLAS thread for this process,
 unless the user set one (see :mod:`exocore.spawn` for why); the loop and sweep processes get
 the same where they are spawned. Importing a server module changes nothing.
 """
@@ -15,6 +15,6 @@ from exocore.spawn import BLAS_THREADS
 
 def main() -> int:
     os.environ.setdefault(BLAS_THREADS, "1")
-    from server.cli import main as cli_main
+    from server.cli.main import main as cli_main
 
     return cli_main()

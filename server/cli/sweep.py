@@ -14,7 +14,7 @@ Runs the patients on ``--workers`` processes (default: every core) with a progre
 stderr (shown only on a terminal; ``--no-progress`` hides it), writes ``sweep.csv``,
 ``sweep.json`` and ``sweep.md`` into ``--out`` (created if needed) and prints the worst-case
 table (or, with ``--json``, the whole JSON document). Bad input raises
-:class:`~exocore.validation.ConfigError`, which :func:`server.cli.main` turns into exit
+:class:`~exocore.validation.ConfigError`, which :func:`server.cli.main.main` turns into exit
 status 2 with one line naming the field and its allowed range. Exit status 1 means some
 patient's run *failed* (an error in the code, listed in the outputs); refused and diverged
 patients are findings and leave the status 0.
@@ -43,7 +43,7 @@ from exocore.lab.sweep import (
 )
 from exocore.session import DEFAULT_CONTROLLER, ROUTINE_DEVICES, ROUTINES, SENSOR_PRESETS
 from exocore.validation import ConfigError
-from server.options import parse_gain
+from server.cli.options import parse_gain
 
 log = logging.getLogger("exoconsole.sweep")
 

@@ -8,7 +8,7 @@ links), ``DIR/results.json`` (schema-v1 metrics per experiment and controller) a
 one routine cycle (for tests; not comparable with the papers). ``--json`` prints
 results.json to stdout instead of the summary lines. Progress goes to the log (stderr).
 
-Wired into :mod:`server.cli` by :func:`add_parser`.
+Wired into :mod:`server.cli.main` by :func:`add_parser`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import sys
 from typing import Any
 
 from exocore.lab.reproduce import ReproduceOptions, reproduce
-from server.options import check_output_dir
+from server.cli.options import check_output_dir
 
 DEFAULT_OUT = "reproduce-out"
 

@@ -1,0 +1,8 @@
+"""The ``exoconsole bench`` measurements, one module per target.
+
+:mod:`~server.bench.runtime` (``loop``, ``estop``: the real-time runtime),
+:mod:`~server.bench.stages` (the per-stage breakdown of ``bench --json``),
+:mod:`~server.bench.api` (the HTTP server under load), :mod:`~server.bench.live` (the browser
+console watching a real-time session) and :mod:`~server.bench.crash` (a ``kill -9`` of the
+server during a session). :mod:`server.cli.main` imports each only when its benchmark runs.
+"""
