@@ -47,7 +47,7 @@ window, per joint the worse leg:
 
 * **tracking** — MAE above :data:`MAE_TARGET` (0.5°), **chattering** — the commanded
   torque's total variation per second above :data:`CHATTER_TARGET` (250 N·m/s): the clinical
-  targets of issue 12. Decision: these are violations, not warnings. A default controller
+  targets. Decision: these are violations, not warnings. A default controller
   cannot meet them on every plausible patient — the clinical ANTSMC misses them on legs
   with ≥ 20 % model error, where the gain its adaptation would need to track the error
   makes its torque chatter (README, "Report card") — and a patient the controller cannot
@@ -93,8 +93,8 @@ PAPER_DISTURBANCE_PEAK = (0.72, 0.55)
 #: violations: the controller's transients come on top of the prediction.
 NEAR_FRACTION = 0.9
 
-#: The clinical targets a rehearsal is judged against (issue 12; the report card's rule reads
-#: the same numbers).
+#: The clinical targets a rehearsal is judged against (the report card's rule reads the same
+#: numbers).
 MAE_TARGET = math.radians(0.5)  # [rad]
 CHATTER_TARGET = 250.0  # [N·m/s]
 #: A run fails its ROM margin when a joint goes deeper than this share of the braking margin

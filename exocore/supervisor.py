@@ -67,7 +67,7 @@ class SafetyLimits:
     overrun_budget: int = 5  # missed deadlines in a row before a fault
     stall_time: float = 0.05  # [s] a period this late is a stalled loop
     heartbeat_timeout: float = 1.0  # [s] (real-time sessions only)
-    # A reading frozen while the joint must move (issue 9, hole 2): within ``frozen_window``
+    # A reading frozen while the joint must move: within ``frozen_window``
     # of the reading's last change, the motion the nominal model predicts from the speed
     # then and the torque sent since exceeds ``frozen_travel``. 10 mrad is 6.5 counts of a
     # 12-bit encoder and 2.5 times the most a normal ACL session predicted while its
@@ -208,7 +208,7 @@ def shape_torque(limits: SafetyLimits, q: tuple[float, ...], qd: tuple[float, ..
             elif d < w:
                 t *= d / w
         # (4) speed: nothing that accelerates a joint already too fast. Signs are compared,
-        # not the product: t·q̇ underflows to 0 for a subnormal t (issue 9, hole 5).
+        # not the product: t·q̇ underflows to 0 for a subnormal t.
         if abs(vj) > limits.max_speed[j] and ((t > 0.0 and vj > 0.0) or (t < 0.0 and vj < 0.0)):
             t = 0.0
         out[j] = t
@@ -231,7 +231,7 @@ class _Watch:
     Mutable on purpose: it is scratch built afresh by each :func:`_first_fault` call and
     never shared (the state it feeds, :class:`SupervisorState`, is frozen). Assigning a field
     costs about 50 ns where ``dataclasses.replace`` cost about 9 µs, three times a period:
-    the supervisor was the largest part of a leg's period (bench loop, 2026-12-22).
+    the supervisor was the largest part of a leg's period (``exoconsole bench loop``).
     """
 
     tracking_since: float
@@ -247,7 +247,8 @@ class _Watch:
 def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
                   ) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...],
                              tuple[float, ...]]:
-    """(frozen joint or −1, changed_at, predicted speed, travel, bias) — issue 9, hole 2.
+    """(frozen joint or −1, changed_at, predicted speed, travel, bias) of the frozen-reading
+    check.
 
     From the period the reading last changed, the speed estimate then is integrated with
     the nominal model's acceleration under the torque sent (``u.qdd_model``) into the travel
@@ -321,7 +322,7 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         # which cannot start): nothing below can be judged on it.
         return hold(Fault.NONE)
     for j in range(n):
-        # A NaN speed estimate is as untrustworthy as a NaN reading (issue 9, hole 4).
+        # A NaN speed estimate is as untrustworthy as a NaN reading.
         if not (math.isfinite(u.q[j]) and math.isfinite(u.qd[j])):
             return hold(Fault.SENSOR_NAN, j)
         lo = limits.rom_low[j] - limits.plausible_margin

@@ -54,7 +54,7 @@ import numpy as np
 
 from exocore.catalogue import default_catalogue
 from exocore.lab.sweep import SweepResult, SweepSpec, _result, run_outcomes
-from exocore.preview import CHATTER_TARGET, MAE_TARGET  # the clinical targets (issue 12)
+from exocore.preview import CHATTER_TARGET, MAE_TARGET  # the clinical targets
 from exocore.session.config import ROUTINE_DEVICES
 from exocore.validation import ConfigError
 

@@ -1,4 +1,4 @@
-"""A session's reference in one compiled pass (issue 12: reference generation was about a
+"""A session's reference in one compiled pass (reference generation in NumPy was about a
 quarter of a simulated session).
 
 :meth:`SessionTrajectory.evaluate` is NumPy over the whole grid: the phase masks, the gait's

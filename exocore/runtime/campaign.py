@@ -313,7 +313,7 @@ def soonest_at_rom_end(session: SessionConfig) -> tuple[float, int]:
     """([s], joint) when a joint of the routine's reference, heading for a ROM end, would
     reach it soonest at its speed then (distance to that end / speed toward it).
 
-    Issue 13: the worst moment for an encoder to freeze is at speed *near* the end the
+    The worst moment for an encoder to freeze is at speed *near* the end the
     motion goes to. At the ACL knee's peak speed (:func:`peak_speed_toward_rom_end`) the
     knee is mid-range, 65° from its end; here the least time to an end wins, whichever
     joint it is (ACL: the knee 10° from full extension at 0.25 rad/s; gait: the knee 16°

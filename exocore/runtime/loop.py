@@ -112,8 +112,8 @@ def spin_time(spin: float, period: float, busy: float) -> float:
     Why: a loop at SCHED_FIFO that keeps its CPU busy for more than the kernel's real-time
     share (``sched_rt_runtime_us`` / ``sched_rt_period_us``, 95 % by default) is throttled —
     taken off its CPU for the rest of each second. A bilateral step of 600–800 µs plus a
-    300 µs spin crossed it on CI's machine (2026-12-22): the loop lost 49 periods at every
-    second's end until it faulted ``overrun``. The spin only buys a punctual wake-up; when
+    300 µs spin crosses it: the loop loses 49 periods at every second's end until it
+    faults ``overrun``. The spin only buys a punctual wake-up; when
     the step is long, the loop sleeps to its deadline and wakes a little late (tens of µs,
     shown as lateness) instead.
     """
@@ -253,7 +253,7 @@ class ControlLoop:
         if config.pace == "fast" and not caps.simulated:
             raise ConfigError("pace", "the 'fast' pace runs only on the simulator; hardware "
                                       "runs in real time")
-        # Never drive harder than the bridge says its actuators take (issue 9, hole 5), whatever
+        # Never drive harder than the bridge says its actuators take, whatever
         # limits the caller built from the device's specification.
         parts = replace(parts, limits=parts.limits.within_actuators(caps.torque_limits))
         self.parts, self.bridge, self.clock, self.cfg = parts, bridge, clock, config
@@ -695,7 +695,7 @@ class ControlLoop:
         self._record(t, wall, lateness, self.clock.now() - wall)
         if self._freeze_cause:
             # Frozen after recording, so the flight recorder holds the sample of the period
-            # that tripped the fault (issue 9, hole 5).
+            # that tripped the fault.
             self.flight.freeze(self.history, self.hist_head, self.hist_count,
                                self._freeze_cause)
             self._freeze_cause = 0
@@ -768,9 +768,9 @@ class ControlLoop:
         model's acceleration). Not before one ``frozen_window`` has passed since torque came
         on: until then the observer's model-error estimate, which the check holds, is the
         one learnt with the leg unpowered, often resting on a hard stop whose reaction no
-        model predicts, and a leg still held there by it read as frozen (real-time sessions
-        latched a false category-0 ``sensor_stuck`` within a second of their start, CI
-        2026-12-18). The 0.3 s identical-readings check still watches that window, where
+        model predicts, and a leg still held there by it would read as frozen (a real-time
+        session would latch a false category-0 ``sensor_stuck`` within a second of its
+        start). The 0.3 s identical-readings check still watches that window, where
         the lead-in's torque is smallest."""
         return self.torque_on and bridge_ok and \
             t - self.torque_on_at >= self.parts.limits.frozen_window

@@ -237,10 +237,10 @@ def default_loop_cpu() -> int | None:
     """The CPU to pin the loop to, when there are at least two (None: do not pin): the last
     one that no other real-time task is pinned to, else the last one.
 
-    Decision: every loop used to take the last CPU. Two SCHED_FIFO loops of the same
-    priority on one CPU wait for each other (each busy-waits up to ``spin`` before every
-    deadline, and a loop's burst holds the other off), so a second session — a server runs
-    up to four, a test machine runs several suites — made both late. The loop's CPU is
+    Why not always the last CPU: two SCHED_FIFO loops of the same priority on one CPU wait
+    for each other (each busy-waits up to ``spin`` before every deadline, and a loop's burst
+    holds the other off), so a second session — a server runs up to four, a test machine
+    runs several suites — would make both late. The loop's CPU is
     chosen when its process is set up, so two sessions started at the same instant may
     still pick the same one.
     """

@@ -67,8 +67,8 @@ def apply_command(state: SessionState, command: Command, *, resume_to: SessionSt
     is off: an acknowledgement is refused during it.
 
     Why refused, not deferred until torque is off: acknowledging returns to ``idle``, where
-    nothing holds the leg, so accepting it mid-stop drops the leg (issue 13: 34° and 38° in
-    a second). A deferred acknowledgement would take effect seconds after it was given, when
+    nothing holds the leg, so accepting it mid-stop drops the leg (34° and 38° in a
+    second). A deferred acknowledgement would take effect seconds after it was given, when
     the operator may have turned away, and would make one command act at two times; a
     refusal with its reason keeps every command's effect immediate and visible, and the
     operator acknowledges again once the console shows torque off.
