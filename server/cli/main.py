@@ -573,7 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print the full JSON document")
     sim.set_defaults(func=cmd_simulate)
 
-    bench = sub.add_parser("bench", help="benchmarks (figures explained in the README)")
+    bench = sub.add_parser("bench", help="benchmarks (targets and figures in docs/benchmarks.md)")
     bench.add_argument("which", nargs="?",
                        choices=("sim", "loop", "estop", "api", "live", "crash"),
                        default="sim",

@@ -20,7 +20,7 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default=Path("exoconsole-data"),
                            description="where the SQLite database lives")
     host: str = Field(default="127.0.0.1", description="listen address (loopback unless told)")
-    port: int = Field(default=8000, ge=0, le=65535)
+    port: int = Field(default=8000, ge=0, le=65535, description="listen port")
     viewer_port: int = Field(default=0, ge=0, le=65535,
                              description="port of the 3D views' own origin, on the same host "
                                          "(0: any free port, chosen at start-up)")
@@ -54,7 +54,9 @@ class Settings(BaseSettings):
     argon2_time_cost: int = Field(default=3, ge=1, le=20, description="Argon2id passes")
     argon2_memory_kib: int = Field(default=65536, ge=1024, le=4 * 1024 * 1024,
                                    description="Argon2id memory [KiB]")
-    max_running_sessions: int = Field(default=4, ge=1, le=32)
+    max_running_sessions: int = Field(default=4, ge=1, le=32,
+                                      description="real-time sessions the server runs at "
+                                                  "once")
     flush_seconds: float = Field(default=0.25, gt=0, le=1.0,
                                  description="[s] a recorded sample is stored within this "
                                              "long (the recorder commits every half of it): "
