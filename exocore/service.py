@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from exocore.catalogue import Catalogue, builtin_catalogue
-from exocore.faults import STATES, Command
+from exocore.lifecycle import STATES, Command
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts

@@ -62,9 +62,9 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import check_fields, param
 from exocore.controllers.base import AUX_FORCE, CONTROLLER_FN, N_AUX, Controller
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.joint_effects import (
     PLANT_OUTPUT_SIG,
     U_ACTUATOR,

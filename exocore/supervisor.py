@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from exocore.faults import Fault
+from exocore.lifecycle import Fault
 from exocore.validation import ConfigError, check_range
 
 

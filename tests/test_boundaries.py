@@ -20,8 +20,8 @@ FORBIDDEN_IN_EXOCORE = {"fastapi", "uvicorn", "starlette", "viser", "sqlite3", "
 ALLOWED_LAZY = {("config.py", "pydantic_core"), ("config.py", "pydantic_core.core_schema")}
 # The maths: no clock, environment or file access (time and configuration are passed in).
 MATHS = ["models", "routines", "controllers", "simulator.py", "metrics.py", "disturbances.py",
-         "anthropometry.py", "session", "validation.py", "compiled.py", "supervisor.py",
-         "faults.py", "runtime/states.py", "runtime/samples.py"]
+         "anthropometry.py", "session", "validation.py", "kernel_options.py", "supervisor.py",
+         "lifecycle.py", "runtime/states.py", "runtime/samples.py"]
 FORBIDDEN_IN_MATHS = {"time", "datetime", "os", "pathlib", "io", "socket", "subprocess",
                       "random", "threading", "logging.handlers"}
 FORBIDDEN_CALLS = {"open", "print", "input"}
@@ -74,19 +74,19 @@ def test_the_check_itself_catches_a_violation(tmp_path: Path) -> None:
 
 #: exocore's layers, lowest first; a module belongs to the first entry whose prefix names it
 #: (``pkg`` = the package and everything in it). A module may import its own layer and those
-#: below, never one above. The fault, state and command names are exocore/faults.py, in the
+#: below, never one above. The fault, state and command names are exocore/lifecycle.py, in the
 #: foundation, so the supervisor names its faults without reaching into runtime/ (the state
 #: machine, runtime/states.py, is the runtime's). The sample record (runtime/samples.py)
 #: imports nothing, so it is a base-layer name, although it still sits in runtime/.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("foundation", ("validation", "config", "compiled", "clock", "spawn", "faults",
+    ("foundation", ("validation", "config", "kernel_options", "clock", "spawn", "lifecycle",
                     "runtime.samples")),
     ("body and signals", ("anthropometry", "models", "disturbances", "metrics")),
     ("controller interface", ("controllers.base", "controllers.spec")),
     ("control laws and routines", ("controllers", "routines", "tables")),
     ("catalogue", ("catalogue",)),
-    ("simulator", ("simulator", "stages")),
-    ("session", ("session", "preview")),
+    ("simulator", ("simulator", "stage_replays")),
+    ("session", ("session", "limits_preview")),
     ("lab", ("lab",)),
     ("devices (bridges)", ("bridges",)),
     ("emulators", ("emulators",)),
@@ -174,9 +174,9 @@ def test_the_layer_checks_catch_an_upward_import_and_a_cycle() -> None:
 
 
 def test_the_supervisor_reaches_into_no_runtime_module() -> None:
-    """Its fault names come from the foundation (exocore/faults.py), not runtime/states.py."""
+    """Its fault names come from the foundation (exocore/lifecycle.py), not runtime/states.py."""
     deps = _graph()["supervisor"]
-    assert "faults" in deps
+    assert "lifecycle" in deps
     assert not [d for d in deps if d == "runtime" or d.startswith("runtime.")], deps
 
 
@@ -187,7 +187,7 @@ def test_the_layers_are_listed_lowest_first() -> None:
     assert names[0] == "foundation" and names[-1] == "service"
     print("\nexocore's layers, lowest first:\n" + "\n".join(
         f"  {i}. {name}: {', '.join(prefixes)}" for i, (name, prefixes) in enumerate(LAYERS)))
-    assert _layer("faults") == 0 and _layer("runtime.states") == names.index("runtime")
+    assert _layer("lifecycle") == 0 and _layer("runtime.states") == names.index("runtime")
     assert _layer("supervisor") < _layer("runtime.loop")
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from exocore.routines.base import SessionTrajectory
-from exocore.routines.compiled import compile_trajectory, session_reference
+from exocore.routines.reference_kernel import compile_trajectory, session_reference
 from exocore.session import SessionConfig, build_session, paper_config
 from server.cli.main import main
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from exocore.faults import Fault
+from exocore.lifecycle import Fault
 from server.cli_reference import (
     CLI_DOC,
     CONFIGURATION_DOC,
@@ -72,7 +72,7 @@ def test_every_fault_code_is_documented_with_its_stop_category() -> None:
             re.finditer(r"^\| `([a-z_]+)` \(\d+\) \|[^|]*\| ([^|]*) \|$", text, re.MULTILINE)}
     missing = [f.slug for f in Fault if f.slug not in rows]
     assert not missing, f"fault codes missing from docs/runtime-and-safety.md: {missing}"
-    from exocore.faults import CATEGORY_0
+    from exocore.lifecycle import CATEGORY_0
 
     wrong = [f.slug for f in Fault if f is not Fault.NONE
              and rows[f.slug].startswith("0") != (f in CATEGORY_0)]

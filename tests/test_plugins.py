@@ -23,7 +23,7 @@ PLUGIN = textwrap.dedent('''
     import numpy as np
 
     from exocore.catalogue import ControllerSpec
-    from exocore.compiled import KERNEL_OPTIONS
+    from exocore.kernel_options import KERNEL_OPTIONS
     from exocore.controllers.base import CONTROLLER_SIG, CompiledController, gain, validate_gains
     from exocore.models.two_link import mass_entries
 

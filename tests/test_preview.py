@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from exocore.lab.sweep import SweepSpec
-from exocore.models import gait_hip_knee
-from exocore.models.two_link import forward_dynamics
-from exocore.preview import (
+from exocore.limits_preview import (
     CHATTER_TARGET,
     MAE_TARGET,
     inverse_dynamics,
     preview_limits,
     preview_plan,
 )
+from exocore.models import gait_hip_knee
+from exocore.models.two_link import forward_dynamics
 from exocore.session import Patient, SessionConfig, build_session, paper_config, run_session
 from exocore.validation import ConfigError
 

@@ -8,7 +8,7 @@ import multiprocessing
 
 import pytest
 
-from exocore.faults import Command, Fault
+from exocore.lifecycle import Command, Fault
 from exocore.runtime.channels import STOP_SIGNAL, StatusBlock
 from exocore.runtime.process import PipeCommands, StopRequests, readable_now
 

@@ -10,8 +10,8 @@ import re
 import numpy as np
 import pytest
 
-from exocore.faults import Fault, SessionState
-from exocore.preview import preview_limits
+from exocore.lifecycle import Fault, SessionState
+from exocore.limits_preview import preview_limits
 from exocore.routines import table
 from exocore.routines.table import TabulatedRoutine, check_table
 from exocore.session import Patient, SessionConfig, build_session

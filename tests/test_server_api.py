@@ -18,7 +18,7 @@ import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
-from exocore.preview import preview_limits
+from exocore.limits_preview import preview_limits
 from exocore.runtime.states import STATES, Fault, SessionState
 from server.app.core.security import Passwords
 from server.app.services.live_sessions import session_fault

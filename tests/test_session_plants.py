@@ -23,8 +23,8 @@ from exocore.controllers.hybrid import (
 from exocore.models.joint_effects import BacklashParams, Delays, FrictionParams, JointEffects
 from exocore.models.sea import SeaParams
 from exocore.models.virtual_user import CuffParams
-from exocore.routines.compiled import session_reference
 from exocore.routines.force_reference import GaitInteractionProfile, aux_reference
+from exocore.routines.reference_kernel import session_reference
 from exocore.session import (
     SENSOR_PRESETS,
     SessionConfig,
@@ -91,7 +91,7 @@ def test_default_session_is_the_original_rigid_run_bit_for_bit() -> None:
     assert lp.compiled is None and lp.user is None and lp.force_reference is None
     assert lp.x0.shape == (4,)
     n = result.results["right"].t.size
-    # The session's reference (compiled, exocore/routines/compiled.py).
+    # The session's reference (compiled, exocore/routines/reference_kernel.py).
     ref = session_reference(lp.trajectory, np.arange(n) * cfg.dt)
     old = simulate(lp.plant, lp.controller, ref, np.array([*lp.trajectory.start_pose, 0, 0]),
                    result.plan.device.torque_limits,

@@ -10,10 +10,10 @@ import numpy as np
 from _runtime import ROOM, Run, run, session
 
 from exocore.bridges.simulated import FaultInjection, SimulatorBridge
+from exocore.clock import ManualClock
 from exocore.models.two_link import gravity_entries
 from exocore.runtime.campaign import peak_speed_toward_rom_end, run_fault
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
-from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import (
     STOP_CUT,
     STOP_HOLD,

@@ -15,9 +15,9 @@ import serial
 from exocore.bridges.base import BridgeError, BridgeReading
 from exocore.bridges.serial_port import PySerialTransport
 from exocore.bridges.simulated import SimulatorBridge
+from exocore.clock import ManualClock
 from exocore.runtime.campaign import run_unplugged_adapter
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
-from exocore.runtime.clock import ManualClock
 from exocore.runtime.loop import STOP_CUT, ControlLoop, LoopConfig, QueueCommands, run_loop
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts, make_bridge
 from exocore.runtime.states import Fault, SessionState

@@ -41,8 +41,8 @@ from numba import types
 
 from exocore.bridges.base import BridgeCapabilities, BridgeError, BridgeReading
 from exocore.clock import Clock
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import Section, check_fields, param
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.rk4 import rk4_step
 from exocore.models.two_link import rigid_deriv
 from exocore.simulator import Disturbance

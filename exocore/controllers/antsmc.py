@@ -83,7 +83,6 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import (
     CONTROLLER_SIG,
     CompiledController,
@@ -91,6 +90,7 @@ from exocore.controllers.base import (
     validate_gains,
 )
 from exocore.controllers.spec import ControllerSpec
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import (
     P_I1,
     P_I2,

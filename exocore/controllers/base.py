@@ -37,8 +37,8 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import check_fields, from_dict, param
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import TwoLinkParams
 from exocore.validation import ConfigError
 

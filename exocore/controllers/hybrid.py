@@ -180,7 +180,6 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import (
     AUX_FORCE,
     AUX_FORCE_REF,
@@ -191,6 +190,7 @@ from exocore.controllers.base import (
     validate_gains,
 )
 from exocore.controllers.spec import ControllerSpec
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import P_B1, P_B2, TwoLinkParams, model_entries
 from exocore.validation import ConfigError
 

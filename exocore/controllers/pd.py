@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import (
     CONTROLLER_SIG,
     CompiledController,
     gain,
     validate_gains,
 )
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import TwoLinkParams, gravity_entries
 
 NAME = "pd"

@@ -49,7 +49,6 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import (
     CONTROLLER_SIG,
     CompiledController,
@@ -57,6 +56,7 @@ from exocore.controllers.base import (
     validate_gains,
 )
 from exocore.controllers.spec import ControllerSpec
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import TwoLinkParams, model_entries
 
 NAME = "smc"

@@ -48,7 +48,6 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import (
     CONTROLLER_SIG,
     CompiledController,
@@ -56,6 +55,7 @@ from exocore.controllers.base import (
     signed_power,
     validate_gains,
 )
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import TwoLinkParams, model_entries
 from exocore.validation import ConfigError
 

@@ -7,7 +7,7 @@ controller with that controller's default gains. Per controller it gives, per jo
 median and worst MAE and chattering over the completed runs, the worst peak torque against
 the actuator's limit, how many patients saturated, and how many *failed*
 (:attr:`~exocore.lab.sweep.SweepRow.failures`: refused, diverged, saturated in the run or
-predicted to by :func:`exocore.preview.preview_plan`, or deeper than half the braking
+predicted to by :func:`exocore.limits_preview.preview_plan`, or deeper than half the braking
 margin into it).
 
 The default rule (:func:`rank`) — smooth first, then accurate, then safe, not which paper
@@ -25,7 +25,7 @@ a law came from:
 4. fewer failed patients;
 5. fewer patients *off target*: completed, not failed, yet above a target on some joint
    (the worst patient must meet the targets or be one the preview flags: the card counts
-   ``flagged`` — any violation :func:`exocore.preview.preview_plan` reported, its
+   ``flagged`` — any violation :func:`exocore.limits_preview.preview_plan` reported, its
    closed-loop rehearsal included — and ``unflagged_off_target``, off target yet not
    flagged, which the preview's tracking and chattering checks keep at 0);
 6. lower median chattering (worst joint), then lower median MAE (worst joint).
@@ -54,7 +54,7 @@ import numpy as np
 
 from exocore.catalogue import default_catalogue
 from exocore.lab.sweep import SweepResult, SweepSpec, _result, run_outcomes
-from exocore.preview import CHATTER_TARGET, MAE_TARGET  # the clinical targets
+from exocore.limits_preview import CHATTER_TARGET, MAE_TARGET  # the clinical targets
 from exocore.session.config import ROUTINE_DEVICES
 from exocore.validation import ConfigError
 
@@ -97,7 +97,7 @@ class ControllerGrade:
     failed_by: dict[str, int]  # refused, divergence, saturation, rom_margin
     off_target: int  # completed, not failed, but above MAE_TARGET or CHATTER_TARGET somewhere
     #: Patients the preview flagged before the run (any violation of
-    #: :func:`exocore.preview.preview_plan`, its rehearsal included: tracking or chattering
+    #: :func:`exocore.limits_preview.preview_plan`, its rehearsal included: tracking or chattering
     #: above a target, saturation, ROM margin, divergence, refusal).
     flagged: int = 0
     #: Completed patients above a target on some joint whom the preview did not flag — the

@@ -79,7 +79,12 @@ import numpy as np
 from exocore.anthropometry import BodyMeasurements
 from exocore.catalogue import default_catalogue
 from exocore.config import check_fields, param
-from exocore.preview import ROM_DEPTH_FRACTION, LimitViolation, preview_plan, rehearsal_figures
+from exocore.limits_preview import (
+    ROM_DEPTH_FRACTION,
+    LimitViolation,
+    preview_plan,
+    rehearsal_figures,
+)
 from exocore.session.config import ROUTINE_DEVICES, SENSOR_PRESETS, Patient, SessionConfig
 from exocore.session.plan import build_session, default_lengths
 from exocore.session.result import SessionResult, run_session
@@ -330,7 +335,7 @@ class SweepSpec:
 @dataclass(frozen=True, slots=True)
 class PatientOutcome:
     """What one patient's run gives back (from a worker): the run's status and metrics, and
-    the limits :func:`exocore.preview.preview_plan` predicted it would violate."""
+    the limits :func:`exocore.limits_preview.preview_plan` predicted it would violate."""
 
     status: Status
     message: str
@@ -401,7 +406,8 @@ def _named(err: ConfigError) -> str:
 
 def _joint_metrics(result: SessionResult) -> dict[str, dict[str, float]]:
     """Per device joint, each of :data:`ROW_METRICS`; with both legs the worse leg's (the
-    figures the preview's rehearsal is judged on, :func:`exocore.preview.rehearsal_figures`)."""
+    figures the preview's rehearsal is judged on,
+    :func:`exocore.limits_preview.rehearsal_figures`)."""
     fig = rehearsal_figures(result)
     return {name: {k: fig[name][k] for k in ROW_METRICS} for name in result.plan.device.joint_names}
 

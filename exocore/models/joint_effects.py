@@ -55,8 +55,8 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import check_fields, param
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import (
     N_PARAMS,
     N_STATE,

@@ -76,8 +76,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import check_fields, param
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.joint_effects import (
     E_BL,
     E_FC,

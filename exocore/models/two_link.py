@@ -50,7 +50,7 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.validation import check_finite, check_range
 
 # Packed layout of TwoLinkParams.to_array(); the compiled kernels index it by these constants.

@@ -75,8 +75,8 @@ import numpy as np
 from numba import types
 
 from exocore.anthropometry import BodyMeasurements, lower_limb
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.config import check_fields, param
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models import gait_hip_knee, knee_ankle
 from exocore.models.joint_effects import (
     E_FC,

@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.validation import ConfigError, check_range
 
 REF_WIDTH = 6  # columns of a reference array

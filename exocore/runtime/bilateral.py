@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from exocore.faults import LATCHED, Command, SessionState
+from exocore.lifecycle import LATCHED, Command, SessionState
 from exocore.routines.base import SessionTrajectory
 from exocore.runtime.channels import FAULT, STATE, TORQUE_ON, MessageSlot
 from exocore.runtime.loop import ControlLoop, QueueCommands

@@ -27,7 +27,7 @@ from exocore.bridges.simulated import (
     SimulatorBridgeConfig,
 )
 from exocore.clock import ManualClock, MonotonicClock
-from exocore.faults import Command, Fault
+from exocore.lifecycle import Command, Fault
 from exocore.runtime.bilateral import BilateralLoop
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.loop import (

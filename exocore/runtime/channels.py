@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from exocore.faults import Fault
+from exocore.lifecycle import Fault
 from exocore.runtime.samples import SAMPLE_DTYPE
 
 _HEADER = 8  # int64 slots before the records

@@ -38,7 +38,7 @@ from exocore.bridges.base import Bridge, exception_text
 from exocore.clock import Clock, ManualClock
 from exocore.config import check_fields, param
 from exocore.controllers.base import N_AUX, CompiledController
-from exocore.faults import (
+from exocore.lifecycle import (
     ACTIVE,
     CATEGORY_0,
     FAULT_MESSAGES,

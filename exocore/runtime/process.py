@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from exocore.clock import ManualClock, MonotonicClock
-from exocore.faults import FAULT_MESSAGES, STATES, Command, Fault, SessionState
+from exocore.lifecycle import FAULT_MESSAGES, STATES, Command, Fault, SessionState
 from exocore.runtime.channels import (
     ALIVE,
     EXITED,

@@ -34,10 +34,10 @@ from typing import Any
 
 from exocore.bridges.dynamixel import Mx106Config, P1Table, P2Table
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
+from exocore.clock import MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator
-from exocore.faults import Fault
+from exocore.lifecycle import Fault
 from exocore.runtime.channels import TORQUE_ON
-from exocore.runtime.clock import MonotonicClock
 from exocore.runtime.process import LAST_WORDS, TERMINATION_SIGNALS, SessionProcess
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
 from exocore.session.config import SessionConfig

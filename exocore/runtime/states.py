@@ -1,6 +1,6 @@
 """The session state machine: which command moves a session from which state to which.
 
-The states, commands and fault codes themselves are plain names in :mod:`exocore.faults`
+The states, commands and fault codes themselves are plain names in :mod:`exocore.lifecycle`
 (re-exported here), where the supervisor can import them without reaching into ``runtime/``;
 why a stop is category 0 or 1 is explained there. Transitions happen two ways:
 
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from exocore.faults import (
+from exocore.lifecycle import (
     ACTIVE,
     CATEGORY_0,
     COMMANDS,

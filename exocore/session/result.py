@@ -14,10 +14,10 @@ import numpy as np
 
 from exocore.metrics import leg_metrics, metrics_document, window_mask
 from exocore.models.sea import SeaParams
-from exocore.routines.compiled import session_reference
 from exocore.routines.force_reference import (
     aux_reference,
 )
+from exocore.routines.reference_kernel import session_reference
 from exocore.session.config import (
     PAPER_PROTOCOLS,
     SessionConfig,

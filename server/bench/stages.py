@@ -1,13 +1,13 @@
 """``exoconsole bench --json``'s per-stage breakdown of one simulated leg.
 
 Stages (seconds for the whole session, median of ``runs``): ``reference`` (the compiled
-session reference, :mod:`exocore.routines.compiled`) and, for comparison, ``reference_numpy``
-(the NumPy path it replaced — the "before" figure in the same run); ``controller``,
-``sensor_observer`` and ``plant``, each replayed alone over the run's recorded inputs
-(:mod:`exocore.stages`); ``loop``, the simulator's whole compiled loop; ``recording``, what the
-loop costs beyond those three replays (writing every sample, ring buffers, saturation). The
-replays run outside the loop, so their sum may exceed or fall short of the loop by what the
-interleaving hides or adds; ``recording`` is clipped at 0.
+session reference, :mod:`exocore.routines.reference_kernel`) and, for comparison,
+``reference_numpy`` (the NumPy path it replaced — the "before" figure in the same run);
+``controller``, ``sensor_observer`` and ``plant``, each replayed alone over the run's recorded
+inputs (:mod:`exocore.stage_replays`); ``loop``, the simulator's whole compiled loop;
+``recording``, what the loop costs beyond those three replays (writing every sample, ring
+buffers, saturation). The replays run outside the loop, so their sum may exceed or fall short
+of the loop by what the interleaving hides or adds; ``recording`` is clipped at 0.
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from exocore.models.two_link import rigid_deriv
-from exocore.routines.compiled import session_reference
+from exocore.routines.reference_kernel import session_reference
 from exocore.session import SessionPlan
 from exocore.simulator import ESTIMATORS, SimulationConfig, observer_gains, simulate
-from exocore.stages import replay_controller, replay_plant, replay_sensor
+from exocore.stage_replays import replay_controller, replay_plant, replay_sensor
 
 
 def _median_time(fn: Callable[[], Any], runs: int) -> float:

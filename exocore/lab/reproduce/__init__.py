@@ -1,6 +1,6 @@
 """Re-run the papers' numerical experiments: ``report.md``, ``results.json`` and PNG figures.
 
-One module per paper (:mod:`.paper000`, :mod:`.paper001`, :mod:`.paper002`), the figures
+One module per paper (:mod:`.acl_thosmc`, :mod:`.gait_antsmc`, :mod:`.hybrid_force`), the figures
 (:mod:`.figures`), the comparisons (:mod:`.comparison`), what experiments share
 (:mod:`.experiment`) and the whole run with its report (:mod:`.report`); this package
 re-exports their public names.
@@ -53,7 +53,7 @@ Decisions where the brief and the papers are silent, and why:
   paper 001 radians and q̃ = q − q_d. The control inputs are the *commanded* torques (before
   saturation, as the metrics' ``torque_peak``), with the actuator limits dashed.
 * **Paper 002's demonstration** (no paper numbers exist) runs three sessions through
-  :class:`~exocore.session.SessionConfig` (:func:`~.paper002.hybrid_config`: user
+  :class:`~exocore.session.SessionConfig` (:func:`~.hybrid_force.hybrid_config`: user
   ``resist``, controller ``hybrid``, ``force_reference = "gait"``): the clinical default
   patient (75 kg, 1.75 m, de Leva segments) in the virtual-user plant with the default
   :class:`~exocore.models.virtual_user.CuffParams`, resisting with the default
@@ -71,7 +71,7 @@ Decisions where the brief and the papers are silent, and why:
   γ_on = 0, bounds ±200 N·m), so the comparison isolates the handover. Three runs:
   position-only and the hybrid at every default gain with exact sensing (the papers'
   simulation conditions), and the hybrid at its defaults on the session's clinical sensor
-  (:data:`~.paper002.HYBRID_ENCODER`: 12-bit encoder, ESO told the measured interaction
+  (:data:`~.hybrid_force.HYBRID_ENCODER`: 12-bit encoder, ESO told the measured interaction
   torque). The report computes hybrid.py's force-rate condition c·K2·B < 1 for these cuffs
   (B the coupling's joint damping, :func:`cuff_joint_damping`) with the defaults' bounded
   K̄2* and with the unbounded design K2* (which violates it).
@@ -82,6 +82,7 @@ Decisions where the brief and the papers are silent, and why:
   numbers are not comparable with the papers', and the report says so at the top.
 """
 
+from exocore.lab.reproduce.acl_thosmc import PAPER_000_SIMULATION, experiment_acl
 from exocore.lab.reproduce.comparison import (
     LABELS,
     concordant_pairs,
@@ -95,8 +96,7 @@ from exocore.lab.reproduce.comparison import (
 )
 from exocore.lab.reproduce.experiment import ExperimentOutcome, ReproduceOptions
 from exocore.lab.reproduce.figures import FigureWriter, Line, Panel, envelope_decimate
-from exocore.lab.reproduce.paper000 import PAPER_000_SIMULATION, experiment_acl
-from exocore.lab.reproduce.paper001 import (
+from exocore.lab.reproduce.gait_antsmc import (
     FIG12_K_SCALES,
     FIGS_7_10_Q0,
     PAPER_001_TABLE_III,
@@ -107,7 +107,7 @@ from exocore.lab.reproduce.paper001 import (
     experiment_table3,
     with_initial_position,
 )
-from exocore.lab.reproduce.paper002 import cuff_joint_damping, experiment_hybrid
+from exocore.lab.reproduce.hybrid_force import cuff_joint_damping, experiment_hybrid
 from exocore.lab.reproduce.report import (
     EXPERIMENTS,
     REPORT_SCHEMA,

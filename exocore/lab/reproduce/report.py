@@ -12,11 +12,15 @@ from typing import Any
 
 import numpy as np
 
+from exocore.lab.reproduce.acl_thosmc import experiment_acl
 from exocore.lab.reproduce.experiment import ExperimentOutcome, ReproduceOptions
 from exocore.lab.reproduce.figures import FigureWriter
-from exocore.lab.reproduce.paper000 import experiment_acl
-from exocore.lab.reproduce.paper001 import experiment_fig12, experiment_figs7_10, experiment_table3
-from exocore.lab.reproduce.paper002 import experiment_hybrid
+from exocore.lab.reproduce.gait_antsmc import (
+    experiment_fig12,
+    experiment_figs7_10,
+    experiment_table3,
+)
+from exocore.lab.reproduce.hybrid_force import experiment_hybrid
 from exocore.metrics import SCHEMA_VERSION
 from exocore.validation import ConfigError
 

@@ -316,7 +316,7 @@ class PreviewOut(BaseModel):
     legs_run: list[str]
     bilateral_note: str | None
     violations: list[dict[str, Any]] = Field(
-        description="every limit broken: the core's (exocore.preview.preview_limits, "
+        description="every limit broken: the core's (exocore.limits_preview.preview_limits, "
                     "source 'core') and the closed loop's (source 'simulation')")
     warnings: list[dict[str, Any]] = Field(
         default_factory=list, description="the core's near-limit predictions (do not fail)")

@@ -37,8 +37,8 @@ from server.app.core.schemas import (
 from server.app.routers.routines import custom_routine_for
 from server.app.services import exports, recordings
 from server.app.services.live_sessions import SessionEndedError
-from server.app.services.preview import preview
 from server.app.services.session_configs import PlannedSession, plan_session
+from server.app.services.session_preview import preview
 
 router = APIRouter(prefix="/api/v1/sessions", tags=["sessions"], responses=answers(401))
 

@@ -35,7 +35,7 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.routines.acl import AclStraightLegExtension
 from exocore.routines.base import REF_WIDTH, MappedRoutine, SessionTrajectory
 from exocore.routines.gait import TWO_PI, GaitTrajectory

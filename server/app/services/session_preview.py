@@ -3,7 +3,7 @@ exact configuration simulated on the patient's model.
 
 Two sources, each for what it can know:
 
-* **the core's limits** — :func:`exocore.preview.preview_limits` (the one definition of
+* **the core's limits** — :func:`exocore.limits_preview.preview_limits` (the one definition of
   "the limits a configuration would violate", shared with the CLI and the controller lab):
   a refused configuration, the predicted peak torque per joint (inverse dynamics of the
   patient's true model along the whole session trajectory, plus the disturbance's bound)
@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from exocore.preview import TARGET_KINDS, LimitViolation, PreviewResult, preview_limits
+from exocore.limits_preview import TARGET_KINDS, LimitViolation, PreviewResult, preview_limits
 from exocore.runtime.session_runtime import RuntimeConfig, safety_limits
 from exocore.session import SessionResult, run_session
 from exocore.validation import ConfigError
@@ -74,7 +74,7 @@ def core_limits(runtime: RuntimeConfig, rehearsal: SessionResult | None = None
     very session when the caller has run it (the core judges it instead of running its own);
     without it only the core's static checks run.
 
-    Decision: a miss of the clinical targets (:data:`exocore.preview.TARGET_KINDS`: tracking
+    Decision: a miss of the clinical targets (:data:`exocore.limits_preview.TARGET_KINDS`: tracking
     MAE above 0.5°, chattering above 250 N·m/s) is served as a warning, not a violation. It
     makes the configuration recognisable before it runs without refusing a
     hardware start the therapist may still want; safety limits stay violations."""

@@ -18,8 +18,8 @@ import numba as nb
 import numpy as np
 from numba import types
 
-from exocore.compiled import KERNEL_OPTIONS
 from exocore.controllers.base import CONTROLLER_FN, N_AUX
+from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.joint_effects import U_ACTUATOR, U_INPUT, U_JOINT
 from exocore.models.rk4 import rk4_step
 from exocore.simulator import PLANT_FN, observer_update

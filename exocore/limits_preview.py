@@ -80,7 +80,7 @@ import numpy as np
 
 from exocore.metrics import window_mask
 from exocore.models.two_link import TwoLinkParams
-from exocore.routines.compiled import session_reference
+from exocore.routines.reference_kernel import session_reference
 from exocore.session.config import SessionConfig
 from exocore.session.plan import SessionPlan, build_session
 from exocore.session.result import SessionResult, run_session
