@@ -32,6 +32,7 @@ test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest
+	cd web && node --test tests/
 
 # The live session in the browser alone (real-time loop, E-STOP within 1 s; also in `make test`).
 test-live: $(STAMP) browser

@@ -1,6 +1,7 @@
 // Charts with uPlot (from npm at install time): live, replay (with compare) and progress.
 import uPlot from "/node_modules/uplot/dist/uPlot.esm.js";
 import { h } from "./dom.js";
+import { alignLegs, appendSamples, chartSize, columns, deg, legBuffer, overlayNearest, progressSeries, romJointsAndLegs, trimBuffer } from "./chart-data.js";
 
 // Colours with at least 3:1 contrast on white (WCAG 2.1 non-text contrast).
 const ACTUAL = "#1f4fa3";
@@ -22,10 +23,7 @@ const PAINT_LOG = 2000;
 // the 3D view and the heartbeat's messages share.
 const PAINT_HZ = 30;
 
-function size(el) {
-  const w = Math.max(280, Math.floor((el.clientWidth || 560) - 8));
-  return { width: w, height: 150 };
-}
+const size = (el) => chartSize(el.clientWidth);
 
 function makePlot(container, title, series, data) {
   const plot = new uPlot({
@@ -52,9 +50,7 @@ export class LiveCharts {
     this.joints = joints;
     this.legs = legs;
     this.element = h("div", { class: "charts", id: "live-charts" });
-    this.buf = Object.fromEntries(legs.map((leg) => [leg, {
-      t: [], q: joints.map(() => []), qr: joints.map(() => []), err: joints.map(() => []), tau: joints.map(() => []), wall: [],
-    }]));
+    this.buf = Object.fromEntries(legs.map((leg) => [leg, legBuffer(joints)]));
     this.plots = [];
     this.dirty = false;
   }
@@ -90,42 +86,17 @@ export class LiveCharts {
 
   push(msg) {
     const b = this.buf[msg.leg] || this.buf[this.legs[0]];
-    for (let k = 0; k < msg.t.length; k++) {
-      b.t.push(msg.t[k]);
-      b.wall.push(msg.wall ? msg.wall[k] : null);
-      this.joints.forEach((_, i) => {
-        const q = msg.q_deg[k][i];
-        const qr = msg.q_ref_deg[k][i];
-        b.q[i].push(q); b.qr[i].push(qr); b.err[i].push(q === null || qr === null ? null : qr - q);
-        b.tau[i].push(msg.tau[k][i]);
-      });
-    }
-    const t1 = b.t.at(-1);
-    let cut = 0;
-    while (cut < b.t.length && (b.t[cut] < t1 - WINDOW_S || b.t.length - cut > MAX_POINTS)) cut++;
-    if (cut) {
-      b.t.splice(0, cut); b.wall.splice(0, cut);
-      for (const arr of [b.q, b.qr, b.err, b.tau]) arr.forEach((a) => a.splice(0, cut));
-    }
+    appendSamples(b, msg, this.joints.length);
+    trimBuffer(b, WINDOW_S, MAX_POINTS);
     stats.samples += msg.t.length;
     stats.lastSampleWall = msg.wall ? msg.wall.at(-1) : null;
     stats.lastReceivedAt = performance.now();
     this.dirty = true;
   }
 
-  /** The legs' buffers cut to the samples every leg has (they arrive leg by leg, with the
-   * same periods: the decimation picks by period index). */
+  /** The legs' buffers cut to the samples every leg has (see chart-data.js alignLegs). */
   aligned() {
-    const bufs = this.legs.map((leg) => this.buf[leg]);
-    if (bufs.some((b) => !b.t.length)) return null;
-    const tEnd = Math.min(...bufs.map((b) => b.t.at(-1)));
-    const ends = bufs.map((b) => { let e = b.t.length - 1; while (e > 0 && b.t[e] > tEnd) e--; return e + 1; });
-    const n = Math.min(...ends);
-    return bufs.map((b, k) => {
-      const a = ends[k] - n;
-      const cut = (arr) => arr.slice(a, ends[k]);
-      return { t: cut(b.t), wall: b.wall[ends[k] - 1], q: b.q.map(cut), qr: b.qr.map(cut), err: b.err.map(cut), tau: b.tau.map(cut) };
-    });
+    return alignLegs(this.legs.map((leg) => this.buf[leg]));
   }
 
   paint() {
@@ -146,12 +117,6 @@ export class LiveCharts {
   }
 }
 
-function columns(legData, key, i) {
-  const rows = legData[key];
-  if (!rows) return [];
-  return Array.isArray(rows[0]) ? rows.map((r) => r[i]) : (rows[i] || []);
-}
-
 /** Replay charts of one session's recording, a cursor at the scrubber, an optional overlay. */
 export function replayCharts(joints, leg) {
   const element = h("div", { class: "charts", id: "replay-charts" });
@@ -161,10 +126,7 @@ export function replayCharts(joints, leg) {
     const d = [leg.t, columns(leg, "q_deg", i), columns(leg, "q_ref_deg", i)];
     if (other) {
       // Overlay: the other session resampled onto this one's time axis (nearest sample).
-      const ot = other.t;
-      const oq = columns(other, "q_deg", i);
-      let k = 0;
-      d.push(leg.t.map((tt) => { while (k < ot.length - 1 && ot[k + 1] <= tt) k++; return tt <= ot.at(-1) ? oq[k] : null; }));
+      d.push(overlayNearest(leg.t, other.t, columns(other, "q_deg", i)));
     } else d.push(leg.t.map(() => null));
     return d;
   };
@@ -199,15 +161,7 @@ export function progressChart(progress) {
   const items = progress.sessions || [];
   if (!items.length) return null;
   const box = h("figure", { class: "chart", "aria-label": "Tracking error, session length, pain and comfort across sessions" });
-  const x = items.map((_, i) => i + 1);
-  const mean = (s, key) => {
-    const v = Object.values(s.joints || {}).map((j) => j[key]).filter((y) => y !== null && y !== undefined);
-    return v.length ? v.reduce((a, b) => a + b, 0) / v.length : null;
-  };
-  const rms = items.map((s) => mean(s, "tracking_rmse_deg"));
-  const minutes = items.map((s) => (s.duration_s ? s.duration_s / 60 : null));
-  const pain = items.map((s) => s.pain_score ?? null);
-  const comfort = items.map((s) => s.comfort_score ?? null);
+  const { x, rms, minutes, pain, comfort } = progressSeries(items);
   queueMicrotask(() => new uPlot({
     title: `${items.length} sessions: tracking error, length, pain and comfort`, width: 560, height: 200,
     scales: { x: { time: false } },
@@ -224,7 +178,6 @@ export function progressChart(progress) {
 // The ROM charts' leg colours (3:1 on white) and the bands' fills (the lines carry the contrast).
 const REACHED = { left: ACTUAL, right: TORQUE };
 const EFFECTIVE_FILL = "rgba(26, 127, 55, 0.13)";
-const deg = (rad) => (rad === null || rad === undefined ? null : (rad * 180) / Math.PI);
 
 /** The ROM reached per session, one chart per joint: per session and leg a bar from the
  * lowest to the highest measured angle, over the effective ROM (a band) and the patient's
@@ -232,15 +185,7 @@ const deg = (rad) => (rad === null || rad === undefined ? null : (rad * 180) / M
  * figures are radians. Returns null when no session reports a ROM. */
 export function romProgressCharts(progress) {
   const items = progress.sessions || [];
-  const joints = [];
-  const legs = [];
-  for (const s of items) {
-    for (const j of Object.values(s.joints || {})) {
-      if (!joints.includes(j.joint)) joints.push(j.joint);
-      if (j.rom_reached_rad && !legs.includes(j.leg)) legs.push(j.leg);
-    }
-  }
-  legs.sort();
+  const { joints, legs } = romJointsAndLegs(items);
   if (!legs.length) return null;
   const element = h("div", { class: "rom-progress", id: "rom-progress" });
   const legend = h("p", { class: "legend" },
@@ -302,9 +247,8 @@ export function romProgressCharts(progress) {
       ctx.restore();
     };
     queueMicrotask(() => {
-      const w = Math.max(280, Math.floor((box.clientWidth || 380) - 8));
       window.exoProgressCharts[joint] = new uPlot({
-        title: `${joint}: ROM reached per session [°]`, width: w, height: 220,
+        title: `${joint}: ROM reached per session [°]`, ...chartSize(box.clientWidth, 380, 220),
         scales: { x: { time: false, range: () => [0.5, n + 0.5] } },
         axes: [{ label: "session", incrs: [1, 2, 5, 10, 20, 50], values: (u, vals) => vals.map((v) => (Number.isInteger(v) ? String(v) : "")) },
           { label: "°" }],

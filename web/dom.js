@@ -70,14 +70,14 @@ export function fieldLabel(name, p, parentUnit) {
 }
 
 /** A field name in words, abbreviations in capitals: "acl_grade" → "ACL grade". */
-function inWords(name) {
+export function inWords(name) {
   const text = name.replaceAll("_", " ").replace(/\brom\b/gi, "ROM").replace(/\bacl\b/gi, "ACL");
   return text[0].toUpperCase() + text.slice(1);
 }
 
 /** The name an error message gives a field: its label, after its parents' names for a
  * nested one ("Torque caps knee", "ROM knee min"), so that it says which of several. */
-function errorName(path, name) {
+export function errorName(path, name) {
   const parents = path.split(".").slice(0, -1);
   if (!parents.length) return name;
   const lead = inWords(parents.join(" "));
@@ -112,7 +112,7 @@ export function fieldFromSchema(root, path, name, prop, value, parentUnit) {
     h("span", { class: "field-error", id: `${id}-error`, "aria-live": "polite" }));
 }
 
-function rangeText(p, unit) {
+export function rangeText(p, unit) {
   const lo = p.minimum ?? p.exclusiveMinimum;
   const hi = p.maximum ?? p.exclusiveMaximum;
   if (lo === undefined && hi === undefined) return "";
