@@ -31,8 +31,8 @@ demo: $(STAMP)
 test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest
 	cd web && node --test tests/
+	$(BIN)/python -m pytest
 
 # The live session in the browser alone (real-time loop, E-STOP within 1 s; also in `make test`).
 test-live: $(STAMP) browser

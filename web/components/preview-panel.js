@@ -1,0 +1,26 @@
+// The new-session preview's result: the exact configuration simulated on the patient's
+// model, per joint against the actuator's and the patient's limits.
+import { h } from "../dom.js";
+import { fmt } from "../format.js";
+
+/** The panel, before any preview ran. */
+export function previewPanel() {
+  return h("section", { class: "card", id: "preview", "aria-live": "polite" }, h("h2", {}, "Preview"),
+    h("p", {}, "Run a preview: the exact configuration simulated on the patient's model."));
+}
+
+/** Show a preview's result (POST /sessions/preview) in the panel. */
+export function renderPreview(out, res) {
+  const rows = Object.entries(res.joints || {}).map(([joint, j]) => h("tr", {},
+    h("th", { scope: "row" }, joint),
+    h("td", { class: j.torque_use > 1 ? "error" : "" }, fmt(j.peak_torque_nm)),
+    h("td", {}, `${fmt(j.patient_cap_nm)} (actuator ${fmt(j.actuator_limit_nm)})`),
+    h("td", {}, `${(j.reached_deg || []).map(fmt).join(" … ")} of ${(j.effective_rom_deg || []).map(fmt).join(" … ")}`),
+    h("td", {}, `${fmt(j.tracking_rms_deg)} (max ${fmt(j.tracking_max_deg)})`)));
+  out.replaceChildren(...[h("h2", {}, "Preview"),
+    h("p", { class: res.passed ? "ok" : "error", id: "preview-result" }, res.passed ? "Passed: within the actuator and patient limits." : "Did not pass."),
+    res.bilateral_note ? h("p", { class: "hint" }, res.bilateral_note) : null,
+    h("table", { class: "list" }, h("thead", {}, h("tr", {}, ...["Joint", "Peak torque [N·m]", "Cap [N·m]", "Reached of effective ROM [°]", "Tracking RMS [°]"].map((c) => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, ...rows)),
+    res.violations && res.violations.length ? h("ul", { class: "violations" }, ...res.violations.map((v) => h("li", {}, v.message || JSON.stringify(v)))) : null].filter(Boolean));
+}

@@ -1,0 +1,54 @@
+// A patient's page: profile, ROM, sessions, progress and profile versions.
+import { get } from "../api.js";
+import { progressChart, romProgressCharts } from "../charts.js";
+import { h } from "../dom.js";
+import { sessionHref, when } from "../format.js";
+import { facts, show, title } from "../components/page.js";
+import { romSection } from "../components/rom-bars.js";
+
+export async function render(root, { id }) {
+  const [patient, devices, sessions, versions, progress] = await Promise.all([
+    get(`/patients/${id}`), get("/devices"), get(`/sessions?patient_id=${id}&limit=100`),
+    get(`/patients/${id}/versions`).catch(() => []), get(`/patients/${id}/progress`).catch(() => null)]);
+  const p = patient.profile;
+  show(root, title(`Patient ${patient.code}`),
+    h("div", { class: "toolbar" },
+      h("a", { class: "button primary", href: `#/patients/${id}/new-session` }, "New session"),
+      h("a", { class: "button", href: `#/patients/${id}/edit` }, "Edit profile")),
+    h("section", { class: "card", "aria-labelledby": "profile-h" }, h("h2", { id: "profile-h" }, "Profile"),
+      h("dl", { class: "facts" }, ...facts([
+        ["Name", patient.name || "—"], ["Sex", p.sex], ["Birth year", p.birth_year ?? "—"],
+        ["Height", `${p.height_m} m`], ["Mass", `${p.mass_kg} kg`], ["Affected side", p.affected_side],
+        ["Diagnosis", p.diagnosis || "—"], ["ACL grade", p.acl_grade ?? "—"],
+        ["Thigh / shank / foot", [p.thigh_m, p.shank_m, p.foot_m].map((v) => (v ? `${v} m` : "est.")).join(" / ")],
+      ]))),
+    romSection(p, devices.devices),
+    sessionHistory(sessions.items),
+    progressSection(progress),
+    h("section", { class: "card", "aria-labelledby": "versions-h" }, h("h2", { id: "versions-h" }, "Profile versions"),
+      h("ol", {}, ...versions.map((v) => h("li", {}, `v${v.version} · ${when(v.changed_at)}`)))));
+  return () => {};
+}
+
+function sessionHistory(items) {
+  return h("section", { class: "card", "aria-labelledby": "history-h" }, h("h2", { id: "history-h" }, "Sessions"),
+    items.length ? h("table", { class: "list" },
+      h("thead", {}, h("tr", {}, ...["#", "When", "Routine", "Legs", "Status", ""].map((c) => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, ...items.map((s) => h("tr", {},
+        h("td", {}, String(s.id)),
+        h("td", {}, when(s.created_at)),
+        h("td", {}, s.routine), h("td", {}, s.legs_run),
+        h("td", {}, h("span", { class: `status ${s.status}` }, s.status)),
+        h("td", {}, h("a", { href: sessionHref(s) }, "Open"))))))
+      : h("p", {}, "No sessions yet."));
+}
+
+function progressSection(progress) {
+  const sec = h("section", { class: "card", "aria-labelledby": "progress-h" }, h("h2", { id: "progress-h" }, "Progress"));
+  const chart = progress ? progressChart(progress) : null;
+  sec.append(chart || h("p", {}, "Progress appears after the first completed session."));
+  const rom = progress ? romProgressCharts(progress) : null;
+  if (rom) sec.append(h("h3", {}, "Range of motion reached"), rom);
+  else if (chart) sec.append(h("p", { class: "hint" }, "No session recorded its ROM reached yet (sessions before this console version have none)."));
+  return sec;
+}
