@@ -97,8 +97,8 @@ def simulate_plan(plan: SessionPlan) -> dict[str, SimulationResult]:
     for i, lp in enumerate(plan.legs):
         n = round(lp.trajectory.duration / cfg.dt) + 1
         t = np.arange(n) * cfg.dt
-        # One compiled pass (routines/reference_kernel.py); the papers' runs keep the NumPy reference
-        # bit for bit (the two differ by an ulp during the gait's ramp, see there).
+        # One compiled pass (routines/reference_kernel.py); the papers' runs keep the NumPy
+        # reference bit for bit (the two differ by an ulp during the gait's ramp, see there).
         ref = (lp.trajectory.evaluate(t) if cfg.paper_conditions
                else session_reference(lp.trajectory, t))
         aux = None if lp.force_reference is None else aux_reference(lp.force_reference, t)
