@@ -214,11 +214,11 @@ def test_chunks_written_by_the_previous_lz4_encoder_still_decode() -> None:
 
 def _session_with_chunks(app: Any, codecs: dict[str, list[str]]) -> tuple[int, dict]:
     store = app.state.console.store
-    admin = store.user_by_name("admin")
-    pid = store.list_patients(admin["clinic_id"], None, 0, 10, False)[0][0]["id"]
+    admin = app.state.console.accounts.user_by_name("admin")
+    pid = store.list_patients(admin.clinic_id, None, 0, 10, False)[0][0]["id"]
     sid = store.create_session(
-        patient_id=pid, clinic_id=admin["clinic_id"], patient_version=1,
-        created_by=admin["id"], status="finished", routine="gait", device="sim",
+        patient_id=pid, clinic_id=admin.clinic_id, patient_version=1,
+        created_by=admin.id, status="finished", routine="gait", device="sim",
         pace="fast", legs_requested="both", legs_run="both",
         config={"session": {"routine": "gait"}}, config_hash="x", software_version="test")
     rows, legs = _rows(np.random.default_rng(9), codecs)

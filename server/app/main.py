@@ -127,7 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if settings.demo:
             from server.app.services.demo import seed_demo
             seed_demo(console)
-        if store.count_users() == 0:
+        if console.accounts.count_users() == 0:
             console.new_setup_token()
             logger.warning("no administrator yet: open %s to create one (one-time link)",
                            setup_link(console))

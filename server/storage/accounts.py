@@ -119,6 +119,9 @@ class Accounts:
         return [Clinic(int(r[0]), str(r[1]), float(r[2])) for r in rows]
 
     # -- users ------------------------------------------------------------------------------
+    def count_users(self) -> int:
+        return int(self.db.read(lambda c: c.execute("SELECT COUNT(*) FROM users").fetchone()[0]))
+
     def create_system_admin(self, clinic: str, username: str, password_hash: str) -> int:
         """The setup account and its clinic, in one transaction; refused once any user
         exists (the setup link is one-time)."""

@@ -1,4 +1,6 @@
-"""Every SQL statement of the console, behind plain methods (rows come back as dicts).
+"""Patients, previews, sessions, samples, events and audit writes behind plain methods (rows
+come back as dicts); clinics, users, credentials and the audit's reads are
+:mod:`server.storage.accounts`, with typed rows.
 
 The routes never see SQL: a clinic-wide PostgreSQL store can implement the same methods.
 JSON columns (profiles, configurations, metrics, details) are decoded on the way out.
@@ -52,104 +54,6 @@ def _dump(value: Any) -> str:
 class Store:
     def __init__(self, db: Database) -> None:
         self.db = db
-
-    # -- clinics and users ------------------------------------------------------------------
-    def count_users(self) -> int:
-        return int(self.db.read(lambda c: c.execute("SELECT COUNT(*) FROM users").fetchone()[0]))
-
-    def create_admin_with_clinic(self, clinic: str, username: str, password_hash: str) -> int:
-        """The first administrator and their clinic, in one transaction; refused once any
-        user exists (the setup link is one-time)."""
-        def fn(c: sqlite3.Connection) -> int:
-            if c.execute("SELECT COUNT(*) FROM users").fetchone()[0]:
-                raise PermissionError("setup has already been done")
-            now = time.time()
-            cid = c.execute("INSERT INTO clinics (name, created_at) VALUES (?, ?)",
-                            (clinic, now)).lastrowid
-            uid = c.execute("INSERT INTO users (clinic_id, username, password_hash, role, "
-                            "created_at) VALUES (?, ?, ?, 'admin', ?)",
-                            (cid, username, password_hash, now)).lastrowid
-            return int(uid or 0)
-        return self.db.write(fn)
-
-    def create_clinic(self, name: str) -> int:
-        return int(self.db.write(lambda c: c.execute(
-            "INSERT INTO clinics (name, created_at) VALUES (?, ?)", (name, time.time())
-        ).lastrowid or 0))
-
-    def list_clinics(self) -> list[dict[str, Any]]:
-        return _rows(self.db.read(lambda c: c.execute(
-            "SELECT id, name, created_at FROM clinics ORDER BY id").fetchall()))
-
-    def get_clinic(self, clinic_id: int) -> dict[str, Any] | None:
-        return _row(self.db.read(lambda c: c.execute(
-            "SELECT id, name, created_at FROM clinics WHERE id = ?", (clinic_id,)).fetchone()))
-
-    def create_user(self, clinic_id: int, username: str, password_hash: str, role: str) -> int:
-        return int(self.db.write(lambda c: c.execute(
-            "INSERT INTO users (clinic_id, username, password_hash, role, created_at) "
-            "VALUES (?, ?, ?, ?, ?)", (clinic_id, username, password_hash, role, time.time())
-        ).lastrowid or 0))
-
-    def set_password_hash(self, user_id: int, password_hash: str) -> None:
-        self.db.write(lambda c: c.execute("UPDATE users SET password_hash = ? WHERE id = ?",
-                                          (password_hash, user_id)))
-
-    def set_user_disabled(self, user_id: int, disabled: bool) -> None:
-        def fn(c: sqlite3.Connection) -> None:
-            c.execute("UPDATE users SET disabled = ? WHERE id = ?", (int(disabled), user_id))
-            if disabled:
-                c.execute("DELETE FROM web_sessions WHERE user_id = ?", (user_id,))
-        self.db.write(fn)
-
-    def user_by_name(self, username: str) -> dict[str, Any] | None:
-        return _row(self.db.read(lambda c: c.execute(
-            "SELECT * FROM users WHERE username = ?", (username,)).fetchone()))
-
-    def get_user(self, user_id: int) -> dict[str, Any] | None:
-        return _row(self.db.read(lambda c: c.execute(
-            "SELECT * FROM users WHERE id = ?", (user_id,)).fetchone()))
-
-    def list_users(self) -> list[dict[str, Any]]:
-        return _rows(self.db.read(lambda c: c.execute(
-            "SELECT id, clinic_id, username, role, disabled, created_at FROM users "
-            "ORDER BY id").fetchall()))
-
-    # -- credentials ------------------------------------------------------------------------
-    def create_web_session(self, token_hash: str, user_id: int, csrf: str,
-                           expires_at: float) -> None:
-        self.db.write(lambda c: c.execute(
-            "INSERT INTO web_sessions (token_hash, user_id, csrf, created_at, expires_at) "
-            "VALUES (?, ?, ?, ?, ?)", (token_hash, user_id, csrf, time.time(), expires_at)))
-
-    def web_session(self, token_hash: str) -> dict[str, Any] | None:
-        return _row(self.db.read(lambda c: c.execute(
-            "SELECT s.csrf, s.expires_at, u.* FROM web_sessions s JOIN users u "
-            "ON u.id = s.user_id WHERE s.token_hash = ?", (token_hash,)).fetchone()))
-
-    def delete_web_session(self, token_hash: str) -> None:
-        self.db.write(lambda c: c.execute("DELETE FROM web_sessions WHERE token_hash = ?",
-                                          (token_hash,)))
-
-    def create_api_token(self, user_id: int, name: str, token_hash: str) -> int:
-        return int(self.db.write(lambda c: c.execute(
-            "INSERT INTO api_tokens (user_id, name, token_hash, created_at) VALUES (?, ?, ?, ?)",
-            (user_id, name, token_hash, time.time())).lastrowid or 0))
-
-    def list_api_tokens(self, user_id: int) -> list[dict[str, Any]]:
-        return _rows(self.db.read(lambda c: c.execute(
-            "SELECT id, name, created_at, revoked_at FROM api_tokens WHERE user_id = ? "
-            "ORDER BY id", (user_id,)).fetchall()))
-
-    def revoke_api_token(self, user_id: int, token_id: int) -> bool:
-        return bool(self.db.write(lambda c: c.execute(
-            "UPDATE api_tokens SET revoked_at = ? WHERE id = ? AND user_id = ? "
-            "AND revoked_at IS NULL", (time.time(), token_id, user_id)).rowcount))
-
-    def user_by_api_token(self, token_hash: str) -> dict[str, Any] | None:
-        return _row(self.db.read(lambda c: c.execute(
-            "SELECT u.* FROM api_tokens t JOIN users u ON u.id = t.user_id "
-            "WHERE t.token_hash = ? AND t.revoked_at IS NULL", (token_hash,)).fetchone()))
 
     # -- patients ---------------------------------------------------------------------------
     def create_patient(self, clinic_id: int, code: str, name: str | None,
@@ -380,17 +284,3 @@ class Store:
             "INSERT INTO audit (at, user_id, action, object_type, object_id, detail) VALUES "
             "(?, ?, ?, ?, ?, ?)",
             (time.time(), user_id, action, object_type, object_id, _dump(detail or {}))))
-
-    def list_audit(self, offset: int, limit: int, object_type: str | None = None
-                   ) -> tuple[list[dict[str, Any]], int]:
-        where, args = "1 = 1", []
-        if object_type:
-            where, args = "object_type = ?", [object_type]
-
-        def fn(c: sqlite3.Connection) -> tuple[list[dict[str, Any]], int]:
-            total = int(c.execute(f"SELECT COUNT(*) FROM audit WHERE {where}",
-                                  args).fetchone()[0])
-            rows = c.execute(f"SELECT * FROM audit WHERE {where} ORDER BY id DESC LIMIT ? "
-                             "OFFSET ?", [*args, limit, offset]).fetchall()
-            return _rows(rows), total
-        return self.db.read(fn)

@@ -71,14 +71,15 @@ def result_records(result: SessionResult, leg: str) -> np.ndarray:
 
 def seed_demo(console: Console) -> None:
     store = console.store
-    if store.user_by_name(DEMO_USER) is not None:
+    accounts = console.accounts
+    if accounts.user_by_name(DEMO_USER) is not None:
         return
-    admin = store.user_by_name("demo-admin")
-    clinic_id = admin["clinic_id"] if admin else store.create_clinic(DEMO_CLINIC)
+    admin = accounts.user_by_name("demo-admin")
+    clinic_id = admin.clinic_id if admin else accounts.create_clinic(DEMO_CLINIC).id
     hashed = console.passwords.hash(DEMO_PASSWORD)
     if admin is None:
-        store.create_user(clinic_id, "demo-admin", hashed, "admin")
-    uid = store.create_user(clinic_id, DEMO_USER, hashed, "therapist")
+        accounts.create_user(clinic_id, "demo-admin", hashed, "admin")
+    uid = accounts.create_user(clinic_id, DEMO_USER, hashed, "therapist")
     for doc in PATIENTS:
         profile = PatientIn(**doc).model_dump(mode="json")
         pid = store.create_patient(clinic_id, doc["code"], None, profile, uid)
