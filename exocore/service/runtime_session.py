@@ -25,6 +25,7 @@ from exocore.lifecycle import STATES, Command, Fault, SessionState
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts
+from exocore.service.loop_health import loop_health
 
 
 def session_fault(last: list[int]) -> Fault:
@@ -235,7 +236,9 @@ class RuntimeSession:
 
 def runtime_summary(config: RuntimeConfig, outcome: dict[str, Any] | None, samples: np.ndarray,
                     flight_code: int, flight_samples: int) -> dict[str, Any]:
-    """The JSON report of a runtime session (SI; lateness in µs as named)."""
+    """The JSON report of a runtime session (SI; lateness in µs as named), with the loop's
+    health (:func:`~exocore.service.loop_health.loop_health`; ``partial`` when the loop's
+    outcome never came)."""
     # A bilateral session records both legs per period (the ``leg`` column); their states
     # agree, so the sequence is read from one leg.
     legs = {name: samples[samples["leg"] == code] for name, code in LEG_CODES.items()
@@ -256,4 +259,5 @@ def runtime_summary(config: RuntimeConfig, outcome: dict[str, Any] | None, sampl
         "flight_recorder": {"fault": flight_code, "samples": flight_samples},
         "lateness_us": {"p50": float(np.percentile(lat, 50)),
                         "p99_9": float(np.percentile(lat, 99.9)), "max": float(lat.max())},
+        "loop_health": loop_health(outcome, samples).to_dict(),
     }

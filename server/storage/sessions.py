@@ -63,6 +63,9 @@ class SessionRow:
     comfort_score: int | None
     #: The Unix time of the newest stored sample (moved by each chunk's write).
     last_sample_at: float | None
+    #: The loop's health (exocore.service.loop_health.LoopHealth.to_dict); None: not yet
+    #: computed (running, or recorded before the column existed).
+    loop_health: dict[str, Any] | None
 
 
 _BY_ID = (
@@ -70,7 +73,7 @@ _BY_ID = (
     "pace, legs_requested, legs_run, config, config_hash, software_version, preview_id, "
     "rate_hz, internal_names, created_at, started_at, ended_at, fault, fault_message, "
     "stop_category, skipped_periods, outcome, metrics, notes, pain_score, comfort_score, "
-    "last_sample_at FROM sessions WHERE id = ?")
+    "last_sample_at, loop_health FROM sessions WHERE id = ?")
 _COUNT_LISTED = ("SELECT COUNT(*) FROM sessions WHERE clinic_id = ? "
                  "AND (? IS NULL OR patient_id = ?) AND (? IS NULL OR status = ?)")
 _LISTED = (
@@ -78,7 +81,7 @@ _LISTED = (
     "pace, legs_requested, legs_run, config, config_hash, software_version, preview_id, "
     "rate_hz, internal_names, created_at, started_at, ended_at, fault, fault_message, "
     "stop_category, skipped_periods, outcome, metrics, notes, pain_score, comfort_score, "
-    "last_sample_at FROM sessions WHERE clinic_id = ? "
+    "last_sample_at, loop_health FROM sessions WHERE clinic_id = ? "
     "AND (? IS NULL OR patient_id = ?) AND (? IS NULL OR status = ?) "
     "ORDER BY id DESC LIMIT ? OFFSET ?")
 
@@ -93,7 +96,8 @@ def _session(r: sqlite3.Row) -> SessionRow:
         created_at=float(r[17]), started_at=r[18], ended_at=r[19], fault=r[20],
         fault_message=r[21], stop_category=r[22], skipped_periods=r[23],
         outcome=json_text.load_or_none(r[24]), metrics=json_text.load_or_none(r[25]),
-        notes=str(r[26]), pain_score=r[27], comfort_score=r[28], last_sample_at=r[29])
+        notes=str(r[26]), pain_score=r[27], comfort_score=r[28], last_sample_at=r[29],
+        loop_health=json_text.load_or_none(r[30]))
 
 
 def _changed(value: Any) -> tuple[int, Any]:
@@ -114,20 +118,22 @@ class Sessions:
                created_at: float | None = None, started_at: float | None = None,
                ended_at: float | None = None, skipped_periods: int | None = None,
                metrics: dict[str, Any] | None = None, notes: str = "",
-               pain_score: int | None = None, comfort_score: int | None = None) -> int:
+               pain_score: int | None = None, comfort_score: int | None = None,
+               loop_health: dict[str, Any] | None = None) -> int:
         """A new session (the API's: ``starting``; the demo's: a finished recording)."""
         values = (patient_id, clinic_id, patient_version, created_by, status, routine, device,
                   pace, legs_requested, legs_run, json_text.dump(config), config_hash,
                   software_version, preview_id, rate_hz, json_text.dump_or_none(internal_names),
                   time.time() if created_at is None else created_at, started_at, ended_at,
                   skipped_periods, json_text.dump_or_none(metrics), notes, pain_score,
-                  comfort_score)
+                  comfort_score, json_text.dump_or_none(loop_health))
         return int(self.db.write(lambda c: c.execute(
             "INSERT INTO sessions (patient_id, clinic_id, patient_version, created_by, status, "
             "routine, device, pace, legs_requested, legs_run, config, config_hash, "
             "software_version, preview_id, rate_hz, internal_names, created_at, started_at, "
-            "ended_at, skipped_periods, metrics, notes, pain_score, comfort_score) VALUES "
-            "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "ended_at, skipped_periods, metrics, notes, pain_score, comfort_score, "
+            "loop_health) VALUES "
+            "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             values).lastrowid or 0))
 
     def mark_ready(self, session_id: int, internal_names: list[str]) -> None:
@@ -163,14 +169,26 @@ class Sessions:
     def end(self, session_id: int, *, status: str, ended_at: float, fault: str | None,
             fault_message: str | None, stop_category: str | None,
             skipped_periods: int | None, outcome: dict[str, Any] | None,
-            metrics: dict[str, Any] | None) -> None:
-        """The loop has exited: its final status, outcome and the recording's metrics."""
+            metrics: dict[str, Any] | None, loop_health: dict[str, Any] | None = None
+            ) -> None:
+        """The loop has exited: its final status, outcome, the recording's metrics and the
+        loop's health."""
         params = (status, ended_at, fault, fault_message, stop_category, skipped_periods,
-                  json_text.dump_or_none(outcome), json_text.dump_or_none(metrics), session_id)
+                  json_text.dump_or_none(outcome), json_text.dump_or_none(metrics),
+                  json_text.dump_or_none(loop_health), session_id)
         self.db.write(lambda c: c.execute(
             "UPDATE sessions SET status = ?, ended_at = ?, fault = ?, fault_message = ?, "
-            "stop_category = ?, skipped_periods = ?, outcome = ?, metrics = ? WHERE id = ?",
-            params))
+            "stop_category = ?, skipped_periods = ?, outcome = ?, metrics = ?, "
+            "loop_health = ? WHERE id = ?", params))
+
+    def set_loop_health(self, session_id: int, loop_health: dict[str, Any]) -> None:
+        """The loop's health of an ended session whose end did not write it (interrupted
+        by a server's end, or recorded before the column existed), computed afterwards
+        from its recording. Written only where none is stored: a health the recorder wrote
+        when the loop ended is never replaced."""
+        self.db.write(lambda c: c.execute(
+            "UPDATE sessions SET loop_health = ? WHERE id = ? AND loop_health IS NULL",
+            (json_text.dump(loop_health), session_id)))
 
     def set_therapist_notes(self, session_id: int, *, notes: str | Keep = KEEP,
                             pain_score: int | Keep | None = KEEP,

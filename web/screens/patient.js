@@ -3,6 +3,7 @@ import { get } from "../api.js";
 import { progressChart, romProgressCharts } from "../charts.js";
 import { h } from "../dom.js";
 import { sessionHref, when } from "../format.js";
+import { loopHealthMarker } from "../loop-health.js";
 import { facts, show, title } from "../components/page.js";
 import { romSection } from "../components/rom-bars.js";
 
@@ -38,9 +39,15 @@ function sessionHistory(items) {
         h("td", {}, String(s.id)),
         h("td", {}, when(s.created_at)),
         h("td", {}, s.routine), h("td", {}, s.legs_run),
-        h("td", {}, h("span", { class: `status ${s.status}` }, s.status)),
+        h("td", {}, h("span", { class: `status ${s.status}` }, s.status), timingMarker(s)),
         h("td", {}, h("a", { href: sessionHref(s) }, "Open"))))))
       : h("p", {}, "No sessions yet."));
+}
+
+/** The sessions list's mark of a session whose loop kept poor time (its title says how). */
+function timingMarker(s) {
+  const marker = loopHealthMarker(s.loop_health);
+  return marker ? h("span", { class: "warn loop-health-marker", title: marker.title }, ` ⚠ ${marker.label}`) : null;
 }
 
 function progressSection(progress) {

@@ -2,6 +2,7 @@
 import { ApiError, exportUrl, get, patch } from "../api.js";
 import { clearFieldErrors, h, numberInput, showFieldErrors } from "../dom.js";
 import { eventLine, planned, when } from "../format.js";
+import { loopHealthFact, loopHealthFlag } from "../loop-health.js";
 import { collect } from "../components/collect.js";
 import { metricsTable } from "../components/figures.js";
 import { facts, labelled, show, title } from "../components/page.js";
@@ -11,6 +12,7 @@ const EXPORTS = [["csv", "CSV (units in headers, angles in degrees)"], ["mcap", 
 export async function render(root, { id }) {
   const [s, events] = await Promise.all([get(`/sessions/${id}`), get(`/sessions/${id}/events`)]);
   const patient = await get(`/patients/${s.patient_id}`);
+  const timing = loopHealthFlag(s.loop_health);
   show(root,
     h("div", { class: "toolbar no-print" },
       h("button", { type: "button", id: "print", onclick: () => window.print() }, "Print report"),
@@ -18,10 +20,13 @@ export async function render(root, { id }) {
       h("a", { class: "button", href: `#/patients/${s.patient_id}` }, "Patient")),
     h("article", { class: "report" },
       title(`Session report ${id}`),
+      // Above the results it qualifies, and printed with them.
+      timing ? h("p", { class: "warn loop-health", id: "loop-health-flag", role: "note" }, timing.text) : null,
       h("dl", { class: "facts" }, ...facts([
         ["Patient", patient.code], ["Routine", s.routine], ["Legs", s.legs_run], ["Controller", planned(s).controller || "—"],
         ["Device", s.device], ["Pace", s.pace], ["Status", s.status], ["Stop category", s.stop_category || "—"],
         ["Fault", s.fault_message || s.fault || "none"], ["Skipped periods", s.skipped_periods ?? "—"],
+        ["Loop timing", loopHealthFact(s.loop_health)],
         ["Started", s.started_at ? when(s.started_at) : "—"],
         ["Software", s.software_version]])),
       metricsTable(s.metrics),

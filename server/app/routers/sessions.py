@@ -18,6 +18,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, Field
 
 from exocore.runtime.states import Command
 from exocore.service import leg_names, one_leg_note
@@ -74,15 +75,55 @@ def _plan(console: Console, who: Principal, body: SessionIn
         raise from_config_error(err, {"options": body.options, "gains": body.gains}) from None
 
 
-def session_out(row: SessionRow, console: Console) -> SessionOut:
+class LoopHealthOut(BaseModel):
+    """How well the session's control loop kept its time (exocore.service.loop_health):
+    lateness in µs as the fields say, the rest counts."""
+
+    verdict: Literal["good", "poor"] = Field(
+        description="poor: a deadline missed, a period skipped, or lateness p99 above the "
+                    "bound — the session's results may be affected")
+    poor: bool
+    partial: bool = Field(description="from the recorded samples alone (the session was "
+                                      "interrupted; its loop's own counts were lost)")
+    reasons: list[str] = Field(description="plain words, one per broken rule")
+    message: str | None = Field(description="the flag a report shows (null when good)")
+    periods_run: int
+    missed_deadlines: int | None = Field(description="null: not known (partial)")
+    skipped_periods: int
+    skip_gaps: list[list[int]] = Field(description="[first skipped period, how many] per "
+                                                   "gap (the first 100)")
+    lateness_p50_us: float | None
+    lateness_p99_us: float | None
+    lateness_max_us: float | None
+    lateness_p99_bound_us: float
+
+
+class SessionRecordOut(SessionOut):
+    """A session with its loop's health (null while it runs)."""
+
+    loop_health: LoopHealthOut | None = None
+
+
+class SessionRecordPage(SessionPage):
+    items: list[SessionRecordOut]  # type: ignore[assignment]
+
+
+def session_out(row: SessionRow, console: Console, compute_health: bool = True
+                ) -> SessionRecordOut:
+    """The API's session. An ended session with no stored loop health (interrupted, or
+    recorded before the health was stored) gets it from its recording here, once
+    (``compute_health``; the list computes it only for interrupted sessions, so that a
+    page of old sessions does not read every recording)."""
+    if compute_health or row.status == "interrupted":
+        row = recordings.with_loop_health(console.storage, row)
     live = console.sessions.get(row.id)
     note = None
     if row.legs_requested != row.legs_run:
         note = one_leg_note(row.device, row.legs_run)
     columns = asdict(row)
-    return SessionOut(**{k: columns[k] for k in SessionOut.model_fields
-                         if k in columns and k not in ("live", "bilateral_note")},
-                      bilateral_note=note, live=live.snapshot() if live else None)
+    return SessionRecordOut(**{k: columns[k] for k in SessionRecordOut.model_fields
+                               if k in columns and k not in ("live", "bilateral_note")},
+                            bilateral_note=note, live=live.snapshot() if live else None)
 
 
 @router.post("/preview", responses=answers(404, 413))
@@ -108,7 +149,7 @@ async def preview_session(body: SessionIn, who: UserDep, console: ConsoleDep) ->
 @router.post("", status_code=201,
              responses={**answers(404, 409, 413, _409="too many sessions running"),
                         503: {"model": ErrorOut, "description": "the loop could not start"}})
-def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> SessionOut:
+def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> SessionRecordOut:
     patient, planned = _plan(console, who, body)
     preview_id = console.storage.previews.passing(patient.id, planned.config_hash)
     if planned.device != "sim" and preview_id is None:
@@ -161,17 +202,18 @@ def list_sessions(who: UserDep, console: ConsoleDep,
                   patient_id: Annotated[int | None, Query(ge=1, le=MAX_ROWID)] = None,
                   status_: Annotated[str | None, Query(alias="status", max_length=20)] = None,
                   offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
-                  limit: Annotated[int, Query(ge=1, le=500)] = 50) -> SessionPage:
+                  limit: Annotated[int, Query(ge=1, le=500)] = 50) -> SessionRecordPage:
     rows, total = console.storage.sessions.page(who.clinic_id, patient_id, status_, offset,
                                                 limit)
     console.storage.accounts.audit(who.user_id, "list", "session", None,
                                    {"patient_id": patient_id, "ids": [r.id for r in rows]})
-    return SessionPage(items=[session_out(r, console) for r in rows], total=total,
-                       offset=offset, limit=limit)
+    return SessionRecordPage(items=[session_out(r, console, compute_health=False)
+                                    for r in rows], total=total, offset=offset, limit=limit)
 
 
 @router.get("/{session_id}", responses=answers(404))
-def read_session(session_id: SessionId, who: UserDep, console: ConsoleDep) -> SessionOut:
+def read_session(session_id: SessionId, who: UserDep, console: ConsoleDep
+                 ) -> SessionRecordOut:
     row = session_for(console, who, session_id)
     console.storage.accounts.audit(who.user_id, "read", "session", session_id)
     return session_out(row, console)
@@ -179,7 +221,7 @@ def read_session(session_id: SessionId, who: UserDep, console: ConsoleDep) -> Se
 
 @router.patch("/{session_id}", responses=answers(404, 413))
 def update_session(session_id: SessionId, body: SessionPatch, who: UserDep,
-                   console: ConsoleDep) -> SessionOut:
+                   console: ConsoleDep) -> SessionRecordOut:
     session_for(console, who, session_id)
     values = body.model_dump(exclude_unset=True)
     if values:
@@ -320,9 +362,11 @@ def samples(session_id: SessionId, who: UserDep, console: ConsoleDep,
         raise unprocessable(["query", "channels"], f"unknown channel {err.args[0]!r}; "
                             f"one of {', '.join(recordings.CHANNELS)}, q_deg, q_ref_deg"
                             ) from None
+    row = recordings.with_loop_health(console.storage, row)
     return Response(exports.json_bytes({"session_id": session_id, "every": every,
-                                        "units": recordings.CHANNELS, "legs": doc}),
-                    media_type="application/json")
+                                        "units": recordings.CHANNELS,
+                                        "loop_health": row.loop_health, "legs": doc}),
+                    media_type="application/json", headers=exports.loop_health_header(row))
 
 
 @router.get("/{session_id}/export/{kind}",
@@ -331,7 +375,7 @@ def samples(session_id: SessionId, who: UserDep, console: ConsoleDep,
                              "description": "the export file"}, **answers(404)})
 def export(session_id: SessionId, kind: Literal["csv", "mcap", "mot", "bundle"], who: UserDep,
            console: ConsoleDep) -> Response:
-    row = session_for(console, who, session_id)
+    row = recordings.with_loop_health(console.storage, session_for(console, who, session_id))
     patient = patient_for(console, who, row.patient_id)
     legs = recordings.read_samples(console.storage.samples, session_id)
     events_ = console.storage.events.for_session(session_id)
@@ -339,4 +383,5 @@ def export(session_id: SessionId, kind: Literal["csv", "mcap", "mot", "bundle"],
     body, media, suffix = exports.export(kind, row, patient, legs, events_)
     name = f"session-{session_id}.{suffix}"
     return Response(body, media_type=media,
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+                    headers={"Content-Disposition": f'attachment; filename="{name}"',
+                             **exports.loop_health_header(row)})

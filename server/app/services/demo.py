@@ -106,6 +106,10 @@ def seed_demo(storage: Storage, passwords: Passwords, catalogue: Catalogue) -> N
                 software_version=version("exoconsole"), rate_hz=1000.0, created_at=now,
                 started_at=now, ended_at=now + planned.runtime.session.repetitions,
                 metrics=metrics, skipped_periods=0, pain_score=2 - k,
+                loop_health=recordings.loop_health_document(
+                    # An offline simulation keeps every period: none missed or skipped.
+                    {"periods": int(records[legs[0]].size), "missed_deadlines": 0,
+                     "skipped_periods": 0, "skips": []}, records),
                 comfort_score=7 + k, notes="demo: an offline simulation of this session",
                 internal_names=list(result.results[legs[0]].internal_names))
             for leg in legs:

@@ -1,5 +1,11 @@
 """A recorded session as files: CSV, MCAP (Foxglove), OpenSim ``.mot``, de-identified bundle.
 
+Each carries the loop's health (:mod:`exocore.service.loop_health`) in its metadata: the
+bundle's ``session.json`` (``loop_health``), the MCAP's ``exoconsole.loop_health`` metadata
+record, the ``.mot`` header's ``loop_health=`` line; the CSV, which has no place for it
+without breaking its readers, in the export's ``X-Loop-Health`` header
+(:func:`loop_health_header`), as every export does.
+
 Angles leave the console as clinical degrees (CSV, MCAP) or in OpenSim's gait2392
 convention (``.mot``); torques in N·m; time in seconds from the session's loop start.
 
@@ -283,6 +289,15 @@ def fetch_records_and_response(client: httpx.Client, session_id: int
     return reader.records(), r
 
 
+def loop_health_header(row: SessionRow) -> dict[str, str]:
+    """The ``X-Loop-Health`` header of a session's export and recording: the stored health
+    as compact JSON (ASCII: HTTP headers are Latin-1), absent when none is stored."""
+    if row.loop_health is None:
+        return {}
+    return {"X-Loop-Health": json.dumps(row.loop_health, separators=(",", ":"),
+                                        ensure_ascii=True, allow_nan=False)}
+
+
 def _columns(row: SessionRow, legs: dict[str, np.ndarray]
              ) -> tuple[list[str], np.ndarray, np.ndarray]:
     """Header names (units in brackets), the numeric matrix and the state names."""
@@ -339,8 +354,11 @@ def to_mot(row: SessionRow, legs: dict[str, np.ndarray]) -> bytes:
             cols.append(sign * q[:, j] + offset)
     matrix = np.column_stack(cols) if cols else np.zeros((0, 1))
     out = io.StringIO()
+    # OpenSim reads the keys it knows from the header and passes over the others.
+    health = "" if row.loop_health is None else \
+        f"loop_health={json.dumps(row.loop_health, separators=(',', ':'))}\n"
     out.write(f"session-{row.id}\nversion=1\nnRows={matrix.shape[0]}\n"
-              f"nColumns={len(names)}\ninDegrees=yes\nendheader\n")
+              f"nColumns={len(names)}\n{health}inDegrees=yes\nendheader\n")
     out.write("\t".join(names) + "\n")
     if matrix.size:
         np.savetxt(out, matrix, fmt="%.6f", delimiter="\t")
@@ -393,6 +411,11 @@ def to_mcap(row: SessionRow, legs: dict[str, np.ndarray],
     writer.add_metadata("exoconsole.config", {
         "config": json.dumps(row.config), "config_hash": row.config_hash,
         "software_version": row.software_version, "session_id": str(row.id)})
+    if row.loop_health is not None:
+        health = row.loop_health
+        writer.add_metadata("exoconsole.loop_health", {
+            "verdict": str(health.get("verdict")), "message": str(health.get("message") or ""),
+            "loop_health": json.dumps(health)})
     writer.finish()
     return buf.getvalue()
 
@@ -419,7 +442,8 @@ def deidentified(row: SessionRow, patient: Patient, legs: dict[str, np.ndarray],
     meta = {"subject": subject, "profile": profile, "config": row.config,
             "config_hash": row.config_hash, "software_version": row.software_version,
             "status": row.status, "fault": row.fault, "stop_category": row.stop_category,
-            "skipped_periods": row.skipped_periods, "metrics": row.metrics,
+            "skipped_periods": row.skipped_periods, "loop_health": row.loop_health,
+            "metrics": row.metrics,
             "pain_score": row.pain_score, "comfort_score": row.comfort_score}
     ev = [{"t": e.t, "after_start_s": e.at - started, "kind": e.kind,
            "detail": e.detail} for e in events]

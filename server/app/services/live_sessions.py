@@ -15,7 +15,7 @@ thread that
 * records state changes and faults as events, and the session's status, fault, fault
   message and stop category in its row, each the moment it changes (not only when the loop
   exits: a server killed after a fault must leave the fault written), and the loop's
-  outcome when it exits.
+  outcome and its health (:mod:`exocore.service.loop_health`) when it exits.
 
 Each chunk's write also moves the session's ``last_sample_at`` (the Unix time of its newest
 stored sample): a session a killed server left running is ended there at the next start.
@@ -436,6 +436,13 @@ class LiveSession:
         except Exception:
             logger.exception("session %d: metrics failed", self.session_id)
             metrics = None
+        try:
+            # From the outcome's own counts when the loop reported them; from the samples
+            # alone (partial) when it did not (the loop process died without its report).
+            health = recordings.loop_health_document(outcome, samples)
+        except Exception:
+            logger.exception("session %d: loop health failed", self.session_id)
+            health = None
         fault = None if outcome is None else outcome.get("fault")
         self.final_status = status
         self.storage.sessions.end(
@@ -443,12 +450,14 @@ class LiveSession:
             fault=None if fault in (None, "none") else fault,
             fault_message=None if outcome is None else (outcome.get("message") or None),
             stop_category=recordings.stop_category(arr) if arr.size else None,
-            skipped_periods=recordings.skipped_periods(arr), outcome=outcome, metrics=metrics)
+            skipped_periods=recordings.skipped_periods(arr), outcome=outcome, metrics=metrics,
+            loop_health=health)
         self.storage.events.add(self.session_id, "ended", {"status": status,
                                                            "outcome": outcome or {}},
                                 t=self.last_t)
         self.state = STATES[0] if outcome is None else SessionState(outcome["state"])
-        self._broadcast({"type": "end", "status": status, "outcome": outcome})
+        self._broadcast({"type": "end", "status": status, "outcome": outcome,
+                         "loop_health": health})
         self.ended.set()
         self._on_end(self)
 

@@ -7,6 +7,8 @@ clinical angles in degrees that every export and the live view show.
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 from typing import Any
 
@@ -17,9 +19,13 @@ from exocore.models.device import DeviceSpec
 from exocore.runtime.loop import STOP_CUT, STOP_HOLD, STOP_OFF, STOP_RELEASE
 from exocore.runtime.samples import SAMPLE_DTYPE, SAMPLE_FIELDS
 from exocore.runtime.states import STATES, SessionState
+from exocore.service.loop_health import loop_health
 from exocore.session import ROUTINE_DEVICES
-from server.storage import decode_chunk, decode_chunks_into
+from server.storage import FINAL_STATUSES, Storage, decode_chunk, decode_chunks_into
 from server.storage.samples import SampleChunks
+from server.storage.sessions import SessionRow
+
+logger = logging.getLogger(__name__)
 
 #: Channels a client may ask for (the sample record's fields); units as the core defines.
 CHANNELS: dict[str, str] = {name: doc.split(":")[0] if ":" in doc else ""
@@ -126,6 +132,33 @@ def skipped_periods(samples: np.ndarray) -> int:
         return 0
     gaps = np.diff(samples["period"]) - 1
     return int(gaps[gaps > 0].sum())
+
+
+def loop_health_document(outcome: dict[str, Any] | None, samples: dict[str, np.ndarray]
+                         ) -> dict[str, Any]:
+    """The loop's health as stored with the session and carried by its exports
+    (:func:`exocore.service.loop_health.loop_health` over the first leg's records: both legs
+    of a bilateral loop share each period's timing); ``partial`` when ``outcome`` is None."""
+    first = next(iter(samples.values()), np.zeros(0, dtype=SAMPLE_DTYPE))
+    return loop_health(outcome, first).to_dict()
+
+
+def with_loop_health(storage: Storage, row: SessionRow) -> SessionRow:
+    """``row`` with its loop health: the stored one, or, for an ended session whose end
+    did not write one (interrupted by a server's end: its outcome never came; or recorded
+    before the column existed), one computed now from its recording and the outcome it
+    stored, then written so that it is computed once. A session still running (or a
+    start that failed: it never ran) has none."""
+    if row.loop_health is not None or row.ended_at is None \
+            or row.status not in FINAL_STATUSES:
+        return row
+    try:
+        doc = loop_health_document(row.outcome, read_samples(storage.samples, row.id))
+    except Exception:  # a recording that cannot be read must not hide the session
+        logger.exception("session %d: loop health could not be computed", row.id)
+        return row
+    storage.sessions.set_loop_health(row.id, doc)
+    return dataclasses.replace(row, loop_health=doc)
 
 
 def session_metrics(config: dict[str, Any], samples: dict[str, np.ndarray]
