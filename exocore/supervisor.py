@@ -75,6 +75,13 @@ class SafetyLimits:
     # ankle's peak) trips it in 30 ms.
     frozen_travel: float = 0.01  # [rad]
     frozen_window: float = 0.05  # [s]
+    # Past the window, a joint whose reading has not changed is at rest, held by the torque
+    # sent then; a departure of the torque from it moves the joint like a critically damped
+    # pendulum: its gravity stiffness (from the model, ``u.rest_stiffness``) plus what the
+    # tissues add, over its inertia, and never slower than ``frozen_rest_frequency`` (see
+    # :func:`_frozen_watch`).
+    frozen_tissue_stiffness: float = 2.0  # [N·m/rad]
+    frozen_rest_frequency: float = 0.5  # [Hz]
 
     @property
     def n_joints(self) -> int:
@@ -108,6 +115,9 @@ class SafetyLimits:
         check_range("heartbeat_timeout", self.heartbeat_timeout, 0.05, 600.0, "s")
         check_range("frozen_travel", self.frozen_travel, 1e-4, 1.0, "rad")
         check_range("frozen_window", self.frozen_window, 1e-3, 1.0, "s")
+        check_range("frozen_tissue_stiffness", self.frozen_tissue_stiffness, 0.0, 1000.0,
+                    "N·m/rad")
+        check_range("frozen_rest_frequency", self.frozen_rest_frequency, 0.05, 20.0, "Hz")
 
     def within_actuators(self, torque_limits: tuple[float, ...]) -> SafetyLimits:
         """These limits with each joint's torque limit no higher than ``torque_limits``
@@ -139,6 +149,12 @@ class SupervisorState:
     predicted_travel: tuple[float, ...] = (math.nan, math.nan)
     model_bias: tuple[float, ...] = (math.nan, math.nan)  # [rad/s²] u.qdd_bias at the change
     detected: Fault = Fault.NONE  # what this period's inputs showed (whatever is latched)
+    # [rad/s²] the model's acceleration when a joint was taken to be at rest (the window
+    # passed with its reading unchanged): what held it there; NaN while not at rest.
+    rest_accel: tuple[float, ...] = (math.nan, math.nan)
+    # [rad/s] ∫ of the model's acceleration over the window so far: its mean at the
+    # window's end is the rest acceleration (a sliding mode's chatter averages out of it).
+    window_accel: tuple[float, ...] = (math.nan, math.nan)
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +184,16 @@ class SupervisorInput:
     # [rad/s²] the observer's estimate of what the nominal model misses (the extended state
     # of the extended-state observer); held from the reading's last change.
     qdd_bias: tuple[float, ...] | None = None
+    # [rad/s²] each joint's acceleration from its own row of the nominal model under the
+    # torque sent, the other joints moving as the observer estimates
+    # (:func:`exocore.models.two_link.row_accelerations`): what the rest stage of the
+    # frozen-reading check judges. None: ``qdd_model`` is used.
+    qdd_row: tuple[float, ...] | None = None
+    # [N·m/rad], [kg·m²] each joint's gravity stiffness and inertia with the other joint
+    # held (:func:`exocore.models.two_link.row_stiffness`): the pendulum the rest stage
+    # models. None: the pendulum of ``frozen_rest_frequency``.
+    rest_stiffness: tuple[float, ...] | None = None
+    rest_inertia: tuple[float, ...] | None = None
 
 
 def shape_torque(limits: SafetyLimits, q: tuple[float, ...], qd: tuple[float, ...],
@@ -242,30 +268,56 @@ class _Watch:
     predicted_speed: tuple[float, ...]
     predicted_travel: tuple[float, ...]
     model_bias: tuple[float, ...]
+    rest_accel: tuple[float, ...]
+    window_accel: tuple[float, ...]
 
 
 def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
-                  ) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...],
-                             tuple[float, ...]]:
-    """(frozen joint or −1, changed_at, predicted speed, travel, bias) of the frozen-reading
-    check.
+                  ) -> tuple[int, tuple[tuple[float, ...], ...]]:
+    """(frozen joint or −1, (changed_at, predicted speed, travel, bias, rest acceleration,
+    window sum of the acceleration)) of the frozen-reading
+    check, in two stages per joint.
 
-    From the period the reading last changed, the speed estimate then is integrated with
-    the nominal model's acceleration under the torque sent (``u.qdd_model``) into the travel
-    the joint must have made. Judged while the controller drives (``u.tracking``), where a
-    frozen reading means blind full torque. A reading still bit-identical while that travel exceeds
-    ``frozen_travel`` is frozen. Judged only within ``frozen_window`` of the last change: a
-    joint that has not moved by then is at rest (a resting leg's counts do not change, and
-    integrating a model error for longer would call it moving). The model's acceleration
-    is corrected by the observer's estimate of its error at the last change (``qdd_bias``,
-    held: after the freeze the observer would learn the frozen reading as a braking
-    disturbance). Not judged at or past a ROM end, where the hard stop can hold the joint;
-    a reading frozen inside the ROM while the joint heads for an end (the worst case) is.
+    *Moving* (within ``frozen_window`` of the reading's last change): from the period the
+    reading last changed, the speed estimate then is integrated with the nominal model's
+    acceleration under the torque sent (``u.qdd_model``) into the travel the joint must have
+    made. The model's acceleration is corrected by the observer's estimate of its error at
+    the last change (``qdd_bias``, held: after the freeze the observer would learn the frozen
+    reading as a braking disturbance).
+
+    *At rest* (the window passed with the reading unchanged): the joint is held where it
+    reads by the torque sent over the window. The model's mean acceleration over the
+    window, ``a_rest``, is what holding it there takes — whatever the model misses about the
+    rest (a limb's weight on its support, a model error) is in it and cancels, and a sliding
+    mode's chatter averages out of it. From then on only a departure of the torque from that
+    holding torque moves the joint, and a leg near rest answers it as a pendulum: gravity
+    and the tissues pull it back. The travel ``x`` it must make follows
+
+        ẍ = (q̈_row − a_rest) − ω² x − 2 ω ẋ,   ω² = (max(K_g, 0) + K_t) / M_jj ≥ ω_min²,
+
+    critically damped from rest (x = ẋ = 0), with q̈_row the joint's own row of the model
+    (the other joint moving as observed), K_g its gravity stiffness and M_jj its inertia
+    with the other joint held, K_t = ``frozen_tissue_stiffness`` and ω_min = 2π ·
+    ``frozen_rest_frequency`` (a horizontal limb has no gravity stiffness). A steady
+    departure Δa moves the joint by Δa/ω², not by ½ Δa t² as a free mass would: a long rest
+    under a torque that drifts a little (an integral term trimming a sub-count error) is
+    not called motion, while the torque a controller winds up against a reading that never
+    moves — a reading frozen while the reference is slow or holds, the case this stage
+    exists for — is: the travel it predicts is the joint's, driven blind.
+
+    In both stages a reading still bit-identical while the travel exceeds ``frozen_travel``
+    is frozen. Judged while the controller drives (``u.tracking``), where a frozen reading
+    means blind torque. A change of the reading, torque off, a stop's hold law, or a joint at
+    or past a ROM end (where the hard stop can hold it) starts a new window; a reading frozen
+    inside the ROM while the joint heads for an end (the worst case) is judged.
     """
     n = limits.n_joints
     prev = _fit(s.q_prev, n)
-    since, speed, travel, bias = (list(_fit(s.changed_at, n)), list(_fit(s.predicted_speed, n)),
-                                  list(_fit(s.predicted_travel, n)), list(_fit(s.model_bias, n)))
+    since, speed, travel, bias, rest, summed = (
+        list(_fit(s.changed_at, n)), list(_fit(s.predicted_speed, n)),
+        list(_fit(s.predicted_travel, n)), list(_fit(s.model_bias, n)),
+        list(_fit(s.rest_accel, n)), list(_fit(s.window_accel, n)))
+    slowest = (2.0 * math.pi * limits.frozen_rest_frequency) ** 2  # [1/s²]
     frozen = -1
     for j in range(n):
         if u.qdd_model is None or not u.tracking or u.q[j] != prev[j] \
@@ -277,15 +329,42 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
             # balances whatever the torque adds): start a window.
             since[j], speed[j], travel[j] = u.t, u.qd[j], 0.0
             bias[j] = u.qdd_bias[j] if u.qdd_bias is not None else 0.0
+            rest[j], summed[j] = math.nan, 0.0
             continue
-        if not u.t - since[j] <= limits.frozen_window:
-            speed[j] = travel[j] = math.nan  # at rest: not judged until the reading changes
-            continue
-        speed[j] += (u.qdd_model[j] + bias[j]) * u.dt
-        travel[j] += speed[j] * u.dt
+        a = u.qdd_model[j] + bias[j]
+        # What the rest stage judges: the joint's own row, its baseline (the window's mean)
+        # cancelling the bias.
+        a_row = u.qdd_row[j] if u.qdd_row is not None else a
+        if math.isnan(rest[j]):
+            if not u.t - since[j] <= limits.frozen_window:
+                # At rest from here, whatever speed the window predicted (a joint the model
+                # says moves, yet whose reading has not changed in a window, has stopped or
+                # was never moving that fast): the torque sent over the window, on average,
+                # holds it where it reads.
+                rest[j] = summed[j] / (u.t - since[j])
+                speed[j], travel[j] = 0.0, 0.0
+                continue
+            summed[j] += a_row * u.dt
+            speed[j] += a * u.dt
+            travel[j] += speed[j] * u.dt
+        else:
+            w2 = slowest
+            if u.rest_stiffness is not None and u.rest_inertia is not None \
+                    and u.rest_inertia[j] > 0.0:
+                w2 = max(w2, (max(u.rest_stiffness[j], 0.0) + limits.frozen_tissue_stiffness)
+                         / u.rest_inertia[j])
+            # Stepped one period at a time (semi-implicit Euler), the pendulum is stable only
+            # for ω·dt < 0.83: a stiffer one (a light joint, a slow loop) is taken at the
+            # stiffest it can step, which predicts less travel, never a runaway.
+            stiffest = (0.8 / u.dt) * (0.8 / u.dt)
+            w2 = min(w2, stiffest)
+            speed[j] += ((a_row - rest[j]) - w2 * travel[j] - 2.0 * math.sqrt(w2) * speed[j]
+                         ) * u.dt
+            travel[j] += speed[j] * u.dt
         if abs(travel[j]) > limits.frozen_travel and frozen < 0:
             frozen = j
-    return frozen, tuple(since), tuple(speed), tuple(travel), tuple(bias)
+    return frozen, (tuple(since), tuple(speed), tuple(travel), tuple(bias), tuple(rest),
+                    tuple(summed))
 
 
 def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
@@ -296,7 +375,8 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     overruns = s.overruns + 1 if u.missed_deadline else 0
     watch = _Watch(s.tracking_since, s.stuck_since, bridge_errors, overruns,
                    _fit(s.changed_at, n), _fit(s.predicted_speed, n),
-                   _fit(s.predicted_travel, n), _fit(s.model_bias, n))
+                   _fit(s.predicted_travel, n), _fit(s.model_bias, n), _fit(s.rest_accel, n),
+                   _fit(s.window_accel, n))
 
     def hold(fault: Fault, joint: int = -1) -> tuple[Fault, int, _Watch]:
         return fault, joint, watch
@@ -329,7 +409,8 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         hi = limits.rom_high[j] + limits.plausible_margin
         if not lo <= u.q[j] <= hi:
             return hold(Fault.SENSOR_RANGE, j)
-    model = (*(u.qdd_model or ()), *(u.qdd_bias or ()))
+    model = (*(u.qdd_model or ()), *(u.qdd_bias or ()), *(u.qdd_row or ()),
+             *(u.rest_stiffness or ()), *(u.rest_inertia or ()))
     for j in range(n):
         if not (math.isfinite(u.q_ref[j]) and math.isfinite(u.qd_ref[j])
                 and math.isfinite(u.tau_cmd[j])):
@@ -341,9 +422,9 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         # Only while driving: a therapist may move an unpowered leg briskly.
         if u.tracking and abs(u.qd[j]) > limits.speed_fault_factor * limits.max_speed[j]:
             return hold(Fault.OVERSPEED, j)
-    frozen_joint, since, speed, travel, bias = _frozen_watch(limits, s, u)
-    watch.changed_at, watch.predicted_speed = since, speed
-    watch.predicted_travel, watch.model_bias = travel, bias
+    frozen_joint, watched = _frozen_watch(limits, s, u)
+    (watch.changed_at, watch.predicted_speed, watch.predicted_travel, watch.model_bias,
+     watch.rest_accel, watch.window_accel) = watched
     if frozen_joint >= 0:
         return hold(Fault.SENSOR_STUCK, frozen_joint)
     # Stuck: bit-identical readings on every joint whose reference moves.
@@ -394,7 +475,8 @@ def supervise(limits: SafetyLimits, state: SupervisorState, u: SupervisorInput
         tau, q_prev = state.tau_prev, state.q_prev
     return tau, SupervisorState(tau, w.tracking_since, w.stuck_since, q_prev, w.bridge_errors,
                                 w.overruns, fault, joint, w.changed_at, w.predicted_speed,
-                                w.predicted_travel, w.model_bias, detected)
+                                w.predicted_travel, w.model_bias, detected, w.rest_accel,
+                                w.window_accel)
 
 
 def acknowledge(state: SupervisorState) -> SupervisorState:
@@ -403,4 +485,5 @@ def acknowledge(state: SupervisorState) -> SupervisorState:
     n = len(state.tau_prev)
     return SupervisorState(tau_prev=state.tau_prev, q_prev=state.q_prev, changed_at=_nans(n),
                            predicted_speed=_nans(n), predicted_travel=_nans(n),
-                           model_bias=_nans(n))
+                           model_bias=_nans(n), rest_accel=_nans(n),
+                           window_accel=_nans(n))

@@ -210,6 +210,45 @@ def acceleration(
     return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
+@nb.njit(types.UniTuple(_f8, 2)(_f8, _f8, _f8, _f8, _f8, _f8, _f8, _f8, _arr), **KERNEL_OPTIONS)
+def row_accelerations(
+    q1: float, q2: float, qd1: float, qd2: float, qdd1: float, qdd2: float, tau1: float,
+    tau2: float, p: np.ndarray
+) -> tuple[float, float]:
+    """Each joint's q̈ from its own row of M q̈ = τ − C q̇ − g − B q̇, the other joint's
+    acceleration given (``qdd1``, ``qdd2``: e.g. an observer's estimates):
+
+        q̈1 = (r1 − M12 q̈2) / M11,    q̈2 = (r2 − M12 q̈1) / M22.
+
+    What a joint's torque does to that joint while the other moves as observed: the
+    frozen-reading check's rest stage judges one joint with the other in motion (a foot held
+    still while the knee swings), where the full solution :func:`acceleration` would credit
+    the knee's own torque to the foot.
+    """
+    m11, m12, m22, h, g1, g2 = model_entries(q1, q2, p)
+    r1 = tau1 - h * qd2 * qd1 - h * (qd1 + qd2) * qd2 - g1 - p[P_B1] * qd1
+    r2 = tau2 + h * qd1 * qd1 - g2 - p[P_B2] * qd2
+    return (r1 - m12 * qdd2) / m11, (r2 - m12 * qdd1) / m22
+
+
+@nb.njit(types.UniTuple(_f8, 4)(_f8, _f8, _arr), **KERNEL_OPTIONS)
+def row_stiffness(q1: float, q2: float, p: np.ndarray) -> tuple[float, float, float, float]:
+    """(∂g1/∂q1, ∂g2/∂q2 [N·m/rad], M11, M22 [kg·m²]) at q: each joint's gravity
+    stiffness and inertia with the other joint held, from
+
+        g2 = G m2 lc2 sin(φ1 + q2 + α),   g1 = G (m1 lc1 + m2 l1) sin φ1 + g2,   φ1 = q1 + base.
+
+    Positive stiffness pulls a joint back toward where gravity balances it (a hanging
+    limb); zero where the limb is horizontal. What a joint's rest is for the frozen-reading
+    check's rest stage: a pendulum of ω² = stiffness / inertia.
+    """
+    m11, _, m22, _, _, _ = model_entries(q1, q2, p)
+    phi1 = q1 + p[P_BASE]
+    k2 = p[P_G] * p[P_M2] * p[P_LC2] * math.cos(phi1 + q2 + p[P_ALPHA])
+    k1 = p[P_G] * (p[P_M1] * p[P_LC1] + p[P_M2] * p[P_L1]) * math.cos(phi1) + k2
+    return k1, k2, m11, m22
+
+
 #: Signature every plant's state derivative has, so the simulator can take any plant:
 #: ``deriv(t, x, u, params, dx_out)`` with x and dx of the plant's state size.
 PLANT_DERIV_SIG = types.void(_f8, _arr, _arr, _arr, _arr)

@@ -6,8 +6,10 @@ property tests that draw NaN, inf and subnormal values for every input."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -297,12 +299,106 @@ def test_a_reading_frozen_while_the_joint_must_move_is_cut_within_50_ms() -> Non
 def test_a_resting_leg_with_unchanging_counts_is_not_a_fault() -> None:
     s, _ = _frozen(2000, v0=0.0, a=0.0)
     assert s.fault is Fault.NONE
-    # Slow enough not to make 10 mrad within the window: judged at rest, then not judged.
+    # Slow enough not to make 10 mrad within the window: judged at rest from then on, under
+    # the torque that held it over the window; an unchanged torque predicts no travel.
     s, _ = _frozen(2000, v0=0.15, a=0.0)
-    assert s.fault is Fault.NONE and math.isnan(s.predicted_travel[0])
+    assert s.fault is Fault.NONE and s.predicted_travel[0] == 0.0 and s.rest_accel[0] == 0.0
     # Torque off (no model acceleration) or a stop's hold law driving: not judged.
     assert _frozen(200, v0=2.0, model=False)[0].fault is Fault.NONE
     assert _frozen(200, v0=2.0, tracking=False)[0].fault is Fault.NONE
+
+
+def _rest(n: int, accel: Callable[[int], float], lim: SafetyLimits = LIM,
+          stiffness: tuple[float, float] | None = None,
+          inertia: tuple[float, float] | None = None) -> tuple[SupervisorState, int]:
+    """The reading changes once, then stays while the model's acceleration of joint 0 (its
+    own row, and the full solution alike) is ``accel(k)`` in period k; (state, fault period)."""
+    s = fault_of(u(0.0, q=(-1.0 - 0.01, 0.5)), lim=lim)
+    for k in range(1, n + 1):
+        a = accel(k)
+        x = u(k * DT, q=(-1.0, 0.5), qd=(0.0, 0.0), qdd_model=(a, 0.0), qdd_bias=(0.0, 0.0),
+              qdd_row=(a, 0.0), rest_stiffness=stiffness, rest_inertia=inertia)
+        _, s = supervise(lim, s, x)
+        if s.fault is not Fault.NONE:
+            return s, k
+    return s, -1
+
+
+def _critically_damped_crossing(step: float, w2: float, travel: float) -> float:
+    """[s] when x(t) = step/ω² · (1 − (1 + ωt) e^(−ωt)) first exceeds ``travel``."""
+    w, t = math.sqrt(w2), 0.0
+    while step / w2 * (1.0 - (1.0 + w * t) * math.exp(-w * t)) <= travel:
+        t += 1e-4
+    return t
+
+
+def test_a_torque_departing_from_what_held_a_resting_joint_is_a_frozen_reading() -> None:
+    """Past the window the joint is at rest under the window's mean torque; a departure
+    from it moves the joint as a critically damped pendulum (here the slowest one,
+    ``frozen_rest_frequency``, since no stiffness is given), and the reading that does not
+    follow is frozen when the travel passes ``frozen_travel``."""
+    window = round(LIM.frozen_window / DT)
+    w2 = (2.0 * math.pi * LIM.frozen_rest_frequency) ** 2
+    onset = window + 300  # 0.3 s into the rest
+    for step in (1.0, 5.0):
+        s, k = _rest(3000, lambda k, step=step: 0.3 + (step if k > onset else 0.0))
+        assert s.fault is Fault.SENSOR_STUCK and s.fault_joint == 0
+        expected = _critically_damped_crossing(step, w2, LIM.frozen_travel)
+        assert abs((k - onset) * DT - expected) <= 3 * DT, (step, k - onset, expected)
+    # A departure whose pendulum settles short of frozen_travel is not motion, however long.
+    small = 0.9 * LIM.frozen_travel * w2
+    assert _rest(5000, lambda k: 0.3 + (small if k > window + 10 else 0.0))[0].fault \
+        is Fault.NONE
+
+
+def test_the_rest_pendulum_is_the_joints_gravity_stiffness_and_the_tissues() -> None:
+    """ω² = (max(K_g, 0) + K_t) / M_jj: a stiffer pendulum absorbs the same departure."""
+    window = round(LIM.frozen_window / DT)
+    k_t = LIM.frozen_tissue_stiffness
+    w2 = (10.0 + k_t) / 0.5
+    depart = 0.8 * LIM.frozen_travel * w2  # settles at 80 % of frozen_travel
+    accel = lambda k: depart if k > window + 10 else 0.0  # noqa: E731
+    assert _rest(4000, accel, stiffness=(10.0, 0.0), inertia=(0.5, 0.1))[0].fault is Fault.NONE
+    # The same departure on a horizontal limb (no gravity stiffness), or with none given,
+    # makes the travel.
+    for stiffness in ((0.0, 0.0), (-3.0, 0.0)):
+        assert _rest(4000, accel, stiffness=stiffness, inertia=(0.5, 0.1))[0].fault \
+            is Fault.SENSOR_STUCK
+    assert _rest(4000, accel)[0].fault is Fault.SENSOR_STUCK
+
+
+def test_a_pendulum_too_stiff_to_step_is_taken_at_the_stiffest_that_steps() -> None:
+    """ω² = 98/1e-4 = 1e6 at 1 ms is ω·dt = 1, past what a step per period keeps stable:
+    uncapped, a 0.1 rad/s² departure (1e-7 rad of true travel) ran away to −5e21 rad and
+    read as frozen; capped at ω·dt = 0.8 it settles at departure/ω², as it should."""
+    window = round(LIM.frozen_window / DT)
+    s, k = _rest(400, lambda k: 0.1 if k > window + 10 else 0.0, stiffness=(98.0, 0.0),
+                 inertia=(1e-4, 0.05))
+    assert s.fault is Fault.NONE, k
+    assert abs(s.predicted_travel[0]) <= 0.1 / (0.8 / DT) ** 2 * 1.01
+    # An inertia so small its ω² is infinite is capped the same way (not NaN: judged).
+    s, _ = _rest(400, lambda k: 50.0 if k > window + 10 else 0.0, stiffness=(98.0, 0.0),
+                 inertia=(5e-324, 0.05))
+    assert math.isfinite(s.predicted_travel[0])
+
+
+def test_a_chattering_torque_that_holds_a_joint_is_not_motion() -> None:
+    """A sliding mode's torque alternating ±100 rad/s² period by period around what holds
+    the joint (the ankle under smc: a foot of 1.2 N·m/rad gravity stiffness and 0.03 kg·m²),
+    with seeded jitter of ±2 % in its amplitude, averages out of the window's mean and of
+    the pendulum. (A jitter much larger than that is a torque noise that would move the
+    real foot by counts — ±10 % is ±5 mrad on this pendulum — so its reading would change;
+    a reading that stays put under it is rightly suspect.)"""
+    rng = np.random.default_rng(7)
+    signs = (-1.0) ** np.arange(6001) * rng.uniform(0.98, 1.02, size=6001)
+    foot = dict(stiffness=(1.2, 0.0), inertia=(0.03, 0.1))
+    s, k = _rest(6000, lambda k: 0.5 + 100.0 * signs[k], **foot)
+    assert s.fault is Fault.NONE, k
+    # Pinned to one side (a reading frozen: the sliding variable stops changing sign), it is.
+    window = round(LIM.frozen_window / DT)
+    s, k = _rest(6000, lambda k: 0.5 + 100.0 * (signs[k] if k < window + 500 else 1.0),
+                 **foot)
+    assert s.fault is Fault.SENSOR_STUCK and (k - window - 500) * DT <= 0.02
 
 
 def test_frozen_travel_and_window_at_their_edges() -> None:
@@ -581,7 +677,7 @@ def _judged(state: SupervisorState, t: float, lim: SafetyLimits = LIM,
 def _watching(travel: float, speed: float = 0.0, since: float = 0.0) -> SupervisorState:
     return SupervisorState(q_prev=(-1.0, 0.5), changed_at=(since, since),
                            predicted_speed=(speed, 0.0), predicted_travel=(travel, 0.0),
-                           model_bias=(0.0, 0.0))
+                           model_bias=(0.0, 0.0), window_accel=(0.0, 0.0))
 
 
 def test_the_frozen_travel_threshold_is_strict() -> None:
@@ -594,8 +690,8 @@ def test_the_frozen_window_includes_its_last_period() -> None:
     s = _judged(_watching(0.0099, speed=1.0), 0.05)  # + 1 mrad: over
     assert s.fault is Fault.SENSOR_STUCK
     s = _judged(_watching(0.0099, speed=1.0), above(0.05))  # past the window: at rest
-    assert s.fault is Fault.NONE and math.isnan(s.predicted_travel[0])
-    assert math.isnan(s.predicted_speed[0]) and s.changed_at[0] == 0.0
+    assert s.fault is Fault.NONE and s.predicted_travel[0] == 0.0
+    assert s.predicted_speed[0] == 0.0 and s.changed_at[0] == 0.0 and s.rest_accel[0] == 0.0
 
 
 def test_the_predicted_motion_integrates_speed_then_acceleration_with_their_signs() -> None:
@@ -708,14 +804,16 @@ def test_a_reading_frozen_late_in_a_session_is_judged_like_an_early_one() -> Non
 
 def test_a_joint_at_rest_past_its_window_does_not_keep_the_next_one_from_being_judged(
 ) -> None:
-    # Joint 0 unchanged since 0 s (past its window: at rest); joint 1 changed 10 ms ago at
-    # 1 rad/s and has 9.9 mrad of predicted travel: this period takes it over 10 mrad.
+    # Joint 0 unchanged since 0 s (past its window: at rest under an unchanged torque);
+    # joint 1 changed 10 ms ago at 1 rad/s and has 9.9 mrad of predicted travel: this period
+    # takes it over 10 mrad.
     s = SupervisorState(q_prev=(-1.0, 0.5), changed_at=(0.0, 0.2),
-                        predicted_speed=(math.nan, 1.0), predicted_travel=(math.nan, 0.0099),
-                        model_bias=(0.0, 0.0))
+                        predicted_speed=(0.0, 1.0), predicted_travel=(0.0, 0.0099),
+                        model_bias=(0.0, 0.0), rest_accel=(0.0, math.nan),
+                        window_accel=(0.0, 0.0))
     new = _judged(s, 0.21)
     assert new.fault is Fault.SENSOR_STUCK and new.fault_joint == 1
-    assert math.isnan(new.predicted_travel[0])
+    assert new.predicted_travel[0] == 0.0
     assert new.predicted_travel[1] == pytest.approx(0.0099 + 1.0 * DT)
 
 
