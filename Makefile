@@ -42,12 +42,14 @@ bench: $(STAMP)
 	$(BIN)/exoconsole bench --json
 
 # Mutation testing (see README, *Mutation testing*): the supervisor, the state machine and
-# the loop's stop sequence (the ControlLoop methods below; the rest of loop.py is the
-# loop's plumbing, whose mutants would each cost a whole session run).
-STOP_SEQUENCE := _handle _stop_in_progress _supervise _cut _enter_stop _fault _torque_off \
-	_hold_law _stop_progress
+# the stop sequence — its module, whole, and the ControlLoop methods that start, cut and end
+# a stop (the rest of loop.py is the loop's plumbing, whose mutants would each cost a whole
+# session run; tests/mutation_score.py selects the same).
+STOP_SEQUENCE := 'exocore.runtime.stop_sequence.*' \
+	$(foreach f,_handle _supervise _fault _enter_stop _cut _stop_progress _torque_off,\
+	  'exocore.runtime.loop.xǁControlLoopǁ$(f)__mutmut_*')
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
 	$(BIN)/mutmut run --max-children 2 'exocore.supervisor.*' 'exocore.runtime.states.*' \
-	  $(foreach f,$(STOP_SEQUENCE),'exocore.runtime.loop.xǁControlLoopǁ$(f)__mutmut_*')
+	  $(STOP_SEQUENCE)
 	$(BIN)/mutmut results --all true | $(BIN)/python tests/mutation_score.py

@@ -13,11 +13,13 @@ from pathlib import Path
 
 FILES = {"exocore.supervisor": "exocore/supervisor.py",
          "exocore.runtime.states": "exocore/runtime/states.py",
+         "exocore.runtime.stop_sequence": "exocore/runtime/stop_sequence.py",
          "exocore.runtime.loop": "exocore/runtime/loop.py"}
 KILLED = {"killed", "timeout", "segfault"}  # a mutant that crashes or hangs the tests is caught
-#: The loop's stop sequence (the Makefile's STOP_SEQUENCE); the rest of loop.py is not run.
-STOP_SEQUENCE = ("_handle", "_stop_in_progress", "_supervise", "_cut", "_enter_stop", "_fault",
-                 "_torque_off", "_hold_law", "_stop_progress")
+#: The ControlLoop methods that start, cut and end a stop (the Makefile's STOP_SEQUENCE, with
+#: the whole of stop_sequence.py); the rest of loop.py is not run.
+STOP_SEQUENCE = ("_handle", "_supervise", "_fault", "_enter_stop", "_cut", "_stop_progress",
+                 "_torque_off")
 
 
 def _selected(name: str) -> bool:
@@ -61,7 +63,7 @@ def main() -> int:
             c[status] += 1
             survivors.append(f"{name}: {status}")
     out = sys.stdout
-    out.write(f"{'file':<28}{'generated':>10}{'checked':>8}{'killed':>8}{'equivalent':>11}"
+    out.write(f"{'file':<34}{'generated':>10}{'checked':>8}{'killed':>8}{'equivalent':>11}"
               f"{'alive':>7}{'score':>9}\n")
     for path in FILES.values():
         c = counts[path]
@@ -70,7 +72,7 @@ def main() -> int:
         live = checked - c["equivalent"]
         # Score over the mutants checked (killed / (checked − equivalent)).
         score = f"{100.0 * c['killed'] / live:.1f} %" if live else "-"
-        out.write(f"{path:<28}{c['generated']:>10}{checked:>8}{c['killed']:>8}"
+        out.write(f"{path:<34}{c['generated']:>10}{checked:>8}{c['killed']:>8}"
                   f"{c['equivalent']:>11}{alive:>7}{score:>9}\n")
     for s in survivors:
         out.write(f"not killed: {s}\n")

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from exocore.lifecycle import LATCHED, Command, SessionState
+from exocore.lifecycle import LATCHED, Command, Fault, SessionState
 from exocore.routines.base import SessionTrajectory
 from exocore.runtime.channels import FAULT, STATE, TORQUE_ON, MessageSlot
 from exocore.runtime.loop import ControlLoop, QueueCommands
@@ -126,6 +126,11 @@ class BilateralLoop:
         return self.legs[i].sup
 
     @property
+    def sup_fault(self) -> Fault:
+        i = self.origin if self.origin is not None else 0
+        return self.legs[i].sup_fault
+
+    @property
     def fault_message(self) -> str:
         return "; ".join(f"{name}: {leg.fault_message}"
                          for name, leg in zip(self.names, self.legs, strict=True)
@@ -206,7 +211,7 @@ class BilateralLoop:
                 self.origin = i
             other = 1 - i
             if legs[other].state not in LATCHED:
-                cause = legs[i].sup.fault
+                cause = legs[i].sup_fault
                 legs[other].join_stop(f"the {self.names[i]} leg stopped ({cause.slug}: "
                                       f"{legs[i].fault_message})")
         noted = tuple(leg.fault_message for leg in legs)
@@ -222,7 +227,7 @@ class BilateralLoop:
         st = self.status
         st[TORQUE_ON] = 1 if self.torque_on else 0
         st[STATE] = self.state.code
-        st[FAULT] = int(self.sup.fault)
+        st[FAULT] = int(self.sup_fault)
 
     def _share_lead_in(self) -> None:
         """Both legs just started: each gets the longer of their lead-ins (module

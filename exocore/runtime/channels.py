@@ -15,7 +15,10 @@ a spawned child receives by file descriptor), so the loop never blocks on them:
   sequence lock, so the parent can record it the moment the fault latches (a parent that
   dies before the loop's outcome arrives must not lose it).
 
-Commands go the other way over a ``multiprocessing`` pipe that the loop polls without waiting.
+Commands go the other way over a ``multiprocessing`` pipe that the loop polls without waiting:
+(name, time sent), or (name, time sent, ``at``) for a command scheduled at session time
+``at`` since the start, which the loop keeps until that period
+(:data:`~exocore.runtime.loop.CommandItem`).
 
 Ordering: the writer stores a record, then publishes its index; on x86-64 (total store
 order) the reader cannot see the index before the record. On weakly ordered CPUs (ARM) this

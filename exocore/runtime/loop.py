@@ -20,7 +20,17 @@ Each period (:meth:`ControlLoop.step`):
 (simulator only), where a manual clock advances one period per step.
 
 The loop never waits on a reader: the ring and the latest slot are shared memory, commands
-come over a pipe polled with a zero timeout.
+come over a pipe polled with a zero timeout. A command may be scheduled (it carries the
+session time ``at`` since the start it applies at): the loop keeps it until the first period
+that reaches that time, so it lands in that very period whatever the sender's timing.
+
+:class:`ControlLoop` is the orchestrator (the bridge, commands, supervisor, status, ring); its
+parts keep their own state, plain numbers and arrays: the reference timing
+(:mod:`exocore.runtime.reference_timing`: τ, its rate, the pause ramp, the phase events), the
+stop sequence (:mod:`exocore.runtime.stop_sequence`) and the flight history
+(:mod:`exocore.runtime.flight_history`). The observer's state stays here: its update is the
+simulator's compiled kernel (:func:`exocore.simulator.observer_update`), and its outputs q, q̇,
+q̈ are what the controller, the supervisor and the stop sequence all read.
 """
 
 from __future__ import annotations
@@ -29,6 +39,7 @@ import gc
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal, Protocol
 
@@ -48,8 +59,7 @@ from exocore.lifecycle import (
     Fault,
     SessionState,
 )
-from exocore.models.two_link import acceleration, gravity_entries
-from exocore.routines.base import SessionTrajectory, quintic, transition_duration
+from exocore.routines.base import SessionTrajectory, transition_duration
 from exocore.runtime.channels import (
     ALIVE,
     ESTOP_HELD,
@@ -70,27 +80,45 @@ from exocore.runtime.channels import (
     SampleRing,
     StatusBlock,
 )
-from exocore.runtime.samples import N_INTERNALS, SAMPLE_DTYPE
+from exocore.runtime.flight_history import FlightHistory
+from exocore.runtime.reference_timing import ReferenceTiming, StopRamp
+from exocore.runtime.samples import N_INTERNALS
 from exocore.runtime.states import apply_command
-from exocore.simulator import observer_gains, observer_update
-from exocore.supervisor import (
-    SafetyLimits,
-    SupervisorInput,
-    SupervisorState,
-    acknowledge,
-    shape_torque,
-    supervise,
+from exocore.runtime.stop_sequence import (
+    BRAKE_FAILED,
+    BRAKE_WINDOW,
+    RELEASED,
+    STOP_CUT,
+    STOP_HOLD,
+    STOP_NONE,
+    STOP_OFF,
+    STOP_RELEASE,
+    StopConfig,
+    StopSequence,
+    appended,
 )
-from exocore.validation import ConfigError, check_range
+from exocore.runtime.supervisor_inputs import LEG_INPUT_SIZE, write_leg_input
+from exocore.simulator import observer_gains, observer_update
+from exocore.supervisor import SafetyLimits, SupervisorState, shape_torque
+from exocore.supervisor_kernel import (
+    S_BRIDGE_ERRORS,
+    S_DETECTED,
+    S_FAULT,
+    S_FAULT_JOINT,
+    S_TAU_PREV,
+    acknowledge_kernel,
+    pack_limits,
+    pack_state,
+    state_at,
+    supervise_kernel,
+    unpack_state,
+)
+from exocore.validation import ConfigError
 
 logger = logging.getLogger(__name__)
 
 Pace = Literal["realtime", "fast"]
 PACES = ("realtime", "fast")
-
-#: Reference samples evaluated at once (≈40 µs: amortised, yet short enough not to make one
-#: period late).
-_BLOCK = 100
 
 #: [rad/s] a start is refused while a joint moves faster than this (a falling or swinging
 #: leg; the encoder's flicker at rest stays well below it).
@@ -122,38 +150,6 @@ def spin_time(spin: float, period: float, busy: float) -> float:
 
 #: Gaps of skipped periods listed in a :class:`LoopOutcome` (all are counted).
 MAX_SKIPS_LISTED = 100
-#: [s] the window over which a category-1 stop's braking is judged (mean speed from positions).
-BRAKE_WINDOW = 0.1
-
-#: ``stop_phase`` values recorded per sample.
-STOP_NONE, STOP_HOLD, STOP_RELEASE, STOP_OFF, STOP_CUT = 0, 1, 2, 3, 4
-
-
-@dataclass(frozen=True, slots=True)
-class StopConfig:
-    """The category-1 stop: brake and hold, then release slowly, then torque off."""
-
-    hold_stiffness: tuple[float, float] = param((20.0, 5.0), 0.0, 1000.0, "N·m/rad",
-                                                "hold stiffness toward the pose at the stop")
-    hold_damping: tuple[float, float] = param((4.0, 0.5), 0.0, 100.0, "N·m·s/rad",
-                                              "hold damping")
-    still_band: float = param(0.01, 1e-4, 0.5, "rad",
-                              "every joint within this of where it was…")
-    still_time: float = param(0.2, 0.0, 10.0, "s",
-                              "…this long ago counts as still: the release starts")
-    brake_time: float = param(1.5, 0.05, 30.0, "s", "still faster than brake_speed by then: "
-                                                   "category 0 (torque cut)")
-    brake_speed: float = param(0.5, 0.01, 20.0, "rad/s", "speed that counts as still braking")
-    hold_timeout: float = param(5.0, 0.05, 120.0, "s", "braked but never still: release after "
-                                                      "this anyway (≥ brake_time)")
-    release_time: float = param(1.5, 0.0, 30.0, "s", "hold torque ramps to zero (damping "
-                                                    "stays) over this")
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-        check_range("hold_timeout", self.hold_timeout, self.brake_time, 120.0, "s")
-
-
 @dataclass(frozen=True, slots=True)
 class LoopConfig:
     # The pace is the runtime configuration's (RuntimeConfig.pace, stored once there).
@@ -181,10 +177,36 @@ class LoopConfig:
         check_fields(self)
 
 
+#: A command as it comes: (command, time sent on the shared monotonic clock), or
+#: (command, time sent, ``at``) — a scheduled command, applied in the first period whose
+#: session time since the latest start reaches ``at`` [s] (see :func:`check_scheduled`).
+CommandItem = tuple[Command, float] | tuple[Command, float, float]
+
+#: [periods] how far below a whole number of periods ``at / period`` may fall and still
+#: count as it: the decimal ``at`` is rarely a binary multiple of the period.
+_AT_TOLERANCE = 1e-6
+
+
+def check_scheduled(command: Command, at: float) -> float:
+    """``at`` [s] of a scheduled ``command``, checked: finite and ≥ 0 (session time since the
+    session's start), and a command that may wait (not ``start``, whose own period is the
+    session's zero, nor a heartbeat, which says the host is alive now). Raises ConfigError
+    naming ``at``."""
+    if not isinstance(at, int | float) or isinstance(at, bool):
+        raise ConfigError("at", f"at = {at!r}: a session time in seconds")
+    if not math.isfinite(at) or at < 0.0:
+        raise ConfigError("at", f"at = {at!r}: the session time a command applies at must be "
+                                "finite and ≥ 0 s")
+    if command in (Command.START, Command.HEARTBEAT):
+        raise ConfigError("at", f"{command.value} cannot be scheduled (at = {at!r}): send it "
+                                "when it applies")
+    return float(at)
+
+
 class CommandSource(Protocol):
-    def poll(self) -> list[tuple[Command, float]]:
-        """Pending (command, time sent on the shared monotonic clock); raises EOFError when
-        the sender is gone."""
+    def poll(self) -> Sequence[CommandItem]:
+        """Pending commands (:data:`CommandItem`); raises EOFError when the sender is
+        gone."""
         ...
 
 
@@ -199,37 +221,21 @@ class QueueCommands:
     """In-process command source (tests, and a loop run in its caller's process)."""
 
     def __init__(self) -> None:
-        self._q: deque[tuple[Command, float]] = deque()
+        self._q: deque[CommandItem] = deque()
         self.closed = False
 
-    def send(self, command: Command | str, t: float = math.nan) -> None:
-        self._q.append((Command(command), t))
+    def send(self, command: Command | str, t: float = math.nan, at: float | None = None
+             ) -> None:
+        """Queue ``command`` (sent at ``t``); with ``at``, scheduled (:data:`CommandItem`)."""
+        cmd = Command(command)
+        self._q.append((cmd, t) if at is None else (cmd, t, check_scheduled(cmd, at)))
 
-    def poll(self) -> list[tuple[Command, float]]:
+    def poll(self) -> list[CommandItem]:
         if self.closed and not self._q:
             raise EOFError("command sender closed")
         out = list(self._q)
         self._q.clear()
         return out
-
-
-class _Ramp:
-    """A quintic from one reference state to rest (the lead-out of a stop)."""
-
-    def __init__(self, start: np.ndarray, end: np.ndarray, duration: float) -> None:
-        self.start, self.end, self.duration = start, end, duration
-
-    def evaluate(self, t: np.ndarray) -> np.ndarray:
-        return quintic(t, self.duration, self.start, self.end)
-
-
-def _smoothstep(x: float) -> tuple[float, float]:
-    """(s, ds/dx) of 3x² − 2x³ on [0, 1]."""
-    if x <= 0.0:
-        return 0.0, 0.0
-    if x >= 1.0:
-        return 1.0, 0.0
-    return x * x * (3.0 - 2.0 * x), 6.0 * x * (1.0 - x)
 
 
 @dataclass(frozen=True, slots=True)
@@ -239,6 +245,17 @@ class LoopParts:
     controller: CompiledController
     trajectory: SessionTrajectory  # its rest_pose is where a stop ramps to
     limits: SafetyLimits
+
+
+def _part_field(part: str, name: str) -> Any:
+    """A loop attribute that reads and writes ``name`` of the loop's ``part``."""
+    def get(self: Any) -> Any:
+        return getattr(getattr(self, part), name)
+
+    def put(self: Any, value: Any) -> None:
+        setattr(getattr(self, part), name, value)
+
+    return property(get, put, doc=f"{part}.{name}")
 
 
 class ControlLoop:
@@ -267,20 +284,22 @@ class ControlLoop:
         self.period = caps.period  # [s]
         self.state = SessionState.IDLE
         self.resume_to = SessionState.RUNNING
-        self.sup = SupervisorState()
+        # The supervisor's state, limits and input as the compiled supervisor's arrays
+        # (exocore.supervisor_kernel: bit for bit exocore.supervisor, which stays the
+        # specification); ``sup`` reads them back as a SupervisorState.
+        self._sup_limits = pack_limits(parts.limits)
+        self._sup_state = pack_state(SupervisorState(), 2)
+        self._sup_in = np.zeros(LEG_INPUT_SIZE)
+        self._sup_tau = np.zeros(2)
+        self._tau_prev_at = state_at(S_TAU_PREV, 2, 0)
         self.k = 0  # period index
         self.torque_on = False
         self.refusals: list[tuple[Command, str]] = []
         self.fault_message = ""
         self.done = False
         # The reference: trajectory + reference time τ and its rate.
-        self.trajectory: Any = parts.trajectory
-        self.tau_ref = 0.0  # [s]
-        self.rate, self.rate_from, self.rate_to, self.rate_t0 = 0.0, 0.0, 0.0, 0.0
-        self.stopping = False  # lead-out after a stop command (ends in STOPPED)
-        self.ref = np.zeros(6)
-        self._block = np.zeros((0, 6))
-        self._block_t0 = 0.0
+        self.timing = ReferenceTiming(parts.trajectory, self.period, config.pause_ramp)
+        self.ref = self.timing.ref  # the same array: the reference of this period
         # Controller.
         self.c_gains = parts.controller.gains_array()
         self.c_nominal = parts.controller.nominal_array()
@@ -299,23 +318,12 @@ class ControlLoop:
         self.qdd = np.zeros(2)
         self.y = np.zeros(2)
         # Stop.
-        self.stop_phase = STOP_NONE
-        self.stop_t0 = 0.0
-        self.still_since = math.nan
-        self.still_pose = np.zeros(2)
-        self.release_t0 = 0.0
-        self.hold_pose = np.zeros(2)
-        self.brake_t, self.brake_pose, self.brake_mean_speed = 0.0, np.zeros(2), 0.0
+        self.stop_seq = StopSequence(config.stop)
         self.last_heartbeat = clock.now()
         self._freeze_cause = 0  # a fault to freeze the flight recorder with after this period
         # Flight recorder history.
-        n_hist = max(1, round(config.flight_seconds / self.period))
-        self.history = np.zeros(n_hist, dtype=SAMPLE_DTYPE)
-        self.hist_head = 0
-        self.hist_count = 0
-        self._cols = {name: self.history[name] for name in SAMPLE_DTYPE.names or ()}
+        self.history = FlightHistory(round(config.flight_seconds / self.period), leg)
         self.leg = leg  # recorded in every sample (LEG_CODES); set once, never rewritten
-        self.history["leg"] = leg
         self._t, self._bridge_ok = 0.0, True
         self._tau: tuple[float, ...] = (0.0, 0.0)
         self._tau_before: tuple[float, ...] = (0.0, 0.0)
@@ -334,8 +342,51 @@ class ControlLoop:
         self._noted = self.fault_message
         self.calibrated = not caps.needs_homing or bridge.is_homed()
         self.torque_on_at = math.nan  # [s] session time torque was last switched on
+        # Scheduled commands waiting for their period: (command, sent, periods after the
+        # start), and the period of the latest start (-1: none yet). They outlast the host's
+        # end: an e-stop it scheduled still lands in its period.
+        self.scheduled: list[tuple[Command, float, int]] = []
+        self.started_k = -1
+
+    # The parts' state under the loop's own names (the bilateral loop sets a leg's trajectory;
+    # tests put a loop mid-stop by hand).
+    trajectory = _part_field("timing", "trajectory")
+    stop_phase = _part_field("stop_seq", "phase")
+    stop_t0 = _part_field("stop_seq", "t0")
+    still_since = _part_field("stop_seq", "still_since")
+    still_pose = _part_field("stop_seq", "still_pose")
+    release_t0 = _part_field("stop_seq", "release_t0")
+    hold_pose = _part_field("stop_seq", "hold_pose")
+    brake_t = _part_field("stop_seq", "brake_t")
+    brake_pose = _part_field("stop_seq", "brake_pose")
+    brake_mean_speed = _part_field("stop_seq", "brake_mean_speed")
 
     # ----------------------------------------------------------------- commands
+    def _take(self, item: CommandItem) -> None:
+        """A command as polled: applied now, or (scheduled) kept for its period."""
+        if len(item) == 2:
+            self._handle(item[0], item[1])
+            return
+        command, sent, at = item
+        # Its arrival is the host's sign of life; its application later is not.
+        self.last_heartbeat = self.clock.now()
+        due = math.ceil(at / self.period - _AT_TOLERANCE)
+        self.scheduled.append((command, sent, due))
+        self.scheduled.sort(key=lambda s: s[2])  # stable: same period, order of arrival
+
+    def _apply_due(self) -> None:
+        """Apply the scheduled commands whose period has come: the first period run at or
+        after ``due`` periods past the latest start (a skipped period's command applies in
+        the next one run; one that came late, at once)."""
+        if self.started_k < 0:
+            return
+        elapsed = self.k - self.started_k
+        while self.scheduled and self.scheduled[0][2] <= elapsed:
+            command, sent, _ = self.scheduled.pop(0)
+            beat = self.last_heartbeat
+            self._handle(command, sent)
+            self.last_heartbeat = beat
+
     def _handle(self, command: Command, sent: float) -> None:
         self.last_heartbeat = self.clock.now()
         if command is Command.HEARTBEAT:
@@ -360,9 +411,9 @@ class ControlLoop:
             self._begin()
         elif command is Command.PAUSE:
             self.resume_to = self.state
-            self._ramp_rate(0.0)
+            self.timing.ramp_rate(0.0, self.k * self.period)
         elif command is Command.RESUME:
-            self._ramp_rate(1.0)
+            self.timing.ramp_rate(1.0, self.k * self.period)
         elif command is Command.STOP and self.state is not SessionState.LEAD_OUT:
             self._begin_stop_ramp()
         elif command is Command.ESTOP and tr.state is SessionState.ESTOPPED \
@@ -372,8 +423,8 @@ class ControlLoop:
             self._enter_stop(SessionState.ESTOPPED, Fault.ESTOP_COMMAND)
             return
         elif command is Command.ACKNOWLEDGE:
-            self.sup = acknowledge(self.sup)
-            self.stop_phase = STOP_NONE
+            acknowledge_kernel(self._sup_state)
+            self.stop_seq.phase = STOP_NONE
             self.fault_message = ""
         self.state = tr.state
 
@@ -410,11 +461,7 @@ class ControlLoop:
 
     def _stop_in_progress(self) -> str:
         """The phase of a stop that still drives the leg ("" once torque is off)."""
-        if self.stop_phase == STOP_HOLD:
-            return "braking and holding the leg"
-        if self.stop_phase == STOP_RELEASE:
-            return "releasing the leg (hold torque ramping down)"
-        return ""
+        return self.stop_seq.driving()
 
     def _cause_cleared(self) -> bool:
         try:
@@ -447,6 +494,7 @@ class ControlLoop:
 
     def _begin(self) -> None:
         """Start (or restart after an acknowledgement): a fresh lead-in from the leg's pose."""
+        self.started_k = self.k  # session time 0 of the commands scheduled from now on
         base = self.parts.trajectory
         start = (float(self.q[0]), float(self.q[1]))
         first = base.routine.evaluate(np.array([0.0]))[0]
@@ -454,14 +502,10 @@ class ControlLoop:
         s6[0:2] = start
         lead_in = base.lead_in if base.lead_in > 0 else 0.0
         lead_in = max(lead_in, transition_duration(s6, first, self.cfg.max_lead_speed, 0.0))
-        self.trajectory = SessionTrajectory(base.routine, start, base.rest_pose, lead_in,
-                                            base.lead_out)
-        self.tau_ref = 0.0
-        self.rate = self.rate_from = self.rate_to = 1.0
-        self._block = np.zeros((0, 6))
-        self.stopping = False
+        self.timing.restart(SessionTrajectory(base.routine, start, base.rest_pose, lead_in,
+                                              base.lead_out), stopping=False)
         self.c_state = self.parts.controller.initial_state()
-        self.stop_phase = STOP_NONE
+        self.stop_seq.phase = STOP_NONE
         try:
             self.bridge.enable()
             self.torque_on = True
@@ -469,20 +513,13 @@ class ControlLoop:
         except Exception as exc:  # whatever a transport raises is the bridge's fault
             self._fault(Fault.BRIDGE, exception_text(exc))
 
-    def _ramp_rate(self, target: float) -> None:
-        self.rate_from, self.rate_to, self.rate_t0 = self.rate, target, self.k * self.period
-
     def _begin_stop_ramp(self) -> None:
         """Stop: a quintic from the current reference to rest, then STOPPED."""
         end = np.zeros(6)
         end[0:2] = self.parts.trajectory.rest_pose
         start = self.ref.copy()
         dur = transition_duration(start, end, self.cfg.max_lead_speed, 1.0)
-        self.trajectory = _Ramp(start, end, dur)
-        self.tau_ref = 0.0
-        self.rate = self.rate_from = self.rate_to = 1.0
-        self._block = np.zeros((0, 6))
-        self.stopping = True
+        self.timing.restart(StopRamp(start, end, dur), stopping=True)
 
     # ------------------------------------------------------------------ faults
     def _fault(self, fault: Fault, message: str = "") -> None:
@@ -514,21 +551,12 @@ class ControlLoop:
             return
         was_driving = self.torque_on
         self.state = state
-        if self.sup.fault is Fault.NONE:
-            self.sup = replace(self.sup, fault=cause, fault_joint=-1)
-        self.stop_t0 = self.k * self.period
-        self.still_since = math.nan
-        self.hold_pose = self.q.copy()
-        self.brake_t, self.brake_pose, self.brake_mean_speed = self.stop_t0, self.q.copy(), 0.0
+        if self._sup_state[S_FAULT] == 0.0:
+            self._sup_state[S_FAULT], self._sup_state[S_FAULT_JOINT] = float(int(cause)), -1.0
+        self.stop_seq.enter(self.k * self.period, self.q, was_driving, cause in CATEGORY_0)
         self._freeze_cause = int(cause)
-        if not was_driving:
-            self.stop_phase = STOP_OFF
+        if self.stop_seq.phase != STOP_HOLD:
             self._torque_off()
-        elif cause in CATEGORY_0:
-            self.stop_phase = STOP_CUT
-            self._torque_off()
-        else:
-            self.stop_phase = STOP_HOLD
 
     def _torque_off(self) -> None:
         self.bridge.disable()
@@ -541,46 +569,15 @@ class ControlLoop:
     # --------------------------------------------------------------- reference
     def _reference(self, t: float) -> None:
         """Advance τ by one period at the current rate and evaluate the reference."""
-        if self.rate_from != self.rate_to:
-            s, ds = _smoothstep((t - self.rate_t0) / self.cfg.pause_ramp)
-            self.rate = self.rate_from + (self.rate_to - self.rate_from) * s
-            rate_dot = (self.rate_to - self.rate_from) * ds / self.cfg.pause_ramp
-            if s >= 1.0:
-                self.rate_from = self.rate_to
-        else:
-            rate_dot = 0.0
-        tau = self.tau_ref
-        if self.rate == 1.0 and rate_dot == 0.0:
-            i = round((tau - self._block_t0) / self.period)
-            if not (0 <= i < self._block.shape[0]
-                    and abs(self._block_t0 + i * self.period - tau) < 1e-9):
-                self._block_t0 = tau
-                self._block = self.trajectory.evaluate(tau + np.arange(_BLOCK) * self.period)
-                i = 0
-            self.ref[:] = self._block[i]
-        else:
-            f = self.trajectory.evaluate(np.array([tau]))[0]
-            r = self.rate
-            self.ref[0:2] = f[0:2]
-            self.ref[2:4] = f[2:4] * r
-            self.ref[4:6] = f[4:6] * r * r + f[2:4] * rate_dot
-        self.tau_ref = tau + self.rate * self.period
+        self.timing.advance(t)
 
     def _phase_events(self) -> None:
         """Lead-in → running → lead-out → finished/stopped, from the reference time."""
-        traj = self.trajectory
-        tau = self.tau_ref
-        if self.stopping or self.state is SessionState.PAUSED:
-            if self.stopping and tau >= traj.duration:
-                self._finish(SessionState.STOPPED)
-            return
-        t0, t1 = traj.routine_window
-        if self.state is SessionState.LEAD_IN and tau >= t0:
-            self.state = SessionState.RUNNING
-        if self.state is SessionState.RUNNING and tau > t1 + 1e-9:
-            self.state = SessionState.LEAD_OUT
-        if self.state is SessionState.LEAD_OUT and tau >= traj.duration:
-            self._finish(SessionState.FINISHED)
+        state = self.timing.phase(self.state)
+        if state is SessionState.STOPPED or state is SessionState.FINISHED:
+            self._finish(state)
+        else:
+            self.state = state
 
     def _finish(self, state: SessionState) -> None:
         self.state = state
@@ -596,10 +593,12 @@ class ControlLoop:
         both legs, then couples their stops, then :meth:`_act` for both)."""
         t = self.k * self.period
         try:
-            for command, sent in self.commands.poll():
-                self._handle(command, sent)
+            for item in self.commands.poll():
+                self._take(item)
         except EOFError:
             self._host_gone()
+        if self.scheduled:
+            self._apply_due()
         if self.stops is not None:
             request = self.stops.poll()
             if request is not None:
@@ -634,7 +633,7 @@ class ControlLoop:
                 self.q[:] = self.y  # the controller sees the reading; speeds are estimated
             else:
                 self.q[:] = self.y
-        active = self.state in ACTIVE and self.stop_phase == STOP_NONE
+        active = self.state in ACTIVE and self.stop_seq.phase == STOP_NONE
         if active:
             self._reference(t)
         else:
@@ -646,32 +645,24 @@ class ControlLoop:
             self.parts.controller.kernel(t, self.period, self.q, self.qd, self.qdd, self.ref,
                                          self.aux, self.c_gains, self.c_nominal, self.c_state,
                                          self.tau_cmd, self.internals)
-        elif self.stop_phase in (STOP_HOLD, STOP_RELEASE) and bridge_ok:
+        elif self.stop_seq.phase in (STOP_HOLD, STOP_RELEASE) and bridge_ok:
             self._hold_law(t)
         else:
             self.tau_cmd[:] = 0.0
         hb_age = self.clock.now() - self.last_heartbeat
-        u = SupervisorInput(
-            t=t, dt=self.period, q=(float(self.q[0]), float(self.q[1])),
-            qd=(float(self.qd[0]), float(self.qd[1])),
-            q_ref=(float(self.ref[0]), float(self.ref[1])),
-            qd_ref=(float(self.ref[2]), float(self.ref[3])),
-            tau_cmd=(float(self.tau_cmd[0]), float(self.tau_cmd[1])),
-            tracking=active, bridge_ok=bridge_ok, missed_deadline=missed,
-            lateness=lateness,
-            heartbeat_age=hb_age,
-            heartbeat_required=active and self.cfg.pace == "realtime",
-            recorder_overflow=self.ring.overflowed, calibrated=self.calibrated,
-            qdd_model=self._model_acceleration() if self._frozen_judged(t, bridge_ok) else None,
-            qdd_bias=(float(self.obs[4]), float(self.obs[5])))
-        tau = self._supervise(t, u, bridge_ok)
+        write_leg_input(self._sup_in, t, self.period, active, bridge_ok, missed,
+                        active and self.cfg.pace == "realtime", self.ring.overflowed,
+                        self.calibrated, lateness, hb_age, self._frozen_judged(t, bridge_ok),
+                        self.q, self.qd, self.qdd, self.ref, self.tau_cmd, self.tau_sent,
+                        self.obs, self.c_nominal)
+        tau = self._supervise(t, bridge_ok)
         self._t, self._tau, self._bridge_ok = t, tau, bridge_ok
 
     def _act(self, wall: float, lateness: float) -> None:
         """Stop progression, write, phase events, record."""
         t, tau, bridge_ok = self._t, self._tau, self._bridge_ok
         # Stop progression.
-        if self.stop_phase in (STOP_HOLD, STOP_RELEASE):
+        if self.stop_seq.phase in (STOP_HOLD, STOP_RELEASE):
             self._stop_progress(t)
         # Write.
         if self.torque_on and bridge_ok:
@@ -679,14 +670,14 @@ class ControlLoop:
             try:
                 self.bridge.write(self.tau_sent)
                 if self.state is SessionState.ESTOPPED and self.status[ESTOP_HELD] < 0 \
-                        and self.stop_phase in (STOP_HOLD, STOP_RELEASE):
+                        and self.stop_seq.phase in (STOP_HOLD, STOP_RELEASE):
                     self.status[ESTOP_HELD] = self.k
             except Exception as exc:  # whatever a transport raises counts as a bridge error
                 self._bridge_error = exception_text(exc)
-                self.sup = replace(self.sup, bridge_errors=self.sup.bridge_errors + 1)
+                self._sup_state[S_BRIDGE_ERRORS] += 1.0
         elif not self.torque_on:
             self.tau_sent[:] = 0.0
-        if self.state in ACTIVE and self.stop_phase == STOP_NONE:
+        if self.state in ACTIVE and self.stop_seq.phase == STOP_NONE:
             self._phase_events()
         if self.note is not None and self.fault_message is not self._noted:
             # Before the period's sample: a parent that sees the fault finds its words.
@@ -696,8 +687,7 @@ class ControlLoop:
         if self._freeze_cause:
             # Frozen after recording, so the flight recorder holds the sample of the period
             # that tripped the fault.
-            self.flight.freeze(self.history, self.hist_head, self.hist_count,
-                               self._freeze_cause)
+            self.history.freeze_into(self.flight, self._freeze_cause)
             self._freeze_cause = 0
         self.k += 1
         # Over, or latched with nobody to acknowledge (a fast run, a lost host).
@@ -734,33 +724,58 @@ class ControlLoop:
         already decided for this period, shaped through the same limits from the torque sent
         last period (as :meth:`_supervise` does for a fault of this leg's own)."""
         self._fault(Fault.OTHER_LEG, message)
-        if self.stop_phase == STOP_HOLD and self._bridge_ok:
+        if self.stop_seq.phase == STOP_HOLD and self._bridge_ok:
             self._hold_law(self._t)
             self._tau = shape_torque(self.parts.limits, tuple(self.q.tolist()),
                                      tuple(self.qd.tolist()), tuple(self.tau_cmd.tolist()),
                                      self._tau_before, self.period)
-            self.sup = replace(self.sup, tau_prev=self._tau)
+            self._set_tau_prev(self._tau)
 
-    def _supervise(self, t: float, u: SupervisorInput, bridge_ok: bool) -> tuple[float, ...]:
-        """The supervisor's torque for this period, and the stop a new fault starts."""
-        prev = self.sup
-        self._tau_before = prev.tau_prev  # what join_stop shapes a hold from, this period
-        tau, self.sup = supervise(self.parts.limits, prev, u)
-        if prev.fault is Fault.NONE and self.sup.fault is not Fault.NONE \
-                and self.state not in LATCHED:
-            fault = self.sup.fault
-            self._fault(fault, self._describe(fault, self.sup.fault_joint))
-            if self.stop_phase == STOP_HOLD and bridge_ok:
+    @property
+    def sup(self) -> SupervisorState:
+        """The supervisor's state (read back from its arrays: for tests and reports, not
+        for every period — :attr:`sup_fault` is)."""
+        return unpack_state(self._sup_state)
+
+    @sup.setter
+    def sup(self, state: SupervisorState) -> None:
+        self._sup_state[:] = pack_state(state, 2)
+
+    @property
+    def sup_fault(self) -> Fault:
+        """The supervisor's latched fault."""
+        return Fault(int(self._sup_state[S_FAULT]))
+
+    def _set_tau_prev(self, tau: tuple[float, ...]) -> None:
+        i = self._tau_prev_at
+        self._sup_state[i], self._sup_state[i + 1] = tau[0], tau[1]
+
+    def _supervise(self, t: float, bridge_ok: bool) -> tuple[float, ...]:
+        """The supervisor's torque for this period (its input written by :meth:`_decide`),
+        and the stop a new fault starts."""
+        st = self._sup_state
+        i = self._tau_prev_at
+        tau_before = (float(st[i]), float(st[i + 1]))
+        self._tau_before = tau_before  # what join_stop shapes a hold from, this period
+        was_clear = st[S_FAULT] == 0.0
+        supervise_kernel(self._sup_limits, st, self._sup_in, st, self._sup_tau)
+        tau: tuple[float, ...] = (float(self._sup_tau[0]), float(self._sup_tau[1]))
+        if was_clear and st[S_FAULT] != 0.0 and self.state not in LATCHED:
+            fault = Fault(int(st[S_FAULT]))
+            self._fault(fault, self._describe(fault, int(st[S_FAULT_JOINT])))
+            if self.stop_seq.phase == STOP_HOLD and bridge_ok:
                 # The hold law takes over in this very period, through the same limits
                 # (shaped from the torque sent last period, as the controller's was).
                 self._hold_law(t)
-                tau = shape_torque(self.parts.limits, u.q, u.qd, tuple(self.tau_cmd.tolist()),
-                                   prev.tau_prev, self.period)
-                self.sup = replace(self.sup, tau_prev=tau)
-        elif self.stop_phase in (STOP_HOLD, STOP_RELEASE) and self.sup.detected in CATEGORY_0:
+                tau = shape_torque(self.parts.limits, (float(self.q[0]), float(self.q[1])),
+                                   (float(self.qd[0]), float(self.qd[1])),
+                                   tuple(self.tau_cmd.tolist()), tau_before, self.period)
+                self._set_tau_prev(tau)
+        elif self.stop_seq.phase in (STOP_HOLD, STOP_RELEASE) and \
+                Fault(int(st[S_DETECTED])) in CATEGORY_0:
             # A second fault during a category-1 stop that makes the hold untrustworthy (a
             # sensor gone bad, the bridge lost): torque off now. The first fault stays latched.
-            self._cut(self.sup.detected)
+            self._cut(Fault(int(st[S_DETECTED])))
         return tau
 
     def _frozen_judged(self, t: float, bridge_ok: bool) -> bool:
@@ -775,98 +790,37 @@ class ControlLoop:
         return self.torque_on and bridge_ok and \
             t - self.torque_on_at >= self.parts.limits.frozen_window
 
-    def _model_acceleration(self) -> tuple[float, ...]:
-        """[rad/s²] the nominal model's q̈ under the torque sent last period, at the reading
-        and the speed estimate: what the frozen-reading check integrates."""
-        a1, a2 = acceleration(self.q[0], self.q[1], self.qd[0], self.qd[1], self.tau_sent[0],
-                              self.tau_sent[1], self.c_nominal)
-        return (a1, a2)
-
     def _cut(self, fault: Fault) -> None:
         """Category 0 during a category-1 stop: the hold can no longer be trusted."""
         logger.warning("%s during a controlled stop: torque cut", fault.slug)
-        self.stop_phase = STOP_CUT
-        self.fault_message = (self.fault_message + "; " if self.fault_message else "") + \
-            f"then {FAULT_MESSAGES[fault]}: torque cut"
+        self.stop_seq.phase = STOP_CUT
+        self.fault_message = appended(self.fault_message,
+                                      f"then {FAULT_MESSAGES[fault]}: torque cut")
         self._torque_off()
 
     def _hold_law(self, t: float) -> None:
-        """τ = s(t)·(g0(q) + K (q_hold − q)) − D q̇ — brake, hold, then release (s: 1 → 0)."""
-        sc = self.cfg.stop
-        scale = 1.0
-        if self.stop_phase == STOP_RELEASE:
-            frac = (t - self.release_t0) / sc.release_time if sc.release_time > 0 else 1.0
-            scale = max(0.0, 1.0 - frac)
-        g1, g2 = gravity_entries(self.q[0], self.q[1], self.c_nominal)
-        for j, g in enumerate((g1, g2)):
-            self.tau_cmd[j] = (scale * (g + sc.hold_stiffness[j] * (self.hold_pose[j] - self.q[j]))
-                               - sc.hold_damping[j] * self.qd[j])
+        """The stop's hold torque into the command (:meth:`StopSequence.hold_law`)."""
+        self.stop_seq.hold_law(t, self.q, self.qd, self.c_nominal, self.tau_cmd)
 
     def _stop_progress(self, t: float) -> None:
-        sc = self.cfg.stop
-        if self.stop_phase == STOP_HOLD:
-            held = t - self.stop_t0
-            # Braking is judged on the mean speed over BRAKE_WINDOW from the positions, not
-            # on the estimated speed: a held foot's estimate flickers past 1 rad/s while the
-            # foot moves ±0.6° (an ACL e-stop at 10 s was cut for it, the leg extended).
-            if t - self.brake_t >= BRAKE_WINDOW:
-                self.brake_mean_speed = float(np.max(np.abs(self.q - self.brake_pose))) / (
-                    t - self.brake_t)
-                self.brake_t, self.brake_pose = t, self.q.copy()
-            speed = self.brake_mean_speed
-            # Still = every joint within still_band of where it was still_time ago. Judged
-            # on position: at rest an encoder's last count flickers, and the estimated
-            # speed with it (±0.2 rad/s on a foot), so a speed threshold never settles.
-            if math.isnan(self.still_since) or \
-                    float(np.max(np.abs(self.q - self.still_pose))) > sc.still_band:
-                self.still_since, self.still_pose = t, self.q.copy()
-            elif t - self.still_since >= sc.still_time:
-                self.stop_phase = STOP_RELEASE
-                self.release_t0 = t
-                return
-            if held > sc.brake_time and speed > sc.brake_speed:
-                # Still moving fast after the brake time: the hold is losing (a spasm
-                # stronger than the actuator, a wrong model): category 0.
-                logger.warning("controlled stop failed to brake in %.2f s (%.2f rad/s): "
-                               "torque cut", sc.brake_time, speed)
-                self.stop_phase = STOP_CUT
-                self.fault_message = (self.fault_message + "; " if self.fault_message
-                                      else "") + "controlled stop failed: torque cut"
-                self._torque_off()
-            elif held > sc.hold_timeout:
-                # Braked but never quite still (sensor noise, a tremor): release slowly.
-                self.stop_phase = STOP_RELEASE
-                self.release_t0 = t
-        elif self.stop_phase == STOP_RELEASE and t - self.release_t0 >= sc.release_time:
-            self.stop_phase = STOP_OFF
+        seq = self.stop_seq
+        outcome = seq.progress(t, self.q)
+        if outcome == BRAKE_FAILED:
+            logger.warning("controlled stop failed to brake in %.2f s (%.2f rad/s): "
+                           "torque cut", seq.cfg.brake_time, seq.brake_mean_speed)
+            self.fault_message = appended(self.fault_message,
+                                          "controlled stop failed: torque cut")
+            self._torque_off()
+        elif outcome == RELEASED:
             self._torque_off()
 
     def _record(self, t: float, wall: float, lateness: float, compute: float) -> None:
-        # Column views of the history (made once): a scalar store into a column costs a
-        # tenth of a field store into a structured scalar.
-        c = self._cols
-        i = self.hist_head
-        c["t"][i] = t
-        c["wall"][i] = wall
-        c["period"][i] = self.k
-        c["state"][i] = self.state.code
-        c["fault"][i] = int(self.sup.fault)
-        c["stop_phase"][i] = self.stop_phase
-        self.stop_phases_seen |= 1 << self.stop_phase
-        c["torque_on"][i] = 1 if self.torque_on else 0
-        c["q"][i] = self.q
-        c["qd"][i] = self.qd
-        c["q_ref"][i] = self.ref[0:2]
-        c["qd_ref"][i] = self.ref[2:4]
-        c["tau_cmd"][i] = self.tau_cmd
-        c["tau"][i] = self.tau_sent
-        c["tau_meas"][i] = self.tau_meas
-        c["internals"][i, :self.n_int] = self.internals[:self.n_int]
-        c["lateness"][i] = lateness
-        c["compute"][i] = compute
-        rec = self.history[i]
-        self.hist_head = (i + 1) % self.history.shape[0]
-        self.hist_count = min(self.hist_count + 1, self.history.shape[0])
+        stop_phase = self.stop_seq.phase
+        rec = self.history.record(t, wall, self.k, self.state.code, int(self._sup_state[S_FAULT]),
+                                  stop_phase, self.torque_on, self.q, self.qd, self.ref,
+                                  self.tau_cmd, self.tau_sent, self.tau_meas, self.internals,
+                                  self.n_int, lateness, compute)
+        self.stop_phases_seen |= 1 << stop_phase
         # When the ring is full the next period's supervisor sees its overflow flag and
         # latches the fault; the flight recorder keeps this sample.
         self.ring.push(rec)
@@ -874,8 +828,8 @@ class ControlLoop:
         st = self.status
         st[ALIVE] = st[ALIVE] + 1
         st[STATE] = self.state.code
-        st[FAULT] = int(self.sup.fault)
-        st[FAULT_JOINT] = self.sup.fault_joint
+        st[FAULT] = int(self._sup_state[S_FAULT])
+        st[FAULT_JOINT] = int(self._sup_state[S_FAULT_JOINT])
         st[PERIOD] = self.k
         st[TORQUE_ON] = 1 if self.torque_on else 0
 
@@ -969,3 +923,12 @@ def run_loop(loop: ControlLoop | Any, max_periods: int | None = None) -> LoopOut
     return LoopOutcome(loop.state, loop.sup.fault, loop.fault_message, loop.k, missed_total,
                        tuple((c.value, r) for c, r in loop.refusals), skipped_total,
                        tuple(skips))
+
+
+# The stop's configuration and phase names, and the brake window, live with the stop
+# sequence (exocore.runtime.stop_sequence); they are importable from here as before.
+__all__ = ["BRAKE_WINDOW", "MAX_BUSY_FRACTION", "MAX_SKIPS_LISTED", "PACES", "START_MAX_SPEED",
+           "START_TOLERANCE", "STOP_CUT", "STOP_HOLD", "STOP_NONE", "STOP_OFF", "STOP_RELEASE",
+           "CommandItem", "CommandSource", "ControlLoop", "LoopConfig", "LoopOutcome",
+           "LoopParts", "Pace", "QueueCommands", "StopConfig", "StopSource", "check_scheduled",
+           "run_loop", "spin_time"]

@@ -75,7 +75,7 @@ from exocore.runtime.channels import (
     SampleRing,
     StatusBlock,
 )
-from exocore.runtime.loop import run_loop
+from exocore.runtime.loop import CommandItem, check_scheduled, run_loop
 from exocore.runtime.session_runtime import (
     RuntimeConfig,
     build_leg_parts,
@@ -181,23 +181,27 @@ class PipeCommands:
         """Block until a command is pending (or EOF, or ``timeout``) — the fast pace's idle."""
         self._conn.poll(timeout)
 
-    def poll(self) -> list[tuple[Command, float]]:
+    def poll(self) -> list[CommandItem]:
         """The commands pending; :class:`EOFError` once the parent has gone. Commands it
         sent before going (an e-stop, then the console's exit) are handed over first, and
         the end-of-file is raised at the next poll, so the session records the e-stop as
-        what stopped it, not only the lost host."""
+        what stopped it, not only the lost host. A message is (name, sent) or, scheduled,
+        (name, sent, at) (:meth:`SessionProcess.send`)."""
         if self._eof:
             raise EOFError("the process that started the session is gone")
-        out: list[tuple[Command, float]] = []
+        out: list[CommandItem] = []
         while self._pending():
             try:
-                name, sent = self._conn.recv()
+                message = self._conn.recv()
             except EOFError:
                 if not out:
                     raise
                 self._eof = True
                 break
-            out.append((Command(name), float(sent)))
+            if len(message) > 2:
+                out.append((Command(message[0]), float(message[1]), float(message[2])))
+            else:
+                out.append((Command(message[0]), float(message[1])))
         return out
 
 
@@ -456,13 +460,22 @@ class SessionProcess:
                 raise TimeoutError("the loop process did not become ready")
             time.sleep(0.01)
 
-    def send(self, command: Command | str) -> None:
+    def send(self, command: Command | str, at: float | None = None) -> None:
         """Send a command to the loop; :class:`BrokenPipeError` once the pipe is closed (by
-        :meth:`close`, or never opened): the loop has ended or is ending, nothing reads it."""
-        cmd = self._cmd
-        if cmd is None:
+        :meth:`close`, or never opened): the loop has ended or is ending, nothing reads it.
+
+        With ``at`` [s] the command is scheduled: the loop applies it in the first period
+        whose session time since the latest start reaches ``at`` — exactly that period
+        whatever the pace, the load or the sender's timing, if it arrives before it (send it
+        right after the start: at the fast pace the loop runs ahead of the wall clock).
+        ``at`` must be finite and ≥ 0 (ConfigError naming ``at``)."""
+        name = Command(command)
+        checked = None if at is None else check_scheduled(name, at)
+        pipe = self._cmd
+        if pipe is None:
             raise BrokenPipeError("the loop's command pipe is closed: the loop has ended")
-        cmd.send((Command(command).value, time.perf_counter()))
+        sent = time.perf_counter()
+        pipe.send((name.value, sent) if checked is None else (name.value, sent, checked))
 
     def heartbeat(self) -> None:
         self.send(Command.HEARTBEAT)

@@ -73,11 +73,23 @@ def _wait_session_time(session: Any, seconds: float, pace: str) -> None:
     session.pump(until=lambda: status[PERIOD] - k0 >= periods)
 
 
-def _send_unless_ended(session: Any, command: str) -> None:
-    """Send ``command``; if the loop has ended by then (a fast-pace stop finishes and the
-    loop exits before ``--ack-after``), say so instead of failing with a broken pipe."""
+def _wait_estop_seen(session: Any) -> None:
+    """Pump until the loop has taken an e-stop (or ended)."""
+    from exocore.runtime.channels import ESTOP_SEEN
+
+    status = session.process.status
+    session.pump(until=lambda: status[ESTOP_SEEN] >= 0)
+
+
+def _send_unless_ended(session: Any, command: str, at: float | None = None) -> None:
+    """Send ``command`` (scheduled at session time ``at`` when given); if the loop has ended
+    by then (a fast-pace stop finishes and the loop exits before ``--ack-after``), say so
+    instead of failing with a broken pipe."""
     try:
-        session.send(command)
+        if at is None:
+            session.send(command)
+        else:
+            session.process.send(command, at=at)
     except (BrokenPipeError, OSError):
         sys.stderr.write(f"exoconsole: {command} not sent: the session had already ended\n")
 
@@ -112,9 +124,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         session.start()
         session.send("start")
         if args.estop_at is not None:
-            _wait_session_time(session, args.estop_at, args.pace)
-            _send_unless_ended(session, "estop")
+            # Scheduled and sent at once, so the loop applies it in the very period
+            # --estop-at after the start at either pace: watching the session's time from
+            # here would land it late by the polling (the fast-pace loop runs ahead of the
+            # wall clock).
+            _send_unless_ended(session, "estop", at=args.estop_at)
             if args.ack_after is not None:
+                _wait_estop_seen(session)
                 _wait_session_time(session, args.ack_after, args.pace)
                 _send_unless_ended(session, "acknowledge")
         session.pump(timeout=args.duration * 3 + 120.0)
@@ -140,6 +156,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                                    for n, x in report["legs"].items())
                          + f"skipped periods: {report['skipped_periods']['count']} in "
                          f"{len(report['skipped_periods']['gaps'])} gaps\n")
+        if report["loop_health"]["poor"]:
+            sys.stdout.write(report["loop_health"]["message"] + "\n")
         for command, reason in out.get("refusals", ()):
             sys.stdout.write(f"refused {command}: {reason}\n")
         stopped = np.flatnonzero(samples["fault"] != 0) if samples.size else np.empty(0)
@@ -197,8 +215,8 @@ def add_parser(sub: Any) -> None:
                           "encoder_freeze, nan, dropped_link, slow_replies, spasm, "
                           "stalled_loop, estop_button (MAG: s or N·m)")
     run.add_argument("--estop-at", type=float, default=None, metavar="T",
-                     help="send the e-stop command T seconds of session time after start "
-                          "(at the fast pace: simulated seconds)")
+                     help="e-stop T seconds of session time after the start, in that very "
+                          "period (at the fast pace: simulated seconds)")
     run.add_argument("--ack-after", type=float, default=None, metavar="S",
                      help="with --estop-at: send acknowledge S seconds after the e-stop "
                           "(refused while the controlled stop still holds the leg; not sent, "

@@ -22,7 +22,8 @@ ALLOWED_LAZY = {("config.py", "pydantic_core"), ("config.py", "pydantic_core.cor
 # The maths: no clock, environment or file access (time and configuration are passed in).
 MATHS = ["models", "routines", "controllers", "simulator.py", "metrics.py", "disturbances.py",
          "anthropometry.py", "session", "validation.py", "kernel_options.py", "supervisor.py",
-         "lifecycle.py", "runtime/states.py", "runtime/samples.py"]
+         "supervisor_kernel.py", "lifecycle.py", "runtime/states.py", "runtime/samples.py",
+         "runtime/stop_sequence.py", "runtime/reference_timing.py", "runtime/flight_history.py"]
 FORBIDDEN_IN_MATHS = {"time", "datetime", "os", "pathlib", "io", "socket", "subprocess",
                       "random", "threading", "logging.handlers"}
 FORBIDDEN_CALLS = {"open", "print", "input"}
@@ -91,7 +92,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("lab", ("lab",)),
     ("devices (bridges)", ("bridges",)),
     ("emulators", ("emulators",)),
-    ("supervisor", ("supervisor",)),
+    ("supervisor", ("supervisor", "supervisor_kernel")),
     ("runtime", ("runtime",)),
     ("service", ("service",)),
 )

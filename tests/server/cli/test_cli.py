@@ -123,9 +123,10 @@ def test_run_drives_a_session_through_the_runtime(capsys: pytest.CaptureFixture[
 
 def test_a_fast_run_estops_at_session_time_and_says_an_acknowledge_came_too_late(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """At the fast pace ``--estop-at`` counts the session's own time (it counted the wall
-    clock's, and landed 17.6 s into a session asked to stop at 5 s); an ``--ack-after`` that
-    comes once the stopped session has ended is said, not a broken pipe (exit code 2)."""
+    """``--estop-at`` counts the session's own time, and the e-stop is a scheduled command the
+    loop applies in the very period 5 s after the start, not when a poller sees the time
+    pass; an ``--ack-after`` that comes once the stopped session has ended is said, not a
+    broken pipe (exit code 2)."""
     import numpy as np
 
     out = tmp_path / "estop.npz"
@@ -138,8 +139,10 @@ def test_a_fast_run_estops_at_session_time_and_says_an_acknowledge_came_too_late
     samples = np.load(out)["samples"]
     started = samples["period"][samples["state"] != 0][0]  # the first period out of idle
     stop = next(iter(report["legs"].values()))["stop_period"]
-    # 5 s of session time after the start, to within the CLI's polling (a few ms).
-    assert 5.0 <= (stop - started) * 1e-3 <= 5.1
+    # The period of the start is session time 0; the e-stop's is the first whose session
+    # time reaches 5 s: 5 s / 1 ms = 5000 periods later, exactly (no period is skipped at
+    # the fast pace).
+    assert stop - started == 5000
 
 
 def test_ack_after_needs_an_estop_and_a_sane_delay(capsys: pytest.CaptureFixture[str]) -> None:
