@@ -417,19 +417,30 @@ def rest_stage(lim: SafetyLimits, state: SupervisorState, inputs: list[Superviso
     return longest, tripped
 
 
-def test_the_scenarios_reach_the_rest_stage_hold_in_it_and_trip_in_it() -> None:
-    """The property test's strategy is not vacuous for the rest stage: runs pass the window
-    into it, stay in it for many periods, and trip in it."""
+def test_seeded_resting_runs_hold_in_the_rest_stage_and_trip_in_it_as_the_oracle() -> None:
+    """The rest stage, deterministically (the property test draws it too, but how often
+    depends on Hypothesis's generation): seeded resting runs — an unchanged reading past a
+    window of 1–20 ms under a steady model acceleration with chatter, then a step departure
+    of the joint's row, with or without a pendulum's stiffness and inertia — agree with the
+    oracle bit for bit, and among them some stay at rest for many periods and some trip."""
+    rng = np.random.default_rng(21)
     seen: list[tuple[int, bool]] = []
-
-    @settings(max_examples=200, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-    @given(scenarios())
-    def run(scenario: tuple[SafetyLimits, SupervisorState, list[SupervisorInput], list[bool]]
-            ) -> None:
-        seen.append(rest_stage(*scenario))
-
-    run()
+    for _ in range(40):
+        lim = replace(LIM, frozen_window=float(rng.uniform(1e-3, 0.02)))
+        steady, step = float(rng.uniform(-5.0, 5.0)), float(rng.choice([0.0, 0.5, 20.0]))
+        onset = int(rng.integers(30, 120))
+        pendulum = bool(rng.integers(0, 2))
+        stiffness = (float(rng.uniform(-5.0, 50.0)), float(rng.uniform(-5.0, 5.0)))
+        inertia = (float(rng.uniform(0.01, 0.5)), float(rng.uniform(0.005, 0.05)))
+        chatter = rng.uniform(-1.0, 1.0, size=200)
+        inputs = [u(0.0, q=(-1.01, 0.5))]
+        for k in range(1, 200):
+            a = steady + chatter[k] + (step if k >= onset else 0.0)
+            inputs.append(u(k * DT, qdd_model=(a, 0.0), qdd_bias=(0.0, 0.0),
+                            qdd_row=(a, 0.0), rest_stiffness=stiffness if pendulum else None,
+                            rest_inertia=inertia if pendulum else None))
+        run_both(lim, SupervisorState(), inputs)
+        seen.append(rest_stage(lim, SupervisorState(), inputs, [False] * len(inputs)))
     assert sum(longest >= 20 for longest, _ in seen) >= 5, seen
     assert sum(tripped for _, tripped in seen) >= 5, seen
 
