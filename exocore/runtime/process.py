@@ -294,6 +294,21 @@ def _try_realtime_priority() -> bool:
         return False
 
 
+def _drop_realtime_priority() -> None:
+    """Back to SCHED_OTHER once the loop has ended (torque is off by then).
+
+    Why: a FIFO task keeps its CPU until it blocks, and tasks of the same priority wait for
+    it. The loop's teardown — its report, the interpreter's exit freeing numba's and numpy's
+    modules — is 100–300 ms of CPU with no deadline; at FIFO it held off every other
+    session's loop pinned to the same CPU, which then faulted ``stall`` (240–300 ms late
+    periods on the 2-core development machine, with no CPU stolen by the hypervisor).
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def _at(period: int, clock: float) -> dict[str, float | int | None]:
     """A moment of the loop for its outcome: period index and clock reading (None: never)."""
     if period < 0:
@@ -322,7 +337,11 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     # SCHED_FIFO only now, and only at the real-time pace (see realtime_priority_wanted).
     rt = _try_realtime_priority() if realtime_priority_wanted(cfg.pace, realtime_priority) \
         else False
-    outcome = run_loop(loop)
+    try:
+        outcome = run_loop(loop)
+    finally:
+        if rt:
+            _drop_realtime_priority()
     report = {"state": outcome.state.value, "fault": outcome.fault.slug,
               "message": outcome.message, "periods": outcome.periods,
               "missed_deadlines": outcome.missed_deadlines,

@@ -93,3 +93,20 @@ def test_a_loop_avoids_a_cpu_another_real_time_task_is_pinned_to() -> None:
     finally:
         stop.set()
         other.join(10.0)
+
+
+@pytest.mark.skipif(not _fifo_allowed(), reason="needs SCHED_FIFO and two CPUs")
+def test_a_real_time_loop_leaves_fifo_before_its_teardown() -> None:
+    """The loop's teardown (its report, the interpreter's exit) has no deadline: at FIFO it
+    held off every other session's loop on its CPU for 100–300 ms, which faulted ``stall``.
+    Its report is sent after it dropped back, so the moment it arrives — the process still
+    tearing down, or a zombie not yet reaped, which keeps its last policy — it is at
+    SCHED_OTHER."""
+    with SessionProcess(RuntimeConfig(session=SessionConfig(duration=0.5))) as sp:
+        sp.start()
+        sp.send("start")
+        sp.pump(until=lambda: sp.result() is not None, timeout=60.0)
+        result = sp.result()
+        assert result is not None and result["realtime_priority"] is True, result
+        assert sp.pid is not None
+        assert os.sched_getscheduler(sp.pid) == os.SCHED_OTHER
