@@ -12,7 +12,6 @@ from exocore.clock import ManualClock
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.loop import ControlLoop, LoopConfig, LoopOutcome, run_loop
 from exocore.runtime.session_runtime import (
-    LimitOverrides,
     RuntimeConfig,
     build_leg_parts,
     make_bridges,
@@ -21,18 +20,6 @@ from exocore.runtime.session_runtime import (
 from exocore.runtime.states import STATES, Command
 from exocore.session import SessionConfig
 
-#: Real time on a shared test machine: where the loop's own overrun and stall detection is
-#: not what a test checks, it is given room (as a researcher may per session), so that only
-#: the event under test ends the session. On a loaded machine a lossless-recording test and the
-#: heartbeat test each latched ``overrun`` first, on a machine that missed 1–8 % of its
-#: deadlines, and so never saw the event they test. The rules themselves are tested at the
-#: fast pace (tests/exocore/runtime/test_runtime_skips.py and test_fault_campaign.py) and by
-#: the drill.
-#: The stall limit stays below the stuck-reading time (0.3 s): a longer stall let through
-#: jumps the session's clock past it with the last reading held, a false ``sensor_stuck``
-#: (seen once with 1 s here).
-ROOM = LimitOverrides(overrun_budget=1000, stall_time=0.2)
-
 #: A long session at the fast pace (simulated time, no deadlines to miss on a shared
 #: machine): still in its lead-in or routine when a test signals it.
 FAST_PROCESS = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=60.0), pace="fast",
@@ -40,8 +27,9 @@ FAST_PROCESS = RuntimeConfig(session=SessionConfig(duration=600.0, lead_in=60.0)
 
 
 def realtime_session(duration: float = 30.0) -> RuntimeConfig:
-    """A real-time session of ``duration`` seconds with ``ROOM`` for the machine's timing."""
-    return RuntimeConfig(session=SessionConfig(duration=duration), limits=ROOM)
+    """A real-time session of ``duration`` seconds with the default limits: a session the
+    machine cannot keep on time faults, and the test fails."""
+    return RuntimeConfig(session=SessionConfig(duration=duration))
 
 
 class TimedCommands:

@@ -1,5 +1,5 @@
 """The runtime's tests' shared set-up: the configuration of a real-time session in its own
-process, given room for the shared machine's timing (``tests.support.runtime.ROOM``)."""
+process, with the default limits."""
 
 from __future__ import annotations
 

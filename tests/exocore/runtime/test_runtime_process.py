@@ -18,10 +18,10 @@ from exocore.clock import MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator
 from exocore.runtime.loop import LoopConfig, StopConfig
 from exocore.runtime.process import TERMINATION_SIGNALS, SessionProcess
-from exocore.runtime.session_runtime import RuntimeConfig
+from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
 from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
-from tests.support.runtime import FAST_PROCESS, ROOM
+from tests.support.runtime import FAST_PROCESS
 
 SHORT = SessionConfig(duration=1.0, lead_in=0.5, lead_out=0.5)
 
@@ -42,7 +42,7 @@ def _wait_for(predicate, timeout: float, sp: SessionProcess | None = None,  # ty
 
 def test_a_real_time_session_runs_in_its_own_process_and_every_sample_arrives() -> None:
     chunks: list[np.ndarray] = []
-    with SessionProcess(RuntimeConfig(session=SHORT, limits=ROOM)) as sp:
+    with SessionProcess(RuntimeConfig(session=SHORT)) as sp:
         sp.start()
         assert sp.pid is not None
         sp.send("start")
@@ -102,7 +102,7 @@ def test_a_missing_heartbeat_stops_a_real_time_session(realtime_config: RuntimeC
 
 
 def test_a_recorder_that_stops_reading_is_a_fault_not_a_silent_drop() -> None:
-    cfg = RuntimeConfig(session=SessionConfig(duration=30.0), ring_seconds=0.5, limits=ROOM)
+    cfg = RuntimeConfig(session=SessionConfig(duration=30.0), ring_seconds=0.5)
     with SessionProcess(cfg) as sp:
         sp.start()
         sp.send("start")
@@ -132,7 +132,7 @@ def test_the_watchdog_switches_the_servo_off_when_the_loop_process_is_killed(pro
                             zero_offset=emu.params.initial_position - math.radians(35.0),
                             safety_factor=5.0)
         cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
-                            hardware=KneeAnkleHardwareConfig(ankle=ankle), limits=ROOM)
+                            hardware=KneeAnkleHardwareConfig(ankle=ankle))
         # A Python emulator behind a pseudo-terminal answers in milliseconds, not the
         # microseconds of a real bus: the watchdog allows 0.5 s before it calls a stall.
         sp = SessionProcess(cfg, watchdog_timeout=0.5)
@@ -154,7 +154,7 @@ def test_an_unhomed_servo_refuses_to_start_on_the_hardware_path() -> None:
     with Mx106Emulator(2, MonotonicClock()) as emu:
         ankle = Mx106Config(port=emu.port, protocol=2, zero_offset=None, safety_factor=5.0)
         cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="emulated_rig",
-                            hardware=KneeAnkleHardwareConfig(ankle=ankle), limits=ROOM)
+                            hardware=KneeAnkleHardwareConfig(ankle=ankle))
         sp = SessionProcess(cfg)
         try:
             sp.start()
@@ -186,10 +186,7 @@ def test_close_waits_for_a_category_1_stop_longer_than_five_seconds() -> None:
     after ``hold_timeout`` (5 s), then ramps over ``release_time``: 6.5 s. close() waits
     for it (its bound comes from the stop configuration) instead of killing the loop."""
     stop = StopConfig(still_band=1e-4)
-    # Real time on a shared test machine: the loop's own stall and overrun detection, not
-    # under test here, is given room so that only the closing ends this session.
-    cfg = RuntimeConfig(session=SessionConfig(duration=30.0), loop=LoopConfig(stop=stop),
-                        limits=ROOM)
+    cfg = RuntimeConfig(session=SessionConfig(duration=30.0), loop=LoopConfig(stop=stop))
     sp = SessionProcess(cfg)
     assert sp.stop_bound() == pytest.approx(stop.hold_timeout + stop.release_time + 2.0)
     sp.start()
@@ -300,7 +297,8 @@ def test_a_release_does_not_end_a_moving_leg_without_its_stop(
     seen, off = result["host_lost_at"], result["torque_off_at"]
     assert seen["period"] is not None and off["period"] > seen["period"]
     # The loop polls its pipe every period: it saw the end within its heartbeat timeout.
-    assert 0.0 <= seen["clock"] - gone <= ROOM.heartbeat_timeout, seen["clock"] - gone
+    heartbeat_timeout = LimitOverrides().heartbeat_timeout
+    assert 0.0 <= seen["clock"] - gone <= heartbeat_timeout, seen["clock"] - gone
 
 
 def test_the_loop_publishes_its_fault_message_the_moment_it_faults(

@@ -32,7 +32,7 @@ from exocore.runtime.session_runtime import (
 from exocore.runtime.states import Fault, SessionState
 from exocore.session import SessionConfig
 from exocore.supervisor import shape_torque
-from tests.support.runtime import ROOM, Run, run, session
+from tests.support.runtime import Run, run, session
 
 DT = 1e-3
 
@@ -73,11 +73,9 @@ def test_an_acknowledgement_once_torque_is_off_returns_to_idle() -> None:
 
 
 def test_the_real_time_runtime_refuses_an_acknowledgement_during_the_hold() -> None:
-    """The same case through the loop in its own process, at real time. The overrun and
-    stall rules get ``ROOM``: a loaded run latched ``overrun`` in the lead-in here, and the
-    loop exited before the e-stop this test sends."""
+    """The same case through the loop in its own process, at real time."""
     cfg = RuntimeConfig(session=SessionConfig(duration=6.0, lead_in=1.0, lead_out=1.0),
-                        loop=LoopConfig(exit_when_latched=True), limits=ROOM)
+                        loop=LoopConfig(exit_when_latched=True))
     chunks: list[np.ndarray] = []
     with SessionProcess(cfg) as sp:
         sp.start()
