@@ -307,8 +307,7 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     of the torque from the holding torque moves the joint, and a leg near rest answers it as
     a pendulum. The travel ``x`` it must make follows
 
-        ẍ = (q̈_row − a_rest) − ω² x − 2 ω ẋ,   ω² = (K_g + K_t) / M_jj ≥ ω_min²   (K_g ≥ 0),
-        ẍ = (q̈_row − a_rest) + |K_g| / M_jj · x                                   (K_g < 0),
+        ẍ = (q̈_row − a_rest) − ω² x − 2 ω ẋ,   ω² = max((K_g + K_t) / M_jj, ω_min²),
 
     from rest (x = ẋ = 0), with q̈_row the joint's own row of the model (the other joint
     moving as observed), K_g its gravity stiffness and M_jj its inertia with the other
@@ -317,9 +316,12 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     by Δa/ω², not by ½ Δa t² as a free mass would: a long rest under a torque that drifts a
     little is not called motion, while the torque a controller winds up against a reading
     that never moves — a reading frozen while the reference is slow or holds — is. Where
-    gravity pushes the joint away from its rest (a foot above its ankle), only feedback held
-    it there, and a frozen reading has cut that feedback: the joint falls away
-    exponentially, and no tissue stiffness is counted on to stop it.
+    gravity pushes the joint away from its rest (K_g < 0, a foot above its ankle) the joint
+    is still taken as a pendulum of at least ω_min, not as one falling away (ẍ = … + |K_g|/M
+    x): the falling one amplifies any error of the window's holding estimate a_rest by
+    e^{ωt}, and over a hold of a few seconds it called a resting foot, held by its
+    controller, frozen (``sensor_stuck`` on an ACL session with a knee ROM from 0°). The
+    price: a reading frozen there is caught later (the ACL ankle frozen 14 s in).
 
     In both stages a reading still bit-identical while the travel exceeds ``frozen_travel``
     is frozen. Judged while the controller drives (``u.tracking``), where a frozen reading
@@ -375,17 +377,12 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
             if u.rest_stiffness is not None and u.rest_inertia is not None \
                     and u.rest_inertia[j] > 0.0:
                 k = u.rest_stiffness[j]
-                if k < 0.0:
-                    w2 = k / u.rest_inertia[j]
-                else:
-                    w2 = max(w2, (k + limits.frozen_tissue_stiffness) / u.rest_inertia[j])
+                w2 = max(w2, (k + limits.frozen_tissue_stiffness) / u.rest_inertia[j])
             # Stepped one period at a time (semi-implicit Euler), the pendulum is stable only
             # for ω·dt < 0.83: a stiffer one (a light joint, a slow loop) is taken at the
-            # stiffest it can step, which predicts less travel, never a runaway; a falling
-            # one is bounded the same way.
+            # stiffest it can step, which predicts less travel, never a runaway.
             stiffest = (0.8 / u.dt) * (0.8 / u.dt)
             w2 = min(w2, stiffest)
-            w2 = max(w2, -stiffest)
             damping = 2.0 * math.sqrt(w2) if w2 > 0.0 else 0.0
             speed[j] += ((a_row - rest[j]) - w2 * travel[j] - damping * speed[j]) * u.dt
             travel[j] += speed[j] * u.dt

@@ -430,17 +430,13 @@ def frozen_watch_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
                 inertia = u[N_INPUT_SCALARS + I_REST_INERTIA * n + j]
                 if has_pendulum and inertia > 0.0:
                     k = u[N_INPUT_SCALARS + I_REST_STIFFNESS * n + j]
-                    if k < 0.0:
-                        w2 = k / inertia
-                    else:
-                        # Python's max(a, b) is b only if b > a: written out so that the
-                        # operand kept on a tie (±0) is the oracle's.
-                        w = (k + tissue) / inertia
-                        w2 = w if w > w2 else w2
+                    # Python's max(a, b) is b only if b > a: written out so that the
+                    # operand kept on a tie (±0) is the oracle's.
+                    w = (k + tissue) / inertia
+                    w2 = w if w > w2 else w2
                 # Python's min(a, b) is b only if b < a; max(a, b) b only if b > a.
                 stiffest = (0.8 / dt) * (0.8 / dt)
                 w2 = stiffest if stiffest < w2 else w2
-                w2 = -stiffest if -stiffest > w2 else w2
                 damping = 2.0 * math.sqrt(w2) if w2 > 0.0 else 0.0
                 speed += ((a_row - rest) - w2 * travel - damping * speed) * dt
                 travel += speed * dt

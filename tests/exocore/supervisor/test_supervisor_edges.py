@@ -381,6 +381,24 @@ def test_the_rest_pendulum_is_the_joints_gravity_stiffness_and_the_tissues() -> 
     assert _rest(4000, accel)[0].fault is Fault.SENSOR_STUCK
 
 
+def test_a_joint_gravity_pushes_off_its_rest_is_a_stable_pendulum_over_a_long_hold() -> None:
+    """K_g < 0 (a foot above its ankle): ω² = max((K_g + K_t)/M, ω_min²), never a pendulum
+    falling away. A falling one (ẍ = Δa + |K_g|/M x) grows any error of the holding estimate
+    as e^{ωt}: a departure that settles at 90 % of frozen_travel on the slowest stable
+    pendulum ran past it within a second, as a resting foot held by its controller did on
+    an ACL hold (a false sensor_stuck)."""
+    window = round(LIM.frozen_window / DT)
+    slowest = (2.0 * math.pi * LIM.frozen_rest_frequency) ** 2
+    small = 0.9 * LIM.frozen_travel * slowest
+    s, k = _rest(8000, lambda k: small if k > window + 10 else 0.0, stiffness=(-3.0, 0.0),
+                 inertia=(0.5, 0.1))
+    assert s.fault is Fault.NONE, k
+    assert abs(s.predicted_travel[0]) <= LIM.frozen_travel
+    # A departure the stable pendulum cannot absorb is still motion.
+    assert _rest(8000, lambda k: 2.0 * small if k > window + 10 else 0.0,
+                 stiffness=(-3.0, 0.0), inertia=(0.5, 0.1))[0].fault is Fault.SENSOR_STUCK
+
+
 def test_a_pendulum_too_stiff_to_step_is_taken_at_the_stiffest_that_steps() -> None:
     """ω² = 98/1e-4 = 1e6 at 1 ms is ω·dt = 1, past what a step per period keeps stable:
     uncapped, a 0.1 rad/s² departure (1e-7 rad of true travel) ran away to −5e21 rad and
