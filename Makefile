@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml web/package-lock.json
 	cd web && npm ci --no-audit --no-fund --silent
 	touch $(STAMP)
 
-.PHONY: install demo test test-live bench mutate browser
+.PHONY: install demo test test-live bench mutate browser postgresql
 install: $(STAMP)
 
 # The browser end-to-end tests drive Debian's Chromium (nothing downloads a browser): as
@@ -25,10 +25,21 @@ browser:
 	    echo "make test needs Chromium for the browser tests: run  sudo apt-get install -y chromium"; exit 1; \
 	  fi; }
 
+# The storage tests start a PostgreSQL server of their own (tests/support/postgres.py), from
+# Debian's postgresql package (its binaries in /usr/lib/postgresql/<version>/bin): as root it
+# is installed here; otherwise stop at once with the command.
+postgresql:
+	@command -v initdb >/dev/null 2>&1 || ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; \
+	  else \
+	    echo "make test needs PostgreSQL for the storage tests: run  sudo apt-get install -y postgresql"; exit 1; \
+	  fi; }
+
 demo: $(STAMP)
 	$(BIN)/exoconsole serve --demo
 
-test: $(STAMP) browser
+test: $(STAMP) browser postgresql
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	cd web && node --test tests/

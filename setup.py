@@ -52,8 +52,9 @@ def web_files() -> Iterator[Path]:
 
 def asset_files() -> Iterator[tuple[Path, Path]]:
     """(source, destination relative to server/assets/) for every shipped file."""
-    for sql in sorted((ROOT / "migrations").glob("*.sql")):
-        yield sql, Path("migrations", sql.name)
+    # Each dialect's migrations: SQLite's at the top, PostgreSQL's in postgresql/.
+    for sql in sorted((ROOT / "migrations").rglob("*.sql")):
+        yield sql, Path("migrations", sql.relative_to(ROOT / "migrations"))
     for rel in dict.fromkeys(web_files()):
         yield WEB / rel, Path("web", rel)
 

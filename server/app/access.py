@@ -140,21 +140,45 @@ def refuse_other_clinic(console: Console, who: Principal, object_type: str,
 
 
 def patient_for(console: Console, who: Principal, patient_id: int) -> Patient:
-    row = console.storage.patients.get(patient_id)
-    if row is None:
+    # Scoped in the query itself: another clinic's row never leaves the database here.
+    row = console.storage.patients.get(patient_id, clinic_id=who.clinic_id)
+    if row is not None:
+        return row
+    other = console.storage.patients.get(patient_id)  # only to audit a refused reach across clinics
+    if other is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no patient {patient_id}")
-    if row.clinic_id != who.clinic_id:
-        raise refuse_other_clinic(console, who, "patient", patient_id, row.clinic_id)
-    return row
+    raise refuse_other_clinic(console, who, "patient", patient_id, other.clinic_id)
 
 
 def session_for(console: Console, who: Principal, session_id: int) -> SessionRow:
-    row = console.storage.sessions.get(session_id)
-    if row is None:
+    # Scoped in the query itself: another clinic's row never leaves the database here.
+    row = console.storage.sessions.get(session_id, clinic_id=who.clinic_id)
+    if row is not None:
+        return row
+    other = console.storage.sessions.get(session_id)  # only to audit a refused reach across clinics
+    if other is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no session {session_id}")
-    if row.clinic_id != who.clinic_id:
-        raise refuse_other_clinic(console, who, "session", session_id, row.clinic_id)
-    return row
+    raise refuse_other_clinic(console, who, "session", session_id, other.clinic_id)
+
+
+def other_station_refusal(console: Console, row: SessionRow) -> str | None:
+    """Why this console may not command ``row``: it runs on another station (the message
+    names it, and its URL when known), or None when it may (this station's, ended, or
+    recorded before stations were). For a WebSocket's close reason as for a 409."""
+    if row.station is None or row.station == console.settings.station:
+        return None
+    if row.ended_at is not None or row.status == "failed":
+        return None  # nothing runs: the caller answers as for any ended session
+    where = f" ({row.station_url})" if row.station_url else ""
+    return f"session {row.id} runs on station {row.station}{where}: command it there"
+
+
+def require_this_station(console: Console, row: SessionRow) -> None:
+    """409 unless this station runs ``row``: only the station whose loop drives the
+    exoskeleton commands it (start, stop, E-STOP, heartbeats, control)."""
+    refusal = other_station_refusal(console, row)
+    if refusal is not None:
+        raise HTTPException(status.HTTP_409_CONFLICT, refusal)
 
 
 def user_for(console: Console, who: AdminDep, user_id: int) -> User:

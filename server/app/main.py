@@ -43,6 +43,7 @@ from server.app.routers import (
     heartbeat,
     live,
     patients,
+    reports,
     routines,
     sessions,
     setup,
@@ -108,7 +109,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        db = Database(settings.database_path)
+        db = Database(settings.database, pool_size=settings.database_pool_size)
         storage = Storage.over(db)
         console = Console(
             settings=settings, db=db, storage=storage, catalogue=default_catalogue(),
@@ -118,6 +119,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             limiter=LoginThrottle(settings.login_attempts, settings.login_window_s,
                                   settings.login_free_failures, settings.login_delay_s),
             passwords=Passwords(settings.argon2_time_cost, settings.argon2_memory_kib))
+        # This station's sessions only: other stations on a shared database run theirs.
+        storage.sessions.run_as_station(settings.station, settings.station_address)
         console.interrupted_at_start = storage.sessions.mark_unfinished_interrupted()
         if console.interrupted_at_start:
             logger.warning("sessions interrupted by the previous server's end: %s",
@@ -170,7 +173,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": detail}, status_code=422)
 
     for module in (health, setup, auth, users, audit, patients, routines, catalogue, sessions,
-                   live, heartbeat, views):
+                   reports, live, heartbeat, views):
         app.include_router(module.router)
 
     web_dir = settings.web_dir or WEB_DIR

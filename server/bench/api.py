@@ -19,6 +19,11 @@ then measures
 
 The machine's load average is reported at the start and the end: the figures of a shared
 machine say as much about its other work as about the server.
+
+The server keeps its data in a SQLite file in its data folder, or, given ``database_url``, in
+that (empty) PostgreSQL database; :func:`bench_api_both` runs the same benchmark on each, the
+PostgreSQL one on a temporary cluster of its own (:mod:`server.bench.postgres_cluster`, with
+``fsync`` on, as the SQLite file's ``synchronous=FULL``).
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from server.app.services.exports import (
     read_lz4_stream,
 )
 from server.bench.server_process import ServerProcess
+from server.storage.db import redacted_url
 
 CLIENTS = 20
 REQUESTS_PER_CLIENT = 25
@@ -230,11 +236,14 @@ def _readback(api: httpx.Client, sid: int, session: dict[str, Any]) -> dict[str,
             "target_ms": 100.0}
 
 
-def bench_api(port: int | None = None) -> dict[str, Any]:
+def bench_api(port: int | None = None, database_url: str | None = None) -> dict[str, Any]:
+    """The benchmark on a fresh server: its data in a SQLite file in a temporary folder, or
+    in the empty database ``database_url`` names."""
     load_start = list(os.getloadavg())
+    env = None if database_url is None else {"EXO_DATABASE_URL": database_url}
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "data"
-        server = ServerProcess(data, data / "server.log", port=port)
+        server = ServerProcess(data, data / "server.log", port=port, env=env)
         try:
             token = admin_token(server)
             headers = {"Authorization": f"Bearer {token}"}
@@ -273,7 +282,20 @@ def bench_api(port: int | None = None) -> dict[str, Any]:
                 live["failed_attempts"] = live_failed
         finally:
             server.stop()
-    return {"load_average_1_5_15": {"start": load_start, "end": list(os.getloadavg())},
+    return {"database": "sqlite" if database_url is None else redacted_url(database_url),
+            "load_average_1_5_15": {"start": load_start, "end": list(os.getloadavg())},
             "cpus": os.cpu_count(),
             "clients": CLIENTS, "requests_per_client": REQUESTS_PER_CLIENT,
             "latency": latency, "readback_60s_bilateral": readback, "live_websocket": live}
+
+
+def bench_api_both(port: int | None = None) -> dict[str, Any]:
+    """:func:`bench_api` on a SQLite file, then on a new database of a temporary PostgreSQL
+    cluster on this machine (a unix socket; ``fsync`` on), one after the other."""
+    from server.bench.postgres_cluster import running_postgres
+
+    sqlite = bench_api(port)
+    with running_postgres(durable=True) as cluster:
+        postgresql = bench_api(port, cluster.url(cluster.create_database()))
+        postgresql["server_version"] = cluster.server_version()
+    return {"sqlite": sqlite, "postgresql": postgresql}

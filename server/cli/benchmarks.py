@@ -35,19 +35,26 @@ def cmd_bench(args: argparse.Namespace) -> int:
         text = (f"e-stop to hold torque: median {h['median']} periods, max {h['max']} "
                 f"({report['trials']} trials)\n")
     elif args.which == "api":
-        from server.bench.api import bench_api
+        from server.bench.api import bench_api, bench_api_both
 
-        report = bench_api()
-        ws = report["live_websocket"]["sample_to_client_ms"]
-        text = "".join(f"{name:<12} p50 {v['p50_ms']:6.1f} ms  p99 {v['p99_ms']:6.1f} ms\n"
-                       for name, v in report["latency"].items())
-        rb = report["readback_60s_bilateral"]
-        text += (f"60 s bilateral readback ({rb['samples']} samples) "
-                 f"{rb['blosc2_ms_median']:.0f} ms blosc2 ({rb['blosc2_server_ms_median']:.0f}"
-                 f" ms in the server), {rb['lz4_ms_median']:.0f} ms lz4, "
-                 f"{rb['binary_ms_median']:.0f} ms binary; live WebSocket p99 "
-                 f"{ws['p99']:.1f} ms with 3 viewers; load average "
-                 f"{report['load_average_1_5_15']['start'][0]:.1f}\n")
+        if args.both and args.database_url is not None:
+            sys.stderr.write("exoconsole bench: --both starts its own PostgreSQL server; "
+                             "give it or --database-url, not both\n")
+            return 2
+        if args.database_url is not None:
+            from server.storage.db import database_location
+
+            try:
+                database_location(args.database_url)
+            except ValueError as exc:
+                sys.stderr.write(f"exoconsole bench: --database-url: {exc}\n")
+                return 2
+        if args.both:
+            report = bench_api_both()
+            text = _api_side_by_side(report["sqlite"], report["postgresql"])
+        else:
+            report = bench_api(database_url=args.database_url)
+            text = _api_text(report)
     elif args.which == "crash":
         from server.bench.crash import bench_crash
 
@@ -93,6 +100,47 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _api_text(report: dict[str, Any]) -> str:
+    ws = report["live_websocket"]["sample_to_client_ms"]
+    text = "".join(f"{name:<12} p50 {v['p50_ms']:6.1f} ms  p99 {v['p99_ms']:6.1f} ms\n"
+                   for name, v in report["latency"].items())
+    rb = report["readback_60s_bilateral"]
+    return text + (f"60 s bilateral readback ({rb['samples']} samples) "
+                   f"{rb['blosc2_ms_median']:.0f} ms blosc2 "
+                   f"({rb['blosc2_server_ms_median']:.0f} ms in the server), "
+                   f"{rb['lz4_ms_median']:.0f} ms lz4, {rb['binary_ms_median']:.0f} ms "
+                   f"binary; live WebSocket p99 {ws['p99']:.1f} ms with 3 viewers; database "
+                   f"{report['database']}; load average "
+                   f"{report['load_average_1_5_15']['start'][0]:.1f}\n")
+
+
+#: The read-back figures ``bench api --both`` sets side by side: (label, key).
+_READBACK_ROWS = (("readback blosc2", "blosc2"), ("  in the server", "blosc2_server"),
+                  ("readback lz4", "lz4"), ("readback binary", "binary"),
+                  ("  in the server", "binary_server"))
+
+
+def _api_side_by_side(sqlite: dict[str, Any], postgresql: dict[str, Any]) -> str:
+    """The SQLite and PostgreSQL runs of ``bench api``, one figure a line [ms]."""
+    out = [f"{'[ms]':<20}{'SQLite p50':>11}{'p99':>8}{'PostgreSQL p50':>16}{'p99':>8}"]
+    for name, s in sqlite["latency"].items():
+        p = postgresql["latency"][name]
+        out.append(f"{name:<20}{s['p50_ms']:11.1f}{s['p99_ms']:8.1f}"
+                   f"{p['p50_ms']:16.1f}{p['p99_ms']:8.1f}")
+    out.append(f"{'60 s bilateral':<20}{'SQLite median':>19}{'PostgreSQL median':>24}")
+    srb, prb = sqlite["readback_60s_bilateral"], postgresql["readback_60s_bilateral"]
+    for label, key in _READBACK_ROWS:
+        out.append(f"{label:<20}{srb[f'{key}_ms_median']:19.1f}"
+                   f"{prb[f'{key}_ms_median']:24.1f}")
+    sws = sqlite["live_websocket"]["sample_to_client_ms"]
+    pws = postgresql["live_websocket"]["sample_to_client_ms"]
+    out.append(f"{'live WebSocket p99':<20}{sws['p99']:19.1f}{pws['p99']:24.1f}")
+    out.append(f"PostgreSQL {postgresql.get('server_version', '')} (temporary cluster, unix "
+               f"socket, fsync on); load average "
+               f"{sqlite['load_average_1_5_15']['start'][0]:.1f} at the start, "
+               f"{postgresql['load_average_1_5_15']['end'][0]:.1f} at the end")
+    return "\n".join(out) + "\n"
+
 
 def add_parser(sub: Any) -> None:
     """The ``bench`` subcommand."""
@@ -116,5 +164,13 @@ def add_parser(sub: Any) -> None:
                        help="loop, estop: one leg or a bilateral session (both legs)")
     bench.add_argument("--no-load", action="store_true",
                        help="loop: no second process loading the other core")
+    bench.add_argument("--database-url", default=None, metavar="URL",
+                       help="api: the server's database, an empty PostgreSQL one "
+                            "(postgresql://…) or a new SQLite file (sqlite:///PATH) "
+                            "(default: a SQLite file in a temporary folder)")
+    bench.add_argument("--both", action="store_true",
+                       help="api: run on a SQLite file, then on a temporary PostgreSQL "
+                            "server of its own (initdb, fsync on), and set the figures side "
+                            "by side")
     bench.add_argument("--json", action="store_true")
     bench.set_defaults(func=cmd_bench)

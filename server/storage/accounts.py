@@ -11,13 +11,13 @@ from the user they name (the ``audit_clinic`` trigger), kept by one repository.
 
 from __future__ import annotations
 
-import sqlite3
 import time
 from dataclasses import dataclass
 from typing import Any
 
 from server.storage import json_text
 from server.storage.db import Database
+from server.storage.dialect import Connection
 
 #: The roles as the API names them; ``system`` is stored as ``admin`` with ``system = 1``
 #: (migrations/0003_system_role_and_audit_scope.sql).
@@ -77,21 +77,24 @@ _USER_BY_ID = ("SELECT u.id, u.clinic_id, u.username, u.role, u.system, u.disabl
 _USER_BY_NAME = ("SELECT u.id, u.clinic_id, u.username, u.role, u.system, u.disabled, "
                  "u.created_at, u.password_hash FROM users u WHERE u.username = ?")
 _USERS = ("SELECT u.id, u.clinic_id, u.username, u.role, u.system, u.disabled, u.created_at, "
-          "u.password_hash FROM users u WHERE ? IS NULL OR u.clinic_id = ? ORDER BY u.id")
+          "u.password_hash FROM users u WHERE CAST(? AS BIGINT) IS NULL OR u.clinic_id = ? "
+          "ORDER BY u.id")
 _WEB_LOGIN = ("SELECT s.csrf, s.expires_at, u.id, u.clinic_id, u.username, u.role, u.system, "
               "u.disabled, u.created_at, u.password_hash FROM web_sessions s JOIN users u "
               "ON u.id = s.user_id WHERE s.token_hash = ?")
 _USER_BY_API_TOKEN = ("SELECT u.id, u.clinic_id, u.username, u.role, u.system, u.disabled, "
                       "u.created_at, u.password_hash FROM api_tokens t JOIN users u "
                       "ON u.id = t.user_id WHERE t.token_hash = ? AND t.revoked_at IS NULL")
-_COUNT_AUDIT = ("SELECT COUNT(*) FROM audit WHERE (? IS NULL OR clinic_id = ?) "
-                "AND (? IS NULL OR object_type = ?)")
+# A filter of NULL matches every row (cast: PostgreSQL cannot type a bare NULL parameter).
+_COUNT_AUDIT = ("SELECT COUNT(*) FROM audit WHERE (CAST(? AS BIGINT) IS NULL OR clinic_id = ?) "
+                "AND (CAST(? AS TEXT) IS NULL OR object_type = ?)")
 _AUDIT = ("SELECT id, at, user_id, clinic_id, action, object_type, object_id, detail FROM audit "
-          "WHERE (? IS NULL OR clinic_id = ?) AND (? IS NULL OR object_type = ?) "
+          "WHERE (CAST(? AS BIGINT) IS NULL OR clinic_id = ?) "
+          "AND (CAST(? AS TEXT) IS NULL OR object_type = ?) "
           "ORDER BY id DESC LIMIT ? OFFSET ?")
 
 
-def _user(row: sqlite3.Row | None) -> User | None:
+def _user(row: Any) -> User | None:
     if row is None:
         return None
     role = "system" if row["system"] else str(row["role"])
@@ -105,9 +108,10 @@ def _stored_role(role: str) -> tuple[str, int]:
     return ("admin", 1) if role == "system" else (role, 0)
 
 
-def _end_credentials(c: sqlite3.Connection, user_id: int, keep_session: str | None) -> None:
-    c.execute("DELETE FROM web_sessions WHERE user_id = ? AND token_hash IS NOT ?",
-              (user_id, keep_session))
+def _end_credentials(c: Connection, user_id: int, keep_session: str | None) -> None:
+    c.execute("DELETE FROM web_sessions WHERE user_id = ? AND "
+              "(CAST(? AS TEXT) IS NULL OR token_hash <> ?)",
+              (user_id, keep_session, keep_session))
     c.execute("UPDATE api_tokens SET revoked_at = ? WHERE user_id = ? AND revoked_at IS NULL",
               (time.time(), user_id))
 
@@ -118,9 +122,9 @@ class Accounts:
 
     # -- clinics ----------------------------------------------------------------------------
     def create_clinic(self, name: str) -> Clinic:
-        def fn(c: sqlite3.Connection) -> int:
-            return int(c.execute("INSERT INTO clinics (name, created_at) VALUES (?, ?)",
-                                 (name, time.time())).lastrowid or 0)
+        def fn(c: Connection) -> int:
+            return int(c.execute("INSERT INTO clinics (name, created_at) VALUES (?, ?) "
+                                 "RETURNING id", (name, time.time())).fetchone()[0])
         clinic = self.clinic(self.db.write(fn))
         assert clinic is not None
         return clinic
@@ -133,7 +137,8 @@ class Accounts:
     def clinics(self, only: int | None = None) -> list[Clinic]:
         """Every clinic, or only the one with id ``only``."""
         rows = self.db.read(lambda c: c.execute(
-            "SELECT id, name, created_at FROM clinics WHERE ? IS NULL OR id = ? ORDER BY id",
+            "SELECT id, name, created_at FROM clinics WHERE CAST(? AS BIGINT) IS NULL OR id = ? "
+            "ORDER BY id",
             (only, only)).fetchall())
         return [Clinic(int(r[0]), str(r[1]), float(r[2])) for r in rows]
 
@@ -144,16 +149,16 @@ class Accounts:
     def create_system_admin(self, clinic: str, username: str, password_hash: str) -> int:
         """The setup account and its clinic, in one transaction; refused once any user
         exists (the setup link is one-time)."""
-        def fn(c: sqlite3.Connection) -> int:
+        def fn(c: Connection) -> int:
             if c.execute("SELECT COUNT(*) FROM users").fetchone()[0]:
                 raise PermissionError("setup has already been done")
             now = time.time()
-            cid = c.execute("INSERT INTO clinics (name, created_at) VALUES (?, ?)",
-                            (clinic, now)).lastrowid
+            cid = c.execute("INSERT INTO clinics (name, created_at) VALUES (?, ?) "
+                            "RETURNING id", (clinic, now)).fetchone()[0]
             uid = c.execute("INSERT INTO users (clinic_id, username, password_hash, role, "
-                            "system, created_at) VALUES (?, ?, ?, 'admin', 1, ?)",
-                            (cid, username, password_hash, now)).lastrowid
-            return int(uid or 0)
+                            "system, created_at) VALUES (?, ?, ?, 'admin', 1, ?) RETURNING id",
+                            (cid, username, password_hash, now)).fetchone()[0]
+            return int(uid)
         return self.db.write(fn)
 
     def create_user(self, clinic_id: int, username: str, password_hash: str,
@@ -161,8 +166,8 @@ class Accounts:
         stored, system = _stored_role(role)
         return int(self.db.write(lambda c: c.execute(
             "INSERT INTO users (clinic_id, username, password_hash, role, system, created_at) "
-            "VALUES (?, ?, ?, ?, ?, ?)",
-            (clinic_id, username, password_hash, stored, system, time.time())).lastrowid or 0))
+            "VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
+            (clinic_id, username, password_hash, stored, system, time.time())).fetchone()[0]))
 
     def user(self, user_id: int) -> User | None:
         return _user(self.db.read(lambda c: c.execute(_USER_BY_ID, (user_id,)).fetchone()))
@@ -183,7 +188,7 @@ class Accounts:
         a new password, disabling, a different role."""
         stored = None if role is None else _stored_role(role)
 
-        def fn(c: sqlite3.Connection) -> None:
+        def fn(c: Connection) -> None:
             current = _user(c.execute(_USER_BY_ID, (user_id,)).fetchone())
             if current is None:
                 raise KeyError(user_id)
@@ -234,8 +239,8 @@ class Accounts:
     def create_api_token(self, user_id: int, name: str, token_hash: str) -> ApiToken:
         now = time.time()
         tid = int(self.db.write(lambda c: c.execute(
-            "INSERT INTO api_tokens (user_id, name, token_hash, created_at) VALUES (?, ?, ?, ?)",
-            (user_id, name, token_hash, now)).lastrowid or 0))
+            "INSERT INTO api_tokens (user_id, name, token_hash, created_at) VALUES (?, ?, ?, ?) "
+            "RETURNING id", (user_id, name, token_hash, now)).fetchone()[0]))
         return ApiToken(tid, user_id, name, now, None)
 
     def api_tokens(self, user_id: int) -> list[ApiToken]:
@@ -267,7 +272,7 @@ class Accounts:
         """Newest first: one clinic's trail, or every clinic's (``None``)."""
         args = (clinic_id, clinic_id, object_type, object_type)
 
-        def fn(c: sqlite3.Connection) -> tuple[list[AuditEntry], int]:
+        def fn(c: Connection) -> tuple[list[AuditEntry], int]:
             total = int(c.execute(_COUNT_AUDIT, args).fetchone()[0])
             rows = c.execute(_AUDIT, (*args, limit, offset)).fetchall()
             return [AuditEntry(int(r[0]), float(r[1]), r[2], r[3], str(r[4]), str(r[5]),

@@ -3,9 +3,9 @@ one repository, typed rows. A listing leaves out the angle tables (they can be l
 
 from __future__ import annotations
 
-import sqlite3
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from server.storage import json_text
 from server.storage.db import Database
@@ -30,7 +30,7 @@ class CustomRoutine:
     angle_table: list[list[float]] | None
 
 
-def _routine(row: sqlite3.Row, table: str | None) -> CustomRoutine:
+def _routine(row: Any, table: str | None) -> CustomRoutine:
     return CustomRoutine(int(row[0]), int(row[1]), int(row[2]), str(row[3]), str(row[4]),
                          str(row[5]), str(row[6]), json_text.load(row[7]), float(row[8]),
                          int(row[9]), float(row[10]), row[11], float(row[12]),
@@ -47,24 +47,29 @@ class CustomRoutines:
         return int(self.db.write(lambda c: c.execute(
             "INSERT INTO custom_routines (clinic_id, patient_id, name, device, routine, "
             "source_format, source_columns, rate_hz, n_samples, duration_s, angle_table, "
-            "created_by, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "created_by, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
             (clinic_id, patient_id, name, device, routine, source_format,
              json_text.dump(source_columns), rate_hz, n_samples, duration_s,
-             json_text.dump(angle_table), user_id, time.time())).lastrowid or 0))
+             json_text.dump(angle_table), user_id, time.time())).fetchone()[0]))
 
-    def for_patient(self, patient_id: int) -> list[CustomRoutine]:
-        """A patient's custom routines, oldest first, without their tables."""
+    def for_patient(self, patient_id: int, *, clinic_id: int | None = None
+                    ) -> list[CustomRoutine]:
+        """A patient's custom routines, oldest first, without their tables (of clinic
+        ``clinic_id`` only, when given)."""
         rows = self.db.read(lambda c: c.execute(
             "SELECT id, clinic_id, patient_id, name, device, routine, source_format, "
             "source_columns, rate_hz, n_samples, duration_s, created_by, created_at "
-            "FROM custom_routines WHERE patient_id = ? ORDER BY id", (patient_id,)
-        ).fetchall())
+            "FROM custom_routines WHERE patient_id = ? "
+            "AND (CAST(? AS BIGINT) IS NULL OR clinic_id = ?) ORDER BY id",
+            (patient_id, clinic_id, clinic_id)).fetchall())
         return [_routine(r, None) for r in rows]
 
-    def get(self, routine_id: int) -> CustomRoutine | None:
-        """The routine with its table."""
+    def get(self, routine_id: int, *, clinic_id: int | None = None) -> CustomRoutine | None:
+        """The routine with its table (of clinic ``clinic_id`` only, when given)."""
         row = self.db.read(lambda c: c.execute(
             "SELECT id, clinic_id, patient_id, name, device, routine, source_format, "
             "source_columns, rate_hz, n_samples, duration_s, created_by, created_at, "
-            "angle_table FROM custom_routines WHERE id = ?", (routine_id,)).fetchone())
+            "angle_table FROM custom_routines WHERE id = ? "
+            "AND (CAST(? AS BIGINT) IS NULL OR clinic_id = ?)",
+            (routine_id, clinic_id, clinic_id)).fetchone())
         return None if row is None else _routine(row, row[13])

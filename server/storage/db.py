@@ -1,15 +1,22 @@
-"""The console's SQLite database: migrations, one writer thread, per-thread readers.
+"""The console's database: migrations, one writer thread, readers. A SQLite file (the
+embedded default) or, given a ``postgresql://`` URL, a PostgreSQL server (a clinic's shared
+store, :mod:`server.storage.postgres`); the repositories run the same SQL on both
+(:mod:`server.storage.dialect`).
 
 Why one writer thread: SQLite allows one writer at a time; funnelling every write through
 one connection on one thread makes writes strictly ordered (a session's sample chunks land
 in order) and keeps ``database is locked`` out of request handlers. Readers use their own
-connections (WAL lets them read while the writer writes).
+connections (WAL lets them read while the writer writes). On PostgreSQL each console (each
+station) keeps its one writer thread, so its own writes stay ordered, while several stations
+write to the server at once; readers come from a connection pool.
 
 Migrations are ``migrations/NNNN_name.sql`` files applied in order at start, each in one
 transaction together with ``PRAGMA user_version = NNNN``, so a failed migration leaves the
-database at the previous version. A database whose ``user_version`` is newer than the
-newest migration this code knows is refused (:class:`DatabaseTooNewError`): an older console
-must not write a schema it does not understand.
+database at the previous version. PostgreSQL's are ``migrations/postgresql/NNNN_name.sql``,
+the same numbers and names, each applied in one transaction with its row in
+``schema_migrations``. A database whose version is newer than the newest migration this
+code knows is refused (:class:`DatabaseTooNewError`): an older console must not write a
+schema it does not understand.
 """
 
 from __future__ import annotations
@@ -24,9 +31,11 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
+from urllib.parse import urlsplit, urlunsplit
 
 from server.assets import migrations_dir
+from server.storage.dialect import SQLITE, Connection, Dialect
 
 logger = logging.getLogger(__name__)
 
@@ -39,8 +48,49 @@ _MIGRATION_NAME = re.compile(r"^(\d{4})_[a-z0-9_]+\.sql$")
 BUSY_TIMEOUT_MS = 5000
 
 
+#: How a database URL names a SQLite file (what follows is the path: ``sqlite:///rel/x``
+#: is relative, ``sqlite:////abs/x`` absolute) and a PostgreSQL server.
+SQLITE_URL_PREFIX = "sqlite:///"
+POSTGRESQL_URL_PREFIXES = ("postgresql://", "postgres://")
+#: Readers a PostgreSQL console keeps at most (its request threads share them).
+DEFAULT_POOL_SIZE = 10
+
+
 class DatabaseTooNewError(RuntimeError):
     """The database was written by a newer console than this one."""
+
+
+class IntegrityError(sqlite3.IntegrityError):
+    """A write broke a constraint (a unique name taken, a missing row referenced), on either
+    database. A subclass of sqlite3's, so code that catches that catches PostgreSQL's too."""
+
+
+def database_location(location: Path | str) -> Path | str:
+    """A SQLite file's path, or a PostgreSQL URL as given (``location``: a path, a
+    ``sqlite:///PATH`` or a ``postgresql://`` URL)."""
+    if isinstance(location, Path):
+        return location
+    if location.startswith(POSTGRESQL_URL_PREFIXES):
+        return location
+    if location.startswith(SQLITE_URL_PREFIX):
+        path = location[len(SQLITE_URL_PREFIX):]
+        if not path:
+            raise ValueError("database URL sqlite:/// names no file: sqlite:///PATH")
+        return Path(path)
+    if "://" in location:
+        raise ValueError(f"database URL {redacted_url(location)!r} is neither "
+                         "sqlite:///PATH nor postgresql://[user[:password]@]host[:port]/name")
+    return Path(location)
+
+
+def redacted_url(url: str) -> str:
+    """``url`` with its password (if any) replaced by ``***``, for logs and errors."""
+    parts = urlsplit(url)
+    if parts.password is None:
+        return url
+    netloc = parts.netloc.rsplit("@", 1)[1]
+    user = parts.username or ""
+    return urlunsplit(parts._replace(netloc=f"{user}:***@{netloc}"))
 
 
 def migrations(directory: Path = MIGRATIONS_DIR) -> list[tuple[int, Path]]:
@@ -127,68 +177,58 @@ def _private_file(path: Path) -> None:
             os.chmod(file, 0o600)
 
 
-class Database:
-    """A SQLite file with one writer thread and a reader connection per thread."""
+class _Backend(Protocol):
+    """One database's connections: the writer's transactions and the readers'."""
 
-    def __init__(self, path: Path, migrations_dir: Path = MIGRATIONS_DIR) -> None:
-        self.path = Path(path)
-        _private_file(self.path)
-        conn = _connect(self.path)
+    dialect: Dialect
+    version: int
+
+    def write_transaction(self, fn: Callable[[Any], T]) -> T: ...
+
+    def read(self, fn: Callable[[Any], T]) -> T: ...
+
+    def integrity_check(self) -> str: ...
+
+    def close_writer(self) -> None: ...
+
+    def close_readers(self) -> None: ...
+
+
+class _SqliteBackend:
+    """A SQLite file in WAL mode: the writer's connection and one reader per thread."""
+
+    dialect = SQLITE
+
+    def __init__(self, path: Path, migrations_dir: Path) -> None:
+        self.path = path
+        _private_file(path)
+        conn = _connect(path)
         try:
             mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
             if str(mode).lower() != "wal":
-                raise RuntimeError(f"could not put {self.path} in WAL mode (got {mode})")
+                raise RuntimeError(f"could not put {path} in WAL mode (got {mode})")
             self.version = apply_migrations(conn, migrations_dir)
         except BaseException:
             conn.close()
             raise
         self._writer_conn = conn
-        self._queue: queue.Queue[tuple[Callable[[sqlite3.Connection], Any], Future[Any]] | None]
-        self._queue = queue.Queue()
         self._local = threading.local()
         self._readers: list[sqlite3.Connection] = []
         self._readers_lock = threading.Lock()
-        self._thread = threading.Thread(target=self._write_loop, name="db-writer", daemon=True)
-        self._thread.start()
-        self._closed = False
 
-    # -- writes -----------------------------------------------------------------------------
-    def _write_loop(self) -> None:
+    def write_transaction(self, fn: Callable[[sqlite3.Connection], T]) -> T:
         conn = self._writer_conn
-        while True:
-            item = self._queue.get()
-            if item is None:
-                break
-            fn, fut = item
-            if not fut.set_running_or_notify_cancel():
-                continue
-            try:
-                conn.execute("BEGIN IMMEDIATE")
-                try:
-                    result = fn(conn)
-                    conn.execute("COMMIT")
-                except BaseException:
-                    conn.execute("ROLLBACK")
-                    raise
-            except BaseException as exc:
-                fut.set_exception(exc)
-            else:
-                fut.set_result(result)
-        conn.close()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            result = fn(conn)
+            conn.execute("COMMIT")
+        except BaseException as exc:
+            conn.execute("ROLLBACK")
+            if isinstance(exc, sqlite3.IntegrityError) and not isinstance(exc, IntegrityError):
+                raise IntegrityError(str(exc)) from exc
+            raise
+        return result
 
-    def submit(self, fn: Callable[[sqlite3.Connection], T]) -> Future[T]:
-        """Run ``fn(conn)`` in one transaction on the writer thread (does not wait)."""
-        if self._closed:
-            raise RuntimeError("the database is closed")
-        fut: Future[T] = Future()
-        self._queue.put((fn, fut))
-        return fut
-
-    def write(self, fn: Callable[[sqlite3.Connection], T], timeout: float = 30.0) -> T:
-        """Run ``fn(conn)`` in one transaction on the writer thread and wait for it."""
-        return self.submit(fn).result(timeout)
-
-    # -- reads ------------------------------------------------------------------------------
     def reader(self) -> sqlite3.Connection:
         conn = getattr(self._local, "conn", None)
         if conn is None:
@@ -200,7 +240,6 @@ class Database:
         return conn
 
     def read(self, fn: Callable[[sqlite3.Connection], T]) -> T:
-        """Run ``fn(conn)`` on this thread's reader connection, in one read transaction."""
         conn = self.reader()
         conn.execute("BEGIN")
         try:
@@ -211,15 +250,100 @@ class Database:
     def integrity_check(self) -> str:
         return str(self.read(lambda c: c.execute("PRAGMA integrity_check").fetchone()[0]))
 
-    def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        self._queue.put(None)
-        self._thread.join(30.0)
+    def close_writer(self) -> None:
+        self._writer_conn.close()
+
+    def close_readers(self) -> None:
         with self._readers_lock:
             for conn in self._readers:
                 # A connection made on a thread that has gone may refuse; it closes anyway.
                 with contextlib.suppress(sqlite3.ProgrammingError):
                     conn.close()
             self._readers.clear()
+
+
+class Database:
+    """The console's database with one writer thread and readers: a SQLite file (a path,
+    or ``sqlite:///PATH``) or a PostgreSQL server (``postgresql://…``)."""
+
+    def __init__(self, location: Path | str, migrations_dir: Path = MIGRATIONS_DIR, *,
+                 pool_size: int = DEFAULT_POOL_SIZE) -> None:
+        target = database_location(location)
+        self._backend: _Backend
+        if isinstance(target, Path):
+            self.path: Path | None = target
+            self.url = SQLITE_URL_PREFIX + str(target)
+            self._backend = _SqliteBackend(target, migrations_dir)
+        else:
+            from server.storage.postgres import PostgresBackend
+
+            self.path = None
+            self.url = target
+            self._backend = PostgresBackend(target, migrations_dir, pool_size)
+        self.dialect: Dialect = self._backend.dialect
+        self.version = self._backend.version
+        self._queue: queue.Queue[tuple[Callable[[Any], Any], Future[Any]] | None]
+        self._queue = queue.Queue()
+        self._thread = threading.Thread(target=self._write_loop, name="db-writer", daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    def describe(self) -> str:
+        """Where the data is, for logs (a PostgreSQL URL without its password)."""
+        return str(self.path) if self.path is not None else redacted_url(self.url)
+
+    # -- writes -----------------------------------------------------------------------------
+    def _write_loop(self) -> None:
+        backend = self._backend
+        while True:
+            item = self._queue.get()
+            if item is None:
+                break
+            fn, fut = item
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                result = backend.write_transaction(fn)
+            except BaseException as exc:
+                fut.set_exception(exc)
+            else:
+                fut.set_result(result)
+        backend.close_writer()
+
+    def submit(self, fn: Callable[[Connection], T]) -> Future[T]:
+        """Run ``fn(conn)`` in one transaction on the writer thread (does not wait)."""
+        if self._closed:
+            raise RuntimeError("the database is closed")
+        fut: Future[T] = Future()
+        self._queue.put((fn, fut))
+        return fut
+
+    def write(self, fn: Callable[[Connection], T], timeout: float | None = 30.0) -> T:
+        """Run ``fn(conn)`` in one transaction on the writer thread and wait for it (at most
+        ``timeout`` seconds; None: as long as it takes)."""
+        return self.submit(fn).result(timeout)
+
+    # -- reads ------------------------------------------------------------------------------
+    def reader(self) -> sqlite3.Connection:
+        """This thread's SQLite reader connection (SQLite only: PostgreSQL's readers are a
+        pool, reached through :meth:`read`)."""
+        if not isinstance(self._backend, _SqliteBackend):
+            raise RuntimeError("a PostgreSQL database has no per-thread reader: use read()")
+        return self._backend.reader()
+
+    def read(self, fn: Callable[[Connection], T]) -> T:
+        """Run ``fn(conn)`` on a reader connection, in one read transaction (one snapshot)."""
+        return self._backend.read(fn)
+
+    def integrity_check(self) -> str:
+        """``ok``, or what is wrong (SQLite's ``PRAGMA integrity_check``; PostgreSQL, which
+        checks its pages itself, answers whether the schema is at this console's version)."""
+        return self._backend.integrity_check()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._queue.put(None)
+        self._thread.join(30.0)
+        self._backend.close_readers()

@@ -36,10 +36,14 @@ class Events:
         if wait:
             fut.result(30.0)
 
-    def for_session(self, session_id: int, after_id: int = 0) -> list[EventRow]:
-        """The session's events after ``after_id``, oldest first."""
+    def for_session(self, session_id: int, after_id: int = 0, *,
+                    clinic_id: int | None = None) -> list[EventRow]:
+        """The session's events after ``after_id``, oldest first (none for another
+        clinic's session, with ``clinic_id``)."""
         rows = self.db.read(lambda c: c.execute(
             "SELECT id, at, t, kind, detail, user_id FROM events WHERE session_id = ? AND "
-            "id > ? ORDER BY id", (session_id, after_id)).fetchall())
+            "id > ? AND (CAST(? AS BIGINT) IS NULL OR session_id IN "
+            "(SELECT id FROM sessions WHERE clinic_id = ?)) ORDER BY id",
+            (session_id, after_id, clinic_id, clinic_id)).fetchall())
         return [EventRow(int(r[0]), float(r[1]), r[2], str(r[3]), json_text.load(r[4]), r[5])
                 for r in rows]

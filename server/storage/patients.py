@@ -6,13 +6,13 @@ transaction as the patient's row; archiving hides a patient without deleting any
 
 from __future__ import annotations
 
-import sqlite3
 import time
 from dataclasses import dataclass
 from typing import Any
 
 from server.storage import json_text
 from server.storage.db import Database
+from server.storage.dialect import Connection
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,18 +36,23 @@ class PatientVersion:
     changed_at: float
 
 
+# ``clinic_id`` given, a read finds only that clinic's rows (NULL: any clinic's).
 _BY_ID = ("SELECT id, clinic_id, code, name, version, profile, archived, created_at, "
-          "updated_at FROM patients WHERE id = ?")
+          "updated_at FROM patients WHERE id = ? AND "
+          "(CAST(? AS BIGINT) IS NULL OR clinic_id = ?)")
 # A search pattern of NULL matches every patient; LIKE's wildcards in a search are escaped.
+# LOWER on both sides: SQLite's LIKE ignores ASCII case and PostgreSQL's does not, so both
+# match alike.
+_SEARCH = ("(CAST(? AS TEXT) IS NULL OR LOWER(code) LIKE LOWER(?) ESCAPE '\\' "
+           "OR LOWER(name) LIKE LOWER(?) ESCAPE '\\')")
 _COUNT_LISTED = ("SELECT COUNT(*) FROM patients WHERE clinic_id = ? AND archived = ? AND "
-                 "(? IS NULL OR code LIKE ? ESCAPE '\\' OR name LIKE ? ESCAPE '\\')")
+                 + _SEARCH)
 _LISTED = ("SELECT id, clinic_id, code, name, version, profile, archived, created_at, "
-           "updated_at FROM patients WHERE clinic_id = ? AND archived = ? AND "
-           "(? IS NULL OR code LIKE ? ESCAPE '\\' OR name LIKE ? ESCAPE '\\') "
-           "ORDER BY code LIMIT ? OFFSET ?")
+           "updated_at FROM patients WHERE clinic_id = ? AND archived = ? AND " + _SEARCH +
+           " ORDER BY code LIMIT ? OFFSET ?")
 
 
-def _patient(row: sqlite3.Row) -> Patient:
+def _patient(row: Any) -> Patient:
     return Patient(int(row[0]), int(row[1]), str(row[2]), row[3], int(row[4]),
                    json_text.load(row[5]), bool(row[6]), float(row[7]), float(row[8]))
 
@@ -65,12 +70,12 @@ class Patients:
 
     def create(self, clinic_id: int, code: str, name: str | None, profile: dict[str, Any],
                user_id: int | None) -> int:
-        def fn(c: sqlite3.Connection) -> int:
+        def fn(c: Connection) -> int:
             now = time.time()
             pid = int(c.execute(
                 "INSERT INTO patients (clinic_id, code, name, version, profile, created_at, "
-                "updated_at) VALUES (?, ?, ?, 1, ?, ?, ?)",
-                (clinic_id, code, name, json_text.dump(profile), now, now)).lastrowid or 0)
+                "updated_at) VALUES (?, ?, ?, 1, ?, ?, ?) RETURNING id",
+                (clinic_id, code, name, json_text.dump(profile), now, now)).fetchone()[0])
             c.execute("INSERT INTO patient_versions (patient_id, version, profile, changed_by, "
                       "changed_at) VALUES (?, 1, ?, ?, ?)",
                       (pid, json_text.dump(profile), user_id, now))
@@ -80,13 +85,14 @@ class Patients:
     def update(self, patient_id: int, code: str, name: str | None, profile: dict[str, Any],
                user_id: int | None) -> int:
         """Store a new version of the patient; returns its number."""
-        def fn(c: sqlite3.Connection) -> int:
+        def fn(c: Connection) -> int:
             now = time.time()
-            version = int(c.execute("SELECT version FROM patients WHERE id = ?",
-                                    (patient_id,)).fetchone()[0]) + 1
-            c.execute("UPDATE patients SET code = ?, name = ?, version = ?, profile = ?, "
-                      "updated_at = ? WHERE id = ?",
-                      (code, name, version, json_text.dump(profile), now, patient_id))
+            # The version counts up in the UPDATE itself: two stations changing the patient
+            # at once on PostgreSQL get two versions (the row is locked), not one twice.
+            version = int(c.execute(
+                "UPDATE patients SET code = ?, name = ?, version = version + 1, profile = ?, "
+                "updated_at = ? WHERE id = ? RETURNING version",
+                (code, name, json_text.dump(profile), now, patient_id)).fetchone()[0])
             c.execute("INSERT INTO patient_versions (patient_id, version, profile, changed_by, "
                       "changed_at) VALUES (?, ?, ?, ?, ?)",
                       (patient_id, version, json_text.dump(profile), user_id, now))
@@ -98,15 +104,19 @@ class Patients:
             "UPDATE patients SET archived = 1, updated_at = ? WHERE id = ?",
             (time.time(), patient_id)))
 
-    def get(self, patient_id: int) -> Patient | None:
-        row = self.db.read(lambda c: c.execute(_BY_ID, (patient_id,)).fetchone())
+    def get(self, patient_id: int, *, clinic_id: int | None = None) -> Patient | None:
+        """The patient (of clinic ``clinic_id`` only, when given: another clinic's is
+        None, as a missing one)."""
+        row = self.db.read(lambda c: c.execute(
+            _BY_ID, (patient_id, clinic_id, clinic_id)).fetchone())
         return None if row is None else _patient(row)
 
     def code_taken(self, clinic_id: int, code: str, other_than: int | None) -> bool:
         """Another patient of the clinic (not ``other_than``) has ``code``."""
         return self.db.read(lambda c: c.execute(
-            "SELECT 1 FROM patients WHERE clinic_id = ? AND code = ? AND id IS NOT ?",
-            (clinic_id, code, other_than)).fetchone()) is not None
+            "SELECT 1 FROM patients WHERE clinic_id = ? AND code = ? AND "
+            "(CAST(? AS BIGINT) IS NULL OR id <> ?)",
+            (clinic_id, code, other_than, other_than)).fetchone()) is not None
 
     def page(self, clinic_id: int, search: str | None, offset: int, limit: int,
              archived: bool) -> tuple[list[Patient], int]:
@@ -115,15 +125,20 @@ class Patients:
         pattern = _like_pattern(search)
         args = (clinic_id, int(archived), pattern, pattern, pattern)
 
-        def fn(c: sqlite3.Connection) -> tuple[list[Patient], int]:
+        def fn(c: Connection) -> tuple[list[Patient], int]:
             total = int(c.execute(_COUNT_LISTED, args).fetchone()[0])
             rows = c.execute(_LISTED, (*args, limit, offset)).fetchall()
             return [_patient(r) for r in rows], total
         return self.db.read(fn)
 
-    def versions(self, patient_id: int) -> list[PatientVersion]:
+    def versions(self, patient_id: int, *, clinic_id: int | None = None
+                 ) -> list[PatientVersion]:
+        """Every version of the patient's profile (none for another clinic's patient, with
+        ``clinic_id``)."""
         rows = self.db.read(lambda c: c.execute(
             "SELECT version, profile, changed_by, changed_at FROM patient_versions "
-            "WHERE patient_id = ? ORDER BY version", (patient_id,)).fetchall())
+            "WHERE patient_id = ? AND (CAST(? AS BIGINT) IS NULL OR patient_id IN "
+            "(SELECT id FROM patients WHERE clinic_id = ?)) ORDER BY version",
+            (patient_id, clinic_id, clinic_id)).fetchall())
         return [PatientVersion(int(r[0]), json_text.load(r[1]), r[2], float(r[3]))
                 for r in rows]

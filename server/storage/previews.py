@@ -19,9 +19,9 @@ class Previews:
             user_id: int | None) -> int:
         return int(self.db.write(lambda c: c.execute(
             "INSERT INTO previews (patient_id, config_hash, passed, result, created_by, "
-            "created_at) VALUES (?, ?, ?, ?, ?, ?)",
+            "created_at) VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
             (patient_id, config_hash, int(passed), json_text.dump(result), user_id,
-             time.time())).lastrowid or 0))
+             time.time())).fetchone()[0]))
 
     def passing(self, patient_id: int, config_hash: str) -> int | None:
         """The newest passing preview of this configuration for this patient (its id)."""

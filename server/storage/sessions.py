@@ -1,12 +1,16 @@
 """Sessions: one repository, typed rows, and one method (one fixed SQL text) for each way a
 session's row changes — created, ready (or failed to start), started, its live state as the
 recorder sees it change, ended, annotated by the therapist, and interrupted by a restart.
+
+Several stations (consoles, each with its own exoskeleton loop) may share one PostgreSQL
+database: each session records the station that runs it (``station``, ``station_url``), and
+a station's start-up interrupts only its own unfinished sessions, never another's running
+one.
 """
 
 from __future__ import annotations
 
 import enum
-import sqlite3
 import time
 from concurrent.futures import Future
 from dataclasses import dataclass
@@ -14,6 +18,7 @@ from typing import Any
 
 from server.storage import json_text
 from server.storage.db import Database
+from server.storage.dialect import Connection
 
 #: Session statuses after which nothing runs any more.
 FINAL_STATUSES = ("finished", "stopped", "faulted", "estopped", "interrupted", "failed")
@@ -66,6 +71,11 @@ class SessionRow:
     #: The loop's health (exocore.service.loop_health.LoopHealth.to_dict); None: not yet
     #: computed (running, or recorded before the column existed).
     loop_health: dict[str, Any] | None
+    #: The station that runs (ran) it (None: recorded before stations were, by the embedded
+    #: console of a SQLite file, or by a repository told no station).
+    station: str | None = None
+    #: Where other stations' users reach that station (None: not known).
+    station_url: str | None = None
 
 
 _BY_ID = (
@@ -73,20 +83,24 @@ _BY_ID = (
     "pace, legs_requested, legs_run, config, config_hash, software_version, preview_id, "
     "rate_hz, internal_names, created_at, started_at, ended_at, fault, fault_message, "
     "stop_category, skipped_periods, outcome, metrics, notes, pain_score, comfort_score, "
-    "last_sample_at, loop_health FROM sessions WHERE id = ?")
+    "last_sample_at, loop_health, station, station_url FROM sessions WHERE id = ? "
+    "AND (CAST(? AS BIGINT) IS NULL OR clinic_id = ?)")
+# A filter of NULL matches every session (cast: PostgreSQL cannot type a bare NULL).
 _COUNT_LISTED = ("SELECT COUNT(*) FROM sessions WHERE clinic_id = ? "
-                 "AND (? IS NULL OR patient_id = ?) AND (? IS NULL OR status = ?)")
+                 "AND (CAST(? AS BIGINT) IS NULL OR patient_id = ?) "
+                 "AND (CAST(? AS TEXT) IS NULL OR status = ?)")
 _LISTED = (
     "SELECT id, patient_id, clinic_id, patient_version, created_by, status, routine, device, "
     "pace, legs_requested, legs_run, config, config_hash, software_version, preview_id, "
     "rate_hz, internal_names, created_at, started_at, ended_at, fault, fault_message, "
     "stop_category, skipped_periods, outcome, metrics, notes, pain_score, comfort_score, "
-    "last_sample_at, loop_health FROM sessions WHERE clinic_id = ? "
-    "AND (? IS NULL OR patient_id = ?) AND (? IS NULL OR status = ?) "
+    "last_sample_at, loop_health, station, station_url FROM sessions WHERE clinic_id = ? "
+    "AND (CAST(? AS BIGINT) IS NULL OR patient_id = ?) "
+    "AND (CAST(? AS TEXT) IS NULL OR status = ?) "
     "ORDER BY id DESC LIMIT ? OFFSET ?")
 
 
-def _session(r: sqlite3.Row) -> SessionRow:
+def _session(r: Any) -> SessionRow:
     return SessionRow(
         id=int(r[0]), patient_id=int(r[1]), clinic_id=int(r[2]), patient_version=int(r[3]),
         created_by=r[4], status=str(r[5]), routine=str(r[6]), device=str(r[7]),
@@ -97,17 +111,27 @@ def _session(r: sqlite3.Row) -> SessionRow:
         fault_message=r[21], stop_category=r[22], skipped_periods=r[23],
         outcome=json_text.load_or_none(r[24]), metrics=json_text.load_or_none(r[25]),
         notes=str(r[26]), pain_score=r[27], comfort_score=r[28], last_sample_at=r[29],
-        loop_health=json_text.load_or_none(r[30]))
+        loop_health=json_text.load_or_none(r[30]), station=r[31], station_url=r[32])
 
 
-def _changed(value: Any) -> tuple[int, Any]:
-    """``(keep, value)`` parameters of a ``CASE WHEN ? THEN column ELSE ? END``."""
-    return (1, None) if value is KEEP else (0, value)
+def _changed(value: Any) -> tuple[bool, Any]:
+    """``(keep, value)`` parameters of a ``CASE WHEN ? THEN column ELSE ? END`` (a bool:
+    PostgreSQL's CASE WHEN takes no integer)."""
+    return (True, None) if value is KEEP else (False, value)
 
 
 class Sessions:
     def __init__(self, db: Database) -> None:
         self.db = db
+        #: The station this console is (None until :meth:`run_as_station`): what a new
+        #: session records, and whose unfinished sessions a start-up interrupts.
+        self.station: str | None = None
+        self.station_url: str | None = None
+
+    def run_as_station(self, station: str, url: str | None) -> None:
+        """This console is station ``station``, reached by other stations' users at ``url``
+        (None: not known); set at start-up, before :meth:`mark_unfinished_interrupted`."""
+        self.station, self.station_url = station, url
 
     # -- writes -----------------------------------------------------------------------------
     def create(self, *, patient_id: int, clinic_id: int, patient_version: int,
@@ -120,21 +144,23 @@ class Sessions:
                metrics: dict[str, Any] | None = None, notes: str = "",
                pain_score: int | None = None, comfort_score: int | None = None,
                loop_health: dict[str, Any] | None = None) -> int:
-        """A new session (the API's: ``starting``; the demo's: a finished recording)."""
+        """A new session (the API's: ``starting``; the demo's: a finished recording), run by
+        this console's station."""
         values = (patient_id, clinic_id, patient_version, created_by, status, routine, device,
                   pace, legs_requested, legs_run, json_text.dump(config), config_hash,
                   software_version, preview_id, rate_hz, json_text.dump_or_none(internal_names),
                   time.time() if created_at is None else created_at, started_at, ended_at,
                   skipped_periods, json_text.dump_or_none(metrics), notes, pain_score,
-                  comfort_score, json_text.dump_or_none(loop_health))
+                  comfort_score, json_text.dump_or_none(loop_health), self.station,
+                  self.station_url)
         return int(self.db.write(lambda c: c.execute(
             "INSERT INTO sessions (patient_id, clinic_id, patient_version, created_by, status, "
             "routine, device, pace, legs_requested, legs_run, config, config_hash, "
             "software_version, preview_id, rate_hz, internal_names, created_at, started_at, "
             "ended_at, skipped_periods, metrics, notes, pain_score, comfort_score, "
-            "loop_health) VALUES "
-            "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            values).lastrowid or 0))
+            "loop_health, station, station_url) VALUES "
+            "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+            "RETURNING id", values).fetchone()[0]))
 
     def mark_ready(self, session_id: int, internal_names: list[str]) -> None:
         """The loop runs (``idle``), with the names of its controller's internals."""
@@ -202,7 +228,14 @@ class Sessions:
             "comfort_score = CASE WHEN ? THEN comfort_score ELSE ? END WHERE id = ?", params))
 
     def mark_unfinished_interrupted(self) -> list[int]:
-        """At start: sessions a previous server left running are ``interrupted``.
+        """At start: sessions this station's previous server left running are
+        ``interrupted``.
+
+        Only this station's (:attr:`station`): on a database several stations share,
+        another station's session still runs on its own loop. A session with no station
+        (recorded before stations were) counts as this console's on SQLite, whose file is
+        one console's, and on PostgreSQL only for a repository told no station (NULL is
+        NULL); a station with an id never takes it.
 
         Running means not ended (``ended_at`` unset), whatever the status says: a faulted or
         e-stopped session whose loop still waited for an acknowledgement when the server
@@ -212,11 +245,13 @@ class Sessions:
         at its last event, start or creation: when it was last known to run, not now. A
         ``failed`` start never ran and stays as it is."""
 
-        def fn(c: sqlite3.Connection) -> list[int]:
+        def fn(c: Connection) -> list[int]:
             rows = c.execute(
                 "SELECT id, COALESCE(last_sample_at, (SELECT MAX(at) FROM events e WHERE "
                 "e.session_id = s.id), started_at, created_at) FROM sessions s "
-                "WHERE ended_at IS NULL AND status != 'failed'").fetchall()
+                "WHERE ended_at IS NULL AND status != 'failed' "
+                "AND (station = ? OR (station IS NULL AND ?))",
+                (self.station, self._claims_stationless)).fetchall()
             now = time.time()
             for sid, last in rows:
                 c.execute("UPDATE sessions SET status = 'interrupted', ended_at = ? "
@@ -228,9 +263,18 @@ class Sessions:
             return [int(r[0]) for r in rows]
         return self.db.write(fn)
 
+    @property
+    def _claims_stationless(self) -> bool:
+        """A session without a station is this console's (see
+        :meth:`mark_unfinished_interrupted`)."""
+        return self.db.dialect.name == "sqlite" or self.station is None
+
     # -- reads ------------------------------------------------------------------------------
-    def get(self, session_id: int) -> SessionRow | None:
-        row = self.db.read(lambda c: c.execute(_BY_ID, (session_id,)).fetchone())
+    def get(self, session_id: int, *, clinic_id: int | None = None) -> SessionRow | None:
+        """The session (of clinic ``clinic_id`` only, when given: another clinic's is
+        None, as a missing one)."""
+        row = self.db.read(lambda c: c.execute(
+            _BY_ID, (session_id, clinic_id, clinic_id)).fetchone())
         return None if row is None else _session(row)
 
     def page(self, clinic_id: int, patient_id: int | None, status: str | None, offset: int,
@@ -239,7 +283,7 @@ class Sessions:
         status, when given), and how many there are in all."""
         args = (clinic_id, patient_id, patient_id, status, status)
 
-        def fn(c: sqlite3.Connection) -> tuple[list[SessionRow], int]:
+        def fn(c: Connection) -> tuple[list[SessionRow], int]:
             total = int(c.execute(_COUNT_LISTED, args).fetchone()[0])
             rows = c.execute(_LISTED, (*args, limit, offset)).fetchall()
             return [_session(r) for r in rows], total

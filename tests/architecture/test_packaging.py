@@ -76,8 +76,10 @@ def test_an_installed_wheel_serves_the_demo_console_from_any_folder(tmp_path: Pa
     assert server_file.is_relative_to(target.resolve()), server_file
     assert migrations.is_relative_to(target.resolve()), migrations
     assert web.is_relative_to(target.resolve()), web
-    assert sorted(p.name for p in migrations.glob("*.sql")) == sorted(
-        p.name for p in (REPO / "migrations").glob("*.sql"))
+    # Both dialects' migrations (PostgreSQL's in postgresql/).
+    assert sorted(p.relative_to(migrations) for p in migrations.rglob("*.sql")) == sorted(
+        p.relative_to(REPO / "migrations") for p in (REPO / "migrations").rglob("*.sql"))
+    assert any((migrations / "postgresql").glob("0001_*.sql"))
     assert (web / "index.html").is_file()
     assert not (web / "tests").exists()
     assert not (web / "node_modules" / "axe-core").exists()
@@ -133,7 +135,8 @@ def test_a_wheel_built_from_the_source_distribution_carries_the_same_assets(
     (archive,) = dist.glob("exoconsole-*.tar.gz")
     with tarfile.open(archive) as tar:
         names = {n.split("/", 1)[1] for n in tar.getnames() if "/" in n}
-    assert {f"migrations/{p.name}" for p in (REPO / "migrations").glob("*.sql")} <= names
+    assert {f"migrations/{p.relative_to(REPO / 'migrations')}"
+            for p in (REPO / "migrations").rglob("*.sql")} <= names
     assert {"web/index.html", "web/app.js", "web/node_modules/uplot/dist/uPlot.esm.js",
             "web/node_modules/uplot/LICENSE", "setup.py"} <= names
     assert not [n for n in names if n.startswith(("web/tests/", "web/node_modules/axe"))]

@@ -159,6 +159,10 @@ class JointRom(Strict):
 
 
 class RomSet(Strict):
+    """The patient's measured range of motion per joint [°, clinical]."""
+
+    model_config = ConfigDict(title="Measured range of motion")
+
     hip: JointRom | None = None
     knee: JointRom | None = None
     ankle: JointRom | None = None
@@ -166,6 +170,8 @@ class RomSet(Strict):
 
 class TorqueCaps(Strict):
     """Per-patient torque caps [N·m] (None: the actuator's); never above the actuator's."""
+
+    model_config = ConfigDict(title="Torque caps")
 
     hip: float | None = Field(None, gt=0.0, le=500.0)
     knee: float | None = Field(None, gt=0.0, le=500.0)
@@ -360,6 +366,9 @@ class SessionOut(BaseModel):
     comfort_score: int | None
     config: dict[str, Any]
     live: dict[str, Any] | None = None
+    station: str | None = Field(None, description="the station (EXO_STATION_ID) that runs "
+                                "the session, the only one that commands it (null: recorded "
+                                "before stations were, by this database's embedded console)")
 
 
 class SessionPage(BaseModel):

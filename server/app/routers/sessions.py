@@ -23,7 +23,14 @@ from pydantic import BaseModel, Field
 from exocore.runtime.states import Command
 from exocore.service import leg_names, one_leg_note
 from exocore.validation import ConfigError
-from server.app.access import ConsoleDep, Principal, UserDep, patient_for, session_for
+from server.app.access import (
+    ConsoleDep,
+    Principal,
+    UserDep,
+    patient_for,
+    require_this_station,
+    session_for,
+)
 from server.app.console import Console
 from server.app.core.errors import ErrorOut, answers, from_config_error, unprocessable
 from server.app.core.ids import MAX_ROWID, SessionId
@@ -237,6 +244,7 @@ def update_session(session_id: SessionId, body: SessionPatch, who: UserDep,
 def _command(session_id: int, command: Command, who: Principal, console: Console
              ) -> CommandOut:
     row = session_for(console, who, session_id)
+    require_this_station(console, row)  # another station's loop drives it
     live = console.sessions.get(session_id)
     if live is None:
         raise HTTPException(status.HTTP_409_CONFLICT,

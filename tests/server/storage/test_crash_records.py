@@ -31,7 +31,7 @@ import pytest
 from exocore.runtime.loop import StopConfig
 from exocore.runtime.process import CLOSE_MARGIN
 from server.bench.crash import Heartbeats, kill_server, last_words
-from tests.support.server import PATIENT, TIMING_ROOM, Console, LiveServer
+from tests.support.server import PATIENT, Console, LiveServer
 
 #: [s] samples reach the database at least this often in these tests (the setting's
 #: default is the server's; see README, "When the server is killed").
@@ -39,7 +39,7 @@ FLUSH_S = 0.25
 #: The stall: one read of A's simulated bridge blocks 60 ms, past a 30 ms stall limit and
 #: short of the watchdog's 100 ms (which would end the loop, not latch it).
 STALL = {"kind": "stalled_loop", "start": 1.0, "magnitude": 0.06}
-STALL_LIMITS = {**TIMING_ROOM, "stall_time": 0.03}
+STALL_LIMITS = {"stall_time": 0.03}
 HEARTBEAT_TIMEOUT = 1.0  # [s] the sessions' (LimitOverrides' default)
 PERIOD = 0.001  # [s]
 #: [s] the most of a session's samples a killed server may lose (the README states it).
@@ -96,7 +96,7 @@ def crash(tmp_path_factory: pytest.TempPathFactory) -> CrashRun:
         heartbeats.sessions.append(a["id"])
         b = api.post("/api/v1/sessions", json={
             "patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60.0,
-            "limits": TIMING_ROOM}).raise_for_status().json()
+            }).raise_for_status().json()
         heartbeats.sessions.append(b["id"])
         _wait_row(api, a["id"], lambda r: r["status"] == "faulted", 20.0)
         # What the row says of A's fault while its loop waits, latched (judged in a test).
@@ -195,8 +195,7 @@ def test_the_loop_sees_a_killed_server_within_its_heartbeat_timeout_and_stops(
 def test_stopping_a_session_that_never_started_records_stopped(console: Console) -> None:
     c, h, pid = console.client, console.headers, console.patient_id
     r = c.post("/api/v1/sessions", json={"patient_id": pid, "pace": "realtime",
-                                         "duration_s": 30.0, "limits": TIMING_ROOM,
-                                         "start": False}, headers=h)
+                                         "duration_s": 30.0, "start": False}, headers=h)
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
     r = c.post(f"/api/v1/sessions/{sid}/stop", headers=h)
