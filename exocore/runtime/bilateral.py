@@ -34,11 +34,12 @@ in doubt, so it holds and releases even when the faulted leg's stop is category 
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any
 
 from exocore.lifecycle import LATCHED, Command, Fault, SessionState
 from exocore.routines.base import SessionTrajectory
-from exocore.runtime.channels import FAULT, STATE, TORQUE_ON, MessageSlot
+from exocore.runtime.channels import FAULT, STATE, TORQUE_ON, MessageSlot, RefusalLog
 from exocore.runtime.loop import ControlLoop, QueueCommands
 from exocore.supervisor import SupervisorState
 
@@ -82,6 +83,11 @@ class BilateralLoop:
         self.clock, self.period, self.cfg = first.clock, first.period, first.cfg
         self.status, self.ring = first.status, first.ring
         self.extra_refusals: list[tuple[Command, str]] = []
+        # Each leg's refusals, named, and the pair's own, to the parent as they happen.
+        self.refusal_log: RefusalLog | None = None
+        self._refused_now: list[tuple[str, Command, str]] = []  # this period's, per leg
+        for name, leg in zip(names, legs, strict=True):
+            leg.on_refusal = partial(self._leg_refused, name)
         self.origin: int | None = None  # the leg whose fault stopped both
         self.host_lost = False
         self.must_exit = False
@@ -201,6 +207,8 @@ class BilateralLoop:
         idle_before = all(leg.state is SessionState.IDLE for leg in legs)
         for leg in legs:
             leg._decide(wall, lateness, missed)
+        if self._refused_now:
+            self._log_leg_refusals()
         # Each leg tells its host's end from a deliberate one (ControlLoop._host_gone).
         self.host_lost = self.host_lost or any(leg.host_lost for leg in legs)
         if idle_before and all(leg.state is SessionState.LEAD_IN for leg in legs):
@@ -248,8 +256,28 @@ class BilateralLoop:
                    if (r := leg._start_refusal())]
         if reasons:
             self.extra_refusals.append((command, "; ".join(reasons)))
+            if self.refusal_log is not None:
+                self.refusal_log.add(command.value, "; ".join(reasons), self.k)
             return True
         return False
+
+    def _leg_refused(self, name: str, command: Command, reason: str) -> None:
+        self._refused_now.append((name, command, reason))
+
+    def _log_leg_refusals(self) -> None:
+        """This period's refusals by the legs: one line where both legs gave the same
+        reason for the same command (a pause while idle), the leg named where they differ."""
+        seen = self._refused_now
+        self._refused_now = []
+        if self.refusal_log is None:
+            return
+        for command in dict.fromkeys(c for _, c, _ in seen):
+            reasons = [(n, r) for n, c, r in seen if c is command]
+            if len(reasons) == len(self.legs) and len({r for _, r in reasons}) == 1:
+                self.refusal_log.add(command.value, reasons[0][1], self.k)
+            else:
+                self.refusal_log.add(command.value,
+                                     "; ".join(f"{n}: {r}" for n, r in reasons), self.k)
 
 
 __all__ = ["LEG_NAMES", "BilateralLoop"]

@@ -28,6 +28,7 @@ x86-64 PCs and says so in the docs.
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 from typing import Any
 
@@ -209,6 +210,43 @@ class MessageSlot:
             if int(self._header[0]) == s1:
                 return s1, data.decode("utf-8", errors="ignore")
         return None
+
+
+class RefusalLog:
+    """The loop's refusals as they happen, for the parent to report at once (the outcome has
+    them all, but only when the loop exits): each refusal gets the next number, and the
+    newest :data:`KEPT` are published as JSON ``[[number, command, reason, period], …]`` in
+    a :class:`MessageSlot`. Written only when a command is refused (a few times a session),
+    never every period; a parent that polls less often than :data:`KEPT` refusals come
+    reads the older ones from the outcome."""
+
+    KEPT = 8
+
+    def __init__(self, slot: MessageSlot) -> None:
+        self.slot = slot
+        self.count = 0
+        self._recent: list[list[Any]] = []
+
+    def add(self, command: str, reason: str, period: int) -> None:
+        self.count += 1
+        # Reasons are a sentence each: cut so that KEPT of them fit the slot's 2 KiB.
+        self._recent = [*self._recent[-(self.KEPT - 1):],
+                        [self.count, command, reason[:160], int(period)]]
+        self.slot.publish(json.dumps(self._recent))
+
+    @staticmethod
+    def read(slot: MessageSlot, after: int) -> list[tuple[int, str, str, int]]:
+        """The published refusals numbered above ``after``, oldest first (the parent)."""
+        if slot.version == 0:
+            return []
+        got = slot.read()
+        if got is None:
+            return []
+        try:
+            rows = json.loads(got[1])
+        except ValueError:
+            return []
+        return [(int(n), str(c), str(r), int(k)) for n, c, r, k in rows if int(n) > after]
 
 
 class FlightRecorder:

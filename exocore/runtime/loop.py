@@ -39,7 +39,7 @@ import gc
 import logging
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal, Protocol
 
@@ -77,6 +77,7 @@ from exocore.runtime.channels import (
     FlightRecorder,
     LatestSample,
     MessageSlot,
+    RefusalLog,
     SampleRing,
     StatusBlock,
 )
@@ -295,6 +296,10 @@ class ControlLoop:
         self.k = 0  # period index
         self.torque_on = False
         self.refusals: list[tuple[Command, str]] = []
+        # Each refusal as it happens: to the parent (``refusal_log``, set by the loop's
+        # process), or to a bilateral loop that speaks for both legs (``on_refusal``).
+        self.refusal_log: RefusalLog | None = None
+        self.on_refusal: Callable[[Command, str], None] | None = None
         self.fault_message = ""
         self.done = False
         # The reference: trajectory + reference time τ and its rate.
@@ -399,14 +404,12 @@ class ControlLoop:
         tr = apply_command(self.state, command, resume_to=self.resume_to,
                            cause_cleared=cleared, stopping=stopping)
         if not tr.accepted:
-            self.refusals.append((command, tr.reason))
-            logger.info("refused %s while %s: %s", command.value, self.state.value, tr.reason)
+            self._refuse(command, tr.reason)
             return
         if command is Command.START and tr.state is SessionState.LEAD_IN:
             reason = self._start_refusal()
             if reason:
-                self.refusals.append((command, reason))
-                logger.info("refused start: %s", reason)
+                self._refuse(command, reason, by_state=False)
                 return
             self._begin()
         elif command is Command.PAUSE:
@@ -427,6 +430,18 @@ class ControlLoop:
             self.stop_seq.phase = STOP_NONE
             self.fault_message = ""
         self.state = tr.state
+
+    def _refuse(self, command: Command, reason: str, by_state: bool = True) -> None:
+        """A refused command: kept for the outcome, logged, and told as it happens."""
+        self.refusals.append((command, reason))
+        if by_state:
+            logger.info("refused %s while %s: %s", command.value, self.state.value, reason)
+        else:
+            logger.info("refused %s: %s", command.value, reason)
+        if self.on_refusal is not None:
+            self.on_refusal(command, reason)
+        elif self.refusal_log is not None:
+            self.refusal_log.add(command.value, reason, self.k)
 
     def _host_gone(self) -> None:
         """The command pipe's end-of-file. A host that let go on purpose (it set
@@ -638,7 +653,14 @@ class ControlLoop:
             self._reference(t)
         else:
             self.ref[2:6] = 0.0
-            if self.state is SessionState.IDLE or not math.isfinite(self.ref[0]):
+            phase = self.stop_seq.phase
+            if phase in (STOP_HOLD, STOP_RELEASE):
+                # What the stop holds is the reference now (the 3D view's ghost, the
+                # replay): the pose it began at, not the routine's last target.
+                self.ref[0:2] = self.stop_seq.hold_pose
+            elif phase in (STOP_OFF, STOP_CUT) or self.state is SessionState.IDLE \
+                    or not math.isfinite(self.ref[0]):
+                # Torque off after a stop, or idle: nothing is held, the reference is the leg.
                 self.ref[0:2] = self.q
         # Command.
         if active and bridge_ok:

@@ -72,6 +72,7 @@ from exocore.runtime.channels import (
     FlightRecorder,
     LatestSample,
     MessageSlot,
+    RefusalLog,
     SampleRing,
     StatusBlock,
 )
@@ -319,7 +320,8 @@ def _at(period: int, clock: float) -> dict[str, float | int | None]:
 def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
                status: StatusBlock, flight: FlightRecorder, commands: Any, results: Any,
                cpu: int | None, realtime_priority: bool, lifeline: Any,
-               note: MessageSlot | None = None) -> None:
+               note: MessageSlot | None = None,
+               refused: MessageSlot | None = None) -> None:
     _own_session_and_stop_handlers(status)
     logging.basicConfig(level=logging.WARNING)
     _pin(cpu)
@@ -329,6 +331,8 @@ def _loop_main(config: dict[str, Any], ring: SampleRing, latest: LatestSample,
     bridges = make_bridges(cfg, plan, clock)
     loop = make_loop(cfg, parts, bridges, clock, ring, latest, status, flight,
                      PipeCommands(commands), StopRequests(status, lifeline), note)
+    if refused is not None:
+        loop.refusal_log = RefusalLog(refused)
     ring.touch()
     # Warm the compiled kernels before the first deadline (numba loads from its cache).
     for leg in parts:
@@ -422,6 +426,7 @@ class SessionProcess:
         self.flight = FlightRecorder(max(1, round(config.loop.flight_seconds * nominal_rate)),
                                      sections=self.n_legs)
         self.note = MessageSlot()
+        self.refused = MessageSlot()
         # At the fast pace (simulator only, nothing attached to a patient) the loop runs at
         # normal priority (realtime_priority_wanted) and a busy machine may hold it off its
         # CPU for longer than a real-time stall limit: the watchdog then watches for a dead
@@ -447,7 +452,7 @@ class SessionProcess:
                 target=_loop_main, name="exocore-loop",
                 args=(self.config.to_dict(), self.ring, self.latest_slot, self.status,
                       self.flight, recv_cmd, send_res, self._cpu, self._rt, life_read,
-                      self.note),
+                      self.note, self.refused),
                 daemon=True)
             with single_threaded_blas():  # the loop's core is its own (exocore.spawn)
                 proc.start()
@@ -512,6 +517,12 @@ class SessionProcess:
         if self.note.version == 0:
             return None
         return self.note.read()
+
+    def refusals(self, after: int = 0) -> list[tuple[int, str, str, int]]:
+        """The loop's refusals numbered above ``after`` as it published them, oldest first:
+        (number, command, reason, period). The newest RefusalLog.KEPT only; the outcome
+        has every one."""
+        return RefusalLog.read(self.refused, after)
 
     def drain(self) -> np.ndarray:
         return self.ring.drain()

@@ -98,6 +98,7 @@ class RuntimeSession:
     _chunks: list[np.ndarray] = field(default_factory=list, init=False)
     _last_heartbeat: float = field(default=-1e300, init=False)
     _message_version: int = field(default=0, init=False)
+    _refusals_seen: int = field(default=0, init=False)  # the newest refusal number read
 
     @classmethod
     def from_document(cls, doc: Mapping[str, Any], catalogue: Catalogue | None = None,
@@ -151,6 +152,14 @@ class RuntimeSession:
             return None
         self._message_version, message = got
         return message
+
+    def new_refusals(self) -> list[tuple[str, str, int]]:
+        """The loop's refusals since the last call, as it published them: (command, reason,
+        period), oldest first (SessionProcess.refusals)."""
+        got = self.process.refusals(self._refusals_seen)
+        if got:
+            self._refusals_seen = got[-1][0]
+        return [(command, reason, period) for _, command, reason, period in got]
 
     def poll(self) -> np.ndarray:
         """The samples recorded since the last poll (possibly none), sending a heartbeat when

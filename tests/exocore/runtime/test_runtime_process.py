@@ -311,3 +311,27 @@ def test_the_loop_publishes_its_fault_message_the_moment_it_faults(
         got = sp.message()
         assert got is not None
         assert got[1] == "the heartbeat from the watching console or script stopped"
+
+
+@pytest.mark.parametrize("legs", ["right", "both"])
+def test_the_loop_publishes_each_refusal_as_it_happens(legs: str) -> None:
+    """A refused command reaches the parent while the loop runs (not only in the outcome
+    at its exit), numbered, in the loop's own words; both legs refusing for the same reason
+    make one refusal, not one per leg."""
+    cfg = RuntimeConfig.from_dict({**FAST_PROCESS.to_dict(),
+                                   "session": {**FAST_PROCESS.session.to_dict(), "legs": legs}})
+    with SessionProcess(cfg) as sp:
+        sp.start()
+        sp.send("acknowledge")  # idle: nothing to acknowledge
+        assert _wait_for(lambda: len(sp.refusals()) == 1, 20, sp)
+        sp.send("resume")
+        assert _wait_for(lambda: len(sp.refusals()) == 2, 20, sp)
+        got = sp.refusals()
+        assert [(n, c) for n, c, _, _ in got] == [(1, "acknowledge"), (2, "resume")]
+        assert "nothing to acknowledge" in got[0][2] and not got[0][2].startswith("left")
+        assert sp.refusals(after=1) == got[1:]
+        assert sp.alive()  # published while it runs
+        os.kill(sp.pid, signal.SIGTERM)  # type: ignore[arg-type]
+        result = sp.wait(timeout=20)
+    assert result is not None
+    assert [c for c, _ in result["refusals"]] == ["acknowledge", "resume"]

@@ -552,3 +552,23 @@ def test_a_resume_continues_a_paused_lead_in_and_does_not_restart_it() -> None:
     plain = running_at([(0.0, "start")])
     paused = running_at([(0.0, "start"), (0.5, "pause"), (2.0, "resume")])
     assert abs((paused - plain) - 1.5) < 0.05, (plain, paused)
+
+
+def test_after_an_estop_the_reference_is_what_the_stop_holds_then_the_leg() -> None:
+    """The recorded reference (the 3D view's ghost, the replay) after an E-STOP: the pose the
+    hold began at while the stop drives the leg, the leg itself once torque is off — never
+    the routine's last target, which the leg is no longer taken to."""
+    r = short([(0.0, "start"), (1.0, "estop")], exit_when_latched=False, max_periods=9000)
+    s = r.samples
+    k0 = _first(s, s["stop_phase"] == STOP_HOLD)
+    holding = np.isin(s["stop_phase"], (STOP_HOLD, STOP_RELEASE))
+    holding[k0] = False  # the stop began in this period, after its reference was set
+    pose = s["q_ref"][k0 + 1]
+    assert holding.sum() > 100
+    assert np.all(s["q_ref"][holding] == pose)
+    np.testing.assert_allclose(pose, r.loop.stop_seq.hold_pose, atol=0.0)
+    off = s["stop_phase"] == STOP_OFF
+    off[_first(s, off)] = False  # torque went off in this period, after its reference
+    assert off.sum() > 10 and np.all(s["q_ref"][off] == s["q"][off])
+    # The routine's target a moment before the stop was somewhere else.
+    assert np.abs(s["q_ref"][k0 - 1] - s["q"][k0 - 1]).max() < 0.2
