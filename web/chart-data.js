@@ -1,5 +1,6 @@
 // The charts' data, apart from their drawing (charts.js, uPlot): the live charts' rolling
-// buffers, the replay's overlay, the progress series. Pure (no DOM, no uPlot), so that they
+// buffers, the replay's overlay, the progress series, the leg colours and what a profile
+// version changed. Pure (no DOM, no uPlot), so that they
 // can be tested on their own (web/tests/chart-data.test.js).
 
 /** A chart's size for its container's width (at least 280 px wide). */
@@ -78,7 +79,7 @@ export function progressSeries(items) {
     return v.length ? v.reduce((a, b) => a + b, 0) / v.length : null;
   };
   return {
-    x: items.map((_, i) => i + 1),
+    x: items.map(sessionNumber),
     rms: items.map((s) => mean(s, "tracking_rmse_deg")),
     minutes: items.map((s) => (s.duration_s ? s.duration_s / 60 : null)),
     pain: items.map((s) => s.pain_score ?? null),
@@ -101,4 +102,125 @@ export function romJointsAndLegs(items) {
   }
   legs.sort();
   return { joints, legs };
+}
+
+// -- one colour per leg -------------------------------------------------------------------
+
+/** Every chart's colour of a leg (live, replay, progress; 3:1 on white, WCAG 2.1 non-text
+ * contrast): defined here once, so the left leg is the same blue on every chart. */
+export const LEG_COLOURS = Object.freeze({ left: "#1f4fa3", right: "#b3541e" });
+
+/** A leg's colour (a session of one unnamed leg: the right's). */
+export const legColour = (leg) => LEG_COLOURS[leg] || LEG_COLOURS.right;
+
+// -- the patient's progress ---------------------------------------------------------------
+
+/** A session's place on the progress charts' x axis: its number among the patient's
+ * sessions (1 for the first; the API's ``number``, else its place in the list). */
+export const sessionNumber = (s, i) => s.number ?? i + 1;
+
+/** A session's date on the progress charts ("24 Dec 2026", the browser's time zone). */
+export const sessionDate = (epochS) => new Date(epochS * 1000).toLocaleDateString("en-GB", { day: "numeric", month: "short", year: "numeric" });
+
+/** A session's label on the progress charts: "#3, 24 Dec 2026". */
+export const sessionLabel = (s, i) => `#${sessionNumber(s, i)}, ${sessionDate(s.created_at)}`;
+
+/** Whether a session ran to its end (the API's ``completed``; else its status
+ * "finished"): only those make the trend line; a stopped, e-stopped or faulted one is
+ * marked apart. */
+export const completed = (s) => (s.completed ?? s.status === "finished");
+
+/** The x axis's tick labels: "#n" and its day under it ("#3\n24 Dec") at a session's whole
+ * number, none between (``labels``: number → "#n, date"). */
+export function sessionTicks(values, labels) {
+  return values.map((v) => {
+    const label = Number.isInteger(v) ? labels.get(v) : undefined;
+    return label ? label.replace(", ", "\n").replace(/ \d{4}$/, "") : "";
+  });
+}
+
+/** The tick steps of a session-number axis: whole sessions only. */
+export const SESSION_STEPS = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000];
+
+/** A progress series split by outcome: ``trend`` has the completed sessions' values (null
+ * at the others), ``stopped`` the others' (null at the completed ones). */
+export function byOutcome(items, values) {
+  return {
+    trend: values.map((v, i) => (completed(items[i]) ? v : null)),
+    stopped: values.map((v, i) => (completed(items[i]) ? null : v)),
+  };
+}
+
+/** The progress charts' data, one point per session at its number: mean tracking RMS over
+ * the joints and legs [°], length [min], pain and comfort (0–10), each split by outcome
+ * (byOutcome); ``labels`` maps a number to its "#n, date". */
+export function progressPoints(items) {
+  const s = progressSeries(items);
+  return {
+    x: s.x,
+    labels: new Map(items.map((it, i) => [sessionNumber(it, i), sessionLabel(it, i)])),
+    rms: byOutcome(items, s.rms),
+    minutes: byOutcome(items, s.minutes),
+    pain: byOutcome(items, s.pain),
+    comfort: byOutcome(items, s.comfort),
+  };
+}
+
+// -- profile versions ----------------------------------------------------------------------
+
+/** Every leaf of a stored profile by its dotted path ("rom.knee.max_deg"). */
+function leaves(doc, prefix = "", out = new Map()) {
+  for (const [k, v] of Object.entries(doc || {})) {
+    const path = prefix ? `${prefix}.${k}` : k;
+    if (v !== null && typeof v === "object" && !Array.isArray(v)) leaves(v, path, out);
+    else out.set(path, v);
+  }
+  return out;
+}
+
+const WORDS = { acl: "ACL", rom: "ROM", min: "min", max: "max" };
+const capital = (w) => w[0].toUpperCase() + w.slice(1);
+
+/** A profile field's name in words: "rom.knee.max_deg" reads "Knee ROM max",
+ * "torque_caps.knee" "Knee torque cap", "shank_m" "Shank". */
+export function profileFieldName(path) {
+  const parts = path.split(".");
+  if (parts[0] === "rom" && parts.length === 3) return `${capital(parts[1])} ROM ${parts[2].replace(/_deg$/, "")}`;
+  if (parts[0] === "torque_caps" && parts.length === 2) return `${capital(parts[1])} torque cap`;
+  const words = parts.at(-1).replace(/_(m|kg|s|deg)$/, "").split("_").map((w) => WORDS[w] || w);
+  return capital(words.join(" "));
+}
+
+const trim = (v, digits) => String(Number(v.toFixed(digits)));
+
+/** A profile value as the therapist reads it: angles in degrees, lengths in cm (the stored
+ * profile's are metres), torque caps in N·m, "—" for none. */
+export function profileValue(path, v) {
+  if (v === null || v === undefined || v === "") return "—";
+  if (typeof v !== "number") return String(v);
+  if (path.endsWith("_deg")) return `${trim(v, 1)}°`;
+  if (path.endsWith("_m")) return `${trim(v * 100, 1)} cm`;
+  if (path.endsWith("_kg")) return `${trim(v, 1)} kg`;
+  if (path.endsWith("_s")) return `${trim(v, 2)} s`;
+  if (path.startsWith("torque_caps.")) return `${trim(v, 2)} N·m`;
+  return trim(v, 3);
+}
+
+/** What changed from one stored profile to the next: [{path, field, from, to}], the
+ * fields in the newer profile's order (then any the newer one dropped). */
+export function profileChanges(older, newer) {
+  const a = leaves(older);
+  const b = leaves(newer);
+  const paths = [...b.keys(), ...[...a.keys()].filter((k) => !b.has(k))];
+  const same = (x, y) => (x ?? null) === (y ?? null);
+  return paths.filter((p) => !same(a.get(p), b.get(p))).map((p) => ({
+    path: p, field: profileFieldName(p), from: profileValue(p, a.get(p)), to: profileValue(p, b.get(p)),
+  }));
+}
+
+/** The profile versions, newest first, each with what it changed from the one before
+ * (``changes``; the first version: none, it is the profile as created). */
+export function versionHistory(versions) {
+  const ordered = [...versions].sort((x, y) => x.version - y.version);
+  return ordered.map((v, i) => ({ ...v, changes: i ? profileChanges(ordered[i - 1].profile, v.profile) : null })).reverse();
 }

@@ -1,7 +1,10 @@
 // Charts with uPlot (from npm at install time): live, replay (with compare) and progress.
 import uPlot from "/node_modules/uplot/dist/uPlot.esm.js";
 import { h } from "./dom.js";
-import { alignLegs, appendSamples, chartSize, columns, deg, legBuffer, overlayNearest, progressSeries, romJointsAndLegs, trimBuffer } from "./chart-data.js";
+import {
+  alignLegs, appendSamples, chartSize, columns, completed, deg, legBuffer, legColour, overlayNearest, progressPoints, progressSeries, romJointsAndLegs,
+  SESSION_STEPS, sessionLabel, sessionNumber, sessionTicks, trimBuffer,
+} from "./chart-data.js";
 
 // Colours with at least 3:1 contrast on white (WCAG 2.1 non-text contrast).
 const ACTUAL = "#1f4fa3";
@@ -25,23 +28,24 @@ const PAINT_HZ = 30;
 
 const size = (el) => chartSize(el.clientWidth);
 
+/** A chart of series over time. A series with ``scale: "right"`` is drawn against an axis
+ * of its own on the right (another quantity: its own unit and ticks). */
 function makePlot(container, title, series, data) {
+  const right = series.find((s) => s.scale === "right");
+  // space: the least room [px] between ticks; uPlot's 30 leaves a 150 px chart's small
+  // range (a torque of a few N·m) one tick.
+  const axes = [{ label: "t [s]" }, { label: series[0].unit || "", scale: "y", space: 18 }];
+  if (right) axes.push({ label: right.unit, scale: "right", side: 1, space: 18, grid: { show: false } });
   const plot = new uPlot({
     title, ...size(container),
-    scales: { x: { time: false } },
-    axes: [{ label: "t [s]" }, { label: series[0].unit || "" }],
-    series: [{ label: "t [s]" }, ...series.map((s) => ({ label: s.label, stroke: s.stroke, width: 1.5, dash: s.dash }))],
+    scales: { x: { time: false }, y: {}, ...(right ? { right: {} } : {}) },
+    axes,
+    series: [{ label: "t [s]" }, ...series.map((s) => ({ label: s.label, stroke: s.stroke, width: 1.5, dash: s.dash, scale: s.scale || "y" }))],
     legend: { live: false },
   }, data, container);
   window.exoCharts.push(plot);
   return plot;
 }
-
-// Per leg: the angle chart's and the error/torque chart's colours (3:1 on white).
-const LEG_STYLE = {
-  left: { measured: ACTUAL, desired: DESIRED, error: OTHER, torque: TORQUE },
-  right: { measured: TORQUE, desired: OTHER, error: ACTUAL, torque: DESIRED },
-};
 
 /** Desired vs actual angle, tracking error and torque per joint (both legs of a bilateral
  * session on the same charts), fed by the live socket. */
@@ -62,15 +66,17 @@ export class LiveCharts {
     this.joints.forEach((j, i) => {
       const box = h("figure", { class: "chart", "aria-label": `${j}: desired and measured angle${both ? ", both legs" : ""}` });
       this.element.append(box);
+      // One colour per leg (chart-data.js LEG_COLOURS); the line's dash tells what it is.
       const angle = this.legs.flatMap((leg) => [
-        { label: name(leg, "measured [°]"), stroke: LEG_STYLE[leg].measured, unit: "°" },
-        { label: name(leg, "desired [°]"), stroke: LEG_STYLE[leg].desired, dash: [6, 4] }]);
+        { label: name(leg, "measured [°]"), stroke: legColour(leg), unit: "°" },
+        { label: name(leg, "desired [°]"), stroke: legColour(leg), dash: [6, 4] }]);
       this.plots.push(["angle", i, makePlot(box, `${j} angle`, angle, [[], ...angle.map(() => [])])]);
       const box2 = h("figure", { class: "chart", "aria-label": `${j}: tracking error and torque${both ? ", both legs" : ""}` });
       this.element.append(box2);
-      const torque = this.legs.flatMap((leg) => [
-        { label: name(leg, "error [°]"), stroke: LEG_STYLE[leg].error, unit: "° / N·m" },
-        { label: name(leg, "torque [N·m]"), stroke: LEG_STYLE[leg].torque, dash: both ? [2, 2] : undefined }]);
+      // The error in degrees on the left axis, the torque in N·m on its own right axis.
+      const torque = [
+        ...this.legs.map((leg) => ({ label: name(leg, "error [°]"), stroke: legColour(leg), unit: "°" })),
+        ...this.legs.map((leg) => ({ label: name(leg, "torque [N·m]"), stroke: legColour(leg), dash: [5, 3], unit: "N·m", scale: "right" }))];
       this.plots.push(["torque", i, makePlot(box2, `${j} error and torque`, torque, [[], ...torque.map(() => [])])]);
     });
     // On a timer, not requestAnimationFrame: the page's frames wait for the 3D view's
@@ -104,7 +110,7 @@ export class LiveCharts {
     this.dirty = false;
     if (!legs) return;
     for (const [kind, i, plot] of this.plots) {
-      const ys = legs.flatMap((b) => (kind === "angle" ? [b.q[i], b.qr[i]] : [b.err[i], b.tau[i]]));
+      const ys = kind === "angle" ? legs.flatMap((b) => [b.q[i], b.qr[i]]) : [...legs.map((b) => b.err[i]), ...legs.map((b) => b.tau[i])];
       plot.setData([legs[0].t, ...ys]);
     }
     stats.paints += 1;
@@ -118,7 +124,7 @@ export class LiveCharts {
 }
 
 /** Replay charts of one session's recording, a cursor at the scrubber, an optional overlay. */
-export function replayCharts(joints, leg) {
+export function replayCharts(joints, leg, legName = null) {
   const element = h("div", { class: "charts", id: "replay-charts" });
   const plots = [];
   let other = null;
@@ -138,7 +144,8 @@ export function replayCharts(joints, leg) {
         const box = h("figure", { class: "chart", "aria-label": `${j} angle over the session` });
         element.append(box);
         plots.push(makePlot(box, `${j} angle`, [
-          { label: "measured [°]", stroke: ACTUAL, unit: "°" }, { label: "desired [°]", stroke: DESIRED, dash: [6, 4] },
+          { label: "measured [°]", stroke: legName ? legColour(legName) : ACTUAL, unit: "°" },
+          { label: "desired [°]", stroke: legName ? legColour(legName) : DESIRED, dash: [6, 4] },
           { label: "compared session [°]", stroke: OTHER }], dataFor(i)));
       });
     },
@@ -155,32 +162,99 @@ export function replayCharts(joints, leg) {
   };
 }
 
-/** Progress across sessions: tracking error, length, pain and comfort per session (the ROM
- * reached: romProgressCharts). */
-export function progressChart(progress) {
-  const items = progress.sessions || [];
-  if (!items.length) return null;
-  const box = h("figure", { class: "chart", "aria-label": "Tracking error, session length, pain and comfort across sessions" });
-  const { x, rms, minutes, pain, comfort } = progressSeries(items);
-  queueMicrotask(() => new uPlot({
-    title: `${items.length} sessions: tracking error, length, pain and comfort`, width: 560, height: 200,
-    scales: { x: { time: false } },
-    axes: [{ label: "session" }, { label: "° / min / 0–10" }],
-    series: [{ label: "session" },
-      { label: "tracking RMS [°]", stroke: ACTUAL, width: 2 },
-      { label: "length [min]", stroke: DESIRED, width: 2 },
-      { label: "pain (0–10)", stroke: TORQUE, width: 2 },
-      { label: "comfort (0–10)", stroke: OTHER, width: 2, dash: [6, 4] }],
-  }, [x, rms, minutes, pain, comfort], box));
+// -- progress across sessions --------------------------------------------------------------
+
+/** A session that did not run to its end (stopped, E-STOP, fault): hollow red markers,
+ * left out of the trend line (5.9:1 on white). */
+export const STOPPED_COLOUR = "#b42318";
+export { LEG_COLOURS } from "./chart-data.js";
+
+/** The x axis of a progress chart: the sessions by number, whole numbers only, each tick
+ * "#n" over its date. */
+function sessionAxis(labels) {
+  // space: the least room [px] a tick takes, so that "#n" over "24 Dec" never overlaps.
+  return { label: "session (#, date)", incrs: SESSION_STEPS, space: 40, size: 58, values: (u, vals) => sessionTicks(vals, labels) };
+}
+
+/** Half a session either side of the first and last (the first and last bars whole). */
+const sessionRange = (x) => () => [Math.min(...x) - 0.5, Math.max(...x) + 0.5];
+
+/** A quantity's two series: the completed sessions joined by the trend line (filled points)
+ * and the others as hollow red markers, no line. */
+function outcomeSeries(label, colour, dash) {
+  return [
+    { label, stroke: colour, width: 2, dash, spanGaps: true, points: { show: true, size: 7, fill: colour, stroke: colour } },
+    { label: `${label}, stopped session`, stroke: STOPPED_COLOUR, width: 0, paths: () => null,
+      points: { show: true, size: 11, width: 2, stroke: STOPPED_COLOUR, fill: "#fff" } },
+  ];
+}
+
+/** One quantity per session on a small chart of its own (one unit on its axis). ``parts``:
+ * [{label, colour, dash, values: byOutcome(...)}]; ``range`` fixes the y axis (scores). */
+function quantityChart(key, title, unit, points, parts, range) {
+  const { x, labels } = points;
+  const box = h("figure", { class: "chart progress-chart", id: `progress-${key}`,
+    "aria-label": `${title} per session (filled: completed, in the trend line; hollow red: stopped, left out); the table below gives the figures` });
+  const series = [{ label: "session", value: (u, v) => (v === null || v === undefined ? "—" : labels.get(v) || "") },
+    ...parts.flatMap((p) => outcomeSeries(p.label, p.colour, p.dash))];
+  const data = [x, ...parts.flatMap((p) => [p.values.trend, p.values.stopped])];
+  queueMicrotask(() => {
+    window.exoProgressTrend[key] = new uPlot({
+      title, ...chartSize(box.clientWidth, 380, 210),
+      scales: { x: { time: false, range: sessionRange(x) }, y: range ? { range: () => range } : {} },
+      axes: [sessionAxis(labels), { label: unit }],
+      series,
+    }, data, box);
+  });
   return box;
 }
 
-// The ROM charts' leg colours (3:1 on white) and the bands' fills (the lines carry the contrast).
-const REACHED = { left: ACTUAL, right: TORQUE };
+/** The progress legend: what a filled and a hollow marker mean. */
+export function progressLegend() {
+  return h("p", { class: "legend progress-legend" },
+    h("span", { class: "marker completed" }), "completed session (joined by the trend line) ",
+    h("span", { class: "marker stopped" }), "stopped, E-STOP or fault (marked, left out of the trend)");
+}
+
+/** Progress across sessions, one quantity per chart: tracking RMS [°], session length
+ * [min], pain and comfort (0–10); sessions on the x axis by number and date. Null without
+ * sessions. (The ROM reached: romProgressCharts.) */
+export function progressCharts(progress) {
+  const items = progress.sessions || [];
+  if (!items.length) return null;
+  window.exoProgressTrend = {};
+  const points = progressPoints(items);
+  return h("div", { class: "progress-grid", id: "progress-charts" },
+    quantityChart("rms", "Tracking RMS", "°", points, [{ label: "tracking RMS [°]", colour: ACTUAL, values: points.rms }]),
+    quantityChart("length", "Session length", "min", points, [{ label: "length [min]", colour: DESIRED, values: points.minutes }]),
+    quantityChart("scores", "Pain and comfort", "score 0–10", points, [
+      { label: "pain (0–10)", colour: TORQUE, values: points.pain },
+      { label: "comfort (0–10)", colour: OTHER, dash: [6, 4], values: points.comfort }], [0, 10]));
+}
+
+/** The progress figures as a table, a row per session. */
+export function progressTable(progress) {
+  const items = progress.sessions || [];
+  const { rms, minutes, pain, comfort } = progressSeries(items);
+  const cell = (v, digits) => (v === null || v === undefined ? "—" : v.toFixed(digits));
+  return h("details", { class: "progress-figures" }, h("summary", {}, "Progress, as a table"),
+    h("table", { class: "list", id: "progress-table" },
+      h("thead", {}, h("tr", {}, ...["Session", "Status", "In the trend", "Tracking RMS [°]", "Length [min]", "Pain (0–10)", "Comfort (0–10)"]
+        .map((c) => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, ...items.map((s, i) => h("tr", { class: completed(s) ? "" : "stopped-session" },
+        h("td", {}, sessionLabel(s, i)), h("td", {}, s.fault ? `${s.status} (${s.fault})` : s.status),
+        h("td", {}, completed(s) ? "yes" : "no (stopped)"),
+        h("td", {}, cell(rms[i], 2)), h("td", {}, cell(minutes[i], 1)),
+        h("td", {}, cell(pain[i], 0)), h("td", {}, cell(comfort[i], 0)))))));
+}
+
+// The ROM bands' fills (the lines carry the contrast).
 const EFFECTIVE_FILL = "rgba(26, 127, 55, 0.13)";
 
 /** The ROM reached per session, one chart per joint: per session and leg a bar from the
- * lowest to the highest measured angle, over the effective ROM (a band) and the patient's
+ * lowest to the highest measured angle (of the session's active part, before any stop), in
+ * the leg's colour (hollow red: a session that did not complete), over the effective ROM
+ * (a band; dotted: the usable ROM inside it, less the braking margin) and the patient's
  * measured ROM (dashed) that session was planned with. Degrees on screen; the API's
  * figures are radians. Returns null when no session reports a ROM. */
 export function romProgressCharts(progress) {
@@ -189,50 +263,55 @@ export function romProgressCharts(progress) {
   if (!legs.length) return null;
   const element = h("div", { class: "rom-progress", id: "rom-progress" });
   const legend = h("p", { class: "legend" },
-    ...legs.flatMap((leg) => [h("span", { class: "swatch", style: { background: REACHED[leg] || ACTUAL } }), `reached, ${leg} leg `]),
+    ...legs.flatMap((leg) => [h("span", { class: "swatch", style: { background: legColour(leg) } }), `reached, ${leg} leg `]),
+    h("span", { class: "swatch hollow" }), "reached in a stopped session ",
     h("span", { class: "swatch band" }), "effective ROM ",
+    h("span", { class: "swatch dotted" }), "usable (less the braking margin) ",
     h("span", { class: "swatch dashed" }), "measured ROM");
   element.append(legend);
   window.exoProgressCharts = {};
-  const x = items.map((_, i) => i + 1);
+  const { x, labels } = progressPoints(items);
   const rows = [];
   for (const joint of joints) {
     const entry = (s, leg) => Object.values(s.joints || {}).find((j) => j.joint === joint && (leg === undefined || j.leg === leg));
     const pick = (fn) => items.map((s) => { const j = entry(s); return j ? fn(j) : null; });
-    const effLo = pick((j) => deg(j.rom_effective_rad && j.rom_effective_rad[0]));
-    const effHi = pick((j) => deg(j.rom_effective_rad && j.rom_effective_rad[1]));
-    const meaLo = pick((j) => deg(j.rom_measured_rad && j.rom_measured_rad[0]));
-    const meaHi = pick((j) => deg(j.rom_measured_rad && j.rom_measured_rad[1]));
+    const end = (key, k) => pick((j) => deg(j[key] && j[key][k]));
+    const [effLo, effHi, meaLo, meaHi, useLo, useHi] = [end("rom_effective_rad", 0), end("rom_effective_rad", 1),
+      end("rom_measured_rad", 0), end("rom_measured_rad", 1), end("rom_usable_rad", 0), end("rom_usable_rad", 1)];
     const reached = legs.map((leg) => [0, 1].map((k) => items.map((s) => {
       const j = entry(s, leg);
       return j && j.rom_reached_rad ? deg(j.rom_reached_rad[k]) : null;
     })));
     items.forEach((s, i) => legs.forEach((leg, l) => {
       if (reached[l][0][i] === null) return;
-      rows.push(h("tr", {}, h("td", {}, String(i + 1)), h("td", {}, String(s.session_id)), h("td", {}, joint), h("td", {}, leg),
+      rows.push(h("tr", {}, h("td", {}, sessionLabel(s, i)), h("td", {}, completed(s) ? s.status : `${s.status} (stopped)`),
+        h("td", {}, joint), h("td", {}, leg),
         h("td", {}, `${reached[l][0][i].toFixed(1)} … ${reached[l][1][i].toFixed(1)}`),
-        h("td", {}, effLo[i] === null ? "—" : `${effLo[i].toFixed(0)} … ${effHi[i].toFixed(0)}`)));
+        h("td", {}, effLo[i] === null ? "—" : `${effLo[i].toFixed(0)} … ${effHi[i].toFixed(0)}`),
+        h("td", {}, useLo[i] === null ? "—" : `${useLo[i].toFixed(0)} … ${useHi[i].toFixed(0)}`)));
     }));
     const box = h("figure", { class: "chart", id: `rom-progress-${joint}`,
-      "aria-label": `${joint}: range of motion reached per session (bars) within the effective ROM (band) and the measured ROM (dashed), degrees; the table below gives the figures` });
+      "aria-label": `${joint}: range of motion reached per session (bars; hollow red: a stopped session) within the effective ROM (band), the usable ROM (dotted) and the measured ROM (dashed), degrees; the table below gives the figures` });
     element.append(box);
     const hidden = { stroke: "transparent", paths: () => null, points: { show: false } };
-    const series = [{ label: "session" },
+    // Series 1–4 and the reached ones from 5 on (the tests read them there); usable last.
+    const series = [{ label: "session", value: (u, v) => (v === null || v === undefined ? "—" : labels.get(v) || "") },
       { label: "effective min [°]", stroke: DESIRED, width: 1.5 },
       { label: "effective max [°]", stroke: DESIRED, width: 1.5 },
       { label: "measured min [°]", stroke: OTHER, width: 1.5, dash: [6, 4] },
       { label: "measured max [°]", stroke: OTHER, width: 1.5, dash: [6, 4] },
-      ...legs.flatMap((leg) => [{ label: `${leg} reached min [°]`, ...hidden }, { label: `${leg} reached max [°]`, ...hidden }])];
-    const data = [x, effLo, effHi, meaLo, meaHi, ...reached.flat()];
+      ...legs.flatMap((leg) => [{ label: `${leg} reached min [°]`, ...hidden }, { label: `${leg} reached max [°]`, ...hidden }]),
+      { label: "usable min [°]", stroke: DESIRED, width: 1, dash: [2, 3] },
+      { label: "usable max [°]", stroke: DESIRED, width: 1, dash: [2, 3] }];
+    const data = [x, effLo, effHi, meaLo, meaHi, ...reached.flat(), useLo, useHi];
     const n = items.length;
     // Bars between each leg's reached min and max, side by side when both legs ran.
     const drawBars = (u) => {
       const ctx = u.ctx;
-      const step = n > 1 ? Math.abs(u.valToPos(2, "x", true) - u.valToPos(1, "x", true)) : u.bbox.width / 2;
+      const step = n > 1 ? Math.abs(u.valToPos(x[1], "x", true) - u.valToPos(x[0], "x", true)) : u.bbox.width / 2;
       const width = Math.max(3, Math.min(28 * devicePixelRatio, (0.6 * step) / legs.length));
       ctx.save();
       legs.forEach((leg, l) => {
-        ctx.fillStyle = REACHED[leg] || ACTUAL;
         const shift = (l - (legs.length - 1) / 2) * width * 1.15;
         for (let i = 0; i < n; i++) {
           const lo = reached[l][0][i];
@@ -240,18 +319,26 @@ export function romProgressCharts(progress) {
           if (lo === null || hi === null) continue;
           const cx = u.valToPos(x[i], "x", true) + shift;
           const top = u.valToPos(hi, "y", true);
-          const bottom = u.valToPos(lo, "y", true);
-          ctx.fillRect(cx - width / 2, top, width, Math.max(2, bottom - top));
+          const height = Math.max(2, u.valToPos(lo, "y", true) - top);
+          if (completed(items[i])) {
+            ctx.fillStyle = legColour(leg);
+            ctx.fillRect(cx - width / 2, top, width, height);
+          } else {
+            ctx.fillStyle = "#fff";
+            ctx.fillRect(cx - width / 2, top, width, height);
+            ctx.lineWidth = 2 * devicePixelRatio;
+            ctx.strokeStyle = STOPPED_COLOUR;
+            ctx.strokeRect(cx - width / 2, top, width, height);
+          }
         }
       });
       ctx.restore();
     };
     queueMicrotask(() => {
       window.exoProgressCharts[joint] = new uPlot({
-        title: `${joint}: ROM reached per session [°]`, ...chartSize(box.clientWidth, 380, 220),
-        scales: { x: { time: false, range: () => [0.5, n + 0.5] } },
-        axes: [{ label: "session", incrs: [1, 2, 5, 10, 20, 50], values: (u, vals) => vals.map((v) => (Number.isInteger(v) ? String(v) : "")) },
-          { label: "°" }],
+        title: `${joint}: ROM reached per session [°]`, ...chartSize(box.clientWidth, 380, 240),
+        scales: { x: { time: false, range: sessionRange(x) } },
+        axes: [sessionAxis(labels), { label: "°" }],
         series,
         bands: [{ series: [2, 1], fill: EFFECTIVE_FILL }],
         legend: { show: false },
@@ -261,7 +348,12 @@ export function romProgressCharts(progress) {
   }
   element.append(h("details", {}, h("summary", {}, "ROM reached, as a table"),
     h("table", { class: "list", id: "rom-progress-table" },
-      h("thead", {}, h("tr", {}, ...["Session", "Id", "Joint", "Leg", "Reached [°]", "Effective ROM [°]"].map((c) => h("th", { scope: "col" }, c)))),
+      h("thead", {}, h("tr", {}, ...["Session", "Status", "Joint", "Leg", "Reached [°]", "Effective ROM [°]", "Usable ROM [°]"].map((c) => h("th", { scope: "col" }, c)))),
       h("tbody", {}, ...rows))));
   return element;
+}
+
+/** A session's number on the patient's progress, by id (the sessions list shows it). */
+export function sessionNumbers(progress) {
+  return new Map(((progress && progress.sessions) || []).map((s, i) => [s.session_id, sessionNumber(s, i)]));
 }

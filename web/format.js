@@ -17,6 +17,89 @@ export function timeLeftText(total, t) {
   return total ? `${Math.max(0, total - t).toFixed(0)} s` : `t = ${t.toFixed(1)} s`;
 }
 
+const WAITING = { paused: "paused", faulted: "stopped", estopped: "stopped", idle: "not running" };
+
+/** The routine's progress as a therapist counts it, from the server's ``progress``
+ * (routers/live.py): "repetition 2 of 3" (ACL, a custom routine) or "cycle 14 of 20"
+ * (gait), and the routine's time left, which stands still while paused and after a stop
+ * (then said, with why: "38 s (paused)"). ``ended``: the session's loop has exited. */
+export function progressText(progress, state, ended = false) {
+  if (!progress) return { count: "—", left: "—" };
+  const count = `${progress.unit} ${progress.index} of ${progress.count}`;
+  const secs = Math.ceil(progress.left_s - 1e-9);
+  const left = secs < 60 ? `${secs} s` : `${Math.floor(secs / 60)} min ${secs % 60} s`;
+  const why = ended ? "ended" : WAITING[state];
+  if (state === "lead_in" && !ended) return { count: `lead-in, then ${count}`, left };
+  if (state === "lead_out" && !ended) return { count: progress.left_s > 0 ? `${count}, ramping to rest` : "routine done, ramping to rest", left };
+  if (state === "finished") return { count: `all ${progress.count} ${progress.unit}s done`, left: "0 s" };
+  return { count, left: why ? `${left} (${why})` : left };
+}
+
+// What stopped a session, in a therapist's words, by the loop's fault name. A joint's fault
+// names the joint ("knee encoder frozen").
+const FAULT_WORDS = {
+  estop_command: () => "E-STOP pressed",
+  estop_input: () => "the device's E-STOP button pressed",
+  sensor_stuck: (j) => `${j || "a joint's"} encoder frozen`,
+  sensor_nan: (j) => `${j || "a joint's"} sensor gave no reading`,
+  sensor_range: (j) => `${j || "a joint's"} reading out of its plausible range`,
+  tracking: (j) => `${j || "a joint"} could not follow the routine (tracking error too large for too long)`,
+  overspeed: (j) => `${j || "a joint"} moved faster than its speed limit`,
+  control_nan: () => "the controller's command was not a number",
+  bridge: () => "the device stopped answering",
+  overrun: () => "the control loop missed too many deadlines in a row",
+  stall: () => "the control loop stalled",
+  heartbeat: () => "the page controlling it stopped sending its heartbeat",
+  recorder_overflow: () => "the recorder fell behind",
+  host_lost: () => "the server lost the control loop",
+  stop_failed: () => "the controlled stop did not brake in time; torque was cut",
+  terminated: () => "the control loop was asked to end",
+  watchdog_lost: () => "the loop's watchdog is gone",
+  other_leg: () => "the other leg stopped",
+};
+
+const at = (t) => (t === null || t === undefined ? "" : ` at ${t.toFixed(1)} s`);
+
+/** What stopped the session, one sentence: "E-STOP pressed at 12.4 s", "Stopped: knee
+ * encoder frozen (sensor_stuck) at 3.2 s". ``reloaded``: the heartbeat stopped because
+ * this tab's page was closed or reloaded (it says so). */
+export function stopSentence(fault, joint, t, reloaded = false) {
+  if (!fault || fault === "none") return "";
+  if (fault === "estop_command") return `E-STOP pressed${at(t)}`;
+  if (fault === "heartbeat" && reloaded) {
+    return `The session stopped because this page was closed or reloaded (no heartbeat)${at(t)}`;
+  }
+  const words = (FAULT_WORDS[fault] || (() => fault.replaceAll("_", " ")))(joint);
+  return `Stopped: ${words} (${fault})${at(t)}`;
+}
+
+/** What the loop does with the leg after a stop, from each leg's newest sample. */
+export function legAfterStop(stopPhase, torqueOn) {
+  const phases = Object.values(stopPhase || {});
+  if (Object.values(torqueOn || {}).some(Boolean) || phases.some((p) => p === 1 || p === 2)) {
+    return phases.includes(2) ? "releasing the leg" : "holding the leg";
+  }
+  return "torque off";
+}
+
+/** One line of the alarm history from a recorded event (GET …/events), stamped with its
+ * own session time: { text, error }. */
+export function alarmLine(e, reloaded = false) {
+  const d = e.detail || {};
+  const stamp = e.t === null || e.t === undefined ? "" : `${e.t.toFixed(2)} s · `;
+  const line = (text, error = false) => ({ text: `${stamp}${text}`, error });
+  switch (e.kind) {
+    case "fault": return line(stopSentence(d.fault, d.joint, null, reloaded), true);
+    case "command_refused": return line(`${d.command} refused: ${d.reason}`, true);
+    case "command": return line(d.command === "estop" ? "E-STOP pressed" : `${d.command} sent`, d.command === "estop");
+    case "state": return line(`state: ${String(d.state).replace("_", "-")}`);
+    case "take_over": return line("taken over by another page");
+    case "unattended": return line(`ended: nobody attended it for ${d.unattended_s} s (${d.state})`);
+    case "ended": return line(`session ended (${d.status})`);
+    default: return line(eventLine({ ...e, t: null }).trim());
+  }
+}
+
 /** The worst loop lateness shown, decaying slowly (1 % a message) so that one late period
  * stays visible for a while without pinning the figure for the whole session. */
 export const decayedWorst = (previous, late) => Math.max(previous * 0.99, late);
@@ -49,10 +132,13 @@ const OPEN_STATUSES = ["idle", "running", "paused", "starting", "stopping"];
 /** Where a session's "Open" link goes: its live page while it can still run. */
 export const sessionHref = (s) => (OPEN_STATUSES.includes(s.status) ? `#/sessions/${s.id}/live` : `#/sessions/${s.id}`);
 
-/** One line of the live page's alarm list for a socket message, or null for none. */
+/** One line of the live page's alarm list for a socket message, or null for none. A state
+ * message is the session's snapshot (sent on connect too): it makes no line, since its time
+ * is when it was sent, not when its fault latched (the alarm and the history have that). */
 export function liveMessageLine(msg) {
-  if (msg.type === "state") return msg.fault && msg.fault !== "none" ? { error: true, text: `t = ${fmt(msg.t)} s: fault ${msg.fault}` } : null;
-  if (msg.type === "alarm") return { error: true, text: `t = ${fmt(msg.t)} s: ${msg.fault || msg.message || "alarm"}` };
+  if (msg.type === "alarm" && msg.fault) return alarmLine({ kind: "fault", t: msg.t, detail: msg });
+  if (msg.type === "alarm") return { error: true, text: `${fmt(msg.t)} s · ${msg.message || "alarm"}` };
+  if (msg.type === "refused") return alarmLine({ kind: "command_refused", t: msg.t, detail: msg });
   if (msg.type === "event") return { error: false, text: `${msg.kind || "event"} ${JSON.stringify(msg.detail || {})}` };
   return null;
 }

@@ -11,6 +11,11 @@
 // session is never started afresh; a new one has a new id). The page learns it from the
 // message { ended: true }.
 //
+// One page controls a session: the beats carry the page's own id (pageId: the socket's
+// ?page=, the POST's X-Console-Page header). A beat from a page that another one has taken
+// the session from is answered by closing the socket with NOT_CONTROLLER: the worker stops
+// for good too and tells the page { takenOver: true, reason }.
+//
 // Each answer also carries the loop's state; the answers to beats sent after the page's
 // E-STOP say so (afterEstop), and one beat goes at once with the E-STOP: the page confirms
 // the stop on its button from them, without waiting behind the samples queued on its live
@@ -20,6 +25,7 @@ const SOCKET_MS = 100;
 // milliseconds to stop, and the next regular beat may be a period away.
 const ESTOP_KICKS_MS = [30, 100];
 const ENDED = 409;
+const NOT_CONTROLLER = 4409;
 let timers = [];
 let socket = null;
 let stats = { sent: 0, worstGapMs: 0, last: null };
@@ -30,10 +36,14 @@ let run = 0;
 let presses = 0;
 let kick = null;
 
-function openSocket(sessionId) {
+function openSocket(sessionId, pageId, onTakenOver) {
   const scheme = location.protocol === "https:" ? "wss:" : "ws:";
-  socket = new WebSocket(`${scheme}//${location.host}/api/v1/sessions/${sessionId}/heartbeat`);
-  socket.onclose = () => { socket = null; };
+  const page = pageId ? `?page=${encodeURIComponent(pageId)}` : "";
+  socket = new WebSocket(`${scheme}//${location.host}/api/v1/sessions/${sessionId}/heartbeat${page}`);
+  socket.onclose = (ev) => {
+    socket = null;
+    if (ev.code === NOT_CONTROLLER) onTakenOver(ev.reason);
+  };
 }
 
 function halt() {
@@ -54,7 +64,7 @@ onmessage = (ev) => {
     }
     return;
   }
-  const { sessionId, csrf, periodMs, stop } = ev.data;
+  const { sessionId, csrf, periodMs, stop, pageId } = ev.data;
   halt();
   run += 1;
   presses = 0;
@@ -62,7 +72,13 @@ onmessage = (ev) => {
   if (stop) return;
   const mine = run;
   stats = { sent: 0, worstGapMs: 0, last: null };
-  openSocket(sessionId);
+  openSocket(sessionId, pageId, (reason) => {
+    if (mine !== run) return;
+    halt();
+    run += 1;
+    kick = null;
+    postMessage({ ok: false, status: NOT_CONTROLLER, stats, takenOver: true, reason });
+  });
   const answered = (ok, status, state, afterEstop) => {
     if (mine !== run) return;
     if (status === ENDED) {
@@ -77,7 +93,8 @@ onmessage = (ev) => {
   const beat = () => {
     const sentFor = presses;
     fetch(`/api/v1/sessions/${sessionId}/heartbeat`, {
-      method: "POST", credentials: "same-origin", headers: { "X-CSRF-Token": csrf || "" },
+      method: "POST", credentials: "same-origin",
+      headers: { "X-CSRF-Token": csrf || "", ...(pageId ? { "X-Console-Page": pageId } : {}) },
     }).then((r) => (r.ok ? r.json().then((body) => body.state, () => null) : Promise.resolve(null))
       .then((state) => answered(r.ok, r.status, state, sentFor > 0 && sentFor === presses)),
     () => answered(false, 0, null, false));

@@ -9,6 +9,25 @@
 
 const heart = { id: null, worker: null };
 
+/** This page's own id (one per loaded page, never stored: a reload or a second tab is a
+ * new page). The heartbeat and the page's commands carry it: one page controls a session. */
+export const PAGE_ID = (crypto.randomUUID ? crypto.randomUUID()
+  : Array.from(crypto.getRandomValues(new Uint8Array(16)), (b) => b.toString(16).padStart(2, "0")).join(""));
+
+// The sessions this tab's pages have kept running (sessionStorage: it outlives a reload of
+// the tab, not the tab), so that a reloaded live page can say the stop was its own.
+const KEPT = "exo_heartbeat_sessions";
+
+/** Whether a page of this tab sent session ``id``'s heartbeat. */
+export function keptByThisTab(id) {
+  return (sessionStorage.getItem(KEPT) || "").split(",").includes(String(id));
+}
+
+function noteKept(id) {
+  const kept = (sessionStorage.getItem(KEPT) || "").split(",").filter(Boolean).slice(-19);
+  if (!kept.includes(String(id))) sessionStorage.setItem(KEPT, [...kept, String(id)].join(","));
+}
+
 /** Whether a heartbeat runs now, and for which session (tests and `exoconsole bench live`). */
 function note() {
   window.exoStats.heartbeatSession = heart.id;
@@ -17,19 +36,22 @@ function note() {
 /** Run the heartbeat of session ``id`` (kept if it already runs); ``onFailure(status)`` on
  * a failed POST other than 409 (the session no longer runs: the heartbeat then stops);
  * ``onLoopState(state)`` with the loop's state from each answer to a beat sent after the
- * page's E-STOP (estopHeartbeat). */
-export function startHeartbeat(id, onFailure, onLoopState) {
+ * page's E-STOP (estopHeartbeat); ``onTakenOver(reason)`` when another page has taken the
+ * session over (the heartbeat has then stopped). */
+export function startHeartbeat(id, onFailure, onLoopState, onTakenOver) {
   if (heart.id !== id) {
     stopHeartbeat();
     heart.id = id;
     heart.worker = new Worker("/heartbeat-worker.js");
-    heart.worker.postMessage({ sessionId: id, csrf: sessionStorage.getItem("exo_csrf"), periodMs: 200 });
+    heart.worker.postMessage({ sessionId: id, csrf: sessionStorage.getItem("exo_csrf"), periodMs: 200, pageId: PAGE_ID });
+    noteKept(id);
   }
   const worker = heart.worker;
   worker.onmessage = (ev) => {
     window.exoStats.heartbeat = ev.data.stats;
-    if (ev.data.ended) {
+    if (ev.data.ended || ev.data.takenOver) {
       if (heart.worker === worker) stopHeartbeat();
+      if (ev.data.takenOver && onTakenOver) onTakenOver(ev.data.reason);
       return;
     }
     if (!ev.data.ok && ev.data.status !== 409 && onFailure) onFailure(ev.data.status);
@@ -37,6 +59,9 @@ export function startHeartbeat(id, onFailure, onLoopState) {
   };
   note();
 }
+
+/** The session whose heartbeat this page sends now (null: none). */
+export const heartbeatSession = () => heart.id;
 
 export function stopHeartbeat() {
   if (heart.worker) heart.worker.terminate();

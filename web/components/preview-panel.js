@@ -2,6 +2,7 @@
 // model, per joint against the actuator's and the patient's limits.
 import { h } from "../dom.js";
 import { fmt } from "../format.js";
+import { romWords } from "./rom-bars.js";
 
 /** The panel, before any preview ran. */
 export function previewPanel() {
@@ -9,18 +10,34 @@ export function previewPanel() {
     h("p", {}, "Run a preview: the exact configuration simulated on the patient's model."));
 }
 
+/** The panel while a preview runs: an earlier result (a green "Passed" of another
+ * configuration) no longer stands. */
+export function showPreviewRunning(out) {
+  out.replaceChildren(h("h2", {}, "Preview"), h("p", { id: "preview-running" }, "Previewing… (simulating the session on the patient's model)"));
+}
+
+/** The panel when the server refused the preview (its message; the fields show theirs). */
+export function showPreviewRefused(out, err) {
+  out.replaceChildren(h("h2", {}, "Preview"),
+    h("p", { class: "error", id: "preview-result" }, "Refused: the configuration was not previewed."),
+    h("p", {}, err && err.message ? err.message : String(err)));
+}
+
+const range = (pair) => (pair || []).map(fmt).join(" … ");
+
 /** Show a preview's result (POST /sessions/preview) in the panel. */
 export function renderPreview(out, res) {
   const rows = Object.entries(res.joints || {}).map(([joint, j]) => h("tr", {},
     h("th", { scope: "row" }, joint),
     h("td", { class: j.torque_use > 1 ? "error" : "" }, fmt(j.peak_torque_nm)),
     h("td", {}, `${fmt(j.patient_cap_nm)} (actuator ${fmt(j.actuator_limit_nm)})`),
-    h("td", {}, `${(j.reached_deg || []).map(fmt).join(" … ")} of ${(j.effective_rom_deg || []).map(fmt).join(" … ")}`),
+    h("td", {}, `${range(j.reached_deg)} of ${range(j.usable_rom_deg || j.effective_rom_deg)}`),
+    h("td", { class: "rom-words" }, j.effective_rom_deg ? romWords(j.effective_rom_deg, j.rom_margin_deg) : "—"),
     h("td", {}, `${fmt(j.tracking_rms_deg)} (max ${fmt(j.tracking_max_deg)})`)));
   out.replaceChildren(...[h("h2", {}, "Preview"),
     h("p", { class: res.passed ? "ok" : "error", id: "preview-result" }, res.passed ? "Passed: within the actuator and patient limits." : "Did not pass."),
     res.bilateral_note ? h("p", { class: "hint" }, res.bilateral_note) : null,
-    h("table", { class: "list" }, h("thead", {}, h("tr", {}, ...["Joint", "Peak torque [N·m]", "Cap [N·m]", "Reached of effective ROM [°]", "Tracking RMS [°]"].map((c) => h("th", { scope: "col" }, c)))),
+    h("table", { class: "list" }, h("thead", {}, h("tr", {}, ...["Joint", "Peak torque [N·m]", "Cap [N·m]", "Reached of usable ROM [°]", "Range of motion", "Tracking RMS [°]"].map((c) => h("th", { scope: "col" }, c)))),
       h("tbody", {}, ...rows)),
     res.violations && res.violations.length ? h("ul", { class: "violations" }, ...res.violations.map((v) => h("li", {}, v.message || JSON.stringify(v)))) : null].filter(Boolean));
 }

@@ -5,6 +5,13 @@ import { getPath } from "../paths.js";
 
 const isObject = (p) => p.type === "object" && p.properties;
 
+/** A name in words, capitalised ("torque_caps" reads "Torque caps"). */
+const inWords = (name) => { const w = name.replaceAll("_", " "); return w[0].toUpperCase() + w.slice(1); };
+
+/** A group's legend: the schema's title, unless it is a model's class name ("RomSet",
+ * one word in camel case), which is no label: then the field's name in words. */
+const groupTitle = (p, name) => (p.title && !/^[A-Z][a-z]+[A-Z]\w*$/.test(p.title) ? p.title : inWords(name));
+
 /** The fields of ``schema``'s properties, filled from ``values`` (the stored document). */
 export function schemaFields(schema, values = {}) {
   const out = [];
@@ -14,11 +21,15 @@ export function schemaFields(schema, values = {}) {
       out.push(fieldFromSchema(schema, name, name, prop, values[name]));
       continue;
     }
-    const fs = h("fieldset", {}, h("legend", {}, resolved.title || name));
+    // The group's own title (the server's schema names it), with the unit its fields share.
+    const unit = describedUnit(resolved);
+    // A group of plain fields (the torque caps) side by side, as the ROM's pairs are.
+    const flat = Object.values(resolved.properties).every((sp) => !isObject(resolveRef(schema, sp)));
+    const fs = h("fieldset", { class: flat ? "inline" : undefined }, h("legend", {}, `${groupTitle(resolved, name)}${unit ? ` [${unit}]` : ""}`));
     for (const [sub, sprop] of Object.entries(resolved.properties)) {
       const subResolved = resolveRef(schema, sprop);
       if (isObject(subResolved)) {
-        const inner = h("fieldset", { class: "inline" }, h("legend", {}, sub));
+        const inner = h("fieldset", { class: "inline" }, h("legend", {}, inWords(sub)));
         for (const [leaf, lprop] of Object.entries(subResolved.properties)) {
           inner.append(fieldFromSchema(schema, `${name}.${sub}.${leaf}`, leaf, lprop, getPath(values, `${name}.${sub}.${leaf}`)));
         }

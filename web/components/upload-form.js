@@ -43,7 +43,7 @@ export function uploadForm(patientId, custom, choices, onStored) {
     h("p", { class: "hint" }, "CSV: a time column (t or time [s]) and one column per joint of the device, named with its unit (knee [deg], ankle [deg] on the knee–ankle device; hip [deg], knee [deg] on the hip–knee one); clinical angles. ",
       "OpenSim .mot: gait2392 names and signs, inDegrees in the header. ",
       "The server checks it for this patient and keeps it only if it passes",
-      limits ? ` (${limits}; uniform steps)` : "", ": it must fit the effective ROM as recorded, never scaled."),
+      limits ? ` (${limits}; uniform steps)` : "", ": it must fit the usable ROM (the effective ROM less the braking margin at each end) as recorded, never scaled."),
     h("div", { class: "grid" },
       labelled("Routine file (CSV or OpenSim .mot)", file),
       labelled("Name", name),

@@ -1,33 +1,66 @@
 // A running session (#/sessions/<id>/live): E-STOP (also the Escape key), the controls,
-// the 3D view, the live charts, the loop's timing and the alarms. Its cleanup stops the
-// heartbeat (so the leg is made safe), the live socket, the charts' timer and the key.
-import { get, liveSocketUrl, post } from "../api.js";
+// what stopped it and the way back, the routine's progress, the 3D view, the live charts,
+// the loop's timing and the alarms. Its cleanup stops the heartbeat (so the leg is made
+// safe), the live socket, the charts' timer and the key.
+//
+// One page controls a session (live-control.js): it sends the heartbeat and the commands;
+// another page on the same session watches, without the controls, until taken over.
+import { ApiError, get, liveSocketUrl, post } from "../api.js";
 import { LiveCharts } from "../charts.js";
 import { h } from "../dom.js";
-import { chartLegs, decayedWorst, jointNames, latenessText, liveMessageLine, plannedDuration, timeLeftText } from "../format.js";
-import { estopHeartbeat, startHeartbeat, stopHeartbeat } from "../heartbeat.js";
+import { alarmLine, chartLegs, decayedWorst, jointNames, latenessText, liveMessageLine, progressText } from "../format.js";
+import { PAGE_ID, estopHeartbeat, heartbeatSession, keptByThisTab, startHeartbeat, stopHeartbeat } from "../heartbeat.js";
 import { show, title } from "../components/page.js";
+import { claimControl, releaseControl, watchingBanner } from "../components/live-control.js";
+import { recoveryPanel } from "../components/live-recovery.js";
 
 const ESTOP_TEXT = {
   ready: "E-STOP (Esc)", sent: "E-STOP sent", stopped: "Stopped",
   held: "Stopped — holding the leg", off: "Stopped — torque off",
 };
+// States in which the loop drives the leg: leaving the page then stops it by heartbeat.
+const MOVING = ["lead_in", "running", "paused", "lead_out"];
+const NOT_MOVING = ["idle", "faulted", "estopped"];
 
 export async function render(root, { id }) {
   const s = await get(`/sessions/${id}`);
   const joints = jointNames(s);
-  const state = h("output", { id: "state", class: `state ${s.status}`, "aria-live": "assertive" }, s.live ? s.live.state : s.status);
+  // A page of this tab kept this session running, and this one is a fresh load (not the hop
+  // from the new-session screen, which beats already): the tab was reloaded.
+  const reloaded = keptByThisTab(id) && heartbeatSession() !== id;
+  // What the page knows of the session: the server's snapshot (GET, then the live socket's
+  // state messages), and whether its loop has ended.
+  const view = { ...(s.live || { state: s.status }), ended: !s.live, endStatus: s.status, reloaded };
+  const state = h("output", { id: "state", class: `state ${view.state}`, "aria-live": "assertive" }, view.state);
+  const progress = h("output", { id: "progress" }, "—");
   const timeLeft = h("output", { id: "time-left" }, "—");
   const health = h("output", { id: "loop-health" }, "—");
   const alarms = h("ul", { id: "alarms", "aria-live": "assertive" });
-  const alarm = (text, error = true) => alarms.prepend(h("li", error ? { class: "error" } : {}, text));
+  const commandError = h("p", { id: "command-error", class: "error", role: "alert", hidden: true });
+  // The newest alarm also stays in view in the page's head, beside E-STOP and the state.
+  const latestAlarm = h("p", { id: "latest-alarm", class: "latest-alarm", "aria-hidden": "true" }, "");
+  const alarm = (text, error = true) => {
+    alarms.prepend(h("li", error ? { class: "error" } : {}, text));
+    // An alarm stays in the head until a newer alarm; plain events show only until then.
+    if (error || !latestAlarm.classList.contains("error")) {
+      latestAlarm.textContent = text;
+      latestAlarm.classList.toggle("error", error);
+    }
+  };
+  // Whether this page controls the session: null while it asks the server (then its
+  // controls are shown, disabled), true, or false (it watches).
+  let controlling = null;
   const send = async (command) => {
+    commandError.hidden = true;
     try {
       // The state shown comes from the live socket only: a command's reply carries the
       // state at the moment it was sent, which can arrive after the socket's newer one.
-      await post(`/sessions/${id}/${command}`);
+      await post(`/sessions/${id}/commands`, { command, page_id: PAGE_ID });
     } catch (err) {
-      alarm(`${command}: ${err.message}`);
+      // A refusal by the loop also comes on the live socket, as an alarm line; this says
+      // it beside the controls, where the press was.
+      commandError.hidden = false;
+      commandError.textContent = err instanceof ApiError ? err.message : `${command}: ${err.message}`;
     }
   };
   // E-STOP answers on the button itself: "E-STOP sent" from the press's own handler (so the
@@ -42,6 +75,7 @@ export async function render(root, { id }) {
   const start = h("button", { type: "button", id: "start", class: "primary" }, "Start");
   const pause = h("button", { type: "button", id: "pause" }, "Pause");
   const resume = h("button", { type: "button", id: "resume" }, "Resume");
+  const acknowledge = h("button", { type: "button", id: "acknowledge" }, "Acknowledge");
   const stop = h("button", { type: "button", id: "stop" }, "Stop");
   const showEstop = (phase) => {
     if (estop.dataset.estop === phase) return;
@@ -63,11 +97,50 @@ export async function render(root, { id }) {
     if (legs.includes(undefined)) return "stopped";
     return legs.every(Boolean) ? "off" : "held";
   };
+  const recovery = recoveryPanel();
+  const controlButtons = [start, pause, resume, acknowledge, stop];
+  // Each button acts, or is disabled with the reason in its title: the loop's own reason
+  // for a refusal now (the snapshot's ``refusals``), the session's end, or another page's
+  // control.
+  const able = (button, why) => {
+    button.disabled = Boolean(why);
+    if (why) button.title = why; else button.removeAttribute("title");
+  };
+  let stoppedOnce = Boolean(s.live && s.live.fault_t !== null && s.live.fault_t !== undefined);
+  const showControls = () => {
+    const refusals = view.refusals || {};
+    const gone = view.ended ? "the session has ended" : "";
+    const watching = !view.ended && controlling === false ? "another page controls this session: take over to control it here" : "";
+    const asking = !view.ended && controlling === null ? "asking the server whether this page controls the session" : "";
+    const blocked = gone || watching || asking;
+    start.textContent = stoppedOnce && NOT_MOVING.includes(view.state) ? "Start again" : "Start";
+    able(start, blocked || refusals.start);
+    able(pause, blocked || refusals.pause);
+    able(resume, blocked || refusals.resume);
+    able(acknowledge, blocked || refusals.acknowledge);
+    // Stop brings a moving leg to rest; on a session that no longer moves it ends it.
+    const ends = NOT_MOVING.includes(view.state);
+    stop.textContent = ends ? "End session" : "Stop";
+    able(stop, blocked || (view.state === "lead_out" ? "already ramping down to rest" : ""));
+    for (const b of controlButtons) b.hidden = Boolean(watching);
+  };
+  const showProgress = (doc) => {
+    if (doc) view.progress = doc;
+    const words = progressText(view.progress, view.state, view.ended);
+    progress.textContent = words.count;
+    timeLeft.textContent = words.left;
+  };
+  const redraw = () => {
+    recovery.update(view);
+    showControls();
+    showProgress();
+  };
   let shownState = null;
   const setState = (value) => {
+    if (shownState !== null && value !== shownState) alarm(alarmLine({ kind: "state", t: view.t, detail: { state: value } }).text, false);
+    if (value !== "idle" && NOT_MOVING.includes(value)) stoppedOnce = true;
     shownState = value;
     state.textContent = value; state.className = `state ${value}`;
-    start.hidden = value !== "idle";
     if (value === "estopped") showEstop(confirmedEstop());
     else if (estop.dataset.estop !== "sent") showEstop("ready");
     const st = window.exoStats;
@@ -77,9 +150,10 @@ export async function render(root, { id }) {
   };
   // The press: the stop is posted first, then sent over the heartbeat worker's socket, then
   // the button says so; nothing else. When it was pressed (the input event's own time) and
-  // how long the page took to show it are for the tests and `exoconsole bench live`.
+  // how long the page took to show it are for the tests and `exoconsole bench live`. Any
+  // page may press it, a watching one too.
   const pressEstop = (ev) => {
-    send("estop");
+    post(`/sessions/${id}/estop`).catch((err) => alarm(`estop: ${err.message}`));
     estopHeartbeat(id);
     const st = window.exoStats;
     st.estopPressedAt = ev.timeStamp;
@@ -90,6 +164,7 @@ export async function render(root, { id }) {
   estop.addEventListener("click", (ev) => pressEstop(ev));
   pause.addEventListener("click", () => send("pause"));
   resume.addEventListener("click", () => send("resume"));
+  acknowledge.addEventListener("click", () => send("acknowledge"));
   stop.addEventListener("click", () => send("stop"));
   // Esc anywhere, and Space on the focused button, press it on the key's way down (the
   // button's own Space would click on the way up); Enter on it clicks at once.
@@ -99,30 +174,78 @@ export async function render(root, { id }) {
     if (!ev.repeat) pressEstop(ev);
   };
   document.addEventListener("keydown", onKey);
-  const controls = h("div", { class: "controls", role: "toolbar", "aria-label": "Session controls" }, estop, start, pause, resume, stop,
+  // Leaving the page of a session that moves stops it (no heartbeat): the browser asks
+  // first. Going, the page lets go of its control, so that its reload takes it back at once.
+  const onBeforeUnload = (ev) => {
+    if (!controlling || view.ended || !MOVING.includes(view.state)) return;
+    ev.preventDefault();
+    ev.returnValue = "";
+  };
+  const onPageHide = () => { if (controlling) releaseControl(id); };
+  window.addEventListener("beforeunload", onBeforeUnload);
+  window.addEventListener("pagehide", onPageHide);
+  const banner = watchingBanner(() => takeControl(true));
+  const controls = h("div", { class: "controls", role: "toolbar", "aria-label": "Session controls" }, estop, ...controlButtons,
     h("a", { class: "button", href: `#/sessions/${id}` }, "Summary"));
-  const view = h("iframe", { id: "view3d", title: "3D view: measured leg (solid) and desired pose (ghost)", src: `/viewer/live-${id}/` });
+  const view3d = h("iframe", { id: "view3d", title: "3D view: measured leg (solid) and desired pose (ghost)", src: `/viewer/live-${id}/` });
   const charts = new LiveCharts(joints, chartLegs(s));
-  show(root, controls, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
+  // E-STOP, the controls, the state, the progress and the newest alarm stay in view (a
+  // sticky head) however far the page scrolls, on a tablet too.
+  const head = h("div", { class: "live-head" }, controls,
+    h("dl", { class: "facts status-line" }, h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Progress"), h("dd", {}, progress),
+      h("dt", {}, "Time left"), h("dd", {}, timeLeft), h("dt", {}, "Loop timing"), h("dd", {}, health)),
+    latestAlarm);
+  show(root, head, banner.element, commandError, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
     s.bilateral_note ? h("p", { class: "hint" }, s.bilateral_note) : null,
-    h("dl", { class: "facts status-line" }, h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Time left"), h("dd", {}, timeLeft),
-      h("dt", {}, "Loop timing"), h("dd", {}, health)),
-    h("div", { class: "live-grid" }, h("div", { class: "view" }, view), charts.element),
+    recovery.element,
+    h("div", { class: "live-grid" }, h("div", { class: "view" }, view3d), charts.element),
     h("section", { class: "card", "aria-labelledby": "alarms-h" }, h("h2", { id: "alarms-h" }, "Alarms and events"), alarms));
   charts.mount();
-  const duration = plannedDuration(s);
-  // The heartbeat keeps a real-time session running: closing the tab stops the leg safely.
-  // It runs on a worker thread over two paths of its own (see heartbeat.js), not on this
-  // page's thread, which the 3D view and the charts can hold. A session that no longer runs
-  // gets none: every beat would only be answered 409.
   const ws = new WebSocket(liveSocketUrl(id));
   // The heartbeat's answers after a press confirm the stop on the button as soon as the
   // loop has it (the state line waits for the live socket, behind its queued samples).
   const loopState = (value) => { if (value === "estopped" && estop.dataset.estop === "sent") showEstop(confirmedEstop()); };
-  if (s.live) startHeartbeat(id, (status) => { health.textContent = `heartbeat failing (HTTP ${status})`; }, loopState);
-  else stopHeartbeat();
+  const takenOver = (reason) => {
+    controlling = false;
+    banner.show(`Another page took it over${reason ? ` (${reason})` : ""}. This page sends no heartbeat and has no controls but E-STOP.`);
+    showControls();
+  };
+  // The heartbeat keeps a real-time session running: closing the tab stops the leg safely.
+  // It runs on a worker thread over two paths of its own (see heartbeat.js), not on this
+  // page's thread, which the 3D view and the charts can hold. A session that no longer runs
+  // gets none (every beat would only be answered 409), nor one this page only watches. A
+  // reloaded page does not beat for a session still moving: the reload has stopped it (the
+  // loop's heartbeat limit), and the page says so; it beats again once it has.
+  let beatWhenStopped = false;
+  const beat = () => {
+    if (reloaded && MOVING.includes(view.state)) { beatWhenStopped = true; return; }
+    beatWhenStopped = false;
+    startHeartbeat(id, (status) => { health.textContent = `heartbeat failing (HTTP ${status})`; }, loopState, takenOver);
+  };
+  const takeControl = async (takeOver) => {
+    try {
+      controlling = await claimControl(id, takeOver);
+    } catch (err) {
+      controlling = false;
+      alarm(`control: ${err.message}`);
+    }
+    if (controlling) { banner.hide(); beat(); } else {
+      stopHeartbeat();
+      banner.show(view.controlled === false ? "No page sends its heartbeat now: take over to control it here." : "");
+    }
+    showControls();
+  };
   Object.assign(window.exoStats, { estopPressedAt: null, estopShownAfterMs: null, estopSentFrameMs: null, estopConfirmedFrameMs: null });
   setState(state.textContent);
+  redraw();
+  // The session's whole alarm history, each line stamped with its own session time (the
+  // live socket adds what happens from now on).
+  get(`/sessions/${id}/events`).then((events) => {
+    for (const e of events) {
+      const line = alarmLine(e, reloaded && e.kind === "fault" && (e.detail || {}).fault === "heartbeat");
+      alarm(line.text, line.error);
+    }
+  }).catch((err) => alarm(`alarm history: ${err.message}`));
   let worstLate = 0;
   ws.addEventListener("message", (ev) => {
     const msg = JSON.parse(ev.data);
@@ -132,7 +255,7 @@ export async function render(root, { id }) {
       const timing = latenessText(worstLate);
       health.textContent = timing.text;
       health.className = timing.className;
-      timeLeft.textContent = timeLeftText(msg.duration ?? duration, msg.t.at(-1));
+      showProgress(msg.progress);
       // The torque the loop sent is exactly zero once it has turned the torque off.
       const off = msg.tau.at(-1).every((tau) => tau === 0);
       if (torqueOff[msg.leg] !== off) {
@@ -141,18 +264,38 @@ export async function render(root, { id }) {
       }
       return;
     }
-    if (msg.type === "state") setState(msg.state);
+    if (msg.type === "state") {
+      Object.assign(view, msg);
+      setState(msg.state);
+      if (beatWhenStopped && controlling && !MOVING.includes(msg.state)) beat();
+      if (!controlling && !view.ended && msg.controlled === false) banner.show("No page sends its heartbeat now: take over to control it here.");
+      redraw();
+    }
     // The loop has exited: nothing is left to keep alive, and the leg's torque is off.
     if (msg.type === "end") {
       stopHeartbeat();
+      Object.assign(view, { ended: true, endStatus: msg.status });
       if (estop.dataset.estop !== "ready") showEstop("off");
+      banner.hide();
+      redraw();
     }
     const line = liveMessageLine(msg);
     if (line) alarm(line.text, line.error);
   });
-  ws.addEventListener("close", (ev) => { if (ev.code === 1008) alarm(`live view refused: ${ev.reason}`); });
+  ws.addEventListener("close", (ev) => {
+    if (ev.code === 1008) alarm(`live view refused: ${ev.reason}`);
+    // 4410: another station runs this session (its loop, its samples): watch it there.
+    if (ev.code === 4410) alarm(ev.reason || "this session runs on another station");
+  });
+  // Control is asked for once the socket's messages have their handler (none is lost
+  // while the answer comes); a reloaded page's request may wait for its old self's to lapse.
+  if (s.live) takeControl(false);
+  else stopHeartbeat();
   return () => {
     document.removeEventListener("keydown", onKey);
+    window.removeEventListener("beforeunload", onBeforeUnload);
+    window.removeEventListener("pagehide", onPageHide);
+    if (controlling) releaseControl(id);
     charts.stop();
     stopHeartbeat();
     ws.close();

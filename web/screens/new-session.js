@@ -8,7 +8,7 @@ import { schemas } from "../schemas.js";
 import { collect } from "../components/collect.js";
 import { gainsEditor } from "../components/gains-editor.js";
 import { errorBox, labelled, show, showError, title } from "../components/page.js";
-import { previewPanel, renderPreview } from "../components/preview-panel.js";
+import { previewPanel, renderPreview, showPreviewRefused, showPreviewRunning } from "../components/preview-panel.js";
 import { uploadForm, uploadParameters } from "../components/upload-form.js";
 
 export async function render(root, { patientId }) {
@@ -30,16 +30,25 @@ export async function render(root, { patientId }) {
     ...routines.routines.map((r) => h("option", { value: r.name }, r.title)), customGroup);
   const controllerSel = h("select", { name: "controller", "data-path": "controller" },
     ...controllers.controllers.map((c) => h("option", { value: c.name }, `${c.name} — ${c.summary || ""}`)));
-  const legsSel = h("select", { name: "legs", "data-path": "legs" },
-    ...["right", "left", "both"].map((l) => h("option", { value: l, selected: l === (patient.profile.affected_side || "right") }, l)));
+  const legsSel = h("select", { name: "legs", "data-path": "legs" });
   const deviceSel = h("select", { name: "device", "data-path": "device" },
     ...devices.bridges.map((b) => h("option", { value: b.name }, `${b.name} (${b.kind})`)));
+  // Only the legs the chosen device drives: both on the simulator, one on a one-leg
+  // device (the knee–ankle hardware and the emulated rig); the patient's side by default.
+  const bridgeOf = () => devices.bridges.find((b) => b.name === deviceSel.value);
+  function syncLegs(wanted = legsSel.value || patient.profile.affected_side || "right") {
+    const custom = customOf();
+    const offered = legsOffered(bridgeOf(), custom);
+    const pick = offered.includes(wanted) ? wanted : oneLeg(patient.profile.affected_side, wanted);
+    legsSel.replaceChildren(...offered.map((l) => h("option", { value: l, selected: l === pick }, l)));
+    legsSel.value = pick;
+  }
   const paceSel = h("select", { name: "pace", "data-path": "pace" },
     h("option", { value: "realtime" }, "real time"), h("option", { value: "fast" }, "fast (simulator only)"));
   // Their ranges are the server's own (its published session schema).
   const sessionSchema = published.session;
   const sessionSpec = (name, label, unit) => ({ ...specFromSchema(resolveRef(sessionSchema, sessionSchema.properties[name]), unit), label });
-  const reps = numberInput({ name: "repetitions", "data-path": "repetitions", value: 2 }, sessionSpec("repetitions", "Repetitions"));
+  const reps = numberInput({ name: "repetitions", "data-path": "repetitions" }, sessionSpec("repetitions", "Repetitions"));
   const duration = numberInput({ name: "duration_s", "data-path": "duration_s" }, sessionSpec("duration_s", "Duration", "s"));
   const gains = gainsEditor(controllers.controllers);
   const params = h("div", { id: "routine-params" });
@@ -48,22 +57,27 @@ export async function render(root, { patientId }) {
     const custom = customOf();
     const r = custom ? routines.routines.find((x) => x.device === custom.device) : routines.routines.find((x) => x.name === routineSel.value);
     controllerSel.value = r.default_controller;
+    // Repetitions as the server would default them: the profile's for the ACL routine,
+    // the routine's declared default otherwise (a custom routine: played once).
+    reps.value = custom ? 1 : defaultRepetitions(r, patient.profile);
     // A custom routine lasts as long as its table (times repetitions, default 1). A two-leg
     // table (legs "both") drives both legs or either one; a one-leg table drives one leg.
     duration.disabled = Boolean(custom);
     const twoLeg = Boolean(custom && custom.legs === "both");
     if (custom) {
       duration.value = "";
-      reps.value = 1;
-      if (twoLeg && patient.profile.affected_side === "both") legsSel.value = "both";
-      else if (!twoLeg && legsSel.value === "both") legsSel.value = patient.profile.affected_side === "left" ? "left" : "right";
-    }
+      syncLegs(twoLeg && patient.profile.affected_side === "both" ? "both" : undefined);
+    } else syncLegs();
     params.replaceChildren(h("p", { class: "hint" }, custom
       ? `Imported routine “${custom.name}”: device ${custom.device}; joints ${custom.joints.join(", ")}; ${custom.n_samples} rows at ${fmt(custom.rate_hz)} Hz, ${fmt(custom.duration_s)} s a play; played as recorded on ${twoLeg ? "each leg from its own columns" : "one leg"}`
       : `Device: ${r.device}; joints ${r.joints.join(", ")}`));
     gains.show(controllerSel.value);
   }
   routineSel.addEventListener("change", syncRoutine);
+  // The legs the user chose stand when a device change takes "both" away and gives it back.
+  let chosenLegs = null;
+  legsSel.addEventListener("change", () => { chosenLegs = legsSel.value; });
+  deviceSel.addEventListener("change", () => syncLegs(chosenLegs || undefined));
   controllerSel.addEventListener("change", () => gains.show(controllerSel.value));
   const previewOut = previewPanel();
   const previewBtn = h("button", { type: "button", id: "preview-button" }, "Preview");
@@ -102,6 +116,9 @@ export async function render(root, { patientId }) {
     box.hidden = true; clearFieldErrors(form);
     const sent = body();
     if (sent === null) return;
+    // An earlier result does not stand for this configuration: cleared before it is sent.
+    passedHash = null;
+    showPreviewRunning(previewOut);
     previewBtn.disabled = true; previewBtn.textContent = "Previewing…";
     try {
       const res = await post("/sessions/preview", sent);
@@ -109,6 +126,7 @@ export async function render(root, { patientId }) {
       renderPreview(previewOut, res);
     } catch (err) {
       if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
+      showPreviewRefused(previewOut, err);
       showError(box, err);
     } finally {
       previewBtn.disabled = false; previewBtn.textContent = "Preview"; syncStart();
@@ -146,4 +164,23 @@ export async function render(root, { patientId }) {
   });
   show(root, form, previewOut, upload);
   return () => {};
+}
+
+/** The legs a session on ``bridge`` may run (GET /devices' bridge; its ``legs`` when it
+ * declares them): all three on the simulator, one leg on any other bridge (one leg's
+ * device); one leg for a one-leg custom routine. */
+export function legsOffered(bridge, custom) {
+  const all = bridge && bridge.legs ? bridge.legs : (!bridge || bridge.kind === "simulator" ? ["right", "left", "both"] : ["right", "left"]);
+  return custom && custom.legs !== "both" ? all.filter((l) => l !== "both") : all;
+}
+
+/** One leg for a one-leg device: the wanted one, else the patient's affected side, else right. */
+const oneLeg = (affected, wanted) => ([wanted, affected].find((l) => l === "left" || l === "right") || "right");
+
+/** The repetitions a routine runs by default for this patient (the server's rule: the
+ * profile's ACL repetitions for the ACL routine; the routine's declared default else). */
+export function defaultRepetitions(routine, profile) {
+  if (routine.name === "acl" && profile.acl_repetitions) return profile.acl_repetitions;
+  const p = (routine.parameters || []).find((x) => x.name === "repetitions");
+  return p ? p.default : "";
 }

@@ -1,15 +1,16 @@
 // A patient's page: profile, ROM, sessions, progress and profile versions.
 import { get } from "../api.js";
-import { progressChart, romProgressCharts } from "../charts.js";
+import { progressCharts, progressLegend, progressTable, romProgressCharts, sessionNumbers } from "../charts.js";
+import { versionHistory } from "../chart-data.js";
 import { h } from "../dom.js";
 import { sessionHref, when } from "../format.js";
 import { loopHealthMarker } from "../loop-health.js";
 import { facts, show, title } from "../components/page.js";
-import { romSection } from "../components/rom-bars.js";
+import { defaultMarginDeg, romSection } from "../components/rom-bars.js";
 
 export async function render(root, { id }) {
-  const [patient, devices, sessions, versions, progress] = await Promise.all([
-    get(`/patients/${id}`), get("/devices"), get(`/sessions?patient_id=${id}&limit=100`),
+  const [patient, devices, routines, sessions, versions, progress] = await Promise.all([
+    get(`/patients/${id}`), get("/devices"), get("/routines").catch(() => null), get(`/sessions?patient_id=${id}&limit=100`),
     get(`/patients/${id}/versions`).catch(() => []), get(`/patients/${id}/progress`).catch(() => null)]);
   const p = patient.profile;
   show(root, title(`Patient ${patient.code}`),
@@ -21,22 +22,29 @@ export async function render(root, { id }) {
         ["Name", patient.name || "—"], ["Sex", p.sex], ["Birth year", p.birth_year ?? "—"],
         ["Height", `${p.height_m} m`], ["Mass", `${p.mass_kg} kg`], ["Affected side", p.affected_side],
         ["Diagnosis", p.diagnosis || "—"], ["ACL grade", p.acl_grade ?? "—"],
-        ["Thigh / shank / foot", [p.thigh_m, p.shank_m, p.foot_m].map((v) => (v ? `${v} m` : "est.")).join(" / ")],
+        ["Thigh / shank / foot", [p.thigh_m, p.shank_m, p.foot_m].map((v) => (v ? `${Math.round(v * 1000) / 10} cm` : "est.")).join(" / ")],
+        ["ACL repetitions", p.acl_repetitions ?? "—"],
+        ["Torque caps", torqueCapsText(p.torque_caps)],
       ]))),
-    romSection(p, devices.devices),
-    sessionHistory(sessions.items),
+    romSection(p, devices.devices, defaultMarginDeg(routines)),
+    sessionHistory(sessions.items, sessionNumbers(progress)),
     progressSection(progress),
-    h("section", { class: "card", "aria-labelledby": "versions-h" }, h("h2", { id: "versions-h" }, "Profile versions"),
-      h("ol", {}, ...versions.map((v) => h("li", {}, `v${v.version} · ${when(v.changed_at)}`)))));
+    versionSection(versions));
   return () => {};
 }
 
-function sessionHistory(items) {
+/** The profile's torque caps with their unit ("knee 15 N·m, ankle the actuator's"). */
+function torqueCapsText(caps) {
+  const set = Object.entries(caps || {}).filter(([, v]) => v !== null && v !== undefined);
+  return set.length ? set.map(([joint, v]) => `${joint} ${v} N·m`).join(", ") : "the actuators' limits";
+}
+
+function sessionHistory(items, numbers) {
   return h("section", { class: "card", "aria-labelledby": "history-h" }, h("h2", { id: "history-h" }, "Sessions"),
     items.length ? h("table", { class: "list" },
       h("thead", {}, h("tr", {}, ...["#", "When", "Routine", "Legs", "Status", ""].map((c) => h("th", { scope: "col" }, c)))),
       h("tbody", {}, ...items.map((s) => h("tr", {},
-        h("td", {}, String(s.id)),
+        h("td", { title: `session id ${s.id}` }, numbers.has(s.id) ? `#${numbers.get(s.id)}` : String(s.id)),
         h("td", {}, when(s.created_at)),
         h("td", {}, s.routine), h("td", {}, s.legs_run),
         h("td", {}, h("span", { class: `status ${s.status}` }, s.status), timingMarker(s)),
@@ -52,10 +60,26 @@ function timingMarker(s) {
 
 function progressSection(progress) {
   const sec = h("section", { class: "card", "aria-labelledby": "progress-h" }, h("h2", { id: "progress-h" }, "Progress"));
-  const chart = progress ? progressChart(progress) : null;
-  sec.append(chart || h("p", {}, "Progress appears after the first completed session."));
-  const rom = progress ? romProgressCharts(progress) : null;
+  const charts = progress ? progressCharts(progress) : null;
+  if (!charts) {
+    sec.append(h("p", {}, "Progress appears after the first completed session."));
+    return sec;
+  }
+  sec.append(progressLegend(), charts, progressTable(progress));
+  const rom = romProgressCharts(progress);
   if (rom) sec.append(h("h3", {}, "Range of motion reached"), rom);
-  else if (chart) sec.append(h("p", { class: "hint" }, "No session recorded its ROM reached yet (sessions before this console version have none)."));
+  else sec.append(h("p", { class: "hint" }, "No session recorded its ROM reached yet (sessions before this console version have none)."));
   return sec;
+}
+
+/** The profile's versions, newest first, each with what it changed (old → new). */
+function versionSection(versions) {
+  const items = versionHistory(versions).map((v) => h("li", { "data-version": String(v.version) },
+    h("span", { class: "version-when" }, `v${v.version} · ${when(v.changed_at)}`),
+    v.changes === null ? h("span", { class: "hint" }, " · the profile as created")
+      : v.changes.length ? h("ul", { class: "version-changes" }, ...v.changes.map((c) => h("li", {},
+        `${c.field}: `, h("span", { class: "old" }, c.from), " → ", h("span", { class: "new" }, c.to))))
+        : h("span", { class: "hint" }, " · saved without a change")));
+  return h("section", { class: "card", "aria-labelledby": "versions-h" }, h("h2", { id: "versions-h" }, "Profile versions"),
+    items.length ? h("ol", { class: "versions", reversed: true }, ...items) : h("p", {}, "No versions."));
 }

@@ -16,7 +16,7 @@ export async function render(root) {
     tbody);
   async function load() {
     const q = search.value.trim();
-    const page = await get(`/patients?limit=100${q ? `&q=${encodeURIComponent(q)}` : ""}`);
+    const page = await get(`/patients?limit=100${q ? `&search=${encodeURIComponent(q)}` : ""}`);
     tbody.replaceChildren(...page.items.map((p) => h("tr", {},
       h("td", {}, h("a", { href: `#/patients/${p.id}` }, p.code)),
       h("td", {}, p.name || "—"),

@@ -56,10 +56,15 @@ test("sessionHref opens a session that can still run on its live page", () => {
 });
 
 test("liveMessageLine: faults and alarms are errors, events are not, samples none", () => {
-  assert.deepEqual(liveMessageLine({ type: "state", state: "faulted", fault: "tracking", t: 1.5 }), { error: true, text: "t = 1.50 s: fault tracking" });
+  // A state message (the snapshot, sent on connect too) makes no line: its time is not the fault's.
+  assert.equal(liveMessageLine({ type: "state", state: "faulted", fault: "tracking", t: 71.97 }), null);
   assert.equal(liveMessageLine({ type: "state", state: "running", fault: "none" }), null);
-  assert.deepEqual(liveMessageLine({ type: "alarm", t: 2, message: "late" }), { error: true, text: "t = 2.00 s: late" });
-  assert.deepEqual(liveMessageLine({ type: "alarm" }), { error: true, text: "t = — s: alarm" });
+  assert.deepEqual(liveMessageLine({ type: "alarm", t: 1.18, fault: "heartbeat" }),
+    { error: true, text: "1.18 s · Stopped: the page controlling it stopped sending its heartbeat (heartbeat)" });
+  assert.deepEqual(liveMessageLine({ type: "alarm", t: 2, message: "late" }), { error: true, text: "2.00 s · late" });
+  assert.deepEqual(liveMessageLine({ type: "alarm" }), { error: true, text: "— s · alarm" });
+  assert.deepEqual(liveMessageLine({ type: "refused", command: "start", reason: "the leg is moving", t: 9.5 }),
+    { error: true, text: "9.50 s · start refused: the leg is moving" });
   assert.deepEqual(liveMessageLine({ type: "event", kind: "pause", detail: { by: "x" } }), { error: false, text: 'pause {"by":"x"}' });
   assert.equal(liveMessageLine({ type: "samples" }), null);
 });

@@ -129,3 +129,19 @@ test("an E-STOP after the session's end posts nothing", async () => {
   await pass(500);
   assert.equal(posts.length, 1);
 });
+
+test("the beats carry the page's id, and a close for another page's control stops it all", async () => {
+  answers = [200];
+  worker({ data: { sessionId: 8, csrf: "token", periodMs: 200, pageId: "page-1" } });
+  await settle();
+  const [socket] = FakeSocket.made;
+  assert.equal(socket.url, "ws://console.test/api/v1/sessions/8/heartbeat?page=page-1");
+  assert.equal(posts[0].init.headers["X-Console-Page"], "page-1");
+  // Another page took the session over: the server closes this page's socket with 4409.
+  socket.onclose({ code: 4409, reason: "controlled from another page" });
+  const told = posted.find((m) => m.takenOver);
+  assert.deepEqual([told.status, told.reason], [4409, "controlled from another page"]);
+  const before = posts.length;
+  await pass(1000);
+  assert.equal(posts.length, before, "no beat after another page took over");
+});

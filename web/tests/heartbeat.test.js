@@ -13,8 +13,9 @@ class FakeWorker {
 
 globalThis.Worker = FakeWorker;
 globalThis.window = { exoStats: {} };
-globalThis.sessionStorage = { getItem: (key) => (key === "exo_csrf" ? "csrf-1" : null) };
-const { estopHeartbeat, startHeartbeat, stopHeartbeat } = await import("../heartbeat.js");
+const stored = new Map([["exo_csrf", "csrf-1"]]);
+globalThis.sessionStorage = { getItem: (key) => stored.get(key) ?? null, setItem: (key, value) => stored.set(key, String(value)) };
+const { PAGE_ID, estopHeartbeat, keptByThisTab, startHeartbeat, stopHeartbeat } = await import("../heartbeat.js");
 
 beforeEach(() => {
   stopHeartbeat();
@@ -27,7 +28,7 @@ test("one worker per session, told its session, its token and its period", () =>
   assert.equal(FakeWorker.made.length, 1);
   const [w] = FakeWorker.made;
   assert.equal(w.url, "/heartbeat-worker.js");
-  assert.deepEqual(w.messages, [{ sessionId: 3, csrf: "csrf-1", periodMs: 200 }]);
+  assert.deepEqual(w.messages, [{ sessionId: 3, csrf: "csrf-1", periodMs: 200, pageId: PAGE_ID }]);
   assert.equal(window.exoStats.heartbeatSession, 3);
   startHeartbeat(4);
   assert.equal(w.terminated, true);
@@ -81,4 +82,22 @@ test("the loop's state is passed on from answers to beats sent after the page's 
   w.answer({ ok: true, status: 200, state: "estopped", afterEstop: true });
   w.answer({ ok: false, status: 500, state: null, afterEstop: true });
   assert.deepEqual(states, ["estopped"]);
+});
+
+test("the page's own id: one per loaded page, sent with the beats", () => {
+  assert.match(PAGE_ID, /^[0-9a-f-]{32,36}$/);
+  startHeartbeat(11);
+  assert.equal(FakeWorker.made[0].messages[0].pageId, PAGE_ID);
+  assert.equal(keptByThisTab(11), true, "a reloaded page can tell its tab kept it running");
+  assert.equal(keptByThisTab(12), false);
+});
+
+test("another page taking the session over ends this page's heartbeat and says why", () => {
+  const taken = [];
+  startHeartbeat(13, null, null, (reason) => taken.push(reason));
+  const [w] = FakeWorker.made;
+  w.answer({ ok: false, status: 4409, takenOver: true, reason: "controlled from another page" });
+  assert.equal(w.terminated, true);
+  assert.equal(window.exoStats.heartbeatSession, null);
+  assert.deepEqual(taken, ["controlled from another page"]);
 });

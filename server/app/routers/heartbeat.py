@@ -16,6 +16,11 @@ request queued behind others in the server's thread pool.
 
 Replies: none (the client learns that the session ended from the close, code 1000).
 Refusal as for the live socket: accepted and closed at once with 1008.
+
+The controlling page: the socket's ``?page=`` is the page's own id (see routers/live.py). A
+beat from a page that does not control the session (another page took over, and its own
+heartbeat has arrived) closes the socket with ``NOT_CONTROLLER`` (4409) and the reason: that
+page then only watches. E-STOP is taken from any page.
 """
 
 from __future__ import annotations
@@ -27,15 +32,19 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 
 from exocore.runtime.states import Command
-from server.app.access import accept_session_socket
+from server.app.access import accept_session_socket, other_station_refusal
 from server.app.console import Console
-from server.app.routers.live import refused_id
+from server.app.routers.live import OTHER_STATION, refused_id
+from server.app.services.live_sessions import NotControllerError, SessionEndedError
 
 router = APIRouter(tags=["live"])
 #: The one message besides a beat: the page's E-STOP, sent here too (see the module doc).
 ESTOP = "estop"
 #: [s] how often an idle socket checks that its session still runs.
 ENDED_CHECK = 0.5
+#: The close code for a beat from a page that does not control the session (4000-4999 are
+#: the application's; 409 as the REST answer).
+NOT_CONTROLLER = 4409
 
 
 @router.websocket("/api/v1/sessions/{session_id}/heartbeat")
@@ -45,7 +54,12 @@ async def heartbeat(ws: WebSocket, session_id: int) -> None:
     accepted = await accept_session_socket(ws, session_id)
     if accepted is None:
         return
-    console, who, _ = accepted
+    console, who, row = accepted
+    elsewhere = other_station_refusal(console, row)
+    if elsewhere is not None:
+        await ws.close(OTHER_STATION, elsewhere[:120])
+        return
+    page = ws.query_params.get("page") or None
     with contextlib.suppress(WebSocketDisconnect, RuntimeError):
         while True:
             session = console.sessions.get(session_id)
@@ -66,7 +80,13 @@ async def heartbeat(ws: WebSocket, session_id: int) -> None:
                 await run_in_threadpool(_record_estop, console, session_id, who.user_id,
                                         session.last_t)
             else:
-                session.heartbeat()
+                try:
+                    session.heartbeat(page)
+                except NotControllerError as exc:
+                    await ws.close(NOT_CONTROLLER, str(exc)[:120])
+                    return
+                except SessionEndedError:
+                    continue  # the loop has ended: the next turn closes with 1000
 
 
 def _record_estop(console: Console, session_id: int, user_id: int, t: float) -> None:

@@ -10,6 +10,21 @@ may send ``{"type": "heartbeat"}``, forwarded to the loop like ``POST …/heartb
 Refusal: the socket is accepted and closed at once with 1008 (policy violation) when the
 credentials are missing or wrong, the Origin is not ours, or the session is another
 clinic's — so a client sees the code, not an opaque handshake failure.
+
+Besides the samples' angles and torque, each ``samples`` message has the periods' stop
+phase and torque (``stop_phase``, ``torque_on``) and the routine's ``progress`` (repetition
+or cycle *i* of *n*, seconds done and left; SI); the ``state`` message is the session's
+snapshot (:meth:`LiveSession.snapshot`: the fault with the session time it latched at and
+its joint, the loop's message, why each command would be refused now), sent again when the
+stop's phase or the loop's message changes. ``{"type": "refused", "command", "reason", "t"}``
+says a command was refused, as it happens.
+
+One page controls a running session: its heartbeat and its commands carry the page's own id
+(``page_id``, one per loaded page). The first page heard of has control; another one's
+commands are refused with 409 until it takes over (``POST …/control`` with ``take_over``),
+except E-STOP, which any page may send. ``POST …/commands`` is the page's way to send a
+command (the same as ``POST …/{command}``, with the page checked); a script without a page
+id sends them as before.
 """
 
 from __future__ import annotations
@@ -17,13 +32,30 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, status
+from pydantic import BaseModel, Field
 
-from server.app.access import POLICY_VIOLATION, accept_session_socket
-from server.app.core.ids import MAX_ROWID
-from server.app.services.live_sessions import SessionEndedError
+from exocore.runtime.states import Command
+from server.app.access import (
+    POLICY_VIOLATION,
+    ConsoleDep,
+    UserDep,
+    accept_session_socket,
+    other_station_refusal,
+    require_this_station,
+    session_for,
+)
+from server.app.console import Console
+from server.app.core.errors import answers
+from server.app.core.ids import MAX_ROWID, SessionId
+from server.app.core.schemas import CommandOut
+from server.app.routers.sessions import _command
+from server.app.services.live_sessions import LiveSession, NotControllerError, SessionEndedError
 
+#: The close code for a session another station runs (4000-4999 are the application's).
+OTHER_STATION = 4410
 router = APIRouter(tags=["live"])
 
 
@@ -39,8 +71,9 @@ async def refused_id(ws: WebSocket, session_id: int) -> bool:
 
 
 def _json(message: dict[str, object]) -> str:
-    """JSON has no NaN/inf (a missing torque reading is NaN): they go as null. The only
-    strings in these messages are state and fault names, which never spell NaN."""
+    """JSON has no NaN/inf (a missing torque reading is NaN): they go as null. Besides state
+    and fault names, the strings here are the loop's messages and refusal reasons, in words
+    that do not spell NaN or Infinity; one that did would read "null" there, still JSON."""
     text = json.dumps(message, default=str)
     return text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")
 
@@ -54,6 +87,14 @@ async def live(ws: WebSocket, session_id: int) -> None:
         return
     console, who, row = accepted
     console.storage.accounts.audit(who.user_id, "watch", "session", session_id)
+    elsewhere = other_station_refusal(console, row)
+    if elsewhere is not None:
+        # Its samples are in that station's loop: watch it there (closed with the reason).
+        await ws.send_text(json.dumps({"type": "elsewhere", "station": row.station,
+                                       "station_url": row.station_url,
+                                       "message": elsewhere}))
+        await ws.close(OTHER_STATION, elsewhere[:120])
+        return
     session = console.sessions.get(session_id)
     if session is None:
         await ws.send_text(json.dumps({"type": "end", "status": row.status,
@@ -91,3 +132,79 @@ async def live(ws: WebSocket, session_id: int) -> None:
     finally:
         session.remove_viewer(viewer)
         receiver.cancel()
+
+
+#: A page's own id: made by the page when it loads (a UUID), never stored.
+PageId = Annotated[str, Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$",
+                              description="the page's own id (one per loaded page)")]
+
+
+class ControlIn(BaseModel):
+    page_id: PageId
+    take_over: bool = Field(False, description="take control from another page that has it")
+
+
+class ControlOut(BaseModel):
+    controlling: bool = Field(description="this page controls the session now")
+    taken_over: bool = Field(description="it took control from another page that had it")
+
+
+class PageCommandIn(BaseModel):
+    command: Literal["start", "pause", "resume", "stop", "estop", "acknowledge"]
+    page_id: PageId
+
+
+def _running(console: Console, session_id: int, status_: str) -> LiveSession:
+    live = console.sessions.get(session_id)
+    if live is None:
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            f"session {session_id} is not running (status {status_})")
+    return live
+
+
+@router.post("/api/v1/sessions/{session_id}/control",
+             responses=answers(404, 409, _409="another page controls the session"))
+def control(session_id: SessionId, body: ControlIn, who: UserDep,
+            console: ConsoleDep) -> ControlOut:
+    """Take control of a running session on this page: granted when no page has it, this
+    one has, the one that had it has gone quiet, or ``take_over``; else 409."""
+    row = session_for(console, who, session_id)
+    require_this_station(console, row)
+    live = _running(console, session_id, row.status)
+    try:
+        taken = live.claim(body.page_id, body.take_over)
+    except SessionEndedError as exc:  # another page controls it, or the loop has ended
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    if taken:
+        console.storage.events.add(session_id, "take_over", {}, t=live.last_t,
+                                   user_id=who.user_id)
+        console.storage.accounts.audit(who.user_id, "take_over", "session", session_id)
+    return ControlOut(controlling=True, taken_over=taken)
+
+
+@router.post("/api/v1/sessions/{session_id}/control/release", status_code=204,
+             responses=answers(404))
+def release(session_id: SessionId, body: ControlIn, who: UserDep,
+            console: ConsoleDep) -> None:
+    """This page lets go of the session (it is being closed or left)."""
+    session_for(console, who, session_id)
+    live = console.sessions.get(session_id)
+    if live is not None:
+        live.release_control(body.page_id)
+
+
+@router.post("/api/v1/sessions/{session_id}/commands",
+             responses=answers(404, 409, _409="refused: not running, another page controls "
+                                              "it, or the loop refuses it now (the reason)"))
+def page_command(session_id: SessionId, body: PageCommandIn, who: UserDep,
+                 console: ConsoleDep) -> CommandOut:
+    """A command from the page that controls the session (E-STOP from any page)."""
+    row = session_for(console, who, session_id)
+    require_this_station(console, row)
+    command = Command(body.command)
+    if command is not Command.ESTOP:
+        try:
+            _running(console, session_id, row.status).check_control(body.page_id)
+        except NotControllerError as exc:
+            raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    return _command(session_id, command, who, console)

@@ -30,6 +30,16 @@ If the server process dies, the loop sees its command pipe close and makes itsel
 server ends a session itself (Stop, unattended, shutdown) it says so first
 (:meth:`SessionProcess.release`): a loop that never started moving then ends ``stopped``.
 
+What a page needs after a stop comes with it: the session's snapshot (the state message)
+has the present fault with the session time it latched at and its joint, each leg's newest
+stop phase and torque, the routine's progress (:class:`RoutineProgress`) and, per command,
+why the loop would refuse it now (exocore's own ``apply_command``); a command the loop would
+refuse is answered with its reason, recorded (``command_refused``) and told to the viewers as
+it happens, and one it refuses by its own checks (a start's leg moving or out of range, the
+device not homed) is told as the loop publishes it (SessionProcess.refusals). One page
+controls a session (:meth:`LiveSession.claim`): its heartbeats and commands carry its own id,
+another page's are refused until it takes over; E-STOP is taken from any page.
+
 Unattended sessions end. A latched (faulted, e-stopped) or idle real-time session keeps its
 1 kHz loop running, at real-time priority on a CPU of its own, until it is acknowledged or
 stopped: that is how a therapist can acknowledge an e-stop and carry on. One left behind
@@ -47,6 +57,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -55,12 +66,18 @@ from typing import Any
 
 import numpy as np
 
+from exocore.models.device import DeviceSpec
+from exocore.routines.acl import PAPER_CYCLE
+from exocore.runtime.channels import FAULT_JOINT
+from exocore.runtime.loop import START_MAX_SPEED, START_TOLERANCE, LoopParts
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.samples import SAMPLE_DTYPE
-from exocore.runtime.session_runtime import RuntimeConfig
-from exocore.runtime.states import STATES, Command, Fault, SessionState
+from exocore.runtime.session_runtime import RuntimeConfig, build_leg_parts
+from exocore.runtime.states import STATES, Command, Fault, SessionState, apply_command
+from exocore.runtime.stop_sequence import STOP_HOLD, STOP_RELEASE
 from exocore.service import LoopChange, RuntimeSession, leg_names, split_legs
 from exocore.session import ROUTINE_DEVICES
+from exocore.session.config import GAIT_PERIOD
 from server.app.services import recordings
 from server.storage import SAMPLE_CODEC, Storage, encode_chunk
 from server.storage.sessions import KEEP, Keep
@@ -84,8 +101,99 @@ LATCHED = frozenset({SessionState.FAULTED, SessionState.ESTOPPED})
 IDLE_OR_LATCHED = LATCHED | {SessionState.IDLE}
 
 
+#: [s] a controlling page unheard of (no heartbeat, no command) this long has let go:
+#: another page takes control without "Take over" (the loop has stopped the leg by then:
+#: its heartbeat timeout is 1 s).
+CONTROLLER_LAPSE_S = 3.0
+#: [s] after a take-over, the page taken over from may still keep the loop alive for this
+#: long, until the new page's first heartbeat: a new page's heartbeat worker takes a moment
+#: to start, and a gap of the loop's heartbeat limit (1 s) would stop the leg.
+HANDOVER_S = 2.0
+#: [s] after a command was forwarded, the drained state may not show it yet: no refusal is
+#: predicted from that state for this long (the command goes to the loop, which decides).
+COMMAND_SETTLE_S = 0.15
+#: Commands whose refusal the server predicts from the loop's state (exocore's own
+#: apply_command) and reports; E-STOP is never refused, Stop is the router's.
+PREDICTED = (Command.START, Command.PAUSE, Command.RESUME, Command.ACKNOWLEDGE)
+_STATE_CODE = {state: code for code, state in enumerate(STATES)}
+
+
 class SessionEndedError(RuntimeError):
     """A command for a session whose loop has ended (the API answers 409)."""
+
+
+class CommandRefusedError(SessionEndedError):
+    """A command the loop refuses in its present state, with the loop's own reason. A
+    :class:`SessionEndedError` so that every caller that answers an ended session with 409
+    (the command routes) answers this with 409 and its reason too."""
+
+
+class NotControllerError(SessionEndedError):
+    """A command or a heartbeat from a page that does not control the session (409)."""
+
+
+@dataclass
+class RoutineProgress:
+    """How far the routine has got, as a therapist counts it: repetition (ACL, a custom
+    routine) or cycle (gait) *i* of *n*, and the routine's time left.
+
+    Counted from the loop's own samples: the periods spent ``running`` (the routine itself,
+    not the lead-in or out), so it stands still while paused and after any stop, and a new
+    start after an acknowledgement counts from 0 again (the loop starts the routine afresh).
+    The pause ramp lets the reference run on for half ``pause_ramp`` after a pause and lose
+    as much on the resume: the count is that much behind while paused and even after."""
+
+    unit: str  # "repetition" or "cycle"
+    count: int
+    cycle_s: float  # [s] one repetition or cycle
+    routine_s: float  # [s] the whole routine
+    done_s: float = 0.0  # [s] of the routine run so far
+
+    @classmethod
+    def of(cls, config: RuntimeConfig, routine_s: float) -> RoutineProgress:
+        sess = config.session
+        if sess.tabulated_routine() is not None:
+            count = sess.repetitions
+            return cls("repetition", count, routine_s / count, routine_s)
+        cycle = sess.cycle_duration or (PAPER_CYCLE if sess.routine == "acl" else GAIT_PERIOD)
+        count = max(1, math.ceil(routine_s / cycle - 1e-9))
+        return cls("cycle" if sess.routine == "gait" else "repetition", count, cycle, routine_s)
+
+    def feed(self, states: np.ndarray, dt: float) -> None:
+        running = int(np.count_nonzero(states == _STATE_CODE[SessionState.RUNNING]))
+        self.done_s = min(self.routine_s, self.done_s + running * dt)
+
+    def document(self) -> dict[str, Any]:
+        index = min(self.count, int(self.done_s // self.cycle_s) + 1)
+        return {"unit": self.unit, "index": index, "count": self.count,
+                "done_s": round(self.done_s, 3), "routine_s": round(self.routine_s, 3),
+                "left_s": round(max(0.0, self.routine_s - self.done_s), 3)}
+
+
+def start_refusal_words(last: dict[str, np.ndarray], parts: dict[str, LoopParts],
+                        device: DeviceSpec) -> str:
+    """Why the loop refused a start, read from each leg's newest sample with the loop's own
+    rules (ControlLoop._start_refusal: the leg still, each joint within its range of motion
+    plus START_TOLERANCE), in clinical degrees: the loop says why in model coordinates,
+    which a therapist does not read."""
+    for leg, sample in last.items():
+        speed = float(np.max(np.abs(sample["qd"])))
+        if speed > START_MAX_SPEED:
+            return (f"the {leg} leg is moving ({speed:.2f} rad/s): wait until it is still, "
+                    "then start")
+        lim = parts[leg].limits
+        q = np.asarray(sample["q"], dtype=float)
+        for j, joint in enumerate(device.joint_names):
+            if lim.rom_low[j] - START_TOLERANCE <= q[j] <= lim.rom_high[j] + START_TOLERANCE:
+                continue
+            shown = recordings.clinical_degrees(device, q)[j]
+            ends = sorted(recordings.clinical_degrees(device, np.array(
+                [[lim.rom_low[0], lim.rom_low[1]], [lim.rom_high[0], lim.rom_high[1]]]))[:, j])
+            return (f"the {leg} {joint} is at {shown:.0f}°, more than "
+                    f"{math.degrees(START_TOLERANCE):.0f}° outside its range of motion "
+                    f"({ends[0]:.0f}° to {ends[1]:.0f}°): move the leg into range, then start")
+    return ("the loop did not start (the device may need homing); the session's record "
+            "gives the loop's reason when it ends")
 
 
 @dataclass(eq=False)
@@ -166,6 +274,27 @@ class LiveSession:
         self._row_fault: str | None = None
         self.unattended_end_s = unattended_end_s
         self._attended_at = time.monotonic()  # the last client heartbeat or command
+        # The loop's parts per leg (their limits word a refused start) and the routine's
+        # progress, as a therapist counts it.
+        leg_parts, plan = build_leg_parts(config)
+        self.parts = dict(zip(self.legs, leg_parts, strict=False))
+        self.progress = RoutineProgress.of(config, plan.legs[0].trajectory.routine.duration)
+        # Each leg's newest sample; the time the session's present fault latched, and its
+        # joint (None: none, or not a joint's).
+        self._last: dict[str, np.ndarray] = {}
+        self.fault_t: float | None = None
+        self.fault_joint: str | None = None
+        # The page that controls the session (see claim) and when it was last heard of.
+        self._controller: str | None = None
+        self._controller_seen = 0.0
+        # The page a take-over took control from, whose heartbeats still count until the new
+        # page beats or HANDOVER_S has passed (see claim).
+        self._handing_over: str | None = None
+        self._handover_until = 0.0
+        # A forwarded command whose effect the loop's state has not shown yet: (command,
+        # session time it was sent at, each leg's newest sample then).
+        self._awaiting: tuple[Command, float, dict[str, np.ndarray]] | None = None
+        self._forwarded_at = -1e300
 
     @property
     def process(self) -> SessionProcess:
@@ -192,10 +321,20 @@ class LiveSession:
             raise SessionEndedError(f"session {self.session_id} has ended (status {status}); "
                                     "its loop takes no more commands")
 
-    def command(self, command: Command) -> None:
-        """Forward ``command`` to the loop; :class:`SessionEndedError` once it has ended."""
+    def command(self, command: Command, page: str | None = None) -> None:
+        """Forward ``command`` to the loop; :class:`SessionEndedError` once it has ended,
+        :class:`NotControllerError` from a page that does not control the session (E-STOP
+        excepted: any page may stop the leg), :class:`CommandRefusedError` (recorded, and
+        told to the viewers) when the loop would refuse it in its present state."""
         self._check_running()
-        self._attended_at = time.monotonic()
+        if command is not Command.ESTOP:
+            self.check_control(page, beat=command is Command.HEARTBEAT)
+        self._attended_at = now = time.monotonic()
+        if command in PREDICTED and now - self._forwarded_at >= COMMAND_SETTLE_S:
+            reason = self.refusal(command)
+            if reason:
+                self._refused(command, reason)
+                raise CommandRefusedError(f"{command.value} refused: {reason}")
         if command is Command.START and not self._started_sent:
             self._started_sent = True
             self.storage.sessions.mark_started(self.session_id, time.time())
@@ -203,10 +342,120 @@ class LiveSession:
             self.runtime.send(command)
         except (BrokenPipeError, OSError) as exc:  # it ended between the check and the send
             raise SessionEndedError(f"session {self.session_id} has ended: {exc}") from None
+        if command in PREDICTED:
+            self._forwarded_at = now
+            self._awaiting = (command, self.last_t, dict(self._last))
 
-    def heartbeat(self) -> None:
-        """A client's heartbeat, forwarded; :class:`SessionEndedError` once it has ended."""
-        self.command(Command.HEARTBEAT)
+    def heartbeat(self, page: str | None = None) -> None:
+        """A client's heartbeat, forwarded; :class:`SessionEndedError` once it has ended,
+        :class:`NotControllerError` from a page that does not control the session."""
+        self.command(Command.HEARTBEAT, page)
+
+    # -- the controlling page ---------------------------------------------------------------
+    # One page controls a session (sends its heartbeat and its commands); others watch. A
+    # page says who it is with an id of its own (one per loaded page, never stored); a
+    # request without one is a script's, which no page check concerns.
+    def claim(self, page: str, take_over: bool = False) -> bool:
+        """Make ``page`` the controlling page: when none is, it already is, the one that
+        was has not been heard of for CONTROLLER_LAPSE_S, or ``take_over``. True when it
+        took control from another page that was still there; :class:`NotControllerError`
+        otherwise."""
+        with self._lock:
+            now = time.monotonic()
+            holder = self._controller
+            present = holder is not None and holder != page \
+                and now - self._controller_seen < CONTROLLER_LAPSE_S
+            if present and not take_over:
+                raise NotControllerError(
+                    f"session {self.session_id} is controlled from another page (heard from "
+                    f"{now - self._controller_seen:.1f} s ago); watch it here, or take over")
+            if present:
+                self._handing_over, self._handover_until = holder, now + HANDOVER_S
+            self._controller, self._controller_seen = page, now
+            return present
+
+    def release_control(self, page: str) -> None:
+        """``page`` lets go (it is being closed or left); another page may then claim."""
+        with self._lock:
+            if self._controller == page:
+                self._controller = None
+
+    def check_control(self, page: str | None, beat: bool = False) -> None:
+        """A page's heartbeat (``beat``) or command: the first page heard of takes control.
+        The heartbeat of a page just taken over from still counts until the new page beats
+        (HANDOVER_S at most); its commands do not."""
+        if page is None:
+            return
+        with self._lock:
+            if beat and page == self._handing_over and time.monotonic() < self._handover_until:
+                return
+        try:
+            self.claim(page)
+        except NotControllerError:
+            raise NotControllerError(f"session {self.session_id} is controlled from another "
+                                     "page: this page only watches it (take over to control "
+                                     "it here)") from None
+        if beat:
+            with self._lock:
+                self._handing_over = None  # the controlling page beats: the hand-over is done
+
+    def controlled(self) -> bool:
+        """Whether a page controls the session now."""
+        with self._lock:
+            return self._controller is not None and \
+                time.monotonic() - self._controller_seen < CONTROLLER_LAPSE_S
+
+    # -- refusals ---------------------------------------------------------------------------
+    def _stopping(self) -> str:
+        """The phase of a controlled stop still driving a leg ("" once torque is off), from
+        each leg's newest sample, in the loop's words (StopSequence.driving)."""
+        phases = {int(sample["stop_phase"]) for sample in self._last.values()}
+        if STOP_HOLD in phases:
+            return "braking and holding the leg"
+        if STOP_RELEASE in phases:
+            return "releasing the leg (hold torque ramping down)"
+        return ""
+
+    def refusal(self, command: Command) -> str:
+        """Why the loop would refuse ``command`` now ("" when it would take it): exocore's
+        own state machine on the loop's state and latest stop phase. (The loop's further
+        checks — the e-stop input still pressed, a start's leg moving or out of range —
+        show as a refusal after it: see _watch_refusal.)"""
+        tr = apply_command(self._loop_state(), command, stopping=self._stopping())
+        return "" if tr.accepted else tr.reason
+
+    def _loop_state(self) -> SessionState:
+        """The loop's state this period (its status block: ahead of the drained samples,
+        which a loaded machine's drain can hold back for many periods)."""
+        with contextlib.suppress(Exception):
+            return self.process.state
+        return self.state
+
+    def _refused(self, command: Command, reason: str) -> None:
+        """A refusal recorded and told to the viewers, as it happens."""
+        self.storage.events.add(self.session_id, "command_refused",
+                                {"command": command.value, "reason": reason}, t=self.last_t,
+                                wait=False)
+        self._broadcast({"type": "refused", "command": command.value, "reason": reason,
+                         "t": self.last_t})
+
+    def _watch_refusal(self) -> None:
+        """The loop's refusals as it published them (called per drained batch), each
+        recorded and told to the viewers in the loop's own words — a refused start's
+        position or speed in clinical degrees, from the leg's sample when the start was sent
+        (the loop words them in model coordinates)."""
+        for name, reason, _period in self.runtime.new_refusals():
+            command = Command(name)
+            words = reason
+            awaiting = self._awaiting
+            if command is Command.START and "homed" not in reason and awaiting is not None \
+                    and awaiting[0] is Command.START:
+                clinical = start_refusal_words(awaiting[2], self.parts, self.device)
+                if clinical and "homing" not in clinical:
+                    words = clinical
+            if awaiting is not None and awaiting[0] is command:
+                self._awaiting = None
+            self._refused(command, words)
 
     def _own_heartbeat(self) -> None:
         """The drain thread's heartbeat at the fast pace (an ended loop needs none)."""
@@ -230,11 +479,23 @@ class LiveSession:
         self.ended.wait(timeout)
 
     def snapshot(self) -> dict[str, Any]:
+        """The session now. Besides the state: the present fault with the session time it
+        latched at (``fault_t``) and its joint, the loop's message, the stop phase and
+        torque of each leg's newest sample, the routine's progress, whether a page controls
+        it, and for each command a page offers why the loop would refuse it now ("" when
+        it would take it: ``refusals``)."""
+        last = self._last
         return {"state": self.state.value, "fault": self.fault.name.lower(),
                 "t": self.last_t, "samples_recorded": self.samples_recorded,
                 "viewers": len(self._viewers), "rate_hz": self.process.rate_hz,
                 "loop_pid": self.process.pid, "heartbeat_required":
-                    self.config.pace == "realtime", "leg": self.leg}
+                    self.config.pace == "realtime", "leg": self.leg,
+                "fault_t": self.fault_t, "fault_joint": self.fault_joint,
+                "message": self._message or None,
+                "stop_phase": {leg: int(x["stop_phase"]) for leg, x in last.items()},
+                "torque_on": {leg: bool(x["torque_on"]) for leg, x in last.items()},
+                "progress": self.progress.document(), "controlled": self.controlled(),
+                "refusals": {c.value: self.refusal(c) for c in PREDICTED}}
 
     # -- viewers ----------------------------------------------------------------------------
     def add_viewer(self, loop: asyncio.AbstractEventLoop) -> Viewer:
@@ -285,6 +546,9 @@ class LiveSession:
             "q_deg": recordings.clinical_degrees(self.device, picked["q"]).tolist(),
             "q_ref_deg": recordings.clinical_degrees(self.device, picked["q_ref"]).tolist(),
             "tau": picked["tau"].tolist(), "lateness": picked["lateness"].tolist(),
+            "stop_phase": picked["stop_phase"].tolist(),
+            "torque_on": picked["torque_on"].astype(bool).tolist(),
+            "progress": self.progress.document(),
         })
 
     def _on_change(self, change: LoopChange) -> None:
@@ -294,10 +558,17 @@ class LiveSession:
         order with the chunks."""
         t = change.t
         self.last_t = t
+        self._awaiting = None  # the state moved: whatever was sent had its effect
+        if change.state_changed and change.previous_state is SessionState.IDLE \
+                and change.state not in LATCHED:
+            self.progress.done_s = 0.0  # a start: the loop runs the routine from its start
         if change.new_fault:
-            self.storage.events.add(self.session_id, "fault",
-                                    {"fault": change.fault.name.lower()}, t=t, wait=False)
-            self._broadcast({"type": "alarm", "fault": change.fault.name.lower(), "t": t})
+            self.fault_t, self.fault_joint = t, self._fault_joint()
+            detail = {"fault": change.fault.name.lower(), "joint": self.fault_joint}
+            self.storage.events.add(self.session_id, "fault", detail, t=t, wait=False)
+            self._broadcast({"type": "alarm", **detail, "t": t})
+        elif change.fault is Fault.NONE:
+            self.fault_t = self.fault_joint = None
         self.fault = change.fault
         # The row holds the session's current fault, as the loop's outcome will (None once
         # acknowledged); the events keep every one.
@@ -324,6 +595,13 @@ class LiveSession:
         self.last_t = float(arr["t"][-1])
         new_message = self._read_message()
         by_leg = split_legs(arr, self.legs)
+        first = by_leg[self.legs[0]]
+        if first.size:
+            self.progress.feed(first["state"], self.config.session.dt)
+        before = self._stop_and_torque()
+        for leg, part in by_leg.items():
+            if part.size:
+                self._last[leg] = part[-1]
         # The stop category is the first leg's, as the end of the session reads it.
         category = self._stop.category
         new_category: str | Keep | None = KEEP
@@ -338,6 +616,22 @@ class LiveSession:
                 self._pending[leg].append(part)
                 self._live_parts[leg].append(recordings.decimate(part, self.live_every))
         self.samples_recorded += arr.size // len(self.legs)
+        self._watch_refusal()
+        # What a page offers follows the stop's phase and the loop's message, not only the
+        # state: Acknowledge once the torque is off, the stop said in the loop's words.
+        if new_message is not KEEP or self._stop_and_torque() != before:
+            self._broadcast({"type": "state", **self.snapshot()})
+
+    def _stop_and_torque(self) -> tuple[tuple[int, bool], ...]:
+        return tuple((int(x["stop_phase"]), bool(x["torque_on"])) for x in self._last.values())
+
+    def _fault_joint(self) -> str | None:
+        """The joint that tripped the present fault (the loop's status), else None."""
+        with contextlib.suppress(Exception):
+            joint = self.process.status[FAULT_JOINT]
+            if 0 <= joint < len(self.device.joint_names):
+                return str(self.device.joint_names[joint])
+        return None
 
     def _read_message(self) -> str | Keep | None:
         """The loop's fault message when it changed, else KEEP (see MessageSlot)."""

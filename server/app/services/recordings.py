@@ -18,7 +18,7 @@ from exocore.metrics import leg_metrics, metrics_document
 from exocore.models.device import DeviceSpec
 from exocore.runtime.loop import STOP_CUT, STOP_HOLD, STOP_OFF, STOP_RELEASE
 from exocore.runtime.samples import SAMPLE_DTYPE, SAMPLE_FIELDS
-from exocore.runtime.states import STATES, SessionState
+from exocore.runtime.states import ACTIVE, STATES, SessionState
 from exocore.service.loop_health import loop_health
 from exocore.session import ROUTINE_DEVICES
 from server.storage import FINAL_STATUSES, Storage, decode_chunk, decode_chunks_into
@@ -186,13 +186,34 @@ def session_metrics(config: dict[str, Any], samples: dict[str, np.ndarray]
         joints.update(leg_metrics(t, active["q_ref"] - active["q"], active["tau_cmd"],
                                   active["q"], device.torque_limits, lo, hi, margin,
                                   device.joint_names, window, prefix))
-        reached.update(rom_reached(device, active["q"], prefix))
+        driven = before_any_stop(active)
+        if driven.size:  # a leg stopped at its very start reached nothing
+            reached.update(rom_reached(device, driven["q"], prefix))
     if not joints:
         return None
     doc = metrics_document(joints, window, "active part of the session", margin)
     doc["rom_reached"] = reached
+    doc["rom_reached_part"] = ROM_REACHED_PART
     doc["units"] = {**doc["units"], "rom_reached": "rad"}
     return doc
+
+
+#: What a session's stored ``rom_reached`` is taken over (the metrics document says so; a
+#: stopped session stored without it took its extremes over the stop's swing too).
+ROM_REACHED_PART = "active part before any stop"
+_DRIVEN_CODES = [i for i, s in enumerate(STATES) if s in ACTIVE]
+
+
+def before_any_stop(samples: np.ndarray) -> np.ndarray:
+    """The samples (in order, from the session's start) up to the first one where the
+    controller no longer drives the leg: a state other than lead-in, running, paused or
+    lead-out (E-STOP, fault, the end), a latched fault, or a stop sequence begun. Why: the
+    leg's swing after an E-STOP or a fault (held, released, falling under gravity) is not
+    motion the patient made, and it can pass the effective ROM."""
+    stopped = (~np.isin(samples["state"], _DRIVEN_CODES) | (samples["fault"] != 0)
+               | (samples["stop_phase"] != 0))
+    first = np.flatnonzero(stopped)
+    return samples[:int(first[0])] if first.size else samples
 
 
 def rom_reached(device: DeviceSpec, q: np.ndarray, prefix: str = ""

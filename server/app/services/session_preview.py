@@ -12,8 +12,11 @@ Two sources, each for what it can know:
   Its warnings (within 90 % of a limit) are listed apart and do not fail the preview;
 * **the closed loop** — :func:`exocore.session.run_session` runs what the runtime would run
   (controller and gains, sensor model, nominal-model error) and shows what only a closed
-  loop shows: the simulated commanded torque, the angles reached (clinical degrees) and the
-  share of the effective ROM used, the tracking error (RMS and max) and the session's
+  loop shows: the simulated commanded torque, the angles reached (clinical degrees) against
+  the effective ROM (device ∩ measured, ``effective_rom_deg``, as the patient page shows it)
+  and the usable ROM inside it (less the braking margin ``rom_margin_deg`` at each end,
+  ``usable_rom_deg``: what the routine is fitted into) and the share of the usable ROM
+  used, the tracking error (RMS and max) and the session's
   metrics. It adds a violation where the runtime's supervisor
   (:func:`exocore.runtime.session_runtime.safety_limits`) would stop the session and the
   core's preview cannot say so: a tracking error beyond the supervisor's limit, motion
@@ -38,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from exocore.limits_preview import TARGET_KINDS, LimitViolation, PreviewResult, preview_limits
+from exocore.models.device import DeviceSpec
 from exocore.runtime.session_runtime import RuntimeConfig, safety_limits
 from exocore.session import SessionResult, run_session
 from exocore.validation import ConfigError
@@ -46,6 +50,20 @@ from exocore.validation import ConfigError
 _LIMIT_OF_KIND = {"saturation": "torque", "patient_cap": "torque", "rom_margin": "rom",
                   "refused": "refused", "divergence": "simulation", "tracking": "tracking",
                   "chattering": "chattering"}
+
+
+def effective_rom(device: DeviceSpec, rom_min: Any, rom_max: Any
+                  ) -> list[tuple[float, float]]:
+    """Per joint of ``device``, the effective ROM: the device's ROM ∩ the patient's measured
+    one (``rom_min``/``rom_max`` per joint, clinical radians, or None for the device's),
+    clinical radians. The one definition the patient page (through the progress) and the
+    preview show; the planning keeps the braking margin free inside it (the usable ROM)."""
+    out = []
+    for i, j in enumerate(device.joints):
+        lo = j.rom_min if rom_min is None else max(j.rom_min, float(rom_min[i]))
+        hi = j.rom_max if rom_max is None else min(j.rom_max, float(rom_max[i]))
+        out.append((float(lo), float(hi)))
+    return out
 
 
 def _joint_of(v: LimitViolation, joints: tuple[str, ...]) -> str | None:
@@ -107,6 +125,7 @@ def preview(runtime: RuntimeConfig) -> dict[str, Any]:
     plan = result.plan
     device = plan.device
     limits = safety_limits(plan, runtime.limits)
+    margin_deg = 0.0 if plan.config.paper_conditions else math.degrees(plan.config.rom_margin)
     predicted = dict(zip(core.joints, core.predicted_peak_torque, strict=True))
     clearance = dict(zip(core.joints, core.rom_clearance, strict=True))
     joints: dict[str, dict[str, Any]] = {}
@@ -115,8 +134,8 @@ def preview(runtime: RuntimeConfig) -> dict[str, Any]:
         upto = max(res.completed, 2)
         # A diverged leg is the core's ``divergence`` violation (judged on this very run).
         q_clin = np.degrees(device.to_clinical(res.x[:upto, 0:2]))
-        eff_low = np.degrees(device.to_clinical(lp.rom_low))
-        eff_high = np.degrees(device.to_clinical(lp.rom_high))
+        usable_low = np.degrees(device.to_clinical(lp.rom_low))
+        usable_high = np.degrees(device.to_clinical(lp.rom_high))
         hard_low = np.degrees(device.to_clinical(np.asarray(limits.rom_low)))
         hard_high = np.degrees(device.to_clinical(np.asarray(limits.rom_high)))
         err = np.abs(res.error[:upto])
@@ -124,7 +143,7 @@ def preview(runtime: RuntimeConfig) -> dict[str, Any]:
             name = f"{lp.leg}_{spec.name}" if len(plan.legs) > 1 else spec.name
             peak = float(np.max(np.abs(res.tau_cmd[:upto, j])))
             cap = float(limits.torque_limit[j])
-            lo, hi = sorted((float(eff_low[j]), float(eff_high[j])))
+            lo, hi = sorted((float(usable_low[j]), float(usable_high[j])))
             hlo, hhi = sorted((float(hard_low[j]), float(hard_high[j])))
             reached = (float(q_clin[:, j].min()), float(q_clin[:, j].max()))
             rms = math.degrees(float(np.sqrt(np.mean(res.error[:upto, j] ** 2))))
@@ -135,7 +154,10 @@ def preview(runtime: RuntimeConfig) -> dict[str, Any]:
                 "peak_torque_nm": peak, "predicted_peak_torque_nm": pred,
                 "actuator_limit_nm": spec.torque_limit,
                 "patient_cap_nm": cap, "torque_use": pred / cap if cap > 0 else math.inf,
-                "reached_deg": list(reached), "effective_rom_deg": [lo, hi],
+                # effective: device ∩ measured, as the patient page shows it; usable: less
+                # the braking margin at each end, what the routine is fitted into.
+                "reached_deg": list(reached), "effective_rom_deg": [hlo, hhi],
+                "usable_rom_deg": [lo, hi], "rom_margin_deg": margin_deg,
                 "hard_limits_deg": [hlo, hhi],
                 "rom_clearance_deg": math.degrees(clearance.get(spec.name, math.nan)),
                 "rom_use": (reached[1] - reached[0]) / (hi - lo) if hi > lo else 0.0,

@@ -355,6 +355,10 @@ def _valid_body(method: str, path: str, world: dict[str, Any]) -> dict[str, Any]
         return {"patient_id": world["patient_a"]}
     if path.endswith("/markers"):
         return {"label": "m"}
+    if path.endswith(("/control", "/control/release")):
+        return {"page_id": "page-0123456789abcdef"}
+    if path.endswith("/commands"):
+        return {"command": "pause", "page_id": "page-0123456789abcdef"}
     if method == "POST" and path == "/api/v1/users":
         return {"username": "eve", "password": PASSWORD, "clinic_id": 1}
     if method == "POST" and path == "/api/v1/clinics":
