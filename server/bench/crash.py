@@ -48,8 +48,6 @@ FLUSH_SECONDS = 0.25
 PERIOD = 0.001  # [s] the sessions' control period
 #: A's fault: one read of its simulated bridge blocks this long, past its stall limit.
 STALL = {"kind": "stalled_loop", "start": 1.0, "magnitude": 0.06}
-#: Room for a shared machine's timing where timing is not measured (as the tests give).
-ROOM = {"overrun_budget": 1000, "stall_time": 0.2}
 PATIENT = {"code": "CRASH-1", "sex": "female", "height_m": 1.68, "mass_kg": 64.0,
            "affected_side": "right"}
 
@@ -159,11 +157,10 @@ def _trial(folder: Path, rng: random.Random) -> dict[str, Any]:
         heartbeats.start(auth)
         body = {"patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60.0}
         a = api.post("/api/v1/sessions", json={
-            **body, "limits": {**ROOM, "stall_time": 0.03},
+            **body, "limits": {"stall_time": 0.03},
             "simulator": {"faults": [STALL]}}).raise_for_status().json()
         heartbeats.sessions.append(a["id"])
-        b = api.post("/api/v1/sessions", json={**body, "limits": ROOM}
-                     ).raise_for_status().json()
+        b = api.post("/api/v1/sessions", json=body).raise_for_status().json()
         heartbeats.sessions.append(b["id"])
         _wait(api, a["id"], lambda r: r["status"] == "faulted", 20)
         before = _wait(api, a["id"], lambda r: r["stop_category"] is not None, 5)

@@ -16,6 +16,9 @@ and two extra WebSocket viewers of the live stream. It reports, for the watched 
   clocks);
 * the page's heartbeat timer (worst gap between beats on its worker thread);
 * the two extra viewers' sample messages per second;
+* E-STOP on the page, pressed ``ESTOP_TRIALS`` times with the 3D view loaded: press → the
+  first painted frame showing it sent, press → the first painted frame showing the server's
+  confirmation (p50 / p99 / max [ms]), each stop acknowledged and started again from the page;
 * the loop's lateness (p50, p99, p99.9, max [µs]) and periods over 1 ms late in the
   watched window beside the window of the same session without viewers;
 * the browser's figures again for 10 s with the 3D view unloaded (the 3D view renders in a
@@ -62,6 +65,10 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 EXTRA_VIEWERS = 2
+#: E-STOP presses on the live page (each acknowledged and started again from the page).
+ESTOP_TRIALS = 10
+#: [s] for a press's confirmation, and for an acknowledged session to run again.
+ESTOP_TIMEOUT = 30.0
 #: [s] the last window: the same page with its 3D view unloaded.
 NO_3D_WINDOW = 10.0
 
@@ -88,6 +95,44 @@ def _watch(port: int, token: str, sid: int, until: threading.Event, counts: list
                 counts[k] += 1
             elif msg.get("type") == "end":
                 return
+
+
+def _estop_trials(page: Any, trials: int) -> dict[str, Any]:
+    """Press the live page's E-STOP ``trials`` times, the 3D view loaded: press → the first
+    painted frame showing "E-STOP sent", and press → the first painted frame showing the
+    server's confirmation ("Stopped — …"), as the page measures them from the click event's
+    timestamp (``window.exoStats``, web/screens/live.js); each stop is then acknowledged and
+    the session started again from the page's own buttons, as a therapist would."""
+    sent: list[float] = []
+    confirmed: list[float] = []
+    failures: list[str] = []
+    running = "() => document.querySelector('#state')?.textContent === 'running'"
+    for _ in range(trials):
+        try:
+            page.wait_for_function(running, timeout=ESTOP_TIMEOUT * 1e3)
+            page.click("#estop")
+            page.wait_for_function("() => window.exoStats.estopConfirmedFrameMs !== null",
+                                   timeout=ESTOP_TIMEOUT * 1e3)
+            got = page.evaluate("() => [window.exoStats.estopSentFrameMs, "
+                                "window.exoStats.estopConfirmedFrameMs]")
+            sent.append(float(got[0]))
+            confirmed.append(float(got[1]))
+            # The stop holds the leg, then releases; Acknowledge is offered once it has.
+            page.wait_for_selector("#acknowledge:not([disabled])", timeout=ESTOP_TIMEOUT * 1e3)
+            page.click("#acknowledge")
+            page.wait_for_selector("#start:not([disabled])", timeout=ESTOP_TIMEOUT * 1e3)
+            page.click("#start")
+        except Exception as exc:  # a trial that cannot finish is reported, not fatal
+            failures.append(f"{type(exc).__name__}: {str(exc).splitlines()[0][:160]}")
+            break
+    sent_ms, confirmed_ms = np.asarray(sent), np.asarray(confirmed)
+    return {"trials": len(sent),
+            "press_to_sent_frame_ms": {"p50": _pct(sent_ms, 50), "p99": _pct(sent_ms, 99),
+                                       "max": float(sent_ms.max(initial=0.0))},
+            "press_to_confirmed_frame_ms": {"p50": _pct(confirmed_ms, 50),
+                                            "p99": _pct(confirmed_ms, 99),
+                                            "max": float(confirmed_ms.max(initial=0.0))},
+            "failures": failures}
 
 
 def bench_live(quiet: float = 10.0, watched: float = 20.0) -> dict[str, Any]:
@@ -117,7 +162,7 @@ def _run(server: ServerProcess, quiet: float, watched: float, sync_playwright: A
                    ).raise_for_status().json()["id"]
     s = api.post("/api/v1/sessions", json={"patient_id": pid, "routine": "gait",
                                            "legs": "both", "pace": "realtime",
-                                           "duration_s": quiet + watched + 60.0}
+                                           "duration_s": quiet + watched + 240.0}
                  ).raise_for_status().json()
     sid = int(s["id"])
     stop_beat = threading.Event()
@@ -181,6 +226,7 @@ def _run(server: ServerProcess, quiet: float, watched: float, sync_playwright: A
         watched_to = time.monotonic()
         v1, pg1 = view_stats(), page_now()
         counts1 = list(counts)
+        estops = _estop_trials(page, ESTOP_TRIALS)
         # The same page with its 3D view unloaded: how much of the figures above is the
         # software-rendered WebGL sharing the machine's CPUs.
         page.evaluate("() => { document.querySelector('#view3d').src = 'about:blank'; }")
@@ -238,6 +284,7 @@ def _run(server: ServerProcess, quiet: float, watched: float, sync_playwright: A
                                    "max": float(latency_no3d.max(initial=0.0)),
                                    "paints": int(latency_no3d.size)},
         },
+        "estop": estops,
         "view3d": {"pose_updates_per_s": (v1["pose_updates"] - v0["pose_updates"]) / span,
                    "clients": v1["clients"]},
         "extra_viewers": {"count": EXTRA_VIEWERS,

@@ -92,10 +92,6 @@ def console_with_patient(data_dir: Path, **settings: Any) -> Iterator[Console]:
         yield Console(admin.app, admin.client, admin.headers, admin.db, r.json()["id"])
 
 
-#: The supervisor limits a real-time session sent by a test gets where its subject is not
-#: the loop's timing: the sessions API's ``limits`` (what tests/support/runtime.py's ``ROOM`` is
-#: for the runtime, and why).
-TIMING_ROOM = {"overrun_budget": 1000, "stall_time": 0.2}
 
 
 class LiveServer(ServerProcess):

@@ -5,7 +5,6 @@ stops it; refused (1008) without credentials or from a foreign Origin."""
 from __future__ import annotations
 
 import time
-import warnings
 from pathlib import Path
 
 import httpx
@@ -13,15 +12,7 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from tests.support.server import TIMING_ROOM, live_server
-
-#: Real-time sessions on a shared machine get ``TIMING_ROOM``; one that stops itself on its
-#: own timing protection all the same (a stall beyond it) is ended and tried afresh (on a
-#: loaded machine a session faulted within its first 4 s); only when every attempt did is the
-#: test skipped, with the faults named. Any other fault fails it.
-TIMING_FAULTS = ("overrun", "stall")
-ATTEMPTS = 3
-RETRY_PAUSE_S = 5.0  # [s] the load on this machine comes in bursts
+from tests.support.server import live_server
 
 PATIENT = {"code": "HB-1", "sex": "female", "height_m": 1.70, "mass_kg": 65.0,
            "affected_side": "right"}
@@ -36,7 +27,7 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
             pid = api.post("/api/v1/patients", json=PATIENT).raise_for_status().json()["id"]
             s = api.post("/api/v1/sessions", json={
                 "patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60,
-                "start": False, "limits": TIMING_ROOM}).raise_for_status().json()
+                "start": False}).raise_for_status().json()
             sid = s["id"]
             url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/heartbeat"
             for headers, origin in (({}, None), (auth, "http://evil.example")):
@@ -45,38 +36,14 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
                     with pytest.raises(ConnectionClosed) as closed:
                         ws.recv(timeout=5)
                     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
-            faults: list[str] = []
-            for attempt in range(1, ATTEMPTS + 1):
-                if attempt > 1:
-                    sid = api.post("/api/v1/sessions", json={
-                        "patient_id": pid, "routine": "acl", "pace": "realtime",
-                        "duration_s": 60, "start": False,
-                "limits": TIMING_ROOM}).raise_for_status().json()["id"]
-                    url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/heartbeat"
-                ws = connect(url, additional_headers=auth, origin=server.url)
+            ws = connect(url, additional_headers=auth, origin=server.url)
+            ws.send("beat")
+            api.post(f"/api/v1/sessions/{sid}/start").raise_for_status()
+            end = time.monotonic() + 4.0  # four times the loop's heartbeat limit
+            while time.monotonic() < end:
                 ws.send("beat")
-                api.post(f"/api/v1/sessions/{sid}/start").raise_for_status()
-                end = time.monotonic() + 4.0  # four times the loop's heartbeat limit
-                while time.monotonic() < end:
-                    ws.send("beat")
-                    time.sleep(0.1)
-                row = api.get(f"/api/v1/sessions/{sid}").raise_for_status().json()
-                fault = (row.get("live") or {}).get("fault") or row.get("fault")
-                if (row.get("live") or {}).get("state") == "faulted" \
-                        and fault in TIMING_FAULTS:
-                    # The loop stopped itself on timing (a loaded machine): end it (its 1 kHz
-                    # loop would keep one of the two CPUs) and try a fresh session.
-                    faults.append(fault)
-                    ws.close()
-                    api.post(f"/api/v1/sessions/{sid}/stop").raise_for_status()
-                    warnings.warn(f"session {sid} faulted on timing ({fault}); attempt "
-                                  f"{attempt} of {ATTEMPTS}", stacklevel=1)
-                    time.sleep(RETRY_PAUSE_S)
-                    continue
-                break
-            else:
-                pytest.skip(f"the machine could not keep the loop's time: each of {ATTEMPTS} "
-                            f"sessions stopped itself on {', '.join(faults)}")
+                time.sleep(0.1)
+            row = api.get(f"/api/v1/sessions/{sid}").raise_for_status().json()
             with ws:
                 assert row["live"]["state"] in ("lead_in", "running"), row
                 # silence on an open socket: the loop stops the leg on its heartbeat limit

@@ -22,7 +22,7 @@ from websockets.sync.client import connect
 
 from server.app.services.exports import read_lz4_stream
 from tests.support.paths import REPO
-from tests.support.server import TIMING_ROOM, LiveServer, live_server
+from tests.support.server import LiveServer, live_server
 
 PATIENT = {"code": "LIVE-1", "sex": "male", "height_m": 1.78, "mass_kg": 76.0,
            "affected_side": "right"}
@@ -40,8 +40,7 @@ def _ws_url(server: LiveServer, sid: int) -> str:
 def _realtime_session(api: httpx.Client, duration: float = 30.0) -> dict[str, Any]:
     pid = api.post("/api/v1/patients", json=PATIENT).raise_for_status().json()["id"]
     r = api.post("/api/v1/sessions", json={"patient_id": pid, "routine": "acl",
-                                           "pace": "realtime", "duration_s": duration,
-                                           "limits": TIMING_ROOM})
+                                           "pace": "realtime", "duration_s": duration})
     assert r.status_code == 201, r.text
     return dict(r.json())
 
@@ -215,8 +214,7 @@ def test_a_session_left_latched_ends_by_itself_and_an_attended_one_does_not(
         token = server.admin_token()
         with _api(server, token) as api:
             pid = api.post("/api/v1/patients", json=PATIENT).raise_for_status().json()["id"]
-            body = {"patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60,
-                    "limits": TIMING_ROOM}
+            body = {"patient_id": pid, "routine": "acl", "pace": "realtime", "duration_s": 60}
             # One session at a time, as a clinic runs them (two 1 kHz loops at real-time
             # priority on a 2-core machine is a timing test of its own).
             # Attended: heartbeats, an e-stop, and heartbeats on while it stays latched.
