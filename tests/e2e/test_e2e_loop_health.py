@@ -67,8 +67,9 @@ def test_a_poor_session_is_flagged_on_its_report_and_in_the_list(served: Served,
 
     page.goto(f"{served.base}/#/patients/{pid}")
     page.wait_for_selector("#history-h")
-    rows = {row.query_selector("td").text_content(): row  # type: ignore[union-attr]
+    # The first cell is the patient's session number; its title names the session's id.
+    rows = {row.query_selector("td").get_attribute("title"): row  # type: ignore[union-attr]
             for row in page.query_selector_all("section:has(#history-h) tbody tr")}
-    assert rows[str(ids["poor"])].query_selector(".loop-health-marker") is not None
-    assert rows[str(ids["good"])].query_selector(".loop-health-marker") is None
+    assert rows[f"session id {ids['poor']}"].query_selector(".loop-health-marker") is not None
+    assert rows[f"session id {ids['good']}"].query_selector(".loop-health-marker") is None
     assert serious_violations(page) == []

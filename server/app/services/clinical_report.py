@@ -156,7 +156,10 @@ def leg_figures(device: DeviceSpec, samples: np.ndarray) -> list[dict[str, Any]]
     """Per joint of one leg's recording: ROM reached and tracking error over the exercise
     (clinical radians), peak applied and commanded torque over all of it (N·m)."""
     active = exercise_part(samples)
-    clinical = np.asarray(device.to_clinical(active["q"])).reshape(len(active), -1)
+    # Shaped by the joints, not inferred: a session that ended before its routine (a fault
+    # in the lead-in) has no exercise samples at all.
+    clinical = np.asarray(device.to_clinical(active["q"])).reshape(
+        len(active), len(device.joint_names))
     error = active["q_ref"] - active["q"]
     out = []
     for j in range(len(device.joint_names)):

@@ -172,6 +172,22 @@ def test_a_command_above_the_patients_cap_is_applied_at_the_cap_and_is_no_fault(
     assert ankle["torque_cap"] == pytest.approx(5.6) and ankle["commanded_above_cap"] is False
 
 
+def test_a_session_that_faulted_before_its_routine_reports_no_rom(console: Console) -> None:
+    """A stall 1 s in, during the lead-in: no sample of the routine itself, so no ROM or
+    tracking figures (not a server error), and the fault in words."""
+    c, h = console.client, console.headers
+    stall = {"kind": "stalled_loop", "start": 1.0, "magnitude": 0.06}
+    r = c.post("/api/v1/sessions", json={"patient_id": console.patient_id, "pace": "fast",
+                                         "duration_s": 2.0, "simulator": {"faults": [stall]}},
+               headers=h)
+    assert r.status_code == 201, r.text
+    s = _ended(c, h, r.json()["id"])
+    assert s["status"] == "faulted", s
+    rep = _report(c, s["id"], h)
+    assert rep["joints"] and all(j["rom_reached_deg"] is None and j["tracking_rms_deg"] is None
+                                 for j in rep["joints"]), rep["joints"]
+
+
 def test_a_paused_then_estopped_session_reads_in_words_and_its_rom_stops_at_the_stop(
         console: Console) -> None:
     """A real-time ACL session paused, resumed and e-stopped: its events in words at their
