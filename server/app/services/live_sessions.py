@@ -152,7 +152,7 @@ class RoutineProgress:
     @classmethod
     def of(cls, config: RuntimeConfig, routine_s: float) -> RoutineProgress:
         sess = config.session
-        if sess.tabulated_routine() is not None:
+        if sess.routine_table is not None:  # a custom routine, of one leg or of both
             count = sess.repetitions
             return cls("repetition", count, routine_s / count, routine_s)
         cycle = sess.cycle_duration or (PAPER_CYCLE if sess.routine == "acl" else GAIT_PERIOD)
