@@ -59,6 +59,11 @@ export class LiveCharts {
     this.dirty = false;
   }
 
+  /** Each chart sized again to its box (after the page's layout changed). */
+  fit() {
+    for (const [, , plot] of this.plots) plot.setSize(size(plot.root.parentElement));
+  }
+
   mount() {
     window.exoCharts = [];
     const both = this.legs.length > 1;

@@ -235,3 +235,10 @@ export function uploadChoices(doc, known) {
   }
   return out;
 }
+
+// What a page says when it watches a session another station runs (its live socket relayed
+// from there): where it runs, and that its controls, E-STOP and 3D view are there.
+export function relayedText({ station, station_url: url }) {
+  const where = url ? `station ${station} (${url})` : `station ${station}`;
+  return `Watching from here — this session runs on ${where}. Its controls, its E-STOP and its 3D view are on that station.`;
+}

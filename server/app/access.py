@@ -16,6 +16,7 @@ what exists; the refusal is audited.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 from typing import Annotated, Any
@@ -144,7 +145,8 @@ def patient_for(console: Console, who: Principal, patient_id: int) -> Patient:
     row = console.storage.patients.get(patient_id, clinic_id=who.clinic_id)
     if row is not None:
         return row
-    other = console.storage.patients.get(patient_id)  # only to audit a refused reach across clinics
+    # Unscoped only to audit a refused reach across clinics.
+    other = console.storage.patients.get(patient_id, clinic_id=None)
     if other is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no patient {patient_id}")
     raise refuse_other_clinic(console, who, "patient", patient_id, other.clinic_id)
@@ -155,7 +157,8 @@ def session_for(console: Console, who: Principal, session_id: int) -> SessionRow
     row = console.storage.sessions.get(session_id, clinic_id=who.clinic_id)
     if row is not None:
         return row
-    other = console.storage.sessions.get(session_id)  # only to audit a refused reach across clinics
+    # Unscoped only to audit a refused reach across clinics.
+    other = console.storage.sessions.get(session_id, clinic_id=None)
     if other is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no session {session_id}")
     raise refuse_other_clinic(console, who, "session", session_id, other.clinic_id)
@@ -217,13 +220,12 @@ async def accept_session_socket(ws: WebSocket, session_id: int
     closed with 1008 and None is returned. Shared by the live and the heartbeat sockets."""
     console: Console = ws.app.state.console
     who = await run_in_threadpool(websocket_principal, console, ws)
-    row = None if who is None else await run_in_threadpool(console.storage.sessions.get,
-                                                           session_id)
+    row = None
+    if who is not None:
+        # Scoped in the query (another clinic's session is refused and audited there).
+        with contextlib.suppress(HTTPException):
+            row = await run_in_threadpool(session_for, console, who, session_id)
     await ws.accept()
-    if who is not None and row is not None and row.clinic_id != who.clinic_id:
-        await run_in_threadpool(refuse_other_clinic, console, who, "session", session_id,
-                                row.clinic_id)
-        row = None
     if who is None or row is None:
         await ws.close(POLICY_VIOLATION, "not allowed" if who is None else
                        f"no session {session_id}")

@@ -8,6 +8,7 @@ the routes through ``request.app.state.console``.
 from __future__ import annotations
 
 import ipaddress
+import logging
 import secrets
 from dataclasses import dataclass, field
 from urllib.parse import urlsplit
@@ -17,6 +18,8 @@ from server.app.core.security import LoginThrottle, Passwords
 from server.app.core.settings import Settings
 from server.app.services.live_sessions import RunningSessions
 from server.storage import Database, Storage
+
+logger = logging.getLogger(__name__)
 
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "[::1]", "::1"})
 
@@ -56,6 +59,15 @@ class Console:
 
     @property
     def needs_setup(self) -> bool:
+        return self.setup_token is not None
+
+    def still_needs_setup(self) -> bool:
+        """True while no user exists. On a shared database another station may make the
+        first administrator: this one's setup link then ends at the next request rather
+        than refusing everything with 503 until it is restarted."""
+        if self.setup_token is not None and self.storage.accounts.count_users() > 0:
+            self.setup_token = None
+            logger.info("an administrator exists (made on another station): setup is over")
         return self.setup_token is not None
 
     def new_setup_token(self) -> str:

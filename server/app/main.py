@@ -24,6 +24,7 @@ from fastapi import FastAPI, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import MutableHeaders
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -82,7 +83,8 @@ class SetupGateAndNotice:
         path: str = scope["path"]
         if console is not None and console.needs_setup and (
                 path.startswith("/api/") or path in ("/docs", "/openapi.json")) \
-                and not path.startswith(OPEN_BEFORE_SETUP):
+                and not path.startswith(OPEN_BEFORE_SETUP) \
+                and await run_in_threadpool(console.still_needs_setup):
             response = JSONResponse(
                 {"detail": "setup needed: open the one-time setup link `exoconsole serve` "
                            "printed to create the first administrator"}, status_code=503,

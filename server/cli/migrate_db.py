@@ -47,7 +47,7 @@ def cmd_migrate_db(args: argparse.Namespace) -> int:
             sys.stderr.write(f"exoconsole: --to: {exc}\n")
             return 2
         try:
-            copied = copy_database(source, target)
+            done = copy_database(source, target)
         except TargetNotEmptyError as exc:
             sys.stderr.write(f"exoconsole: --to: {exc}\n")
             return 2
@@ -58,10 +58,12 @@ def cmd_migrate_db(args: argparse.Namespace) -> int:
             target.close()
     finally:
         source.close()
+    copied = done.contents
     report: dict[str, Any] = {"from": source.describe(), "to": target.describe(),
                               "schema_version": target.version, "rows": copied.rows,
                               "sample_chunk_bytes": copied.chunk_bytes,
-                              "sample_chunks_sha256": copied.chunk_sha256}
+                              "sample_chunks_sha256": copied.chunk_sha256,
+                              "interrupted_sessions": done.interrupted}
     if args.json:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -72,6 +74,9 @@ def cmd_migrate_db(args: argparse.Namespace) -> int:
         sys.stdout.write(f"  {table:<18}{n:>10} rows\n")
     sys.stdout.write(f"  sample chunks: {copied.chunk_bytes} bytes, SHA-256 "
                      f"{copied.chunk_sha256}\n")
+    if done.interrupted:
+        sys.stdout.write("  unfinished sessions, interrupted in the target: "
+                         f"{', '.join(map(str, done.interrupted))}\n")
     return 0
 
 

@@ -25,8 +25,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = Settings(**overrides)
     # The setup link and demo login are logged at WARNING by the app; make sure they show.
     logging.getLogger("server").setLevel(logging.INFO)
-    sys.stderr.write(f"exoconsole: serving on {settings.base_url} (data in "
-                     f"{settings.data_dir.resolve()})\n")
+    from server.storage.db import redacted_url
+
+    where = settings.database
+    database = str(where.resolve()) if isinstance(where, Path) else redacted_url(where)
+    sys.stderr.write(f"exoconsole: serving on {settings.base_url} as station "
+                     f"{settings.station} (database {database})\n")
     if not settings.secure_cookies and not _on_loopback(settings):
         sys.stderr.write("exoconsole: not on loopback, so the login cookie is Secure: serve "
                          "it over HTTPS (a reverse proxy named in EXO_TRUSTED_PROXIES)\n")

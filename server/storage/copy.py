@@ -6,6 +6,11 @@ checked inside that transaction before it commits: each table's row count, and a
 every sample chunk (its key, codec and bytes) in key order, read back from the target. So a
 copy that fails or does not match leaves the target as empty as it was. A target that holds
 any row is refused: a copy merges nothing (ids are copied as they are).
+
+A session the source's console left unfinished (it crashed, or was stopped while a session
+ran, and never started again to close it) is ``interrupted`` in the target, in the same
+transaction, after the check: on a shared database its station might never be started
+again, and nothing else would end it. The source is left as it is.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from typing import Any
 
 from server.storage.db import Database
 from server.storage.dialect import Connection, Dialect
+from server.storage.sessions import interrupt_unfinished
 
 #: The console's tables, each after the tables its rows reference.
 COPY_ORDER = ("clinics", "users", "api_tokens", "web_sessions", "patients",
@@ -48,6 +54,15 @@ class Contents:
     rows: dict[str, int]  # table → row count
     chunk_sha256: str  # over every sample chunk's key, codec and bytes, in key order
     chunk_bytes: int  # the chunks' bytes in all
+
+
+@dataclass(frozen=True, slots=True)
+class Copied:
+    """What the copy wrote: the contents (checked equal to the source's), and the
+    sessions it marked interrupted after the check."""
+
+    contents: Contents
+    interrupted: list[int]
 
 
 def _rows(c: Connection, table: str, columns: Sequence[str]) -> Iterator[Sequence[Any]]:
@@ -104,15 +119,16 @@ def _copy_table(r: Connection, w: Connection, table: str, columns: list[str]) ->
         w.executemany(insert, batch)
 
 
-def copy_database(source: Database, target: Database) -> Contents:
+def copy_database(source: Database, target: Database) -> Copied:
     """Copy every row of ``source`` into the empty ``target`` (both migrated to the same
-    version); returns what both now hold. Raises :class:`TargetNotEmptyError` or
-    :class:`CopyError` (the target unchanged)."""
+    version); returns what both now hold, and the unfinished sessions it then marked
+    interrupted. Raises :class:`TargetNotEmptyError` or :class:`CopyError` (the target
+    unchanged)."""
     if source.version != target.version:
         raise RuntimeError(f"the source is at schema version {source.version} and the target "
                            f"at {target.version}")
 
-    def copy(w: Connection) -> Contents:
+    def copy(w: Connection) -> Copied:
         _check_schema(w, target.dialect, "target")
         filled = [t for t in COPY_ORDER
                   if w.execute(f"SELECT 1 FROM {t} LIMIT 1").fetchone() is not None]
@@ -143,5 +159,8 @@ def copy_database(source: Database, target: Database) -> Contents:
         if copied != expected:
             raise CopyMismatchError(f"the copy does not match its source (source {expected}, "
                                     f"target {copied}): nothing was written")
-        return copied
+        interrupted = interrupt_unfinished(
+            w, "unfinished when its console's database was moved (migrate-db)",
+            station=None, stationless=True, every_station=True)
+        return Copied(copied, interrupted)
     return target.write(copy, timeout=None)

@@ -52,7 +52,7 @@ class CustomRoutines:
              json_text.dump(source_columns), rate_hz, n_samples, duration_s,
              json_text.dump(angle_table), user_id, time.time())).fetchone()[0]))
 
-    def for_patient(self, patient_id: int, *, clinic_id: int | None = None
+    def for_patient(self, patient_id: int, *, clinic_id: int | None
                     ) -> list[CustomRoutine]:
         """A patient's custom routines, oldest first, without their tables (of clinic
         ``clinic_id`` only, when given)."""
@@ -64,7 +64,7 @@ class CustomRoutines:
             (patient_id, clinic_id, clinic_id)).fetchall())
         return [_routine(r, None) for r in rows]
 
-    def get(self, routine_id: int, *, clinic_id: int | None = None) -> CustomRoutine | None:
+    def get(self, routine_id: int, *, clinic_id: int | None) -> CustomRoutine | None:
         """The routine with its table (of clinic ``clinic_id`` only, when given)."""
         row = self.db.read(lambda c: c.execute(
             "SELECT id, clinic_id, patient_id, name, device, routine, source_format, "

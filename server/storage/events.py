@@ -37,7 +37,7 @@ class Events:
             fut.result(30.0)
 
     def for_session(self, session_id: int, after_id: int = 0, *,
-                    clinic_id: int | None = None) -> list[EventRow]:
+                    clinic_id: int | None) -> list[EventRow]:
         """The session's events after ``after_id``, oldest first (none for another
         clinic's session, with ``clinic_id``)."""
         rows = self.db.read(lambda c: c.execute(

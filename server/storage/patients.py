@@ -83,30 +83,36 @@ class Patients:
         return self.db.write(fn)
 
     def update(self, patient_id: int, code: str, name: str | None, profile: dict[str, Any],
-               user_id: int | None) -> int:
-        """Store a new version of the patient; returns its number."""
+               user_id: int | None, *, clinic_id: int) -> int:
+        """Store a new version of clinic ``clinic_id``'s patient; returns its number
+        (LookupError, nothing changed, for another clinic's or a missing patient)."""
         def fn(c: Connection) -> int:
             now = time.time()
             # The version counts up in the UPDATE itself: two stations changing the patient
             # at once on PostgreSQL get two versions (the row is locked), not one twice.
-            version = int(c.execute(
+            row = c.execute(
                 "UPDATE patients SET code = ?, name = ?, version = version + 1, profile = ?, "
-                "updated_at = ? WHERE id = ? RETURNING version",
-                (code, name, json_text.dump(profile), now, patient_id)).fetchone()[0])
+                "updated_at = ? WHERE id = ? AND clinic_id = ? RETURNING version",
+                (code, name, json_text.dump(profile), now, patient_id, clinic_id)).fetchone()
+            if row is None:
+                raise LookupError(f"no patient {patient_id} in clinic {clinic_id}")
+            version = int(row[0])
             c.execute("INSERT INTO patient_versions (patient_id, version, profile, changed_by, "
                       "changed_at) VALUES (?, ?, ?, ?, ?)",
                       (patient_id, version, json_text.dump(profile), user_id, now))
             return version
         return self.db.write(fn)
 
-    def archive(self, patient_id: int) -> None:
-        self.db.write(lambda c: c.execute(
-            "UPDATE patients SET archived = 1, updated_at = ? WHERE id = ?",
-            (time.time(), patient_id)))
+    def archive(self, patient_id: int, *, clinic_id: int) -> bool:
+        """Archive clinic ``clinic_id``'s patient (False, nothing changed, when it has none
+        with that id)."""
+        return bool(self.db.write(lambda c: c.execute(
+            "UPDATE patients SET archived = 1, updated_at = ? WHERE id = ? AND clinic_id = ?",
+            (time.time(), patient_id, clinic_id)).rowcount))
 
-    def get(self, patient_id: int, *, clinic_id: int | None = None) -> Patient | None:
-        """The patient (of clinic ``clinic_id`` only, when given: another clinic's is
-        None, as a missing one)."""
+    def get(self, patient_id: int, *, clinic_id: int | None) -> Patient | None:
+        """The patient (of clinic ``clinic_id`` only: another clinic's is None, as a missing
+        one; None only for the console's own work, never for a request)."""
         row = self.db.read(lambda c: c.execute(
             _BY_ID, (patient_id, clinic_id, clinic_id)).fetchone())
         return None if row is None else _patient(row)
@@ -131,8 +137,7 @@ class Patients:
             return [_patient(r) for r in rows], total
         return self.db.read(fn)
 
-    def versions(self, patient_id: int, *, clinic_id: int | None = None
-                 ) -> list[PatientVersion]:
+    def versions(self, patient_id: int, *, clinic_id: int | None) -> list[PatientVersion]:
         """Every version of the patient's profile (none for another clinic's patient, with
         ``clinic_id``)."""
         rows = self.db.read(lambda c: c.execute(

@@ -23,9 +23,13 @@ class Previews:
             (patient_id, config_hash, int(passed), json_text.dump(result), user_id,
              time.time())).fetchone()[0]))
 
-    def passing(self, patient_id: int, config_hash: str) -> int | None:
-        """The newest passing preview of this configuration for this patient (its id)."""
+    def passing(self, patient_id: int, config_hash: str, *, clinic_id: int | None
+                ) -> int | None:
+        """The newest passing preview of this configuration for this patient (its id; of
+        clinic ``clinic_id``'s patient only)."""
         row = self.db.read(lambda c: c.execute(
             "SELECT id FROM previews WHERE patient_id = ? AND config_hash = ? AND passed = 1 "
-            "ORDER BY id DESC LIMIT 1", (patient_id, config_hash)).fetchone())
+            "AND (CAST(? AS BIGINT) IS NULL OR patient_id IN "
+            "(SELECT id FROM patients WHERE clinic_id = ?)) ORDER BY id DESC LIMIT 1",
+            (patient_id, config_hash, clinic_id, clinic_id)).fetchone())
         return None if row is None else int(row[0])

@@ -44,7 +44,7 @@ class SampleChunks:
         return self.db.submit(fn)
 
     def chunks(self, session_id: int, leg: str | None = None, t0: float | None = None,
-               t1: float | None = None, *, clinic_id: int | None = None) -> list[ChunkRow]:
+               t1: float | None = None, *, clinic_id: int | None) -> list[ChunkRow]:
         """The session's chunks by leg and order (of one leg, and overlapping
         ``[t0, t1]``, when given; none for another clinic's session, with ``clinic_id``)."""
         rows = self.db.read(lambda c: c.execute(

@@ -120,6 +120,28 @@ def _changed(value: Any) -> tuple[bool, Any]:
     return (True, None) if value is KEEP else (False, value)
 
 
+def interrupt_unfinished(c: Connection, reason: str, *, station: str | None,
+                         stationless: bool, every_station: bool = False) -> list[int]:
+    """Mark the unfinished sessions of ``station`` (and those with no station, when
+    ``stationless``; of every station, when ``every_station``) ``interrupted`` at their last
+    known moment, each with an ``interrupted`` event saying ``reason``; returns their ids
+    (see :meth:`Sessions.mark_unfinished_interrupted`)."""
+    rows = c.execute(
+        "SELECT id, COALESCE(last_sample_at, (SELECT MAX(at) FROM events e WHERE "
+        "e.session_id = s.id), started_at, created_at) FROM sessions s "
+        "WHERE ended_at IS NULL AND status != 'failed' "
+        "AND (? OR station = ? OR (station IS NULL AND ?)) ORDER BY id",
+        (every_station, station, stationless)).fetchall()
+    now = time.time()
+    for sid, last in rows:
+        c.execute("UPDATE sessions SET status = 'interrupted', ended_at = ? WHERE id = ?",
+                  (last, sid))
+        c.execute("INSERT INTO events (session_id, at, kind, detail) VALUES "
+                  "(?, ?, 'interrupted', ?)", (sid, now, json_text.dump(
+                      {"reason": reason, "last_sample_at": last})))
+    return [int(r[0]) for r in rows]
+
+
 class Sessions:
     def __init__(self, db: Database) -> None:
         self.db = db
@@ -218,14 +240,16 @@ class Sessions:
 
     def set_therapist_notes(self, session_id: int, *, notes: str | Keep = KEEP,
                             pain_score: int | Keep | None = KEEP,
-                            comfort_score: int | Keep | None = KEEP) -> None:
-        """The therapist's notes and scores (the others :data:`KEEP` their value)."""
+                            comfort_score: int | Keep | None = KEEP, clinic_id: int) -> bool:
+        """The therapist's notes and scores (the others :data:`KEEP` their value) of clinic
+        ``clinic_id``'s session (False, nothing changed, when it has none with that id)."""
         params = (*_changed(notes), *_changed(pain_score), *_changed(comfort_score),
-                  session_id)
-        self.db.write(lambda c: c.execute(
+                  session_id, clinic_id)
+        return bool(self.db.write(lambda c: c.execute(
             "UPDATE sessions SET notes = CASE WHEN ? THEN notes ELSE ? END, "
             "pain_score = CASE WHEN ? THEN pain_score ELSE ? END, "
-            "comfort_score = CASE WHEN ? THEN comfort_score ELSE ? END WHERE id = ?", params))
+            "comfort_score = CASE WHEN ? THEN comfort_score ELSE ? END "
+            "WHERE id = ? AND clinic_id = ?", params).rowcount))
 
     def mark_unfinished_interrupted(self) -> list[int]:
         """At start: sessions this station's previous server left running are
@@ -245,23 +269,9 @@ class Sessions:
         at its last event, start or creation: when it was last known to run, not now. A
         ``failed`` start never ran and stays as it is."""
 
-        def fn(c: Connection) -> list[int]:
-            rows = c.execute(
-                "SELECT id, COALESCE(last_sample_at, (SELECT MAX(at) FROM events e WHERE "
-                "e.session_id = s.id), started_at, created_at) FROM sessions s "
-                "WHERE ended_at IS NULL AND status != 'failed' "
-                "AND (station = ? OR (station IS NULL AND ?))",
-                (self.station, self._claims_stationless)).fetchall()
-            now = time.time()
-            for sid, last in rows:
-                c.execute("UPDATE sessions SET status = 'interrupted', ended_at = ? "
-                          "WHERE id = ?", (last, sid))
-                c.execute("INSERT INTO events (session_id, at, kind, detail) VALUES "
-                          "(?, ?, 'interrupted', ?)", (sid, now, json_text.dump(
-                              {"reason": "the server stopped while the session ran",
-                               "last_sample_at": last})))
-            return [int(r[0]) for r in rows]
-        return self.db.write(fn)
+        return self.db.write(lambda c: interrupt_unfinished(
+            c, "the server stopped while the session ran", station=self.station,
+            stationless=self._claims_stationless))
 
     @property
     def _claims_stationless(self) -> bool:
@@ -270,7 +280,7 @@ class Sessions:
         return self.db.dialect.name == "sqlite" or self.station is None
 
     # -- reads ------------------------------------------------------------------------------
-    def get(self, session_id: int, *, clinic_id: int | None = None) -> SessionRow | None:
+    def get(self, session_id: int, *, clinic_id: int | None) -> SessionRow | None:
         """The session (of clinic ``clinic_id`` only, when given: another clinic's is
         None, as a missing one)."""
         row = self.db.read(lambda c: c.execute(

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import httpx
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
@@ -121,3 +122,38 @@ def live_server(data_dir: Path, env: dict[str, str] | None = None) -> Iterator[L
         yield server
     finally:
         server.stop()
+
+
+def station_server(tmp_path: Path, database_url: str, station: str, port: int | None = None
+                   ) -> tuple[LiveServer, str]:
+    """``exoconsole serve`` as ``station`` on ``database_url`` (``port``: a restart's)."""
+    port = port or free_port()
+    url = f"http://127.0.0.1:{port}"
+    env = {"EXO_DATABASE_URL": database_url, "EXO_STATION_ID": station,
+           "EXO_STATION_URL": url, "EXO_MAX_RUNNING_SESSIONS": "2",
+           **{f"EXO_{k.upper()}": str(v) for k, v in CHEAP_ARGON2.items()}}
+    return LiveServer(tmp_path / station, port=port, env=env), url
+
+
+def end_session(api: httpx.Client, sid: int, timeout: float = 60.0) -> None:
+    """Stop the session (a moving leg comes to rest first), then end it."""
+    assert api.post(f"/api/v1/sessions/{sid}/stop").status_code == 200
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        s = api.get(f"/api/v1/sessions/{sid}").raise_for_status().json()
+        if s["ended_at"] is not None:
+            return
+        if (s["live"] or {}).get("state") in ("idle", "faulted", "estopped"):
+            api.post(f"/api/v1/sessions/{sid}/stop")
+        time.sleep(0.2)
+    raise AssertionError(f"session {sid} did not end in {timeout} s")
+
+
+def recording(api: httpx.Client, sid: int, timeout: float = 30.0) -> dict[str, Any]:
+    """The session once its loop has recorded samples (it runs)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        s = api.get(f"/api/v1/sessions/{sid}").raise_for_status().json()
+        if (s["live"] or {}).get("samples_recorded", 0) > 0 or time.monotonic() > deadline:
+            return dict(s)
+        time.sleep(0.2)

@@ -8,7 +8,7 @@
 import { ApiError, get, liveSocketUrl, post } from "../api.js";
 import { LiveCharts } from "../charts.js";
 import { h } from "../dom.js";
-import { alarmLine, chartLegs, decayedWorst, jointNames, latenessText, liveMessageLine, progressText } from "../format.js";
+import { alarmLine, chartLegs, decayedWorst, jointNames, latenessText, liveMessageLine, progressText, relayedText } from "../format.js";
 import { PAGE_ID, estopHeartbeat, heartbeatSession, keptByThisTab, startHeartbeat, stopHeartbeat } from "../heartbeat.js";
 import { show, title } from "../components/page.js";
 import { claimControl, releaseControl, watchingBanner } from "../components/live-control.js";
@@ -50,6 +50,9 @@ export async function render(root, { id }) {
   // Whether this page controls the session: null while it asks the server (then its
   // controls are shown, disabled), true, or false (it watches).
   let controlling = null;
+  // The station that runs this session when it is another one (its live socket is relayed
+  // from there to watch; its controls and E-STOP are on that station): null otherwise.
+  let relayed = null;
   const send = async (command) => {
     commandError.hidden = true;
     try {
@@ -122,7 +125,8 @@ export async function render(root, { id }) {
     const ends = NOT_MOVING.includes(view.state);
     stop.textContent = ends ? "End session" : "Stop";
     able(stop, blocked || (view.state === "lead_out" ? "already ramping down to rest" : ""));
-    for (const b of controlButtons) b.hidden = Boolean(watching);
+    for (const b of controlButtons) b.hidden = Boolean(watching || relayed);
+    estop.hidden = Boolean(relayed);
   };
   const showProgress = (doc) => {
     if (doc) view.progress = doc;
@@ -185,6 +189,7 @@ export async function render(root, { id }) {
   window.addEventListener("beforeunload", onBeforeUnload);
   window.addEventListener("pagehide", onPageHide);
   const banner = watchingBanner(() => takeControl(true));
+  const relayedNote = h("p", { id: "relayed", class: "watching", role: "status", hidden: true });
   const controls = h("div", { class: "controls", role: "toolbar", "aria-label": "Session controls" }, estop, ...controlButtons,
     h("a", { class: "button", href: `#/sessions/${id}` }, "Summary"));
   const view3d = h("iframe", { id: "view3d", title: "3D view: measured leg (solid) and desired pose (ghost)", src: `/viewer/live-${id}/` });
@@ -195,7 +200,7 @@ export async function render(root, { id }) {
     h("dl", { class: "facts status-line" }, h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Progress"), h("dd", {}, progress),
       h("dt", {}, "Time left"), h("dd", {}, timeLeft), h("dt", {}, "Loop timing"), h("dd", {}, health)),
     latestAlarm);
-  show(root, head, banner.element, commandError, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
+  show(root, head, banner.element, relayedNote, commandError, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
     s.bilateral_note ? h("p", { class: "hint" }, s.bilateral_note) : null,
     recovery.element,
     h("div", { class: "live-grid" }, h("div", { class: "view" }, view3d), charts.element),
@@ -264,11 +269,23 @@ export async function render(root, { id }) {
       }
       return;
     }
+    if (msg.type === "relayed") {
+      relayed = msg;
+      Object.assign(view, { ended: false });
+      relayedNote.textContent = relayedText(msg);
+      relayedNote.hidden = false;
+      // No 3D view here (it draws that station's loop): the charts take the page's width.
+      view3d.closest(".live-grid").classList.add("without-view");
+      view3d.closest(".view").hidden = true;
+      charts.fit();
+      redraw();
+      return;
+    }
     if (msg.type === "state") {
       Object.assign(view, msg);
       setState(msg.state);
       if (beatWhenStopped && controlling && !MOVING.includes(msg.state)) beat();
-      if (!controlling && !view.ended && msg.controlled === false) banner.show("No page sends its heartbeat now: take over to control it here.");
+      if (!controlling && !relayed && !view.ended && msg.controlled === false) banner.show("No page sends its heartbeat now: take over to control it here.");
       redraw();
     }
     // The loop has exited: nothing is left to keep alive, and the leg's torque is off.

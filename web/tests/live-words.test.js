@@ -2,7 +2,7 @@
 // (format.js): what a therapist reads after an E-STOP, a fault or a reload.
 import assert from "node:assert/strict";
 import { test } from "node:test";
-import { alarmLine, legAfterStop, progressText, stopSentence } from "../format.js";
+import { alarmLine, legAfterStop, progressText, relayedText, stopSentence } from "../format.js";
 
 test("a stop in words: what, which joint, when into the session", () => {
   assert.equal(stopSentence("estop_command", null, 12.44), "E-STOP pressed at 12.4 s");
@@ -51,4 +51,11 @@ test("the alarm history: each event stamped with its own session time", () => {
     { text: "15.00 s · start refused: the leg is moving", error: true });
   assert.deepEqual(alarmLine({ kind: "state", t: 2, detail: { state: "lead_in" } }), { text: "2.00 s · state: lead-in", error: false });
   assert.deepEqual(alarmLine({ kind: "ready", t: null, detail: {} }), { text: "ready", error: false });
+});
+
+test("a session another station runs, watched from here, says where it runs and that its controls are there", () => {
+  assert.equal(relayedText({ station: "ward-a", station_url: "http://ward-a:8000" }),
+    "Watching from here — this session runs on station ward-a (http://ward-a:8000). Its controls, its E-STOP and its 3D view are on that station.");
+  assert.equal(relayedText({ station: "ward-a", station_url: null }),
+    "Watching from here — this session runs on station ward-a. Its controls, its E-STOP and its 3D view are on that station.");
 });

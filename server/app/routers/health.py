@@ -25,5 +25,5 @@ class Health(BaseModel):
 @router.get("/health")
 async def health(console: ConsoleDep) -> Health:
     return Health(status="ok", version=version("exoconsole"),
-                  schema_version=console.db.version, setup_needed=console.needs_setup,
+                  schema_version=console.db.version, setup_needed=console.still_needs_setup(),
                   running_sessions=len(console.sessions), notice=RESEARCH_NOTICE)

@@ -40,6 +40,7 @@ from pydantic import BaseModel, Field
 from exocore.runtime.states import Command
 from server.app.access import (
     POLICY_VIOLATION,
+    SESSION_COOKIE,
     ConsoleDep,
     UserDep,
     accept_session_socket,
@@ -52,10 +53,10 @@ from server.app.core.errors import answers
 from server.app.core.ids import MAX_ROWID, SessionId
 from server.app.core.schemas import CommandOut
 from server.app.routers.sessions import _command
+from server.app.services import station_relay
 from server.app.services.live_sessions import LiveSession, NotControllerError, SessionEndedError
+from server.app.services.station_relay import OTHER_STATION
 
-#: The close code for a session another station runs (4000-4999 are the application's).
-OTHER_STATION = 4410
 router = APIRouter(tags=["live"])
 
 
@@ -89,7 +90,12 @@ async def live(ws: WebSocket, session_id: int) -> None:
     console.storage.accounts.audit(who.user_id, "watch", "session", session_id)
     elsewhere = other_station_refusal(console, row)
     if elsewhere is not None:
-        # Its samples are in that station's loop: watch it there (closed with the reason).
+        # Its samples are in that station's loop: relayed from there, to watch.
+        if row.station_url and row.station_url.rstrip("/") != (
+                console.settings.station_address or "").rstrip("/"):
+            await station_relay.relay_live(ws, row, station_relay.credentials(
+                ws, SESSION_COOKIE))
+            return
         await ws.send_text(json.dumps({"type": "elsewhere", "station": row.station,
                                        "station_url": row.station_url,
                                        "message": elsewhere}))

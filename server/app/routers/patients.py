@@ -74,7 +74,7 @@ def update_patient(patient_id: PatientId, body: PatientIn, who: UserDep,
     old = row.profile
     profile = body.model_dump(mode="json")
     version = console.storage.patients.update(patient_id, body.code, body.name, profile,
-                                              who.user_id)
+                                              who.user_id, clinic_id=who.clinic_id)
     changed = sorted(k for k in profile if profile[k] != old.get(k))
     console.storage.accounts.audit(who.user_id, "update", "patient", patient_id,
                                    {"version": version, "changed": changed,
@@ -85,7 +85,7 @@ def update_patient(patient_id: PatientId, body: PatientIn, who: UserDep,
 @router.post("/{patient_id}/archive", responses=answers(404))
 def archive_patient(patient_id: PatientId, who: UserDep, console: ConsoleDep) -> PatientOut:
     patient_for(console, who, patient_id)
-    console.storage.patients.archive(patient_id)
+    console.storage.patients.archive(patient_id, clinic_id=who.clinic_id)
     console.storage.accounts.audit(who.user_id, "archive", "patient", patient_id)
     return patient_out(patient_for(console, who, patient_id))
 
@@ -95,7 +95,8 @@ def patient_versions(patient_id: PatientId, who: UserDep, console: ConsoleDep
                      ) -> list[PatientVersion]:
     patient_for(console, who, patient_id)
     console.storage.accounts.audit(who.user_id, "read_versions", "patient", patient_id)
-    return [PatientVersion(**asdict(v)) for v in console.storage.patients.versions(patient_id)]
+    return [PatientVersion(**asdict(v)) for v in
+            console.storage.patients.versions(patient_id, clinic_id=who.clinic_id)]
 
 
 @router.get("/{patient_id}/progress", responses=answers(404))

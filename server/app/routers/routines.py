@@ -72,7 +72,7 @@ def _validate(console: Console, patient: Patient, body: bytes,
 def _routine_for(console: Console, who: Principal, patient_id: int, routine_id: int
                  ) -> CustomRoutine:
     patient_for(console, who, patient_id)
-    row = console.storage.custom_routines.get(routine_id)
+    row = console.storage.custom_routines.get(routine_id, clinic_id=who.clinic_id)
     if row is None or row.patient_id != patient_id:
         raise HTTPException(status.HTTP_404_NOT_FOUND,
                             f"no custom routine {routine_id} for patient {patient_id}")
@@ -118,7 +118,7 @@ async def upload_routine(
     console.storage.accounts.audit(who.user_id, "create", "custom_routine", rid,
                                    {"patient_id": patient_id, "n_samples": len(t),
                                     "legs": "both" if parsed.two_legs else "one"})
-    row = console.storage.custom_routines.get(rid)
+    row = console.storage.custom_routines.get(rid, clinic_id=who.clinic_id)
     assert row is not None
     return cr.describe(row)
 
@@ -126,7 +126,7 @@ async def upload_routine(
 @router.get("/{patient_id}/routines", responses=answers(404))
 def list_routines(patient_id: PatientId, who: UserDep, console: ConsoleDep) -> dict[str, Any]:
     patient_for(console, who, patient_id)
-    rows = console.storage.custom_routines.for_patient(patient_id)
+    rows = console.storage.custom_routines.for_patient(patient_id, clinic_id=who.clinic_id)
     console.storage.accounts.audit(who.user_id, "list", "custom_routine", None,
                                    {"patient_id": patient_id, "ids": [r.id for r in rows]})
     return {"items": [cr.describe(r) for r in rows]}
@@ -146,8 +146,8 @@ def custom_routine_for(console: Console, who: Principal, patient_id: int,
     ``custom_routine_id`` when it is not this patient's."""
     if routine_id is None:
         return None
-    row = console.storage.custom_routines.get(routine_id)
-    if row is None or row.patient_id != patient_id or row.clinic_id != who.clinic_id:
+    row = console.storage.custom_routines.get(routine_id, clinic_id=who.clinic_id)
+    if row is None or row.patient_id != patient_id:
         raise unprocessable(["body", "custom_routine_id"],
                             f"no custom routine {routine_id} for patient {patient_id}")
     return row

@@ -158,7 +158,8 @@ async def preview_session(body: SessionIn, who: UserDep, console: ConsoleDep) ->
                         503: {"model": ErrorOut, "description": "the loop could not start"}})
 def create_session(body: SessionIn, who: UserDep, console: ConsoleDep) -> SessionRecordOut:
     patient, planned = _plan(console, who, body)
-    preview_id = console.storage.previews.passing(patient.id, planned.config_hash)
+    preview_id = console.storage.previews.passing(patient.id, planned.config_hash,
+                                                  clinic_id=who.clinic_id)
     if planned.device != "sim" and preview_id is None:
         raise unprocessable(["body", "device"], "a hardware start needs a passing preview of "
                             "this exact configuration (POST /api/v1/sessions/preview)",
@@ -235,7 +236,7 @@ def update_session(session_id: SessionId, body: SessionPatch, who: UserDep,
         console.storage.sessions.set_therapist_notes(
             session_id, notes=values.get("notes", KEEP),
             pain_score=values.get("pain_score", KEEP),
-            comfort_score=values.get("comfort_score", KEEP))
+            comfort_score=values.get("comfort_score", KEEP), clinic_id=who.clinic_id)
     console.storage.accounts.audit(who.user_id, "update", "session", session_id,
                                    {"fields": sorted(values)})
     return session_out(session_for(console, who, session_id), console)
@@ -295,7 +296,8 @@ def add_marker(session_id: SessionId, body: MarkerIn, who: UserDep, console: Con
     console.storage.events.add(session_id, "marker", {"label": body.label}, t=t,
                                user_id=who.user_id)
     console.storage.accounts.audit(who.user_id, "marker", "session", session_id)
-    return EventOut(**asdict(console.storage.events.for_session(session_id)[-1]))
+    return EventOut(**asdict(console.storage.events.for_session(
+        session_id, clinic_id=who.clinic_id)[-1]))
 
 
 @router.get("/{session_id}/events", responses=answers(404))
@@ -304,7 +306,8 @@ def events(session_id: SessionId, who: UserDep, console: ConsoleDep,
     session_for(console, who, session_id)
     console.storage.accounts.audit(who.user_id, "read_events", "session", session_id)
     return [EventOut(**asdict(e))
-            for e in console.storage.events.for_session(session_id, after_id)]
+            for e in console.storage.events.for_session(session_id, after_id,
+                                                        clinic_id=who.clinic_id)]
 
 
 def _server_timing(began: float) -> str:
@@ -342,7 +345,8 @@ def samples(session_id: SessionId, who: UserDep, console: ConsoleDep,
             raise unprocessable(["query", "format"], f"format={format_} is the whole "
                                 "recording as stored: no t0, t1 or every")
         began = time.perf_counter()
-        rows = console.storage.samples.chunks(session_id, None, None, None)
+        rows = console.storage.samples.chunks(session_id, None, None, None,
+                                              clinic_id=who.clinic_id)
         frames = exports.chunk_frames(rows, format_)
 
         async def send() -> AsyncIterator[bytes]:
@@ -355,11 +359,12 @@ def samples(session_id: SessionId, who: UserDep, console: ConsoleDep,
             "Server-Timing": _server_timing(began)})
     if format_ == "binary" and t0 is None and t1 is None and every == 1:
         began = time.perf_counter()
-        body, headers = exports.binary_samples(recordings.read_raw(console.storage.samples,
-                                                                   session_id))
+        body, headers = exports.binary_samples(recordings.read_raw(
+            console.storage.samples, session_id, clinic_id=who.clinic_id))
         return Response(body, media_type="application/octet-stream",
                         headers={**headers, "Server-Timing": _server_timing(began)})
-    legs = recordings.read_samples(console.storage.samples, session_id, None, t0, t1, every)
+    legs = recordings.read_samples(console.storage.samples, session_id, None, t0, t1, every,
+                                   clinic_id=who.clinic_id)
     if format_ == "binary":
         body, headers = exports.binary_samples(legs)
         return Response(body, media_type="application/octet-stream", headers=headers)
@@ -386,8 +391,9 @@ def export(session_id: SessionId, kind: Literal["csv", "mcap", "mot", "bundle", 
            who: UserDep, console: ConsoleDep) -> Response:
     row = recordings.with_loop_health(console.storage, session_for(console, who, session_id))
     patient = patient_for(console, who, row.patient_id)
-    legs = recordings.read_samples(console.storage.samples, session_id)
-    events_ = console.storage.events.for_session(session_id)
+    legs = recordings.read_samples(console.storage.samples, session_id,
+                                   clinic_id=who.clinic_id)
+    events_ = console.storage.events.for_session(session_id, clinic_id=who.clinic_id)
     console.storage.accounts.audit(who.user_id, f"export_{kind}", "session", session_id)
     body, media, suffix = exports.export(kind, row, patient, legs, events_)
     name = f"session-{session_id}.{suffix}"

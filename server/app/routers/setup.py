@@ -16,13 +16,13 @@ router = APIRouter(prefix="/api/v1/setup", tags=["setup"])
 
 @router.get("")
 def setup_status(console: ConsoleDep) -> SetupStatus:
-    return SetupStatus(needed=console.needs_setup, notice=RESEARCH_NOTICE)
+    return SetupStatus(needed=console.still_needs_setup(), notice=RESEARCH_NOTICE)
 
 
 @router.post("", status_code=201, responses=answers(
     403, 409, 413, _403="wrong setup token", _409="setup has already been done"))
 def setup(body: SetupIn, console: ConsoleDep) -> Me:
-    token = console.setup_token
+    token = console.setup_token if console.still_needs_setup() else None
     if token is None:
         raise HTTPException(status.HTTP_409_CONFLICT, "setup has already been done")
     if not hmac.compare_digest(body.token, token):

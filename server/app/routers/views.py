@@ -30,6 +30,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -209,8 +210,7 @@ def _clinic_may_watch(console: Console, conn: HTTPConnection, view_id: str,
         session_id = live_session_id(view_id)
         if session_id is None:
             return False
-        row = console.storage.sessions.get(session_id)
-        return row is not None and row.clinic_id == who.clinic_id
+        return console.storage.sessions.get(session_id, clinic_id=who.clinic_id) is not None
     replay = views.replays.get(view_id)
     return replay is not None and replay.clinic_id == who.clinic_id
 
@@ -241,7 +241,10 @@ async def _open_live(request: HTTPConnection, view_id: str) -> SessionScene | No
     session_id = live_session_id(view_id)
     if session_id is None or console.sessions.get(session_id) is None:
         return None
-    row = await run_in_threadpool(console.storage.sessions.get, session_id)
+    # The view's own row, for its scene: who may watch it is checked per connection
+    # (:func:`_clinic_may_watch`, scoped by the watcher's clinic).
+    row = await run_in_threadpool(partial(console.storage.sessions.get, session_id,
+                                          clinic_id=None))
     if row is None:
         return None
     scene = await run_in_threadpool(_scene_for, row)
@@ -367,7 +370,8 @@ class SeekIn(BaseModel):
 def _load_replay(console: Console, row: SessionRow, clinic_id: int) -> _Replay:
     every = max(1, round(float(row.rate_hz or 1000.0) / REPLAY_RATE_HZ))
     legs = {leg: recordings.decimate(arr, every) for leg, arr in
-            recordings.read_samples(console.storage.samples, row.id).items()}
+            recordings.read_samples(console.storage.samples, row.id,
+                                    clinic_id=clinic_id).items()}
     legs = {leg: arr for leg, arr in legs.items() if arr.size}
     if not legs:
         raise HTTPException(status_code=409, detail=f"session {row.id} has no samples")

@@ -221,7 +221,7 @@ def rom_reached(storage: Storage, row: SessionRow) -> tuple[dict[str, tuple[floa
                                                               str]:
     """``{prefix + joint: (min, max)}`` clinical radians over the exercise, from the
     recording (or the stored metrics when there is none), and where it came from."""
-    legs = recordings.read_samples(storage.samples, row.id)
+    legs = recordings.read_samples(storage.samples, row.id, clinic_id=row.clinic_id)
     if not legs or "session" not in row.config:
         stored = ((row.metrics or {}).get("rom_reached") or {})
         return {k: (float(v["min"]), float(v["max"])) for k, v in stored.items()}, \
@@ -487,8 +487,8 @@ def technical_details(row: SessionRow) -> dict[str, Any]:
 def session_report(storage: Storage, row: SessionRow, patient: Patient,
                    catalogue: Catalogue | None) -> dict[str, Any]:
     """The session's clinical report (module docstring), JSON-ready."""
-    samples = recordings.read_samples(storage.samples, row.id)
-    events = storage.events.for_session(row.id)
+    samples = recordings.read_samples(storage.samples, row.id, clinic_id=row.clinic_id)
+    events = storage.events.for_session(row.id, clinic_id=row.clinic_id)
     plan = routine_plan(row.config, catalogue) if "session" in row.config else None
     before = previous_session(storage, row)
     previous, previous_source = rom_reached(storage, before) if before else ({}, None)

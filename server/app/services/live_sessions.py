@@ -713,7 +713,9 @@ class LiveSession:
         with contextlib.suppress(Exception):
             self.process.close(timeout=5.0)
         try:
-            samples = recordings.read_samples(self.storage.samples, self.session_id)
+            # This server's own running session, recorded by it: no request's clinic.
+            samples = recordings.read_samples(self.storage.samples, self.session_id,
+                                              clinic_id=None)
         except Exception:  # pragma: no cover - reported below as no samples
             logger.exception("session %d: could not read the recording back", self.session_id)
             samples = {}

@@ -36,12 +36,12 @@ ANGLE_CHANNELS = ("q", "q_ref")
 
 def read_samples(samples: SampleChunks, session_id: int, leg: str | None = None,
                  t0: float | None = None, t1: float | None = None,
-                 every: int = 1) -> dict[str, np.ndarray]:
+                 every: int = 1, *, clinic_id: int | None) -> dict[str, np.ndarray]:
     """Every stored sample of each leg (in ``[t0, t1]`` when given; every ``every``-th
     period, see :func:`decimate`), by leg. Decimated chunk by chunk, so a decimated read
     never joins the whole recording; at full rate every chunk is decoded into its place in
     one array (:func:`server.storage.decode_chunks_into`)."""
-    rows = samples.chunks(session_id, leg, t0, t1)
+    rows = samples.chunks(session_id, leg, t0, t1, clinic_id=clinic_id)
     if every <= 1:
         by_leg = decode_chunks_into(rows)
     else:
@@ -61,11 +61,13 @@ def read_samples(samples: SampleChunks, session_id: int, leg: str | None = None,
     return out
 
 
-def read_raw(samples: SampleChunks, session_id: int) -> dict[str, np.ndarray]:
+def read_raw(samples: SampleChunks, session_id: int, *, clinic_id: int | None
+             ) -> dict[str, np.ndarray]:
     """Every stored sample record of each leg, the legs consecutive slices of one array
     (:func:`server.storage.decode_chunks_into`): the fastest way to hand a whole recording
     to a client, whose body is that array's memory as it is."""
-    return decode_chunks_into(samples.chunks(session_id, None, None, None))
+    return decode_chunks_into(samples.chunks(session_id, None, None, None,
+                                             clinic_id=clinic_id))
 
 
 def decimate(samples: np.ndarray, every: int) -> np.ndarray:
@@ -153,7 +155,8 @@ def with_loop_health(storage: Storage, row: SessionRow) -> SessionRow:
             or row.status not in FINAL_STATUSES:
         return row
     try:
-        doc = loop_health_document(row.outcome, read_samples(storage.samples, row.id))
+        doc = loop_health_document(row.outcome, read_samples(storage.samples, row.id,
+                                                                 clinic_id=row.clinic_id))
     except Exception:  # a recording that cannot be read must not hide the session
         logger.exception("session %d: loop health could not be computed", row.id)
         return row

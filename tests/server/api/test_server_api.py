@@ -316,7 +316,7 @@ def test_preview_lists_the_limits_it_would_violate(world: dict[str, Any]) -> Non
     assert torque[0]["value"] > 2.0
     # The verdict is the core's preview_limits on the exact planned configuration: the same
     # violations, values and limits (not a second opinion of the server's).
-    patient = world["app"].state.console.storage.patients.get(pid)
+    patient = world["app"].state.console.storage.patients.get(pid, clinic_id=None)
     assert patient is not None
     profile = patient.profile
     planned = plan_session(profile, {"routine": "acl", "duration_s": 5.0})
@@ -473,19 +473,19 @@ def test_a_restart_ends_every_session_left_unended_as_interrupted(tmp_path: Path
             c.executemany("UPDATE sessions SET status = ?, ended_at = NULL WHERE id = ?",
                           [("running", running), ("failed", failed)])
         storage.db.write(unend)
-        before = storage.sessions.get(done)
+        before = storage.sessions.get(done, clinic_id=None)
     again = build_app(tmp_path)
     with TestClient(again):
         storage = again.state.console.storage
         assert sorted(again.state.console.interrupted_at_start) == sorted([latched, running])
-        row = storage.sessions.get(latched)
+        row = storage.sessions.get(latched, clinic_id=None)
         assert row is not None
         assert (row.status, row.fault, row.stop_category) == ("interrupted", "overrun", "1")
         assert row.ended_at is not None
-        assert storage.events.for_session(latched)[-1].kind == "interrupted"
-        assert storage.sessions.get(running).status == "interrupted"
-        assert storage.sessions.get(failed).status == "failed"
-        assert storage.sessions.get(done) == before
+        assert storage.events.for_session(latched, clinic_id=None)[-1].kind == "interrupted"
+        assert storage.sessions.get(running, clinic_id=None).status == "interrupted"
+        assert storage.sessions.get(failed, clinic_id=None).status == "failed"
+        assert storage.sessions.get(done, clinic_id=None) == before
 
 
 def test_a_failed_migration_leaves_the_previous_version(tmp_path: Path) -> None:

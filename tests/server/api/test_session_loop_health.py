@@ -133,6 +133,6 @@ def test_an_interrupted_session_gets_its_health_from_its_recording(tmp_path: Pat
         assert listed[sid]["status"] == "interrupted"
         assert health is not None and health["partial"] is True
         assert health["missed_deadlines"] is None and health["periods_run"] > 1000
-        stored = again.state.console.storage.sessions.get(sid)
+        stored = again.state.console.storage.sessions.get(sid, clinic_id=None)
         assert stored is not None and stored.loop_health == health  # computed once, kept
         assert t.get(f"/api/v1/sessions/{sid}", headers=th).json()["loop_health"] == health

@@ -157,6 +157,52 @@ def test_the_copy_comes_back_into_sqlite_unchanged(
     assert _sqlite_facts(back) == _sqlite_facts(demo_sqlite)
 
 
+def test_a_crashed_consoles_unfinished_sessions_arrive_interrupted(
+        demo_sqlite: Path, postgres_url: str, capsys: pytest.CaptureFixture[str]  # noqa: F811
+        ) -> None:
+    """A console killed while its sessions ran, its database moved before it started again:
+    in the clinic's database nothing would ever end those sessions (their station may
+    never start again), so the copy ends them, when they were last known to run; the source
+    is left as it was."""
+    conn = sqlite3.connect(demo_sqlite)
+    first, second = (r[0] for r in conn.execute(
+        "SELECT id FROM sessions ORDER BY id LIMIT 2"))
+    conn.execute("UPDATE sessions SET status = 'running', ended_at = NULL, station = NULL "
+                 "WHERE id = ?", (first,))
+    conn.execute("UPDATE sessions SET status = 'faulted', ended_at = NULL, "
+                 "station = 'ward-x' WHERE id = ?", (second,))
+    conn.commit()
+    # When each was last known to run: its last stored sample, else its last event.
+    last = dict(conn.execute(
+        "SELECT id, COALESCE(last_sample_at, (SELECT MAX(at) FROM events e WHERE "
+        "e.session_id = s.id)) FROM sessions s WHERE id IN (?, ?)", (first, second)
+        ).fetchall())
+    assert all(v is not None for v in last.values())
+    conn.close()
+    before = _sqlite_facts(demo_sqlite)
+    code, report, err = _migrate(capsys, f"sqlite:///{demo_sqlite}", postgres_url)
+    assert code == 0, err
+    assert report is not None and report["interrupted_sessions"] == [first, second]
+    db = Database(postgres_url)
+    try:
+        rows = db.read(lambda c: c.execute(
+            "SELECT id, status, ended_at FROM sessions WHERE ended_at IS NULL OR id IN (?, ?) "
+            "ORDER BY id", (first, second)).fetchall())
+        assert [tuple(r) for r in rows] == [(first, "interrupted", last[first]),
+                                            (second, "interrupted", last[second])]
+        events = db.read(lambda c: c.execute(
+            "SELECT session_id, detail FROM events WHERE kind = 'interrupted' ORDER BY id"
+            ).fetchall())
+        assert [e[0] for e in events] == [first, second]
+        assert all("migrate-db" in json.loads(e[1])["reason"] for e in events)
+    finally:
+        db.close()
+    assert _sqlite_facts(demo_sqlite) == before  # the source is not touched
+    conn = sqlite3.connect(demo_sqlite)
+    assert conn.execute("SELECT COUNT(*) FROM sessions WHERE ended_at IS NULL").fetchone() == (2,)
+    conn.close()
+
+
 def test_bad_arguments_name_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                      ) -> None:
     assert main(["migrate-db", "--from", str(tmp_path / "none.sqlite3"),

@@ -65,7 +65,7 @@ def test_migration_5_adds_the_loop_health_column_and_keeps_the_rows(database_url
     try:
         assert db.version >= 5 and db.integrity_check() == "ok"
         assert _column_types(db, "sessions")["loop_health"] == "TEXT"
-        row = Storage.over(db).sessions.get(1)
+        row = Storage.over(db).sessions.get(1, clinic_id=None)
         assert row is not None
         assert (row.status, row.outcome, row.loop_health) == ("finished", {"periods": 10},
                                                               None)
@@ -80,17 +80,17 @@ def test_the_end_writes_the_health_and_a_later_fill_never_replaces_it(
     try:
         sessions = Storage.over(db).sessions
         sessions.set_loop_health(1, {**GOOD, "partial": True})  # none stored: written
-        row = sessions.get(1)
+        row = sessions.get(1, clinic_id=None)
         assert row is not None and row.loop_health == {**GOOD, "partial": True}
         poor = {**GOOD, "verdict": "poor", "poor": True, "missed_deadlines": 3,
                 "reasons": ["3 missed deadlines"]}
         sessions.end(1, status="faulted", ended_at=1.7e9 + 20, fault="overrun",
                      fault_message=None, stop_category="1", skipped_periods=0,
                      outcome={"periods": 20}, metrics=None, loop_health=poor)
-        row = sessions.get(1)
+        row = sessions.get(1, clinic_id=None)
         assert row is not None and row.loop_health == poor
         sessions.set_loop_health(1, GOOD)  # one is stored: kept
-        row = sessions.get(1)
+        row = sessions.get(1, clinic_id=None)
         assert row is not None and row.loop_health == poor
         listed, total = sessions.page(1, None, None, 0, 10)
         assert total == 1 and listed[0].loop_health == poor

@@ -6,6 +6,7 @@ everything, case-insensitive search, versions counting up, chunks byte for byte)
 from __future__ import annotations
 
 import hashlib
+import inspect
 import threading
 
 import numpy as np
@@ -101,12 +102,12 @@ def test_patients_versions_search_and_clinic_scope(storage: Storage) -> None:
     p.create(north, "GAIT_02", None, {"mass": 80.0}, root)
     p.create(north, "GAITX02", "Bo", {}, root)
     p.create(south, "ACL-01", "Other clinic", {}, None)
-    assert p.update(a, "ACL-01", "Ann Example", {"mass": 71.5}, root) == 2
-    assert p.update(a, "ACL-1", "Ann", {"mass": 72.0}, None) == 3
-    row = p.get(a)
+    assert p.update(a, "ACL-01", "Ann Example", {"mass": 71.5}, root, clinic_id=north) == 2
+    assert p.update(a, "ACL-1", "Ann", {"mass": 72.0}, None, clinic_id=north) == 3
+    row = p.get(a, clinic_id=north)
     assert row is not None and (row.code, row.version, row.profile) == ("ACL-1", 3,
                                                                         {"mass": 72.0})
-    assert [(v.version, v.profile["mass"]) for v in p.versions(a)] == [
+    assert [(v.version, v.profile["mass"]) for v in p.versions(a, clinic_id=None)] == [
         (1, 70.0), (2, 71.5), (3, 72.0)]
     page, total = p.page(north, None, 0, 10, archived=False)
     assert total == 3 and [x.code for x in page] == ["ACL-1", "GAITX02", "GAIT_02"]
@@ -118,7 +119,7 @@ def test_patients_versions_search_and_clinic_scope(storage: Storage) -> None:
     assert total == 3 and [x.code for x in page] == ["GAITX02"]
     assert p.code_taken(north, "GAIT_02", None)
     assert not p.code_taken(north, "ACL-1", a) and p.code_taken(north, "ACL-1", None)
-    p.archive(a)
+    p.archive(a, clinic_id=north)
     assert p.page(north, None, 0, 10, archived=True)[1] == 1
     assert p.page(south, None, 0, 10, archived=False)[1] == 1
     with pytest.raises(IntegrityError):
@@ -140,15 +141,15 @@ def test_sessions_live_state_keeps_what_it_is_not_given(storage: Storage) -> Non
     s.record_live_state(sid, status="faulted", fault="overrun").result(10)
     s.record_live_state(sid, fault_message="late by 3 ms", stop_category="1").result(10)
     s.record_live_state(sid, fault=None).result(10)  # None is a value: written as NULL
-    row = s.get(sid)
+    row = s.get(sid, clinic_id=None)
     assert row is not None
     assert (row.status, row.fault, row.fault_message, row.stop_category) == (
         "faulted", None, "late by 3 ms", "1")
     assert row.internal_names == ["e", "i"] and row.started_at == 101.0
     assert row.config == {"gain": 1.5, "nan": None}
-    s.set_therapist_notes(sid, pain_score=3)
-    s.set_therapist_notes(sid, notes="fine")
-    row = s.get(sid)
+    s.set_therapist_notes(sid, pain_score=3, clinic_id=north)
+    s.set_therapist_notes(sid, notes="fine", clinic_id=north)
+    row = s.get(sid, clinic_id=None)
     assert row is not None and (row.notes, row.pain_score, row.comfort_score) == (
         "fine", 3, None)
 
@@ -189,16 +190,16 @@ def test_chunks_round_trip_byte_for_byte_and_move_last_sample_forward(storage: S
                     ("right", 2)], blobs, at, strict=True)]
     for fut in futures:
         fut.result(30)
-    rows = storage.samples.chunks(sid)
+    rows = storage.samples.chunks(sid, clinic_id=None)
     assert [(r.leg, r.seq) for r in rows] == [("left", 0), ("left", 1), ("left", 2),
                                              ("right", 0), ("right", 1), ("right", 2)]
     assert [hashlib.sha256(r.data).hexdigest() for r in rows] == [
         hashlib.sha256(b).hexdigest() for b in blobs]
     assert all(type(r.data) is bytes for r in rows)
-    assert [(r.leg, r.seq) for r in storage.samples.chunks(sid, "right", 0.5, 1.5)] == [
-        ("right", 0), ("right", 1)]
-    assert len(storage.samples.chunks(sid, None, 2.0, None)) == 2
-    row = storage.sessions.get(sid)
+    picked = storage.samples.chunks(sid, "right", 0.5, 1.5, clinic_id=None)
+    assert [(r.leg, r.seq) for r in picked] == [("right", 0), ("right", 1)]
+    assert len(storage.samples.chunks(sid, None, 2.0, None, clinic_id=None)) == 2
+    row = storage.sessions.get(sid, clinic_id=None)
     assert row is not None and row.last_sample_at == 24.0
     with pytest.raises(IntegrityError):
         storage.samples.add_chunk(sid, "left", 1, 0.0, 1.0, 1, "codec", b"x").result(10)
@@ -216,35 +217,35 @@ def test_an_unfinished_session_is_interrupted_at_its_last_sample(storage: Storag
     ended = _session(storage, north, pid, created_at=8.0, status="finished", ended_at=9.0)
     assert sorted(storage.sessions.mark_unfinished_interrupted()) == [with_samples,
                                                                       with_event]
-    first = storage.sessions.get(with_samples)
+    first = storage.sessions.get(with_samples, clinic_id=None)
     assert first is not None and (first.status, first.ended_at) == ("interrupted", 42.25)
-    second = storage.sessions.get(with_event)
-    events = storage.events.for_session(with_event)
+    second = storage.sessions.get(with_event, clinic_id=None)
+    events = storage.events.for_session(with_event, clinic_id=None)
     assert second is not None and second.ended_at == events[0].at
     assert [e.kind for e in events] == ["fault", "interrupted"]
-    assert storage.events.for_session(with_event, after_id=events[0].id)[0].kind == (
-        "interrupted")
+    after = storage.events.for_session(with_event, after_id=events[0].id, clinic_id=None)
+    assert after[0].kind == "interrupted"
     for sid, status in ((failed, "failed"), (ended, "finished")):
-        row = storage.sessions.get(sid)
+        row = storage.sessions.get(sid, clinic_id=None)
         assert row is not None and row.status == status
 
 
 def test_previews_and_custom_routines(storage: Storage) -> None:
     north, root = _clinic_with_admin(storage)
     pid = storage.patients.create(north, "P1", None, {}, root)
-    assert storage.previews.passing(pid, "h") is None
+    assert storage.previews.passing(pid, "h", clinic_id=None) is None
     storage.previews.add(pid, "h", True, {"ok": 1}, root)
     newest = storage.previews.add(pid, "h", True, {"ok": 2}, root)
     storage.previews.add(pid, "h", False, {}, root)
-    assert storage.previews.passing(pid, "h") == newest
+    assert storage.previews.passing(pid, "h", clinic_id=None) == newest
     table = [[0.0, 0.1, 0.2], [0.01, 0.11, 0.21]]
     rid = storage.custom_routines.add(
         clinic_id=north, patient_id=pid, name="walk", device="sim", routine="gait",
         source_format="csv", source_columns=["t", "hip", "knee"], rate_hz=100.0,
         n_samples=2, duration_s=0.01, angle_table=table, user_id=root)
-    listed = storage.custom_routines.for_patient(pid)
+    listed = storage.custom_routines.for_patient(pid, clinic_id=None)
     assert [(r.id, r.angle_table) for r in listed] == [(rid, None)]
-    got = storage.custom_routines.get(rid)
+    got = storage.custom_routines.get(rid, clinic_id=None)
     assert got is not None and got.angle_table == table and got.rate_hz == 100.0
     with pytest.raises(IntegrityError):  # the CHECK on routine
         storage.custom_routines.add(
@@ -268,7 +269,8 @@ def test_two_consoles_on_one_database_write_at_once(database_url: str) -> None:
         def station(storage: Storage, sid: int, tag: str) -> None:
             try:
                 for i in range(15):
-                    storage.patients.update(pid, "P1", None, {"by": tag, "i": i}, root)
+                    storage.patients.update(pid, "P1", None, {"by": tag, "i": i}, root,
+                                            clinic_id=north)
                     storage.events.add(sid, "marker", {"i": i})
             except BaseException as exc:  # reported below
                 errors.append(exc)
@@ -279,11 +281,12 @@ def test_two_consoles_on_one_database_write_at_once(database_url: str) -> None:
         for t in threads:
             t.join(120)
         assert errors == []
-        versions = a.patients.versions(pid)
+        versions = a.patients.versions(pid, clinic_id=None)
         assert [v.version for v in versions] == list(range(1, 32))
         assert sorted(v.profile.get("by", "") for v in versions).count("a") == 15
         for sid in sessions:
-            assert [e.detail["i"] for e in b.events.for_session(sid)] == list(range(15))
+            assert [e.detail["i"] for e in b.events.for_session(sid, clinic_id=None)] \
+                == list(range(15))
     finally:
         first.close()
         second.close()
@@ -298,6 +301,7 @@ def test_reads_given_a_clinic_find_only_that_clinics_rows(storage: Storage) -> N
     sid = _session(storage, north, pid)
     storage.events.add(sid, "marker", {})
     storage.samples.add_chunk(sid, "right", 0, 0.0, 1.0, 1, "c", b"x").result(10)
+    storage.previews.add(pid, "h", True, {}, root)
     rid = storage.custom_routines.add(
         clinic_id=north, patient_id=pid, name="r", device="sim", routine="acl",
         source_format="csv", source_columns=["t"], rate_hz=100.0, n_samples=1,
@@ -310,6 +314,45 @@ def test_reads_given_a_clinic_find_only_that_clinics_rows(storage: Storage) -> N
         assert bool(storage.samples.chunks(sid, clinic_id=clinic)) is found
         assert (storage.custom_routines.get(rid, clinic_id=clinic) is not None) is found
         assert bool(storage.custom_routines.for_patient(pid, clinic_id=clinic)) is found
+        assert (storage.previews.passing(pid, "h", clinic_id=clinic) is not None) is found
+    # A request's write names its clinic too: another clinic's id changes nothing.
+    with pytest.raises(LookupError, match=f"no patient {pid} in clinic {south}"):
+        storage.patients.update(pid, "P9", None, {"m": 9}, root, clinic_id=south)
+    assert storage.patients.archive(pid, clinic_id=south) is False
+    assert storage.sessions.set_therapist_notes(sid, notes="x", clinic_id=south) is False
+    patient = storage.patients.get(pid, clinic_id=north)
+    assert patient is not None and (patient.code, patient.version, patient.archived) == (
+        "P1", 1, False)
+    session = storage.sessions.get(sid, clinic_id=north)
+    assert session is not None and session.notes == ""
+    assert storage.sessions.set_therapist_notes(sid, notes="x", clinic_id=north) is True
+    assert storage.patients.archive(pid, clinic_id=north) is True
+
+
+#: Repository methods that take an object's id and change or read that object for a
+#: request; each must be told the clinic (``clinic_id``, with no default) so that
+#: a call cannot forget it. Writes the running session makes of its own rows are not here.
+_BY_ID = ("session_id", "patient_id", "routine_id")
+_OWN_WRITES = {("Sessions", "end"), ("Sessions", "mark_failed"), ("Sessions", "mark_ready"),
+               ("Sessions", "mark_started"), ("Sessions", "record_live_state"),
+               ("Sessions", "set_loop_health"), ("SampleChunks", "add_chunk"),
+               ("Events", "add"), ("Previews", "add")}
+
+
+def test_every_read_or_write_of_an_object_by_id_must_be_told_the_clinic() -> None:
+    unscoped = []
+    for field, cls in inspect.get_annotations(Storage, eval_str=True).items():
+        if field == "db":
+            continue
+        for name, fn in inspect.getmembers(cls, inspect.isfunction):
+            params = inspect.signature(fn).parameters
+            if name.startswith("_") or (cls.__name__, name) in _OWN_WRITES or \
+                    not any(p in params for p in _BY_ID):
+                continue
+            clinic = params.get("clinic_id")
+            if clinic is None or clinic.default is not inspect.Parameter.empty:
+                unscoped.append(f"{cls.__name__}.{name}")
+    assert unscoped == []
 
 
 def _drop_every_connection_but_this(url: str) -> int:

@@ -310,7 +310,7 @@ def test_a_migrated_database_with_old_chunks_is_intact_and_reads(tmp_path: Path)
         extra = make_records(np.random.default_rng(12), 50, leg=1, start=5000)
         storage.samples.add_chunk(1, "right", 2, 5.0, 5.05, extra.size, SAMPLE_CODEC,
                                   encode_chunk(extra)).result(30.0)
-        got = decode_chunks_into(storage.samples.chunks(1, None, None, None))
+        got = decode_chunks_into(storage.samples.chunks(1, None, None, None, clinic_id=None))
         assert got["left"].tobytes() == legs["left"].tobytes()
         assert got["right"].tobytes() == legs["right"].tobytes() + extra.tobytes()
         assert db.integrity_check() == "ok"

@@ -42,7 +42,7 @@ def test_each_station_records_itself_and_interrupts_only_its_own(database_url: s
         on_1 = _new_session(ward1, clinic, pid, created_at=10.0)
         on_2 = _new_session(ward2, clinic, pid, created_at=11.0)
         ended_on_1 = _new_session(ward1, clinic, pid, status="finished", ended_at=12.0)
-        seen_from_2 = ward2.sessions.get(on_1)
+        seen_from_2 = ward2.sessions.get(on_1, clinic_id=None)
         assert seen_from_2 is not None
         assert (seen_from_2.station, seen_from_2.station_url) == (
             "ward-1", "http://ward-1.clinic.example:8000")
@@ -53,10 +53,11 @@ def test_each_station_records_itself_and_interrupts_only_its_own(database_url: s
 
         # ward-2 restarts: its own session was left running, ward-1's still runs.
         assert ward2.sessions.mark_unfinished_interrupted() == [on_2]
-        row_1, row_2 = ward1.sessions.get(on_1), ward1.sessions.get(on_2)
+        row_1 = ward1.sessions.get(on_1, clinic_id=None)
+        row_2 = ward1.sessions.get(on_2, clinic_id=None)
         assert row_1 is not None and (row_1.status, row_1.ended_at) == ("running", None)
         assert row_2 is not None and (row_2.status, row_2.ended_at) == ("interrupted", 11.0)
-        assert [e.kind for e in ward1.events.for_session(on_1)] == []
+        assert [e.kind for e in ward1.events.for_session(on_1, clinic_id=None)] == []
         assert ward2.sessions.mark_unfinished_interrupted() == []  # once
         assert ward1.sessions.mark_unfinished_interrupted() == [on_1]
     finally:
@@ -73,7 +74,7 @@ def test_a_session_without_a_station_is_the_embedded_consoles(database_url: str)
         unnamed = _station(db, None)
         clinic, pid = _clinic_and_patient(unnamed)
         old = _new_session(unnamed, clinic, pid, created_at=5.0)
-        row = unnamed.sessions.get(old)
+        row = unnamed.sessions.get(old, clinic_id=None)
         assert row is not None and row.station is None
         named = _station(db, "ward-3")
         taken = named.sessions.mark_unfinished_interrupted()
@@ -82,7 +83,7 @@ def test_a_session_without_a_station_is_the_embedded_consoles(database_url: str)
         else:
             assert taken == []
             assert unnamed.sessions.mark_unfinished_interrupted() == [old]
-        row = named.sessions.get(old)
+        row = named.sessions.get(old, clinic_id=None)
         assert row is not None and row.status == "interrupted"
     finally:
         db.close()
