@@ -69,6 +69,10 @@ GAIT2392_RANGES_DEG: dict[str, tuple[float, float]] = {
     "knee_angle": (-120.0, 10.0),
     "ankle_angle": (-90.0, 90.0),
 }
+#: Where gait2392 gives a coordinate no anatomical limit, the one OpenSim's full-body model of
+#: Rajagopal et al. 2016 does [deg] (``Models/Rajagopal/Rajagopal2016.osim``: ankle_angle
+#: −40°…+30°): an ankle past it is past what any ankle reaches, inside gait2392's ±90°.
+ANATOMICAL_RANGES_DEG: dict[str, tuple[float, float]] = {"ankle_angle": (-40.0, 30.0)}
 #: The knee–ankle device's ankle scale at the foot perpendicular to the shank [rad]: the
 #: scale's 0° (full plantarflexion) is OpenSim's plantarflexion limit, −40° (see above).
 ANKLE_SCALE_NEUTRAL = math.radians(40.0)

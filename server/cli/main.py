@@ -10,6 +10,7 @@
     exoconsole reproduce [--out DIR] [--quick] [--json]
     exoconsole sweep --routine gait --controller NAME --patients N [--out DIR] [--json]
     exoconsole migrate-db --from sqlite:///PATH --to postgresql://... [--json]
+    exoconsole mot-check FILE.mot [...] [--json]
 
 JSON output is SI (rad, rad/s, N·m, s) unless a field's name says otherwise (``*_deg``).
 Bad input exits with status 2 and one line naming the field and its allowed range.
@@ -23,7 +24,17 @@ import sys
 from collections.abc import Sequence
 
 from exocore.validation import ConfigError
-from server.cli import benchmarks, catalogue, migrate_db, reproduce, run, serve, simulate, sweep
+from server.cli import (
+    benchmarks,
+    catalogue,
+    migrate_db,
+    mot_check,
+    reproduce,
+    run,
+    serve,
+    simulate,
+    sweep,
+)
 from server.cli.options import join_negative_values
 
 log = logging.getLogger("exoconsole")
@@ -42,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_parser(sub)
     serve.add_parser(sub)
     migrate_db.add_parser(sub)
+    mot_check.add_parser(sub)
     return parser
 
 

@@ -6,17 +6,24 @@ gait2392's signs (knee flexion negative, dorsiflexion and hip flexion positive).
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from exocore.models import gait_hip_knee, knee_ankle
-from exocore.models.opensim_coordinates import GAIT2392_RANGES_DEG, gait2392_degrees
+from exocore.models.opensim_coordinates import (
+    ANATOMICAL_RANGES_DEG,
+    GAIT2392_RANGES_DEG,
+    gait2392_degrees,
+)
 from server.app.services.custom_routines import Side, parse_mot
 from server.app.services.exports import fetch_records
+from server.cli.main import main
 from tests.support.server import PATIENT, Console, console_with_patient
 
 #: One ACL cycle is 17.95 s (exocore.routines.acl): 20 s visits every pose of the routine.
@@ -141,3 +148,42 @@ def test_an_exported_mot_reads_back_as_the_recorded_clinical_angles(
         clinical = np.concatenate([device.to_clinical(a["q"][:n]) for a in legs.values()],
                                   axis=1)
         np.testing.assert_allclose(rows[:, 1:], clinical, atol=1e-7)
+
+
+def test_mot_check_reads_the_exports_ranges_and_refuses_a_coordinate_outside_gait2392(
+        sessions: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    files = []
+    for label, got in sessions.items():
+        path = tmp_path / f"{label}.mot"
+        path.write_text(got["mot"][3], encoding="utf-8")
+        files.append(path)
+    assert main(["mot-check", *map(str, files), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["inside"] is True
+    for label, path in zip(sessions, files, strict=True):
+        _, names, data, _ = sessions[label]["mot"]
+        got = {c["coordinate"]: c for c in report["files"][str(path)]}
+        assert list(got) == names[1:]
+        for j, name in enumerate(names[1:], start=1):
+            assert (got[name]["min_deg"], got[name]["max_deg"]) == (
+                data[:, j].min(), data[:, j].max())
+            assert tuple(got[name]["range_deg"]) == GAIT2392_RANGES_DEG[name[:-2]]
+            body = ANATOMICAL_RANGES_DEG.get(name[:-2])
+            assert got[name]["inside_anatomical"] == (None if body is None else bool(
+                body[0] <= data[:, j].min() and data[:, j].max() <= body[1]))
+    # Model angles written as they are (the export before gait2392's conventions): the
+    # ankle's −87…−46° is inside gait2392's ±90° but past any ankle's (−40…+30°), and said.
+    bad = tmp_path / "bad.mot"
+    bad.write_text("inDegrees=yes\nendheader\ntime\tknee_angle_r\tankle_angle_r\n"
+                   "0\t-90.7\t-87.0\n0.1\t-2.0\t-46.0\n", encoding="utf-8")
+    assert main(["mot-check", str(bad)]) == 0
+    out = capsys.readouterr().out
+    assert ("ankle_angle_r      -87.0° …  -46.0°   gait2392 -90° … 90°   inside, past the "
+            "anatomical -40° … 30°") in out
+    assert "knee_angle_r       -90.7° …   -2.0°   gait2392 -120° … 10°   inside" in out
+    radians = tmp_path / "radians.mot"
+    radians.write_text("inDegrees=no\nendheader\ntime knee_angle_r\n0 0.5\n", encoding="utf-8")
+    assert main(["mot-check", str(radians)]) == 1
+    assert "28.6°   gait2392 -120° … 10°   OUTSIDE" in capsys.readouterr().out
+    assert main(["mot-check", str(tmp_path / "acl.csv")]) == 2
+    assert "acl.csv" in capsys.readouterr().err
