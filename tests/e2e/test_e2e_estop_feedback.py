@@ -30,12 +30,10 @@ import warnings
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import httpx
 import pytest
 from playwright.sync_api import Page, Request
 
 from tests.support.console import (
-    ADMIN,
     RETRY_PAUSE_S,
     START_ATTEMPTS,
     STARTED,
@@ -45,6 +43,7 @@ from tests.support.console import (
     end_started,
     machine_cannot_keep_time,
     session_form,
+    set_up_and_sign_in,
     shot,
     start_running,
     timing_fault,
@@ -189,16 +188,7 @@ def first_stop_phase(page: Page, sid: int, seconds: float = 30.0) -> int:
 
 
 def test_a_clinic_and_a_patient(served: Served, page: Page) -> None:
-    r = httpx.post(f"{served.base}/api/v1/setup", json={
-        "token": served.setup_token, "clinic": "Clinic E", "username": ADMIN[0],
-        "password": ADMIN[1]}, timeout=30.0)
-    assert r.status_code == 201, r.text
-    page.goto(served.base)
-    page.wait_for_selector("#login-title")
-    page.fill("#f-username", ADMIN[0])
-    page.fill("#f-password", ADMIN[1])
-    page.click("button[type=submit]")
-    page.wait_for_selector("h1:has-text('Patients')")
+    set_up_and_sign_in(served, page, "Clinic E")
     made = api(page, "POST", "/patients", {"code": "E-001", "height_m": 1.72,
                                            "mass_kg": 70.0, "affected_side": "both"})
     assert made["status"] == 201, made["body"]

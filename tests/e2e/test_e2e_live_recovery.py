@@ -29,19 +29,18 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-import httpx
 import pytest
 from playwright.sync_api import Page, Request
 
 from tests.support.browser import SCREENSHOTS
 from tests.support.console import (
-    ADMIN,
     Served,
     api,
     end_started,
     machine_cannot_keep_time,
     serious_violations,
     session_form,
+    set_up_and_sign_in,
     start_running,
     timing_fault,
     wait_state,
@@ -170,16 +169,7 @@ def start_again(page: Page) -> None:
 
 
 def test_a_clinic_and_a_patient(served: Served, page: Page) -> None:
-    r = httpx.post(f"{served.base}/api/v1/setup", json={
-        "token": served.setup_token, "clinic": "Clinic R", "username": ADMIN[0],
-        "password": ADMIN[1]}, timeout=30.0)
-    assert r.status_code == 201, r.text
-    page.goto(served.base)
-    page.wait_for_selector("#login-title")
-    page.fill("#f-username", ADMIN[0])
-    page.fill("#f-password", ADMIN[1])
-    page.click("button[type=submit]")
-    page.wait_for_selector("h1:has-text('Patients')")
+    set_up_and_sign_in(served, page, "Clinic R")
     made = api(page, "POST", "/patients", {"code": "R-001", "height_m": 1.72,
                                            "mass_kg": 70.0, "affected_side": "both"})
     assert made["status"] == 201, made["body"]

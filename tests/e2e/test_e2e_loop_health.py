@@ -8,10 +8,9 @@ from __future__ import annotations
 import json
 import time
 
-import httpx
 from playwright.sync_api import Page
 
-from tests.support.console import ADMIN, Served, api, serious_violations, shot
+from tests.support.console import Served, api, serious_violations, set_up_and_sign_in, shot
 from tests.support.server import PATIENT
 
 STALL = {"kind": "stalled_loop", "start": 1.0, "magnitude": 0.06}
@@ -29,16 +28,7 @@ def _ended(page: Page, sid: int, seconds: float = 120.0) -> dict[str, object]:
 
 def test_a_poor_session_is_flagged_on_its_report_and_in_the_list(served: Served,
                                                                   page: Page) -> None:
-    r = httpx.post(f"{served.base}/api/v1/setup", json={
-        "token": served.setup_token, "clinic": "Clinic A", "username": ADMIN[0],
-        "password": ADMIN[1]}, timeout=30.0)
-    assert r.status_code == 201, r.text
-    page.goto(served.base)
-    page.wait_for_selector("#login-title")
-    page.fill("#f-username", ADMIN[0])
-    page.fill("#f-password", ADMIN[1])
-    page.click("button[type=submit]")
-    page.wait_for_selector("h1:has-text('Patients')")
+    set_up_and_sign_in(served, page, "Clinic A")
     made = api(page, "POST", "/patients", PATIENT)
     assert made["status"] == 201, made["body"]
     pid = json.loads(made["body"])["id"]

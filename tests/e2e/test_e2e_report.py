@@ -15,10 +15,17 @@ import re
 import time
 from typing import Any
 
-import httpx
 from playwright.sync_api import Page
 
-from tests.support.console import ADMIN, SCREENSHOTS, Served, api, serious_violations, shot
+from tests.support.console import (
+    ADMIN,
+    SCREENSHOTS,
+    Served,
+    api,
+    serious_violations,
+    set_up_and_sign_in,
+    shot,
+)
 from tests.support.server import PATIENT
 
 #: The sessions the first test makes, for the others (the module's tests run in order).
@@ -74,16 +81,7 @@ def _deg(v: float) -> str:
 
 
 def test_sign_in_and_record_the_sessions(served: Served, page: Page) -> None:
-    r = httpx.post(f"{served.base}/api/v1/setup", json={
-        "token": served.setup_token, "clinic": "Clinic A", "username": ADMIN[0],
-        "password": ADMIN[1]}, timeout=30.0)
-    assert r.status_code == 201, r.text
-    page.goto(served.base)
-    page.wait_for_selector("#login-title")
-    page.fill("#f-username", ADMIN[0])
-    page.fill("#f-password", ADMIN[1])
-    page.click("button[type=submit]")
-    page.wait_for_selector("h1:has-text('Patients')")
+    set_up_and_sign_in(served, page, "Clinic A")
     made = api(page, "POST", "/patients", PATIENT)
     assert made["status"] == 201, made["body"]
     MADE["patient"] = json.loads(made["body"])["id"]

@@ -12,7 +12,7 @@ from typing import Any
 import httpx
 from playwright.sync_api import Page
 
-from tests.support.console import shot
+from tests.support.console import shot, sign_in
 from tests.support.postgres import PostgresServer, postgres_server, postgres_url  # noqa: F401
 from tests.support.server import PASSWORD, PATIENT, end_session, recording, station_server
 
@@ -34,12 +34,7 @@ def test_a_session_of_another_station_is_watched_through_it(
                             ).raise_for_status().json()["id"]
             assert recording(on_a, sid)["live"] is not None
 
-            page.goto(b_url)
-            page.wait_for_selector("#login-title")
-            page.fill("#f-username", "admin")
-            page.fill("#f-password", PASSWORD)
-            page.click("button[type=submit]")
-            page.wait_for_selector("h1:has-text('Patients')")
+            sign_in(page, b_url, "admin", PASSWORD)
             page.goto(f"{b_url}/#/sessions/{sid}/live")
             note = page.wait_for_selector("#relayed", state="visible")
             assert note.text_content() == (

@@ -337,3 +337,22 @@ def patient_of_page(page: Page) -> int:
     return int(json.loads(api(page, "GET", f"/sessions/{sid}")["body"])["patient_id"])
 
 
+def sign_in(page: Page, base: str, username: str = ADMIN[0], password: str = ADMIN[1]
+            ) -> None:
+    """Sign in on the console's own login screen, and wait for the patients' list."""
+    page.goto(base)
+    page.wait_for_selector("#login-title")
+    page.fill("#f-username", username)
+    page.fill("#f-password", password)
+    page.click("button[type=submit]")
+    page.wait_for_selector("h1:has-text('Patients')")
+
+
+def set_up_and_sign_in(served: Served, page: Page, clinic: str) -> None:
+    """The first administrator (:data:`ADMIN`, of ``clinic``) through the setup link, then
+    signed in on the page."""
+    r = httpx.post(f"{served.base}/api/v1/setup", json={
+        "token": served.setup_token, "clinic": clinic, "username": ADMIN[0],
+        "password": ADMIN[1]}, timeout=30.0)
+    assert r.status_code == 201, r.text
+    sign_in(page, served.base)

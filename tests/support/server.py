@@ -157,3 +157,23 @@ def recording(api: httpx.Client, sid: int, timeout: float = 30.0) -> dict[str, A
         if (s["live"] or {}).get("samples_recorded", 0) > 0 or time.monotonic() > deadline:
             return dict(s)
         time.sleep(0.2)
+
+
+def wait_ended(c: TestClient, h: dict[str, str], sid: int, seconds: float = 180.0
+               ) -> dict[str, Any]:
+    """The session once it has ended (its record), within ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while (s := c.get(f"/api/v1/sessions/{sid}", headers=h).json())["ended_at"] is None:
+        assert time.monotonic() < deadline, s["status"]
+        time.sleep(0.1)
+    return dict(s)
+
+
+def wait_live_state(c: TestClient, h: dict[str, str], sid: int, state: str,
+                    seconds: float = 60.0) -> None:
+    """Wait until the running session's loop is in ``state``."""
+    deadline = time.monotonic() + seconds
+    while ((c.get(f"/api/v1/sessions/{sid}", headers=h).json().get("live") or {})
+           .get("state") != state):
+        assert time.monotonic() < deadline, f"session {sid} never reached {state}"
+        time.sleep(0.05)

@@ -20,7 +20,15 @@ from fastapi.testclient import TestClient
 
 from exocore.lifecycle import STATE_CODES
 from server.app.services.demo import DEMO_PASSWORD, DEMO_USER
-from tests.support.server import PASSWORD, PATIENT, Console, build_app, login
+from tests.support.server import (
+    PASSWORD,
+    PATIENT,
+    Console,
+    build_app,
+    login,
+    wait_ended,
+    wait_live_state,
+)
 
 #: The routine itself: running, or paused in it (not the lead-in or lead-out).
 ROUTINE_CODES = [STATE_CODES["running"], STATE_CODES["paused"]]  # type: ignore[index]
@@ -47,24 +55,6 @@ def _routine_range(cols: dict[str, np.ndarray], j: int) -> tuple[float, float]:
     keep = np.isin(cols["state"], ROUTINE_CODES) & (cols["fault"] == 0)
     q = cols["q_deg"][keep, j]
     return float(q.min()), float(q.max())
-
-
-def _ended(c: TestClient, h: dict[str, str], sid: int, seconds: float = 180.0
-           ) -> dict[str, Any]:
-    deadline = time.monotonic() + seconds
-    while (s := c.get(f"/api/v1/sessions/{sid}", headers=h).json())["ended_at"] is None:
-        assert time.monotonic() < deadline, s["status"]
-        time.sleep(0.1)
-    return dict(s)
-
-
-def _live_state(c: TestClient, h: dict[str, str], sid: int, state: str,
-                seconds: float = 60.0) -> None:
-    deadline = time.monotonic() + seconds
-    while ((c.get(f"/api/v1/sessions/{sid}", headers=h).json().get("live") or {})
-           .get("state") != state):
-        assert time.monotonic() < deadline, f"session {sid} never reached {state}"
-        time.sleep(0.05)
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +117,7 @@ def test_the_report_is_audited_and_refused_without_access(console: Console) -> N
     r = c.post("/api/v1/sessions", json={"patient_id": console.patient_id, "pace": "fast",
                                          "duration_s": 2.0}, headers=h)
     assert r.status_code == 201, r.text
-    sid = _ended(c, h, r.json()["id"])["id"]
+    sid = wait_ended(c, h, r.json()["id"])["id"]
     rep = _report(c, sid, h)
     assert rep["therapist"] == "admin" and rep["routine"]["name"] == "acl"
     audit = c.get("/api/v1/audit", params={"object_type": "session"}, headers=h).json()
@@ -159,7 +149,7 @@ def test_a_command_above_the_patients_cap_is_applied_at_the_cap_and_is_no_fault(
     r = c.post("/api/v1/sessions", json={"patient_id": r.json()["id"], "routine": "acl",
                                          "pace": "fast", "duration_s": 20.0}, headers=h)
     assert r.status_code == 201, r.text
-    s = _ended(c, h, r.json()["id"])
+    s = wait_ended(c, h, r.json()["id"])
     assert s["status"] == "finished" and s["fault"] is None, s
     rep = _report(c, s["id"], h)
     knee = next(j for j in rep["joints"] if j["joint"] == "knee")
@@ -181,7 +171,7 @@ def test_a_session_that_faulted_before_its_routine_reports_no_rom(console: Conso
                                          "duration_s": 2.0, "simulator": {"faults": [stall]}},
                headers=h)
     assert r.status_code == 201, r.text
-    s = _ended(c, h, r.json()["id"])
+    s = wait_ended(c, h, r.json()["id"])
     assert s["status"] == "faulted", s
     rep = _report(c, s["id"], h)
     assert rep["joints"] and all(j["rom_reached_deg"] is None and j["tracking_rms_deg"] is None
@@ -198,18 +188,18 @@ def test_a_paused_then_estopped_session_reads_in_words_and_its_rom_stops_at_the_
         "duration_s": 60.0, "limits": {"heartbeat_timeout": 120.0}}, headers=h)
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
-    _live_state(c, h, sid, "running")
+    wait_live_state(c, h, sid, "running")
     assert c.post(f"/api/v1/sessions/{sid}/pause", headers=h).status_code == 200
-    _live_state(c, h, sid, "paused")
+    wait_live_state(c, h, sid, "paused")
     time.sleep(0.5)
     assert c.post(f"/api/v1/sessions/{sid}/resume", headers=h).status_code == 200
-    _live_state(c, h, sid, "running")
+    wait_live_state(c, h, sid, "running")
     time.sleep(1.0)
     assert c.post(f"/api/v1/sessions/{sid}/estop", headers=h).status_code == 200
-    _live_state(c, h, sid, "estopped")
+    wait_live_state(c, h, sid, "estopped")
     time.sleep(1.0)  # the hold after the stop is recorded
     assert c.post(f"/api/v1/sessions/{sid}/stop", headers=h).status_code == 200
-    assert _ended(c, h, sid)["status"] == "estopped"
+    assert wait_ended(c, h, sid)["status"] == "estopped"
     rep = _report(c, sid, h)
     cols = _samples(c, sid, h)["right"]
     origin = float(cols["t"][cols["state"] != IDLE][0])

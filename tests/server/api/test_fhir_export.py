@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import math
 import sqlite3
-import time
 from typing import Any
 
 import pytest
@@ -18,28 +17,10 @@ from fhir.resources.R4B.bundle import Bundle
 
 from server.app.services import fhir_export
 from server.app.services.demo import DEMO_PASSWORD, DEMO_USER, PATIENTS
-from tests.support.server import PASSWORD, Console, build_app, login
+from tests.support.server import PASSWORD, Console, build_app, login, wait_ended, wait_live_state
 
 #: One read blocks 60 ms of simulated time, 1 s in: the stall limit latches a fault.
 STALL = {"kind": "stalled_loop", "start": 1.0, "magnitude": 0.06}
-
-
-def _ended(c: TestClient, h: dict[str, str], sid: int, seconds: float = 120.0
-           ) -> dict[str, Any]:
-    deadline = time.monotonic() + seconds
-    while (s := c.get(f"/api/v1/sessions/{sid}", headers=h).json())["ended_at"] is None:
-        assert time.monotonic() < deadline, s["status"]
-        time.sleep(0.1)
-    return dict(s)
-
-
-def _live_state(c: TestClient, h: dict[str, str], sid: int, state: str,
-                seconds: float = 60.0) -> None:
-    deadline = time.monotonic() + seconds
-    while ((c.get(f"/api/v1/sessions/{sid}", headers=h).json().get("live") or {})
-           .get("state") != state):
-        assert time.monotonic() < deadline, f"session {sid} never reached {state}"
-        time.sleep(0.05)
 
 
 def _fhir(c: TestClient, sid: int, h: dict[str, str] | None = None) -> tuple[Bundle, Any]:
@@ -180,7 +161,7 @@ def _run(console: Console, **body: Any) -> dict[str, Any]:
     r = c.post("/api/v1/sessions", json={"patient_id": console.patient_id, "pace": "fast",
                                          "duration_s": 2.0, **body}, headers=h)
     assert r.status_code == 201, r.text
-    return _ended(c, h, r.json()["id"])
+    return wait_ended(c, h, r.json()["id"])
 
 
 def test_a_faulted_session_exports_a_stopped_procedure_that_names_the_fault(
@@ -205,11 +186,11 @@ def test_an_estopped_session_exports_a_stopped_procedure_with_its_stop_category(
                                          "duration_s": 2.0, "start": False}, headers=h)
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
-    _live_state(c, h, sid, "idle")
+    wait_live_state(c, h, sid, "idle")
     assert c.post(f"/api/v1/sessions/{sid}/estop", headers=h).status_code == 200
-    _live_state(c, h, sid, "estopped")
+    wait_live_state(c, h, sid, "estopped")
     assert c.post(f"/api/v1/sessions/{sid}/stop", headers=h).status_code == 200
-    s = _ended(c, h, sid)
+    s = wait_ended(c, h, sid)
     assert s["status"] == "estopped", s
     _, doc = _fhir(c, sid, h)
     (procedure,) = _resources(doc, "Procedure")
