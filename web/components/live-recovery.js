@@ -9,7 +9,8 @@ const LATCHED = ["faulted", "estopped"];
 
 /** The panel; ``update(view)`` redraws it from the session's snapshot and the page's own
  * knowledge: { state, fault, fault_joint, fault_t, stop_phase, torque_on, refusals, message,
- * ended, endStatus, reloaded, acknowledged }. */
+ * ended, endStatus, reloaded, acknowledged, relayedFrom }; ``relayedFrom``: the station that
+ * runs it when it is another one (its controls are there, so the way back is said there). */
 export function recoveryPanel() {
   const what = h("p", { id: "stop-what", class: "stop-what" });
   const leg = h("p", { id: "stop-leg" });
@@ -20,6 +21,7 @@ export function recoveryPanel() {
   let lastStop = "";
   const update = (v) => {
     const latched = LATCHED.includes(v.state);
+    const there = v.relayedFrom ? ` on station ${v.relayedFrom}` : "";
     if (latched && v.fault && v.fault !== "none") {
       lastStop = stopSentence(v.fault, v.fault_joint, v.fault_t, v.reloaded && v.fault === "heartbeat");
     }
@@ -36,12 +38,12 @@ export function recoveryPanel() {
       const why = (v.refusals || {}).acknowledge;
       next.textContent = why
         ? `Acknowledge is not possible yet: ${why}.`
-        : "Acknowledge the stop, then Start again (the routine starts from its beginning) or End the session.";
+        : `Acknowledge the stop${there}, then Start again (the routine starts from its beginning) or End the session.`;
       return;
     }
     if (v.state === "idle" && lastStop) {
       leg.textContent = "Acknowledged: the torque is off and the leg is free.";
-      next.textContent = "Start again (the routine starts from its beginning) or End the session.";
+      next.textContent = `Start again${there} (the routine starts from its beginning) or End the session.`;
       return;
     }
     leg.textContent = "";

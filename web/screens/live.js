@@ -271,7 +271,7 @@ export async function render(root, { id }) {
     }
     if (msg.type === "relayed") {
       relayed = msg;
-      Object.assign(view, { ended: false });
+      Object.assign(view, { ended: false, relayedFrom: msg.station });
       relayedNote.textContent = relayedText(msg);
       relayedNote.hidden = false;
       // No 3D view here (it draws that station's loop): the charts take the page's width.
