@@ -56,6 +56,9 @@ class SampleRing:
         self._records = np.frombuffer(self.raw, dtype=SAMPLE_DTYPE, count=capacity,
                                       offset=_HEADER * 8)
         self.capacity = capacity
+        # The same arrays under public names: the compiled steady period pushes into them
+        # (exocore.runtime.period_kernel.publish_sample), as push does.
+        self.header, self.records = self._header, self._records
         if raw is None:
             self._header[2] = capacity
 
@@ -116,6 +119,8 @@ class LatestSample:
         self.raw = raw if raw is not None else _shared_bytes(size)
         self._seq = np.frombuffer(self.raw, dtype=np.int64, count=1)
         self._rec = np.frombuffer(self.raw, dtype=SAMPLE_DTYPE, count=1, offset=8)
+        # Public names for the compiled steady period's publish (as publish does).
+        self.seq, self.records = self._seq, self._rec
 
     def __reduce__(self) -> tuple[Any, ...]:
         return (LatestSample, (self.raw,))

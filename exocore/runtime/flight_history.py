@@ -10,6 +10,7 @@ latest-sample slot) and freezes the history into its
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -19,18 +20,44 @@ from exocore.runtime.samples import SAMPLE_DTYPE
 
 class FlightHistory:
     """The last ``rows.shape[0]`` samples of one leg (``head``: the next row written,
-    ``count``: rows filled)."""
+    ``count``: rows filled; both kept in the int64 array ``pos``, which the compiled steady
+    period advances too)."""
 
-    __slots__ = ("cols", "count", "head", "rows")
+    __slots__ = ("cols", "pos", "rows")
 
     def __init__(self, n_rows: int, leg: int) -> None:
         self.rows = np.zeros(max(1, n_rows), dtype=SAMPLE_DTYPE)
-        self.head = 0
-        self.count = 0
+        self.pos = np.zeros(2, dtype=np.int64)  # head, count
         # Column views of the rows (made once): a scalar store into a column costs a tenth of
         # a field store into a structured scalar.
         self.cols = {name: self.rows[name] for name in SAMPLE_DTYPE.names or ()}
         self.rows["leg"] = leg  # recorded in every sample (LEG_CODES); never rewritten
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> FlightHistory:
+        """A copy whose column views look into its own rows (``copy.deepcopy`` would copy
+        each view apart from them)."""
+        twin = object.__new__(FlightHistory)
+        memo[id(self)] = twin
+        twin.rows = copy.deepcopy(self.rows, memo)
+        twin.pos = self.pos.copy()
+        twin.cols = {name: twin.rows[name] for name in SAMPLE_DTYPE.names or ()}
+        return twin
+
+    @property
+    def head(self) -> int:
+        return int(self.pos[0])
+
+    @head.setter
+    def head(self, value: int) -> None:
+        self.pos[0] = value
+
+    @property
+    def count(self) -> int:
+        return int(self.pos[1])
+
+    @count.setter
+    def count(self, value: int) -> None:
+        self.pos[1] = value
 
     def record(self, t: float, wall: float, period: int, state: int, fault: int,
                stop_phase: int, torque_on: bool, q: np.ndarray, qd: np.ndarray,

@@ -35,6 +35,7 @@ q̈ are what the controller, the supervisor and the stop sequence all read.
 
 from __future__ import annotations
 
+import copy
 import gc
 import logging
 import math
@@ -82,6 +83,32 @@ from exocore.runtime.channels import (
     StatusBlock,
 )
 from exocore.runtime.flight_history import FlightHistory
+from exocore.runtime.period_kernel import (
+    N_VEC,
+    NEED_BLOCK,
+    NEW_FAULT,
+    OBSERVED,
+    PHASE_MOVED,
+    V_AUX,
+    V_DT,
+    V_HEARTBEAT_REQUIRED,
+    V_N_INT,
+    V_OBS,
+    V_Q,
+    V_QD,
+    V_QDD,
+    V_REF,
+    V_SUP_IN,
+    V_SUP_TAU,
+    V_TAU_BEFORE,
+    V_TAU_CMD,
+    V_TAU_MEAS,
+    V_TAU_SENT,
+    V_TORQUE_ON_AT,
+    V_Y,
+    publish_sample,
+    steady_decide_for,
+)
 from exocore.runtime.reference_timing import ReferenceTiming, StopRamp
 from exocore.runtime.samples import N_INTERNALS
 from exocore.runtime.states import apply_command
@@ -98,9 +125,15 @@ from exocore.runtime.stop_sequence import (
     StopSequence,
     appended,
 )
-from exocore.runtime.supervisor_inputs import LEG_INPUT_SIZE, write_leg_input
+from exocore.runtime.supervisor_inputs import LEG_INPUT_SIZE, leg_input, write_leg_input
 from exocore.simulator import observer_gains, observer_update
-from exocore.supervisor import SafetyLimits, SupervisorState, shape_torque
+from exocore.supervisor import (
+    SafetyLimits,
+    SupervisorState,
+    acknowledge,
+    shape_torque,
+    supervise,
+)
 from exocore.supervisor_kernel import (
     S_BRIDGE_ERRORS,
     S_DETECTED,
@@ -173,6 +206,12 @@ class LoopConfig:
     # acknowledge); otherwise the loop waits, reading the sensors, for an acknowledgement.
     exit_when_latched: bool = param(False, doc="also leave once faulted/e-stopped and torque "
                                                "is off (nobody will acknowledge)")
+    # The steady period (active, no stop, no command) compiled into one call
+    # (exocore.runtime.period_kernel); False: the Python path, the specification — every
+    # period in Python with the oracle supervisor (exocore.supervisor). Both record the same
+    # samples bit for bit; the benchmark measures one against the other.
+    compiled: bool = param(True, doc="run the steady period compiled (false: the Python "
+                                     "path with the oracle supervisor, for comparison)")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -288,10 +327,13 @@ class ControlLoop:
         # The supervisor's state, limits and input as the compiled supervisor's arrays
         # (exocore.supervisor_kernel: bit for bit exocore.supervisor, which stays the
         # specification); ``sup`` reads them back as a SupervisorState.
+        # The per-period vectors are views of one array (exocore.runtime.period_kernel's
+        # V_* slots), which the compiled steady period takes whole.
+        self._vec = np.zeros(N_VEC)
+        self._vec[V_DT] = self.period
+        self._vec[V_HEARTBEAT_REQUIRED] = 1.0 if config.pace == "realtime" else 0.0
         self._sup_limits = pack_limits(parts.limits)
         self._sup_state = pack_state(SupervisorState(), 2)
-        self._sup_in = np.zeros(LEG_INPUT_SIZE)
-        self._sup_tau = np.zeros(2)
         self._tau_prev_at = state_at(S_TAU_PREV, 2, 0)
         self.k = 0  # period index
         self.torque_on = False
@@ -304,24 +346,17 @@ class ControlLoop:
         self.done = False
         # The reference: trajectory + reference time τ and its rate.
         self.timing = ReferenceTiming(parts.trajectory, self.period, config.pause_ramp)
-        self.ref = self.timing.ref  # the same array: the reference of this period
         # Controller.
         self.c_gains = parts.controller.gains_array()
         self.c_nominal = parts.controller.nominal_array()
         self.c_state = parts.controller.initial_state()
         self.n_int = min(len(parts.controller.internals), N_INTERNALS)
+        self._vec[V_N_INT] = self.n_int
         self.internals = np.zeros(len(parts.controller.internals))
-        self.aux = np.zeros(N_AUX)
-        self.tau_cmd = np.zeros(2)
-        self.tau_sent = np.zeros(2)
         # Observer.
-        self.obs = np.zeros(6)
         self.obs_gain = observer_gains(config.observer_bandwidth, self.period)
         self.obs_first = True
-        self.q = np.zeros(2)
-        self.qd = np.zeros(2)
-        self.qdd = np.zeros(2)
-        self.y = np.zeros(2)
+        self._bind_views()
         # Stop.
         self.stop_seq = StopSequence(config.stop)
         self.last_heartbeat = clock.now()
@@ -330,9 +365,15 @@ class ControlLoop:
         self.history = FlightHistory(round(config.flight_seconds / self.period), leg)
         self.leg = leg  # recorded in every sample (LEG_CODES); set once, never rewritten
         self._t, self._bridge_ok = 0.0, True
-        self._tau: tuple[float, ...] = (0.0, 0.0)
-        self._tau_before: tuple[float, ...] = (0.0, 0.0)
-        self.tau_meas = np.full(2, math.nan)
+        # This period's torque as decided (None after a compiled period: the supervisor's).
+        self._tau: tuple[float, ...] | None = (0.0, 0.0)
+        self.tau_meas[:] = math.nan
+        # The compiled steady period (None: every period runs the Python path), and whether
+        # this period's decision was it (then _act publishes its sample compiled too).
+        self._steady: Any = steady_decide_for(parts.controller.kernel) \
+            if config.compiled and not self._period_hooks_overridden() else None
+        self._steady_state: SessionState | None = None
+        self.steady_periods = 0  # periods run compiled (decision and sample)
         self._bridge_error = ""
         self.host_lost = False
         # The host ended a session that never moved (see _host_gone): it leaves ``stopped``.
@@ -347,11 +388,72 @@ class ControlLoop:
         self._noted = self.fault_message
         self.calibrated = not caps.needs_homing or bridge.is_homed()
         self.torque_on_at = math.nan  # [s] session time torque was last switched on
+        self._steady_arrays = self._steady_inputs()
         # Scheduled commands waiting for their period: (command, sent, periods after the
         # start), and the period of the latest start (-1: none yet). They outlast the host's
         # end: an e-stop it scheduled still lands in its period.
         self.scheduled: list[tuple[Command, float, int]] = []
         self.started_k = -1
+
+    def _bind_views(self) -> None:
+        """The per-period vectors as views of :attr:`_vec` (``V_*`` slots): the
+        controller's aux input and command, the torque sent, the observer's state and its
+        q, q̇, q̈, the reading, the measured torque, the reference (the timing's ``ref``),
+        the supervisor's input and torque."""
+        v = self._vec
+        self.aux = v[V_AUX:V_AUX + N_AUX]
+        self.tau_cmd = v[V_TAU_CMD:V_TAU_CMD + 2]
+        self.tau_sent = v[V_TAU_SENT:V_TAU_SENT + 2]
+        self.obs = v[V_OBS:V_OBS + 6]
+        self.q = v[V_Q:V_Q + 2]
+        self.qd = v[V_QD:V_QD + 2]
+        self.qdd = v[V_QDD:V_QDD + 2]
+        self.y = v[V_Y:V_Y + 2]
+        self.tau_meas = v[V_TAU_MEAS:V_TAU_MEAS + 2]
+        self.timing.ref = v[V_REF:V_REF + 6]
+        self.ref = self.timing.ref  # the reference of this period
+        self._sup_in = v[V_SUP_IN:V_SUP_IN + LEG_INPUT_SIZE]
+        self._sup_tau = v[V_SUP_TAU:V_SUP_TAU + 2]
+
+    def _period_hooks_overridden(self) -> bool:
+        """Whether a subclass changes a step of the period the compiled one does in one call
+        (the campaign's NaN-speed loop corrupts the estimate after the reference): such a
+        loop runs its Python path, which calls the override."""
+        cls = type(self)
+        return any(getattr(cls, name) is not getattr(ControlLoop, name)
+                   for name in ("_reference", "_supervise", "_record", "_phase_events"))
+
+    def _steady_inputs(self) -> tuple[np.ndarray, ...]:
+        """What the compiled steady period takes besides this period's numbers: every period
+        the same arrays (the controller's state and the reference block are rebound, so
+        they are passed on their own)."""
+        return (self._vec, self.obs_gain, self.c_gains, self.c_nominal, self.internals,
+                self._sup_limits, self._sup_state, self.timing.s, self.ring.header,
+                self.history.rows, self.history.pos)
+
+    @property
+    def torque_on_at(self) -> float:
+        """[s] session time torque was last switched on (NaN: never)."""
+        return float(self._vec[V_TORQUE_ON_AT])
+
+    @torque_on_at.setter
+    def torque_on_at(self, value: float) -> None:
+        self._vec[V_TORQUE_ON_AT] = value
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> ControlLoop:
+        """A copy whose per-period vectors are views of its own :attr:`_vec`
+        (``copy.deepcopy`` copies each view apart from the array the compiled period
+        writes): a loop forked mid-run, as the freeze sweep does, goes on exactly as the
+        original would."""
+        twin = object.__new__(type(self))
+        memo[id(self)] = twin
+        if self._steady is not None:
+            memo[id(self._steady)] = self._steady  # a compiled function: shared, not copied
+        for name, value in vars(self).items():
+            setattr(twin, name, copy.deepcopy(value, memo))
+        twin._bind_views()
+        twin._steady_arrays = twin._steady_inputs()
+        return twin
 
     # The parts' state under the loop's own names (the bilateral loop sets a leg's trajectory;
     # tests put a loop mid-stop by hand).
@@ -426,7 +528,10 @@ class ControlLoop:
             self._enter_stop(SessionState.ESTOPPED, Fault.ESTOP_COMMAND)
             return
         elif command is Command.ACKNOWLEDGE:
-            acknowledge_kernel(self._sup_state)
+            if self.cfg.compiled:
+                acknowledge_kernel(self._sup_state)
+            else:
+                self.sup = acknowledge(self.sup)
             self.stop_seq.phase = STOP_NONE
             self.fault_message = ""
         self.state = tr.state
@@ -637,6 +742,10 @@ class ControlLoop:
                 self.status[ESTOP_SEEN] = self.k
                 self._note_estop(Fault.ESTOP_INPUT)
                 self._enter_stop(SessionState.ESTOPPED, Fault.ESTOP_INPUT)
+            elif self._steady is not None and self.stop_seq.phase == STOP_NONE \
+                    and self.torque_on and self.state in ACTIVE \
+                    and self._decide_steady(t, wall, lateness, missed, reading):
+                return
             self.y[:] = reading.q
             self.tau_meas[:] = reading.tau
             y = self.y
@@ -680,9 +789,68 @@ class ControlLoop:
         tau = self._supervise(t, bridge_ok)
         self._t, self._tau, self._bridge_ok = t, tau, bridge_ok
 
+    def _decide_steady(self, t: float, wall: float, lateness: float, missed: bool,
+                       reading: Any) -> bool:
+        """The rest of a steady period's decision, compiled
+        (:mod:`exocore.runtime.period_kernel`); False when the period is not steady after
+        all (the reference is ramping): then nothing was changed and the Python path
+        decides. A fault the supervisor latches here is handled as the Python path does."""
+        timing = self.timing
+        args = (t, lateness, missed, self.clock.now() - self.last_heartbeat, self.obs_first,
+                wall, self.k, self.state.code, reading.q, reading.tau, self.c_state)
+        try:
+            code = self._steady(*args, timing.block, *self._steady_arrays)
+        except TypeError:
+            # A bridge whose readings are not float64 vectors: nothing ran (numba found no
+            # matching signature); this loop decides in Python from now on.
+            logger.warning("the bridge's readings do not fit the compiled period: the loop "
+                           "runs its Python path")
+            self._steady = None
+            return False
+        if code == NEED_BLOCK:
+            if not (timing.rate == 1.0 and timing.rate_from == timing.rate_to):
+                return False
+            timing.refill(timing.tau)
+            code = self._steady(*args, timing.block, *self._steady_arrays)
+            if code == NEED_BLOCK:
+                return False
+        if code & OBSERVED:
+            self.obs_first = False
+        self._t, self._tau, self._bridge_ok = t, None, True
+        self._steady_state = self.state
+        if code & NEW_FAULT:
+            self._steady_state = None
+            self._tau = self._after_supervise(t, True, (float(self._sup_tau[0]),
+                                                        float(self._sup_tau[1])))
+        elif code & PHASE_MOVED:  # the Python path moves the phase on and records
+            self._steady_state = None
+        return True
+
+    def _act_steady(self, wall: float) -> None:
+        """A steady period's write and sample (its row written by the decision)."""
+        try:
+            self.bridge.write(self.tau_sent)
+        except Exception as exc:  # whatever a transport raises counts as a bridge error
+            self._bridge_error = exception_text(exc)
+            self._sup_state[S_BRIDGE_ERRORS] += 1.0
+        history, ring, latest = self.history, self.ring, self.latest
+        publish_sample(history.rows, history.pos, self.clock.now() - wall, ring.records,
+                       ring.header, latest.records, latest.seq, self.status.slots, self.k,
+                       self.state.code, self._sup_state)
+        self.stop_phases_seen |= 1 << STOP_NONE
+        self._steady_state = None
+        self.steady_periods += 1
+        self.k += 1
+
     def _act(self, wall: float, lateness: float) -> None:
         """Stop progression, write, phase events, record."""
-        t, tau, bridge_ok = self._t, self._tau, self._bridge_ok
+        if self._steady_state is self.state:
+            self._act_steady(wall)
+            return
+        self._steady_state = None
+        t, bridge_ok = self._t, self._bridge_ok
+        tau = self._tau if self._tau is not None else (float(self._sup_tau[0]),
+                                                       float(self._sup_tau[1]))
         # Stop progression.
         if self.stop_seq.phase in (STOP_HOLD, STOP_RELEASE):
             self._stop_progress(t)
@@ -777,12 +945,39 @@ class ControlLoop:
         and the stop a new fault starts."""
         st = self._sup_state
         i = self._tau_prev_at
-        tau_before = (float(st[i]), float(st[i + 1]))
-        self._tau_before = tau_before  # what join_stop shapes a hold from, this period
+        # What join_stop (and a fault's hold below) shapes a hold from, this period.
+        self._vec[V_TAU_BEFORE:V_TAU_BEFORE + 2] = st[i:i + 2]
         was_clear = st[S_FAULT] == 0.0
-        supervise_kernel(self._sup_limits, st, self._sup_in, st, self._sup_tau)
-        tau: tuple[float, ...] = (float(self._sup_tau[0]), float(self._sup_tau[1]))
-        if was_clear and st[S_FAULT] != 0.0 and self.state not in LATCHED:
+        if self.cfg.compiled:
+            supervise_kernel(self._sup_limits, st, self._sup_in, st, self._sup_tau)
+            tau: tuple[float, ...] = (float(self._sup_tau[0]), float(self._sup_tau[1]))
+        else:
+            # The oracle, on the same input (its dataclass read from the same array).
+            tau, new = supervise(self.parts.limits, self.sup, leg_input(self._sup_in))
+            self.sup = new
+            self._sup_tau[0], self._sup_tau[1] = tau
+        if was_clear and st[S_FAULT] != 0.0:
+            return self._after_supervise(t, bridge_ok, tau)
+        if self.stop_seq.phase in (STOP_HOLD, STOP_RELEASE) and \
+                Fault(int(st[S_DETECTED])) in CATEGORY_0:
+            # A second fault during a category-1 stop that makes the hold untrustworthy (a
+            # sensor gone bad, the bridge lost): torque off now. The first fault stays latched.
+            self._cut(Fault(int(st[S_DETECTED])))
+        return tau
+
+    @property
+    def _tau_before(self) -> tuple[float, ...]:
+        """The torque sent last period as this period's supervisor saw it."""
+        v = self._vec
+        return (float(v[V_TAU_BEFORE]), float(v[V_TAU_BEFORE + 1]))
+
+    def _after_supervise(self, t: float, bridge_ok: bool, tau: tuple[float, ...]
+                         ) -> tuple[float, ...]:
+        """The period's torque once the supervisor latched a fault (``tau``: its own): the
+        stop the fault starts, and its hold law in this very period."""
+        st = self._sup_state
+        tau_before = self._tau_before
+        if self.state not in LATCHED:
             fault = Fault(int(st[S_FAULT]))
             self._fault(fault, self._describe(fault, int(st[S_FAULT_JOINT])))
             if self.stop_seq.phase == STOP_HOLD and bridge_ok:
@@ -795,8 +990,6 @@ class ControlLoop:
                 self._set_tau_prev(tau)
         elif self.stop_seq.phase in (STOP_HOLD, STOP_RELEASE) and \
                 Fault(int(st[S_DETECTED])) in CATEGORY_0:
-            # A second fault during a category-1 stop that makes the hold untrustworthy (a
-            # sensor gone bad, the bridge lost): torque off now. The first fault stays latched.
             self._cut(Fault(int(st[S_DETECTED])))
         return tau
 

@@ -43,23 +43,73 @@ def smoothstep(x: float) -> tuple[float, float]:
     return x * x * (3.0 - 2.0 * x), 6.0 * x * (1.0 - x)
 
 
+#: The slots of :attr:`ReferenceTiming.s` (the compiled steady period reads and writes them):
+#: τ [s], the rate now, the ramp's rate_from, rate_to and start rate_t0 [s], the block's
+#: start block_t0 [s], stopping (1.0: a stop's ramp), and the trajectory's routine window
+#: (t0, t1) [s] and duration [s] (NaN window for a stop's ramp, which has none).
+T_TAU, T_RATE, T_RATE_FROM, T_RATE_TO, T_RATE_T0, T_BLOCK_T0, T_STOPPING, T_WINDOW_T0, \
+    T_WINDOW_T1, T_DURATION = range(10)
+N_TIMING = 10
+
+
+def _slot(i: int, doc: str) -> Any:
+    """An attribute stored in slot ``i`` of the timing array, read back as a Python float."""
+    def get(self: Any) -> float:
+        return float(self.s[i])
+
+    def put(self: Any, value: float) -> None:
+        self.s[i] = value
+
+    return property(get, put, doc=doc)
+
+
 class ReferenceTiming:
     """τ, its rate and the pause ramp, the trajectory they run along, and the reference
-    ``ref`` = (q_d, q̇_d, q̈_d) of the current period (6 values)."""
+    ``ref`` = (q_d, q̇_d, q̈_d) of the current period (6 values).
 
-    __slots__ = ("block", "block_t0", "pause_ramp", "period", "rate", "rate_from", "rate_t0",
-                 "rate_to", "ref", "stopping", "tau", "trajectory")
+    The numbers live in one float64 array :attr:`s` (slots ``T_*``), so the compiled steady
+    period (:mod:`exocore.runtime.period_kernel`) advances the very same state this class
+    does; the attributes below read and write it."""
 
-    def __init__(self, trajectory: Any, period: float, pause_ramp: float) -> None:
+    __slots__ = ("_trajectory", "block", "pause_ramp", "period", "ref", "s")
+
+    tau = _slot(T_TAU, "[s] the reference time")
+    rate = _slot(T_RATE, "the rate now")
+    rate_from = _slot(T_RATE_FROM, "the ramp's starting rate")
+    rate_to = _slot(T_RATE_TO, "the ramp's target rate")
+    rate_t0 = _slot(T_RATE_T0, "[s] the ramp's start")
+    block_t0 = _slot(T_BLOCK_T0, "[s] the session time of the block's first row")
+
+    def __init__(self, trajectory: Any, period: float, pause_ramp: float,
+                 ref: np.ndarray | None = None) -> None:
         self.period, self.pause_ramp = period, pause_ramp  # [s]
-        self.trajectory: Any = trajectory
-        self.tau = 0.0  # [s] the reference time
-        # The rate now, and the ramp it follows: from rate_from to rate_to since rate_t0 [s].
-        self.rate, self.rate_from, self.rate_to, self.rate_t0 = 0.0, 0.0, 0.0, 0.0
-        self.stopping = False  # lead-out after a stop command (ends in STOPPED)
-        self.ref = np.zeros(6)
+        self.s = np.zeros(N_TIMING)
+        self.trajectory = trajectory
+        # The rate now, and the ramp it follows: from rate_from to rate_to since rate_t0 [s]
+        # (all 0.0 until a start); τ = 0; not stopping (a stop command's lead-out ends in
+        # STOPPED).
+        self.ref = np.zeros(6) if ref is None else ref
         self.block = np.zeros((0, 6))  # the trajectory at block_t0 + i·period
-        self.block_t0 = 0.0
+
+    @property
+    def trajectory(self) -> Any:
+        return self._trajectory
+
+    @trajectory.setter
+    def trajectory(self, trajectory: Any) -> None:
+        self._trajectory = trajectory
+        window = getattr(trajectory, "routine_window", (np.nan, np.nan))
+        self.s[T_WINDOW_T0], self.s[T_WINDOW_T1] = window
+        self.s[T_DURATION] = trajectory.duration
+
+    @property
+    def stopping(self) -> bool:
+        """A stop command's lead-out (ends in STOPPED)."""
+        return bool(self.s[T_STOPPING])
+
+    @stopping.setter
+    def stopping(self, value: bool) -> None:
+        self.s[T_STOPPING] = 1.0 if value else 0.0
 
     def restart(self, trajectory: Any, stopping: bool) -> None:
         """Run ``trajectory`` from τ = 0 at full rate (a start, or a stop's ramp to rest)."""
@@ -89,8 +139,7 @@ class ReferenceTiming:
             i = round((tau - self.block_t0) / self.period)
             if not (0 <= i < self.block.shape[0]
                     and abs(self.block_t0 + i * self.period - tau) < 1e-9):
-                self.block_t0 = tau
-                self.block = self.trajectory.evaluate(tau + np.arange(BLOCK) * self.period)
+                self.refill(tau)
                 i = 0
             self.ref[:] = self.block[i]
         else:
@@ -100,6 +149,12 @@ class ReferenceTiming:
             self.ref[2:4] = f[2:4] * r
             self.ref[4:6] = f[4:6] * r * r + f[2:4] * rate_dot
         self.tau = tau + self.rate * self.period
+
+    def refill(self, tau: float) -> None:
+        """The next ``BLOCK`` periods of the trajectory from ``tau`` on."""
+        self.block_t0 = tau
+        self.block = np.ascontiguousarray(
+            self.trajectory.evaluate(tau + np.arange(BLOCK) * self.period), dtype=np.float64)
 
     def phase(self, state: SessionState) -> SessionState:
         """The session's state after this period, from τ: lead-in → running → lead-out →
@@ -120,4 +175,6 @@ class ReferenceTiming:
         return state
 
 
-__all__ = ["BLOCK", "ReferenceTiming", "StopRamp", "smoothstep"]
+__all__ = ["BLOCK", "N_TIMING", "T_BLOCK_T0", "T_DURATION", "T_RATE", "T_RATE_FROM",
+           "T_RATE_T0", "T_RATE_TO", "T_STOPPING", "T_TAU", "T_WINDOW_T0", "T_WINDOW_T1",
+           "ReferenceTiming", "StopRamp", "smoothstep"]

@@ -18,6 +18,7 @@ from numba import types
 
 from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.models.two_link import acceleration, row_accelerations, row_stiffness
+from exocore.supervisor import SupervisorInput
 from exocore.supervisor_kernel import (
     I_BRIDGE_OK,
     I_CALIBRATED,
@@ -118,3 +119,28 @@ def write_leg_input(x: np.ndarray, t: float, dt: float, tracking: bool, bridge_o
             x[_QDD_ROW + j] = np.nan
             x[_REST_STIFFNESS + j] = np.nan
             x[_REST_INERTIA + j] = np.nan
+
+
+def leg_input(x: np.ndarray) -> SupervisorInput:
+    """The :class:`~exocore.supervisor.SupervisorInput` a one-leg input array holds (what the
+    oracle supervisor reads on the Python path): the inverse of
+    :func:`exocore.supervisor_kernel.pack_input` for two joints, absent model terms (flag 0)
+    as None."""
+    def pair(at: int) -> tuple[float, float]:
+        return (float(x[at]), float(x[at + 1]))
+
+    def optional(flag: int, at: int) -> tuple[float, float] | None:
+        return pair(at) if x[flag] != 0.0 else None
+
+    return SupervisorInput(
+        t=float(x[I_T]), dt=float(x[I_DT]), q=pair(_Q), qd=pair(_QD), q_ref=pair(_Q_REF),
+        qd_ref=pair(_QD_REF), tau_cmd=pair(_TAU_CMD), tracking=x[I_TRACKING] != 0.0,
+        bridge_ok=x[I_BRIDGE_OK] != 0.0, missed_deadline=x[I_MISSED_DEADLINE] != 0.0,
+        lateness=float(x[I_LATENESS]), heartbeat_age=float(x[I_HEARTBEAT_AGE]),
+        heartbeat_required=x[I_HEARTBEAT_REQUIRED] != 0.0,
+        recorder_overflow=x[I_RECORDER_OVERFLOW] != 0.0, calibrated=x[I_CALIBRATED] != 0.0,
+        qdd_model=optional(I_HAS_QDD_MODEL, _QDD_MODEL),
+        qdd_bias=optional(I_HAS_QDD_BIAS, _QDD_BIAS),
+        qdd_row=optional(I_HAS_QDD_ROW, _QDD_ROW),
+        rest_stiffness=optional(I_HAS_REST_STIFFNESS, _REST_STIFFNESS),
+        rest_inertia=optional(I_HAS_REST_INERTIA, _REST_INERTIA))

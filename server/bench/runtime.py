@@ -4,7 +4,10 @@
 process (pinned to the last CPU, SCHED_FIFO when the machine allows it), the recorder
 draining every sample to a file in this process, and a second process spinning on the other
 core. Lateness is how late each period started against its deadline k·T, measured by the
-loop on the monotonic clock and read back from the recorded samples.
+loop on the monotonic clock and read back from the recorded samples. Then the same session
+again on the loop's Python path (``LoopConfig.compiled = False``: every period in Python,
+the oracle supervisor), whose compute time per period is reported beside the compiled
+loop's.
 
 ``exoconsole bench estop``: repeated e-stops of a running session; for each, the control
 periods from the period in which the command was sent to the period in which the bridge
@@ -64,41 +67,62 @@ def _legs(legs: str) -> Any:
     return "both" if legs == "both" else "right"
 
 
+def _loop_session(duration: float, legs: str, compiled: bool, loop_cpu: int | None
+                  ) -> tuple[np.ndarray, dict[str, Any] | None, int, int]:
+    """One real-time simulator session (its loop compiled, or its Python path), every sample
+    drained to a file: (the samples' timing columns, the loop's outcome, samples recorded,
+    bytes recorded)."""
+    session = SessionConfig(duration=duration, lead_in=2.0, lead_out=2.0, legs=_legs(legs))
+    cfg = RuntimeConfig(session=session, ring_seconds=10.0, loop=LoopConfig(compiled=compiled))
+    recorded = 0
+    chunks: list[np.ndarray] = []
+    with tempfile.TemporaryDirectory() as tmp, SessionProcess(cfg, cpu=loop_cpu) as sp:
+        path = Path(tmp) / "samples.bin"
+        sp.start()
+        sp.send("start")
+        with path.open("wb") as fh:
+            def record(chunk: np.ndarray) -> None:
+                nonlocal recorded
+                fh.write(chunk.tobytes())
+                recorded += chunk.size
+                chunks.append(chunk[["period", "lateness", "compute", "state", "leg"]])
+
+            # Until the loop ends, or latches a fault by itself (an ``overrun`` on a
+            # loaded machine): a latched loop waits for an acknowledgement, so waiting for
+            # its end would idle out the timeout and report no outcome at all.
+            sp.pump(until=lambda: sp.state in (SessionState.FAULTED, SessionState.ESTOPPED),
+                    timeout=duration + 60.0, on_samples=record)
+        size = path.stat().st_size
+    result = sp.result(2.0)  # the loop's outcome, once closing has ended it
+    return np.concatenate(chunks), result, recorded, size
+
+
+def _compute_per_period(s: np.ndarray) -> np.ndarray:
+    """[s] each period's compute: from its start to its last sample's command sent (a
+    bilateral period's second leg's sample counts both legs' work)."""
+    periods, inverse = np.unique(s["period"], return_inverse=True)
+    out = np.zeros(periods.size)
+    np.maximum.at(out, inverse, s["compute"])
+    return out
+
+
 def bench_loop(duration: float = 60.0, load: bool = True, legs: str = "one"
                ) -> dict[str, Any]:
+    """The real-time loop's lateness and compute time, compiled; then the same session on
+    the loop's Python path (the oracle supervisor, every period in Python) for its compute
+    time beside it."""
     loop_cpu, other_cpu = _cpus()
     ctx = multiprocessing.get_context("spawn")
     stop = ctx.Event()
     burner = ctx.Process(target=_burn, args=(stop, other_cpu), daemon=True) if load else None
-    session = SessionConfig(duration=duration, lead_in=2.0, lead_out=2.0, legs=_legs(legs))
-    cfg = RuntimeConfig(session=session, ring_seconds=10.0)
     parent_affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     if other_cpu is not None:
         os.sched_setaffinity(0, {other_cpu})  # the recorder shares the loaded core
-    recorded = 0
-    chunks: list[np.ndarray] = []
     try:
         if burner is not None:
             burner.start()
-        with tempfile.TemporaryDirectory() as tmp, SessionProcess(cfg, cpu=loop_cpu) as sp:
-            path = Path(tmp) / "samples.bin"
-            sp.start()
-            sp.send("start")
-            with path.open("wb") as fh:
-                def record(chunk: np.ndarray) -> None:
-                    nonlocal recorded
-                    fh.write(chunk.tobytes())
-                    recorded += chunk.size
-                    chunks.append(chunk[["period", "lateness", "compute", "state", "leg"]])
-
-                # Until the loop ends, or latches a fault by itself (an ``overrun`` on a
-                # loaded machine): a latched loop waits for an acknowledgement, so waiting for
-                # its end would idle out the timeout and report no outcome at all.
-                sp.pump(until=lambda: sp.state in (SessionState.FAULTED,
-                                                   SessionState.ESTOPPED),
-                        timeout=duration + 60.0, on_samples=record)
-            size = path.stat().st_size
-        result = sp.result(2.0)  # the loop's outcome, once closing has ended it
+        s, result, recorded, size = _loop_session(duration, legs, True, loop_cpu)
+        s_py, result_py, _, _ = _loop_session(duration, legs, False, loop_cpu)
     finally:
         stop.set()
         if burner is not None:
@@ -107,18 +131,21 @@ def bench_loop(duration: float = 60.0, load: bool = True, legs: str = "one"
                 burner.kill()
         if parent_affinity is not None:
             os.sched_setaffinity(0, parent_affinity)
-    s = np.concatenate(chunks)
     active = np.isin(s["state"], [SessionState.LEAD_IN.code, SessionState.RUNNING.code,
                                   SessionState.LEAD_OUT.code])
     periods = int(s["period"][-1] - s["period"][0] + 1)
     n_legs = len(set(s["leg"].tolist()))
     run_periods = int(np.unique(s["period"]).size)
     gaps = [tuple(g) for g in (result or {}).get("skips", [])]
+    compute = _percentiles_us(_compute_per_period(s))
+    compute_py = _percentiles_us(_compute_per_period(s_py))
+    compute_target = 25.0 if n_legs == 1 else 40.0
     return {
         "benchmark": "loop",
         "what": "lateness of each 1 kHz period's start against its deadline (µs), the "
                 "simulator-bridge session in its own process with the recorder writing every "
-                "sample to a file and a second process loading the other core",
+                "sample to a file and a second process loading the other core; compute time "
+                "per period (µs) compiled, and on the loop's Python path in a second session",
         "legs": n_legs,
         "samples_per_period": s.size / max(run_periods, 1),
         "rate_hz": 1000.0,
@@ -133,13 +160,22 @@ def bench_loop(duration: float = 60.0, load: bool = True, legs: str = "one"
         "longest_skip_periods": max((g[1] for g in gaps), default=0),
         "lateness_us": _percentiles_us(s["lateness"]),
         "lateness_us_active": _percentiles_us(s["lateness"][active]),
-        "compute_us": _percentiles_us(s["compute"]),
+        "compute_us": compute,
+        "compute_us_python": compute_py,
+        "compute_p50_ratio": compute_py["p50"] / compute["p50"] if compute["p50"] > 0
+        else math.nan,
+        "python_final_state": result_py["state"] if result_py else None,
+        "python_fault": result_py["fault"] if result_py else None,
         "final_state": result["state"] if result else None,
         "fault": result["fault"] if result else None,
         "realtime_priority": bool(result["realtime_priority"]) if result else None,
         "loop_cpu": loop_cpu, "load_cpu": other_cpu if load else None,
         "target": "p99.9 lateness < 200 µs",
         "target_met": _percentiles_us(s["lateness"])["p99_9"] < 200.0,
+        "compute_target": f"compute p50 ≤ {compute_target:g} µs and ≥ 4× faster than the "
+                          "Python path",
+        "compute_target_met": compute["p50"] <= compute_target
+        and compute_py["p50"] >= 4.0 * compute["p50"],
     }
 
 
