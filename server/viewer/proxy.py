@@ -7,8 +7,12 @@ parameter it connects to ``ws(s)://<host>/viewer/{view}`` (its page URL, trailin
 dropped); a relative ``?websocket=`` fails because the socket is opened from a blob worker.
 So the console serves that file itself and proxies only the WebSocket, which must
 
-* forward the browser's ``viser-v<version>`` subprotocol and accept with the one viser
-  chose (viser closes with 1002 on a version mismatch; close codes are forwarded);
+* accept the browser at once, with the ``viser-v<version>`` subprotocol it offers, and
+  only then connect to viser offering the same (viser accepts any ``viser-v`` and closes
+  with 1002 on a version mismatch; close codes are forwarded). Why not connect first:
+  viser's client closes a handshake that has not finished in 5 s, and while it retries
+  (every second, :mod:`server.viewer.page`) it drops the attempt still pending, so every
+  moment the handshake waits for the upstream is a chance for it never to finish;
 * lift the websockets client's 1 MB message limit (viser's scene messages exceed it);
 * not pick up environment proxies (``proxy=None``): the upstream is on loopback;
 * check the login cookie and the Origin on the handshake, because browsers send cookies
@@ -22,23 +26,21 @@ import contextlib
 import logging
 import threading
 from collections.abc import Awaitable, Callable
-from pathlib import Path
 from urllib.parse import urlsplit
 
-import viser
 import websockets
 from fastapi import APIRouter, HTTPException, Request, WebSocket
-from fastapi.responses import FileResponse, RedirectResponse
+from fastapi.responses import RedirectResponse, Response
 from starlette.requests import HTTPConnection
 from starlette.websockets import WebSocketDisconnect
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
+from server.viewer.page import VISER_CLIENT_INDEX, viewer_page_html
 from server.viewer.scene import SECRET_HEADER, SessionScene
 
 log = logging.getLogger(__name__)
 
-VISER_CLIENT_INDEX = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
 #: WebSocket close code for a refused connection (policy violation), as the live API uses.
 CLOSE_POLICY = 1008
 #: Close codes that may not be sent on the wire (RFC 6455 §7.4.1): forwarded as 1011.
@@ -135,19 +137,21 @@ async def refuse(websocket: WebSocket, reason: str) -> None:
     await websocket.close(CLOSE_POLICY, reason)
 
 
-def viewer_page(scene: SessionScene | None, view_id: str) -> FileResponse:
-    """viser's client page for an open view (404 when there is none)."""
+def viewer_page(scene: SessionScene | None, view_id: str) -> Response:
+    """viser's client page for an open view, with the view's additions
+    (:mod:`server.viewer.page`); 404 when there is none."""
     if scene is None:
         raise HTTPException(status_code=404, detail=f"no open 3D view {view_id!r}")
-    return FileResponse(VISER_CLIENT_INDEX, media_type="text/html",
-                        headers={"Cache-Control": "no-store"})
+    return Response(viewer_page_html(), media_type="text/html; charset=utf-8",
+                    headers={"Cache-Control": "no-store"})
 
 
 async def proxy_socket(websocket: WebSocket, scene: SessionScene) -> None:
     """Carry one browser's viser connection to ``scene``'s server and back, until either
     side closes (its close code forwarded to the other)."""
     offered = [Subprotocol(p) for p in websocket.scope.get("subprotocols", [])
-               if p.startswith("viser-v")]
+               if p.startswith("viser-v")][:1]
+    await websocket.accept(subprotocol=offered[0] if offered else None)
     try:
         upstream = await connect(_upstream_url(scene), subprotocols=offered or None,
                                  additional_headers={SECRET_HEADER: scene.secret},
@@ -155,10 +159,9 @@ async def proxy_socket(websocket: WebSocket, scene: SessionScene) -> None:
                                  open_timeout=5.0)
     except (OSError, websockets.InvalidHandshake, TimeoutError) as err:
         log.warning("viewer on port %d unreachable: %s", scene.port, err)
-        await websocket.accept()
-        await websocket.close(1011, "the 3D view's server is not reachable")
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+            await websocket.close(1011, "the 3D view's server is not reachable")
         return
-    await websocket.accept(subprotocol=upstream.subprotocol)
     to_upstream = asyncio.ensure_future(_pump_to_upstream(websocket, upstream))
     to_browser = asyncio.ensure_future(_pump_to_browser(websocket, upstream))
     try:
@@ -183,7 +186,7 @@ def viewer_router(registry: ViewerRegistry, access: ViewerAccess,
         return RedirectResponse(f"/viewer/{view_id}/", status_code=307)
 
     @router.get("/viewer/{view_id}/", include_in_schema=False)
-    async def page(view_id: str, request: Request) -> FileResponse:
+    async def page(view_id: str, request: Request) -> Response:
         if not await access(request, view_id):
             raise HTTPException(status_code=401, detail="log in to watch this session")
         return viewer_page(registry.get(view_id), view_id)

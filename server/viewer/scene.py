@@ -209,6 +209,15 @@ class _Model:
             c, s = math.cos(0.5 * angle), math.sin(0.5 * angle)
             handle.wxyz = (c, ax * s, ay * s, az * s)
 
+    def angles(self) -> np.ndarray:
+        """[rad] the angle each revolute joint is drawn at, read back from its frame's
+        orientation (what viser sends its clients), in the URDF's order."""
+        out = []
+        for handle, (ax, ay, az) in zip(self.turning, self.axes, strict=True):
+            w, x, y, z = (float(c) for c in handle.wxyz)
+            out.append(2.0 * math.atan2(x * ax + y * ay + z * az, w))
+        return np.array(out)
+
 
 class LegView:
     """One leg in the scene: its measured pose and the desired pose's ghost.
@@ -238,6 +247,10 @@ class LegView:
         """Pose both models [rad, model coordinates, one per joint]."""
         self.measured.pose(np.asarray(q, dtype=float))
         self.desired.pose(np.asarray(q_ref, dtype=float))
+
+    def drawn(self) -> tuple[np.ndarray, np.ndarray]:
+        """[rad] the measured model's and the ghost's joint angles as drawn."""
+        return self.measured.angles(), self.desired.angles()
 
 
 #: The handshake header that carries a scene's secret from the console's proxy.
@@ -297,9 +310,13 @@ class SessionScene:
             raise
         self._lock = threading.Lock()
         self.pose_updates = 0
+        #: [s] by leg, the session time of the sample the leg is drawn at (None: not told).
+        self.shown_t: dict[str, float | None] = {leg: None for leg in urdfs}
         self.server.gui.configure_theme(show_logo=False,
                                          show_share_button=False, dark_mode=False)
-        # The console draws its own controls around the view; viser's panel starts folded.
+        # The console draws its own controls around the view: viser's panels are hidden by
+        # the view's page (server/viewer/page.py); folded too, in case a page without it
+        # (viser's own, straight from this server) is opened.
         self.server.gui.main_panel.minimize()
         self.server.scene.set_up_direction("+z")
         # No shadows (viser casts them by default): a second render pass per frame and
@@ -327,12 +344,27 @@ class SessionScene:
             raise
         log.info("viewer on %s:%d with legs %s", host, bound, sorted(self.legs))
 
-    def show(self, q: Mapping[str, np.ndarray], q_ref: Mapping[str, np.ndarray]) -> None:
-        """Pose every leg at once (one atomic scene update) [rad, model coordinates]."""
+    def show(self, q: Mapping[str, np.ndarray], q_ref: Mapping[str, np.ndarray],
+             t: Mapping[str, float] | None = None) -> None:
+        """Pose every leg at once (one atomic scene update) [rad, model coordinates];
+        ``t``: by leg, the session time [s] of the sample posed."""
         with self._lock, self.server.atomic():
             for leg, view in self.legs.items():
                 view.show(q[leg], q_ref[leg])
+                self.shown_t[leg] = None if t is None else float(t[leg])
             self.pose_updates += 1
+
+    def drawn(self) -> dict[str, dict[str, Any]]:
+        """What each leg is drawn at: its joints' names, the measured pose (``q``) and the
+        ghost's (``q_ref``) [rad, model coordinates] read back from the scene, and the
+        session time of the sample they came from (``t`` [s], None when not told)."""
+        with self._lock:
+            out = {}
+            for leg, view in self.legs.items():
+                q, q_ref = view.drawn()
+                out[leg] = {"joints": list(view.joint_names), "t": self.shown_t[leg],
+                            "q": q.tolist(), "q_ref": q_ref.tolist()}
+            return out
 
     @property
     def clients(self) -> int:

@@ -72,8 +72,8 @@ def test_the_3d_view_renders_and_follows_the_pose(
             time.sleep(0.2)
             first = pixels(canvas.screenshot())
         assert non_background_fraction(first) > 0.02, "the legs are not drawn"
-        # viser's control panel starts folded over the view: its title shows, its contents not
-        assert page.get_by_text("exoconsole", exact=True).first.is_visible()
+        # viser's own panel is hidden by the view's page (server/viewer/page.py)
+        assert not page.get_by_text("exoconsole", exact=True).first.is_visible()
         for label in ("Reset View", "Scene tree"):
             assert not page.get_by_text(label, exact=True).first.is_visible(), label
         page.screenshot(path=str(SCREENSHOTS / "viewer-live.png"))

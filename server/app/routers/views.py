@@ -9,7 +9,8 @@ Routes of the console (:data:`router`, included by ``create_app`` before the sta
   viser server: two browsers can replay different sessions, or the same one at different
   moments); ``POST /viewer/{view}/seek`` poses it at session time ``t``;
   ``POST /viewer/{view}/close`` closes it; ``GET /viewer/{view}/stats``: its pose updates
-  and clients so far (``exoconsole bench live``);
+  and clients so far (``exoconsole bench live``); ``GET /viewer/{view}/pose``: what it
+  draws now, read back from its scene (audited);
 * ``GET /setup``: the console page (the server prints its one-time link as ``/setup``).
 
 Routes of the viewer origin (:data:`viewer_router`, the only ones its port answers):
@@ -36,7 +37,7 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter, FastAPI, HTTPException, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse, RedirectResponse
+from fastapi.responses import RedirectResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.requests import HTTPConnection
 
@@ -69,6 +70,7 @@ router = APIRouter(tags=["viewer"])
 @dataclass
 class _Replay:
     clinic_id: int
+    session_id: int
     t: np.ndarray
     q: dict[str, np.ndarray]  # by leg, model radians (n, 2)
     q_ref: dict[str, np.ndarray]
@@ -140,14 +142,17 @@ class _Poser:
     def __init__(self, scene: SessionScene, device: DeviceSpec, name: str) -> None:
         self.scene = scene
         self.device = device
-        self._latest: dict[str, tuple[list[float | None], list[float | None]]] = {}
+        self._latest: dict[str, tuple[float, list[float | None], list[float | None]]] = {}
         self._wake = threading.Event()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
-    def offer(self, leg: str, q_deg: list[float | None], q_ref_deg: list[float | None]) -> None:
-        self._latest[leg] = (q_deg, q_ref_deg)  # one dict store: atomic under the GIL
+    def offer(self, leg: str, t: float, q_deg: list[float | None],
+              q_ref_deg: list[float | None]) -> None:
+        """The newest sample of ``leg``: its session time [s], its measured and reference
+        angles [clinical degrees]."""
+        self._latest[leg] = (t, q_deg, q_ref_deg)  # one dict store: atomic under the GIL
         self._wake.set()
 
     def close(self) -> None:
@@ -155,22 +160,24 @@ class _Poser:
         self._wake.set()
 
     def _run(self) -> None:
-        shown: dict[str, tuple[list[float | None], list[float | None]]] = {}
+        shown: dict[str, tuple[float, list[float | None], list[float | None]]] = {}
         while True:
             self._wake.wait()
             self._wake.clear()
             if self._closed:
                 return
             latest = dict(self._latest)
-            if set(latest) != set(self.scene.legs) or latest == shown:
+            if set(latest) != set(self.scene.legs) or \
+                    {leg: v[1:] for leg, v in latest.items()} == \
+                    {leg: v[1:] for leg, v in shown.items()}:
                 continue  # a leg that does not move is not redrawn (each update re-renders)
-            q = {leg: _to_model(self.device, [v[0]])[-1] for leg, v in latest.items()}
-            q_ref = {leg: _to_model(self.device, [v[1]])[-1] for leg, v in latest.items()}
+            q = {leg: _to_model(self.device, [v[1]])[-1] for leg, v in latest.items()}
+            q_ref = {leg: _to_model(self.device, [v[2]])[-1] for leg, v in latest.items()}
             if all(np.all(np.isfinite(q[leg])) and np.all(np.isfinite(q_ref[leg]))
                    for leg in q):
                 shown = latest
                 try:
-                    self.scene.show(q, q_ref)
+                    self.scene.show(q, q_ref, {leg: v[0] for leg, v in latest.items()})
                 except Exception:  # a closed scene: the feed ends it
                     log.debug("pose update failed", exc_info=True)
             time.sleep(1.0 / POSE_RATE_HZ)
@@ -191,7 +198,8 @@ async def _feed(views: ConsoleViews, view_id: str, console: Console, session_id:
             if kind == "end":
                 break
             if kind == "samples" and message.get("t"):
-                poser.offer(message["leg"], message["q_deg"][-1], message["q_ref_deg"][-1])
+                poser.offer(message["leg"], float(message["t"][-1]), message["q_deg"][-1],
+                            message["q_ref_deg"][-1])
     finally:
         poser.close()
         live.remove_viewer(viewer)
@@ -305,7 +313,7 @@ async def viewer_origin_slash(view_id: str) -> RedirectResponse:
 
 
 @viewer_router.get("/viewer/{view_id}/", include_in_schema=False)
-async def page(view_id: str, request: Request) -> FileResponse:
+async def page(view_id: str, request: Request) -> Response:
     console: Console = request.app.state.console
     views = views_of(request.app)
     allowed = await run_in_threadpool(_clinic_may_watch, console, request, view_id, views)
@@ -354,6 +362,32 @@ async def view_stats(view_id: str, request: Request, who: UserDep) -> dict[str, 
     return {"view": view_id, "pose_updates": scene.pose_updates, "clients": scene.clients}
 
 
+def _view_session(views: ConsoleViews, view_id: str) -> int | None:
+    """The session a view draws (a live view's id says it; a replay knows it)."""
+    replay = views.replays.get(view_id)
+    return replay.session_id if replay is not None else live_session_id(view_id)
+
+
+@router.get("/viewer/{view_id}/pose", include_in_schema=False)
+async def view_pose(view_id: str, request: Request, who: UserDep) -> dict[str, Any]:
+    """What the view draws now, read back from its scene: per leg its joints, the measured
+    pose (``q``) and the ghost's (``q_ref``) [rad, model coordinates, as the recorded
+    samples' ``q`` and ``q_ref``], and ``t`` [s], the session time of the sample they
+    came from. A read of the session's data: audited."""
+    console: Console = request.app.state.console
+    views = views_of(request.app)
+    scene = views.registry.get(view_id)
+    session_id = _view_session(views, view_id)
+    if scene is None or session_id is None or not await run_in_threadpool(
+            _clinic_may_watch, console, request, view_id, views):
+        raise HTTPException(status_code=404, detail=f"no open 3D view {view_id!r}")
+    drawn = await run_in_threadpool(scene.drawn)
+    await run_in_threadpool(console.storage.accounts.audit, who.user_id, "read_view_pose",
+                            "session", session_id)
+    return {"view": view_id, "session_id": session_id, "pose_updates": scene.pose_updates,
+            "legs": drawn}
+
+
 class ReplayOut(BaseModel):
     view: str
     t0: float
@@ -376,7 +410,7 @@ def _load_replay(console: Console, row: SessionRow, clinic_id: int) -> _Replay:
     if not legs:
         raise HTTPException(status_code=409, detail=f"session {row.id} has no samples")
     first = next(iter(legs.values()))
-    return _Replay(clinic_id, first["t"].copy(),
+    return _Replay(clinic_id, row.id, first["t"].copy(),
                    {leg: arr["q"].copy() for leg, arr in legs.items()},
                    {leg: arr["q_ref"].copy() for leg, arr in legs.items()})
 
@@ -387,7 +421,7 @@ def _pose_at(scene: SessionScene, replay: _Replay, t: float) -> None:
     q_ref = {leg: arr[min(i, len(arr) - 1)] for leg, arr in replay.q_ref.items()
              if leg in scene.legs}
     if set(q) == set(scene.legs):
-        scene.show(q, q_ref)
+        scene.show(q, q_ref, {leg: float(replay.t[i]) for leg in q})
 
 
 @router.post("/viewer/replay/{session_id}", status_code=201)

@@ -299,3 +299,34 @@ def test_the_viewer_origins_are_the_allowed_console_origins_on_the_viewer_port(
     # A name that is not loopback (DNS rebinding) adds nothing: the public URL's host only.
     assert viewer_origins(console, "evil.example:9001", 9001) == {"http://127.0.0.1:9001"}
     assert with_port("https://[::1]", 9001) == "https://[::1]:9001"
+
+
+def test_the_browser_is_accepted_before_viser_answers(console: str, scene: SessionScene
+                                                      ) -> None:
+    """viser's client gives a handshake 5 s, and while it retries it drops the attempt still
+    pending every second: the proxy accepts the browser at once, with the subprotocol it
+    offered, and only then reaches viser; a viser server that does not answer (here a
+    socket that takes the connection and says nothing) closes it with 1011."""
+    hung = socket.socket()
+    hung.bind(("127.0.0.1", 0))
+    hung.listen(8)
+    port = scene.port
+    scene.port = hung.getsockname()[1]  # the view's server, hung
+
+    async def run() -> tuple[float, int | None, str | None]:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        async with _open(console) as ws:
+            accepted_after = loop.time() - t0
+            assert ws.subprotocol == PROTOCOL
+            with pytest.raises(websockets.ConnectionClosed):
+                await asyncio.wait_for(ws.recv(), 20.0)
+            return accepted_after, ws.close_code, ws.close_reason
+
+    try:
+        accepted_after, code, reason = asyncio.run(run())
+    finally:
+        scene.port = port
+        hung.close()
+    assert accepted_after < 2.0, f"the handshake waited {accepted_after:.1f} s for viser"
+    assert code == 1011 and reason is not None and "not reachable" in reason

@@ -133,3 +133,25 @@ def test_a_urdf_the_view_cannot_draw_is_refused_by_name(urdf: str, names: str) -
     while threading.active_count() > before and time.monotonic() < deadline:
         time.sleep(0.05)
     assert threading.active_count() <= before
+
+
+def test_what_is_drawn_reads_back_the_angles_posed_and_the_samples_time(drawn) -> None:
+    """``drawn()`` reads each joint's angle back from its frame's orientation (what viser
+    sends its clients), measured and ghost apart, with the session time of the sample."""
+    scene, _ = drawn
+    rng = np.random.default_rng(11)
+    assert all(leg["t"] is None for leg in scene.drawn().values())
+    for k in range(5):
+        q = {leg: rng.uniform(-3.0, 3.0, 2) for leg in scene.legs}
+        q_ref = {leg: rng.uniform(-3.0, 3.0, 2) for leg in scene.legs}
+        t = {leg: 0.5 * k + 0.001 * n for n, leg in enumerate(scene.legs)}
+        scene.show(q, q_ref, t)
+        got = scene.drawn()
+        assert set(got) == set(scene.legs)
+        for leg, view in scene.legs.items():
+            assert got[leg]["joints"] == list(view.joint_names)
+            assert got[leg]["t"] == t[leg]
+            np.testing.assert_allclose(got[leg]["q"], q[leg], atol=1e-12)
+            np.testing.assert_allclose(got[leg]["q_ref"], q_ref[leg], atol=1e-12)
+    scene.show(q, q_ref)  # no time given: none is claimed
+    assert all(leg["t"] is None for leg in scene.drawn().values())
