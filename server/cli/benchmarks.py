@@ -24,7 +24,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 f"{report['lateness_us']['p99_9']:.1f} µs, max "
                 f"{report['lateness_us']['max']:.0f} µs; missed deadlines "
                 f"{report['missed_deadlines']} of {report['periods']}; skipped periods "
-                f"{report['skipped_periods']} ({report['legs']} leg(s))\n")
+                f"{report['skipped_periods']} ({report['legs']} leg(s)); compute p50 "
+                f"{report['compute_us']['p50']:.1f} µs (Python path "
+                f"{report['compute_us_python']['p50']:.1f} µs, "
+                f"×{report['compute_p50_ratio']:.1f})\n")
     elif args.which == "estop":
         from server.bench.runtime import bench_estop
 

@@ -23,7 +23,8 @@ ALLOWED_LAZY = {("config.py", "pydantic_core"), ("config.py", "pydantic_core.cor
 MATHS = ["models", "routines", "controllers", "simulator.py", "metrics.py", "disturbances.py",
          "anthropometry.py", "session", "validation.py", "kernel_options.py", "supervisor.py",
          "supervisor_kernel.py", "lifecycle.py", "runtime/states.py", "runtime/samples.py",
-         "runtime/stop_sequence.py", "runtime/reference_timing.py", "runtime/flight_history.py"]
+         "runtime/stop_sequence.py", "runtime/reference_timing.py", "runtime/flight_history.py",
+         "runtime/period_kernel.py"]
 FORBIDDEN_IN_MATHS = {"time", "datetime", "os", "pathlib", "io", "socket", "subprocess",
                       "random", "threading", "logging.handlers"}
 FORBIDDEN_CALLS = {"open", "print", "input"}
