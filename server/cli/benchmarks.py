@@ -85,6 +85,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 f" ms; 3D view {v['pose_updates_per_s']:.1f} pose updates/s\n"
                 f"loop lateness p99 {lw['p99']:.0f} µs (max {lw['max']:.0f}) with viewers, "
                 f"{lq['p99']:.0f} µs (max {lq['max']:.0f}) without\n")
+        e = report.get("estop") or {}
+        if e.get("press_to_sent_frame_ms"):
+            sent, seen = e["press_to_sent_frame_ms"], e["press_to_confirmed_frame_ms"]
+            text += (f"E-STOP on the page ({e['trials']} presses): press to the frame showing it "
+                     f"sent p50 {sent['p50']:.0f} ms p99 {sent['p99']:.0f} ms; to the frame "
+                     f"showing it confirmed p50 {seen['p50']:.0f} ms p99 {seen['p99']:.0f} ms\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 0.5, 3600.0, "s")
