@@ -17,20 +17,11 @@ from typing import Any
 from fastapi.testclient import TestClient
 
 from server.app.services.demo import DEMO_PASSWORD, DEMO_USER
-from tests.support.server import Console, build_app, login
+from tests.support.server import Console, build_app, login, wait_ended
 
 #: One read blocks 60 ms of simulated time, 1 s in: missed, skipped periods, a 60 ms
 #: lateness; the stall limit (50 ms) latches a fault, and the session ends with it.
 STALL = {"kind": "stalled_loop", "start": 1.0, "magnitude": 0.06}
-
-
-def _ended(c: TestClient, h: dict[str, str], sid: int, seconds: float = 120.0
-           ) -> dict[str, Any]:
-    deadline = time.monotonic() + seconds
-    while (s := c.get(f"/api/v1/sessions/{sid}", headers=h).json())["ended_at"] is None:
-        assert time.monotonic() < deadline, s["status"]
-        time.sleep(0.1)
-    return dict(s)
 
 
 def _run(console: Console, **body: Any) -> dict[str, Any]:
@@ -38,7 +29,7 @@ def _run(console: Console, **body: Any) -> dict[str, Any]:
     r = c.post("/api/v1/sessions", json={"patient_id": console.patient_id, "pace": "fast",
                                          "duration_s": 2.0, **body}, headers=h)
     assert r.status_code == 201, r.text
-    return _ended(c, h, r.json()["id"])
+    return wait_ended(c, h, r.json()["id"])
 
 
 def test_a_stalled_session_is_flagged_poor_in_its_record_list_and_exports(
@@ -104,7 +95,7 @@ def test_a_loop_that_dies_without_its_report_gets_a_partial_health(console: Cons
         assert time.monotonic() < deadline
         time.sleep(0.01)
     live.process.kill()
-    s = _ended(c, h, sid)
+    s = wait_ended(c, h, sid)
     assert s["status"] == "failed"
     health = s["loop_health"]
     assert health["partial"] is True and health["missed_deadlines"] is None
