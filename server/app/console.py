@@ -7,13 +7,13 @@ the routes through ``request.app.state.console``.
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import secrets
 from dataclasses import dataclass, field
 from urllib.parse import urlsplit
 
 from exocore.catalogue import Catalogue
+from server.app.core.hosts import LOOPBACK_HOSTS, is_loopback
 from server.app.core.security import LoginThrottle, Passwords
 from server.app.core.settings import Settings
 from server.app.services.live_sessions import RunningSessions
@@ -21,18 +21,6 @@ from server.storage import Database, Storage
 
 logger = logging.getLogger(__name__)
 
-LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "[::1]", "::1"})
-
-
-def is_loopback(host: str) -> bool:
-    """``host`` (a name or an address, IPv6 bracketed or not) is this machine only."""
-    name = host.strip("[]").lower()
-    if name == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(name).is_loopback
-    except ValueError:
-        return False
 
 
 @dataclass

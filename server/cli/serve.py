@@ -46,7 +46,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def _on_loopback(settings: Any) -> bool:
     from urllib.parse import urlsplit
 
-    from server.app.console import is_loopback
+    from server.app.core.hosts import is_loopback
 
     return is_loopback(settings.host) and is_loopback(
         urlsplit(settings.base_url).hostname or "")

@@ -11,6 +11,10 @@ exoskeleton commands it), so the first message the page gets says it is relayed,
 where, before that station's own ``state``, ``samples``, ``alarm`` and ``end`` messages, as
 they come.
 
+The watcher's credentials cross the network only encrypted: a station whose address is
+plain ``http://`` is relayed only when it is this machine (loopback); give stations
+``https://`` addresses (``EXO_STATION_URL``) to watch across the clinic's network.
+
 A station that cannot be reached, refuses, or goes away while relaying is said in words
 (``{"type": "elsewhere", ...}``) and the socket is closed with 4410, as before relaying
 existed: the page then points the therapist to that station.
@@ -28,6 +32,7 @@ from fastapi import WebSocket, WebSocketDisconnect
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
+from server.app.core.hosts import is_loopback
 from server.storage.sessions import SessionRow
 
 logger = logging.getLogger(__name__)
@@ -84,6 +89,12 @@ async def relay_live(ws: WebSocket, row: SessionRow, headers: dict[str, str]) ->
     station, url = row.station, row.station_url
     assert station is not None and url is not None
     where = f"station {station} ({url})"
+    parts = urlsplit(url)
+    if parts.scheme != "https" and not is_loopback(parts.hostname or ""):
+        await _elsewhere(ws, row, f"session {row.id} runs on {where}, whose address is not "
+                                  "https, so it is not relayed (the login would cross the "
+                                  "network unencrypted): watch it there")
+        return
     try:
         # proxy=None: the stations talk directly on the clinic's network, never through a
         # proxy named in this server's environment.
