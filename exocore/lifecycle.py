@@ -67,6 +67,8 @@ class Command(StrEnum):
     ESTOP = "estop"
     ACKNOWLEDGE = "acknowledge"
     HEARTBEAT = "heartbeat"
+    #: change the routine's settings from a cycle on (it carries a RoutineChange)
+    ADJUST = "adjust"
 
 
 COMMANDS: tuple[Command, ...] = tuple(Command)

@@ -60,7 +60,8 @@ from exocore.lifecycle import (
     Fault,
     SessionState,
 )
-from exocore.routines.base import SessionTrajectory, transition_duration
+from exocore.routines.base import Routine, SessionTrajectory, transition_duration
+from exocore.routines.spliced import splice_at_cycle
 from exocore.runtime.channels import (
     ALIVE,
     ESTOP_HELD,
@@ -147,7 +148,7 @@ from exocore.supervisor_kernel import (
     supervise_kernel,
     unpack_state,
 )
-from exocore.validation import ConfigError
+from exocore.validation import ConfigError, check_range
 
 logger = logging.getLogger(__name__)
 
@@ -217,10 +218,37 @@ class LoopConfig:
         check_fields(self)
 
 
+@dataclass(frozen=True, slots=True)
+class RoutineChange:
+    """What ``adjust`` carries: each leg's routine with the therapist's new settings, whole
+    and fitted to its ROM as a session would plan it (built by the host: fitting samples the
+    whole routine, milliseconds no period has), and the cycle it applies from (0-based: the
+    cycles run as before). The loop splices it in at that cycle's start
+    (:func:`exocore.routines.spliced.splice_at_cycle`), or refuses it when that start has
+    passed, or no cycle of the routine remains."""
+
+    legs: tuple[int, ...]  # LEG_CODES of the legs the routines are for
+    routines: tuple[Routine, ...]
+    from_cycle: int
+
+    def __post_init__(self) -> None:
+        if len(self.legs) != len(self.routines) or not self.routines:
+            raise ConfigError("routines", "one routine per leg changed")
+        check_range("from_cycle", self.from_cycle, 0, 10**6)
+
+    def for_leg(self, leg: int) -> Routine | None:
+        for code, routine in zip(self.legs, self.routines, strict=True):
+            if code == leg:
+                return routine
+        return None
+
+
 #: A command as it comes: (command, time sent on the shared monotonic clock), or
 #: (command, time sent, ``at``) — a scheduled command, applied in the first period whose
-#: session time since the latest start reaches ``at`` [s] (see :func:`check_scheduled`).
-CommandItem = tuple[Command, float] | tuple[Command, float, float]
+#: session time since the latest start reaches ``at`` [s] (see :func:`check_scheduled`) —,
+#: or (``adjust``, time sent, its :class:`RoutineChange`).
+CommandItem = (tuple[Command, float] | tuple[Command, float, float]
+               | tuple[Command, float, RoutineChange])
 
 #: [periods] how far below a whole number of periods ``at / period`` may fall and still
 #: count as it: the decimal ``at`` is rarely a binary multiple of the period.
@@ -269,6 +297,10 @@ class QueueCommands:
         """Queue ``command`` (sent at ``t``); with ``at``, scheduled (:data:`CommandItem`)."""
         cmd = Command(command)
         self._q.append((cmd, t) if at is None else (cmd, t, check_scheduled(cmd, at)))
+
+    def send_change(self, change: RoutineChange, t: float = math.nan) -> None:
+        """Queue an ``adjust`` carrying ``change``."""
+        self._q.append((Command.ADJUST, t, change))
 
     def poll(self) -> list[CommandItem]:
         if self.closed and not self._q:
@@ -474,6 +506,10 @@ class ControlLoop:
         if len(item) == 2:
             self._handle(item[0], item[1])
             return
+        if isinstance(item[2], RoutineChange):
+            self.last_heartbeat = self.clock.now()
+            self._adjust(item[2])
+            return
         command, sent, at = item
         # Its arrival is the host's sign of life; its application later is not.
         self.last_heartbeat = self.clock.now()
@@ -497,6 +533,10 @@ class ControlLoop:
     def _handle(self, command: Command, sent: float) -> None:
         self.last_heartbeat = self.clock.now()
         if command is Command.HEARTBEAT:
+            return
+        if command is Command.ADJUST:  # without its RoutineChange: nothing to change to
+            self._refuse(command, "adjust carries the routine's new settings",
+                         by_state=False)
             return
         cleared = True
         stopping = ""
@@ -535,6 +575,45 @@ class ControlLoop:
             self.stop_seq.phase = STOP_NONE
             self.fault_message = ""
         self.state = tr.state
+
+    def _adjust(self, change: RoutineChange) -> None:
+        """The routine from cycle ``change.from_cycle`` on, with the new settings: the
+        trajectory is the same up to that cycle's start, so it is swapped now and the
+        reference block re-evaluated from τ. A restart after an acknowledgement runs the new
+        settings from the first cycle."""
+        tr = apply_command(self.state, Command.ADJUST)
+        if not tr.accepted:
+            self._refuse(Command.ADJUST, tr.reason)
+            return
+        traj = self.timing.trajectory
+        routine = change.for_leg(self.leg)
+        if routine is None or not isinstance(traj, SessionTrajectory):
+            self._refuse(Command.ADJUST, "no change for this leg", by_state=False)
+            return
+        try:
+            spliced = splice_at_cycle(traj.routine, routine, change.from_cycle)
+        except ConfigError as err:
+            self._refuse(Command.ADJUST, str(err), by_state=False)
+            return
+        now = self.timing.tau - traj.lead_in  # [s] routine time
+        if spliced.at < now:
+            self._refuse(Command.ADJUST, f"cycle {change.from_cycle + 1} had begun when the "
+                                         "change arrived: send it for the next cycle",
+                         by_state=False)
+            return
+        end = np.zeros(6)
+        end[0:2] = traj.rest_pose
+        last = spliced.evaluate(np.array([spliced.duration]))[0]
+        lead_out = max(traj.lead_out, transition_duration(last, end, self.cfg.max_lead_speed,
+                                                          0.0))
+        self.timing.trajectory = SessionTrajectory(spliced, traj.start_pose, traj.rest_pose,
+                                                   traj.lead_in, lead_out)
+        self.timing.block = np.zeros((0, 6))  # refilled from τ: the same values up to `at`
+        base = self.parts.trajectory
+        self.parts = replace(self.parts, trajectory=SessionTrajectory(
+            routine, base.start_pose, base.rest_pose, base.lead_in, lead_out))
+        logger.info("routine changed from cycle %d (routine time %.3f s)",
+                    change.from_cycle + 1, spliced.at)
 
     def _refuse(self, command: Command, reason: str, by_state: bool = True) -> None:
         """A refused command: kept for the outcome, logged, and told as it happens."""
@@ -1145,5 +1224,6 @@ def run_loop(loop: ControlLoop | Any, max_periods: int | None = None) -> LoopOut
 __all__ = ["BRAKE_WINDOW", "MAX_BUSY_FRACTION", "MAX_SKIPS_LISTED", "PACES", "START_MAX_SPEED",
            "START_TOLERANCE", "STOP_CUT", "STOP_HOLD", "STOP_NONE", "STOP_OFF", "STOP_RELEASE",
            "CommandItem", "CommandSource", "ControlLoop", "LoopConfig", "LoopOutcome",
-           "LoopParts", "Pace", "QueueCommands", "StopConfig", "StopSource", "check_scheduled",
+           "LoopParts", "Pace", "QueueCommands", "RoutineChange", "StopConfig", "StopSource",
+           "check_scheduled",
            "run_loop", "spin_time"]

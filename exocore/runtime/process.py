@@ -76,7 +76,7 @@ from exocore.runtime.channels import (
     SampleRing,
     StatusBlock,
 )
-from exocore.runtime.loop import CommandItem, check_scheduled, run_loop
+from exocore.runtime.loop import CommandItem, RoutineChange, check_scheduled, run_loop
 from exocore.runtime.session_runtime import (
     RuntimeConfig,
     build_leg_parts,
@@ -199,7 +199,9 @@ class PipeCommands:
                     raise
                 self._eof = True
                 break
-            if len(message) > 2:
+            if isinstance(message[-1], RoutineChange):
+                out.append((Command.ADJUST, float(message[1]), message[2]))
+            elif len(message) > 2:
                 out.append((Command(message[0]), float(message[1]), float(message[2])))
             else:
                 out.append((Command(message[0]), float(message[1])))
@@ -500,6 +502,15 @@ class SessionProcess:
             raise BrokenPipeError("the loop's command pipe is closed: the loop has ended")
         sent = time.perf_counter()
         pipe.send((name.value, sent) if checked is None else (name.value, sent, checked))
+
+    def send_change(self, change: RoutineChange) -> None:
+        """Send ``adjust`` with its :class:`RoutineChange` (the loop splices the routines in
+        at the change's cycle, or refuses it, in words, through the refusals);
+        :class:`BrokenPipeError` once the pipe is closed."""
+        pipe = self._cmd
+        if pipe is None:
+            raise BrokenPipeError("the loop's command pipe is closed: the loop has ended")
+        pipe.send((Command.ADJUST.value, time.perf_counter(), change))
 
     def heartbeat(self) -> None:
         self.send(Command.HEARTBEAT)

@@ -110,6 +110,11 @@ def apply_command(state: SessionState, command: Command, *, resume_to: SessionSt
         if s is SessionState.LEAD_OUT:
             return Transition(s, True, "already ramping down")
         return Transition(s, False, f"nothing to stop while {s.value}")
+    if c is Command.ADJUST:
+        if s in (SessionState.LEAD_IN, SessionState.RUNNING, SessionState.PAUSED):
+            return Transition(s, True, "the routine changes at the cycle boundary named")
+        return Transition(s, False, f"cannot change the routine while {s.value} (only during "
+                                    "the lead-in, the routine or a pause)")
     if c is Command.ACKNOWLEDGE:
         if s in LATCHED:
             if stopping:

@@ -22,6 +22,7 @@ import numpy as np
 
 from exocore.catalogue import Catalogue
 from exocore.lifecycle import STATES, Command, Fault, SessionState
+from exocore.runtime.loop import RoutineChange
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.samples import LEG_CODES, SAMPLE_DTYPE
 from exocore.runtime.session_runtime import RuntimeConfig, build_parts
@@ -130,6 +131,11 @@ class RuntimeSession:
     def send(self, command: Command | str) -> None:
         """A therapist's command (start, pause, resume, stop, estop, acknowledge)."""
         self.process.send(command)
+
+    def send_change(self, change: RoutineChange) -> None:
+        """A therapist's change of the routine (``adjust``; see
+        :mod:`exocore.service.routine_adjustment`)."""
+        self.process.send_change(change)
 
     def heartbeat(self) -> None:
         """A client's heartbeat, forwarded (raises ``BrokenPipeError`` once the loop has

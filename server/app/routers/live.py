@@ -17,7 +17,9 @@ or cycle *i* of *n*, seconds done and left; SI); the ``state`` message is the se
 snapshot (:meth:`LiveSession.snapshot`: the fault with the session time it latched at and
 its joint, the loop's message, why each command would be refused now), sent again when the
 stop's phase or the loop's message changes. ``{"type": "refused", "command", "reason", "t"}``
-says a command was refused, as it happens.
+says a command was refused, as it happens; ``{"type": "adjusted", "from_cycle", "unit",
+"settings", "routine_s", "t", "progress"}`` that the routine's settings changed from a cycle
+on (``POST …/adjust``).
 
 One page controls a running session: its heartbeat and its commands carry the page's own id
 (``page_id``, one per loaded page). The first page heard of has control; another one's
@@ -32,12 +34,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, status
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from exocore.runtime.states import Command
+from exocore.validation import ConfigError
 from server.app.access import (
     POLICY_VIOLATION,
     SESSION_COOKIE,
@@ -49,7 +52,7 @@ from server.app.access import (
     session_for,
 )
 from server.app.console import Console
-from server.app.core.errors import answers
+from server.app.core.errors import answers, unprocessable
 from server.app.core.ids import MAX_ROWID, SessionId
 from server.app.core.schemas import CommandOut
 from server.app.routers.sessions import _command
@@ -155,6 +158,31 @@ class ControlOut(BaseModel):
     taken_over: bool = Field(description="it took control from another page that had it")
 
 
+class AdjustIn(BaseModel):
+    """The routine's settings to change from the next cycle on; those left out stay."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    cycle_duration: float | None = Field(
+        None, description="[s] one ACL repetition (8–120 s) or the gait period (1–60 s)")
+    amplitude: float | None = Field(None, description="the gait amplitude A (0–1)")
+    rom_scale: tuple[float, float] | None = Field(
+        None, description="the ACL knee's and ankle's excursion about rest (knee 0.1–1, "
+                          "ankle 0–1)")
+    page_id: PageId | None = Field(None, description="the controlling page's id (a "
+                                                     "script sends none)")
+
+
+class AdjustOut(BaseModel):
+    id: int
+    from_cycle: int = Field(description="the first repetition or cycle (1-based) the new "
+                                        "settings run in")
+    unit: str
+    settings: dict[str, list[Any]] = Field(description="{setting: [before, after]} (SI)")
+    routine_s: float = Field(description="[s] the routine's length with the change")
+    state: str
+
+
 class PageCommandIn(BaseModel):
     command: Literal["start", "pause", "resume", "stop", "estop", "acknowledge"]
     page_id: PageId
@@ -214,3 +242,30 @@ def page_command(session_id: SessionId, body: PageCommandIn, who: UserDep,
         except NotControllerError as exc:
             raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
     return _command(session_id, command, who, console)
+
+
+@router.post("/api/v1/sessions/{session_id}/adjust",
+             responses=answers(404, 409, _409="not running, another page controls it, or "
+                                              "the loop's state takes no change now"))
+def adjust_session(session_id: SessionId, body: AdjustIn, who: UserDep,
+                   console: ConsoleDep) -> AdjustOut:
+    """Change the routine between cycles: the gait period and amplitude, or the ACL
+    repetition's duration and excursion. Checked by name and range, then previewed as a new
+    session with them would be (422 naming the setting when either refuses), then sent: the
+    loop runs them from the next cycle on, blended in at its start. Recorded as an
+    ``adjusted`` event; the report lists it."""
+    row = session_for(console, who, session_id)
+    require_this_station(console, row)
+    live = _running(console, session_id, row.status)
+    changes = body.model_dump(exclude_none=True, exclude={"page_id"})
+    try:
+        detail = live.adjust(changes, body.page_id)
+    except ConfigError as err:
+        raise unprocessable(["body", err.field.split(".")[-1].split("[")[0]], str(err),
+                            "config_error") from None
+    except SessionEndedError as exc:  # NotControllerError and CommandRefusedError too
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    console.storage.accounts.audit(who.user_id, "adjust", "session", session_id,
+                                   {"settings": detail["settings"],
+                                    "from_cycle": detail["from_cycle"]})
+    return AdjustOut(id=session_id, **detail, state=live.state.value)

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import copy
 import logging
 import math
 import threading
@@ -68,6 +69,7 @@ import numpy as np
 
 from exocore.models.device import DeviceSpec
 from exocore.routines.acl import PAPER_CYCLE
+from exocore.routines.spliced import cycle_length
 from exocore.runtime.channels import FAULT_JOINT
 from exocore.runtime.loop import START_MAX_SPEED, START_TOLERANCE, LoopParts
 from exocore.runtime.process import SessionProcess
@@ -76,9 +78,12 @@ from exocore.runtime.session_runtime import RuntimeConfig, build_leg_parts
 from exocore.runtime.states import STATES, Command, Fault, SessionState, apply_command
 from exocore.runtime.stop_sequence import STOP_HOLD, STOP_RELEASE
 from exocore.service import LoopChange, RuntimeSession, leg_names, split_legs
+from exocore.service.routine_adjustment import adjusted_config, changed_settings, routine_change
 from exocore.session import ROUTINE_DEVICES
-from exocore.session.config import GAIT_PERIOD
+from exocore.session.config import CYCLE_RANGE, GAIT_PERIOD
+from exocore.validation import ConfigError
 from server.app.services import recordings
+from server.app.services.session_preview import preview
 from server.storage import SAMPLE_CODEC, Storage, encode_chunk
 from server.storage.sessions import KEEP, Keep
 
@@ -145,9 +150,56 @@ class RoutineProgress:
 
     unit: str  # "repetition" or "cycle"
     count: int
-    cycle_s: float  # [s] one repetition or cycle
+    cycle_s: float  # [s] one repetition or cycle (the latest change's)
     routine_s: float  # [s] the whole routine
     done_s: float = 0.0  # [s] of the routine run so far
+    #: The therapist's changes: (first cycle changed, 0-based; its start [s] of routine
+    #: time; its cycle [s]), oldest first. A cycle before the first is ``first_cycle_s``.
+    changes: list[tuple[int, float, float]] = field(default_factory=list)
+    first_cycle_s: float = math.nan
+    #: [s] the routine's length whole with the latest settings (what a restart runs)
+    whole_s: float = math.nan
+
+    def __post_init__(self) -> None:
+        if math.isnan(self.first_cycle_s):
+            self.first_cycle_s = self.cycle_s
+        if math.isnan(self.whole_s):
+            self.whole_s = self.routine_s
+
+    def cycles_done(self, done_s: float) -> float:
+        """Cycles (fractional) done at ``done_s`` of routine time."""
+        for first, at, cycle in reversed(self.changes):
+            if done_s >= at:
+                return first + (done_s - at) / cycle
+        return done_s / self.first_cycle_s
+
+    def cycle_starts_at(self, k: int) -> float:
+        """[s] the routine time cycle ``k`` (0-based) starts at."""
+        for first, at, cycle in reversed(self.changes):
+            if k >= first:
+                return at + (k - first) * cycle
+        return k * self.first_cycle_s
+
+    def next_cycle(self) -> int:
+        """The cycle a change sent now applies from (0-based): the first, before the
+        routine has begun; else the one after the cycle running."""
+        if self.done_s <= 0.0:
+            return 0
+        return int(self.cycles_done(self.done_s) + 1e-9) + 1
+
+    def change(self, first: int, cycle_s: float, whole_s: float) -> None:
+        """Cycles ``first`` on take ``cycle_s`` each; ``whole_s``: the routine whole with
+        the new settings (its cycles planned, each ``cycle_s``)."""
+        at = self.cycle_starts_at(first)
+        self.changes = [c for c in self.changes if c[0] < first] + [(first, at, cycle_s)]
+        self.routine_s = at + whole_s - first * cycle_s
+        self.cycle_s, self.whole_s = cycle_s, whole_s
+
+    def restart(self) -> None:
+        """A start: the loop runs the routine from its start with the latest settings."""
+        self.done_s = 0.0
+        self.changes = []
+        self.first_cycle_s, self.routine_s = self.cycle_s, self.whole_s
 
     @classmethod
     def of(cls, config: RuntimeConfig, routine_s: float) -> RoutineProgress:
@@ -164,10 +216,30 @@ class RoutineProgress:
         self.done_s = min(self.routine_s, self.done_s + running * dt)
 
     def document(self) -> dict[str, Any]:
-        index = min(self.count, int(self.done_s // self.cycle_s) + 1)
+        index = min(self.count, int(self.cycles_done(self.done_s) + 1e-9) + 1)
         return {"unit": self.unit, "index": index, "count": self.count,
                 "done_s": round(self.done_s, 3), "routine_s": round(self.routine_s, 3),
                 "left_s": round(max(0.0, self.routine_s - self.done_s), 3)}
+
+
+def _violation_key(v: dict[str, Any]) -> tuple[Any, ...]:
+    return (v.get("source"), v.get("leg"), v.get("joint"), v.get("limit"), v.get("kind"))
+
+
+def routine_settings_now(config: RuntimeConfig) -> dict[str, Any] | None:
+    """The settings a therapist may change now and their values as the loop runs them
+    (SI; None for a custom routine, which has none)."""
+    sess = config.session
+    if sess.routine_table is not None:
+        return None
+    cycle = sess.cycle_duration or (PAPER_CYCLE if sess.routine == "acl" else GAIT_PERIOD)
+    out: dict[str, Any] = {"cycle_duration": cycle,
+                           "cycle_range": list(CYCLE_RANGE[sess.routine])}
+    if sess.routine == "acl":
+        out["rom_scale"] = list(sess.rom_scale)
+    else:
+        out["amplitude"] = sess.amplitude
+    return out
 
 
 def start_refusal_words(last: dict[str, np.ndarray], parts: dict[str, LoopParts],
@@ -295,6 +367,13 @@ class LiveSession:
         # session time it was sent at, each leg's newest sample then).
         self._awaiting: tuple[Command, float, dict[str, np.ndarray]] | None = None
         self._forwarded_at = -1e300
+        # The routine's settings as they run now (the therapist's changes applied; the
+        # session's record keeps those it started with), and what the latest change
+        # replaced, restored if the loop refuses it.
+        self.current_config = config
+        self._adjusting = threading.Lock()
+        self._undo_adjust: tuple[RuntimeConfig, RoutineProgress] | None = None
+        self._preview_now: tuple[RuntimeConfig, dict[str, Any]] | None = None
 
     @property
     def process(self) -> SessionProcess:
@@ -345,6 +424,63 @@ class LiveSession:
         if command in PREDICTED:
             self._forwarded_at = now
             self._awaiting = (command, self.last_t, dict(self._last))
+
+    def adjust(self, changes: dict[str, Any], page: str | None = None) -> dict[str, Any]:
+        """Change the routine's settings from the next cycle on (see
+        :mod:`exocore.service.routine_adjustment`): checked by name and range, then the
+        whole session with them previewed as a new one would be, then sent; the event's
+        detail is returned. ``ConfigError`` (naming the setting) for a refused setting or a
+        failed preview; :class:`CommandRefusedError` when the loop's state takes no change;
+        :class:`SessionEndedError`, :class:`NotControllerError` as for a command. A change
+        the loop itself refuses (its cycle had begun) is undone here when the refusal comes
+        (``_watch_refusal``)."""
+        self._check_running()
+        self.check_control(page)
+        self._attended_at = time.monotonic()
+        reason = self.refusal(Command.ADJUST)
+        if reason:
+            self._refused(Command.ADJUST, reason)
+            raise CommandRefusedError(f"adjust refused: {reason}")
+        with self._adjusting:
+            before = self.current_config
+            after = adjusted_config(before, changes)  # ConfigError naming the setting
+            new_violations = self._new_violations(before, after)
+            if new_violations:
+                words = "; ".join(v["message"] for v in new_violations)
+                raise ConfigError(next(iter(changes)), f"the session with this change does "
+                                                       f"not pass its preview: {words}")
+            first = self.progress.next_cycle()
+            change = routine_change(after, first)
+            try:
+                self.runtime.send_change(change)
+            except (BrokenPipeError, OSError) as exc:
+                raise SessionEndedError(f"session {self.session_id} has ended: {exc}") from None
+            self._undo_adjust = (before, copy.deepcopy(self.progress))
+            self.current_config = after
+            whole = change.routines[0].duration
+            cycle = cycle_length(change.routines[0]) or whole / self.progress.count
+            self.progress.change(first, cycle, whole)
+        detail = {"from_cycle": first + 1, "unit": self.progress.unit,
+                  "settings": changed_settings(before, after),
+                  "routine_s": round(self.progress.routine_s, 3)}
+        self.storage.events.add(self.session_id, "adjusted", detail, t=self.last_t,
+                                wait=False)
+        self._broadcast({"type": "adjusted", **detail, "t": self.last_t,
+                         "progress": self.progress.document()})
+        return detail
+
+    def _new_violations(self, before: RuntimeConfig, after: RuntimeConfig
+                        ) -> list[dict[str, Any]]:
+        """The preview's violations of the session with the change that the session as it
+        runs does not have (each limit of each joint): a change may not break a limit the
+        running session keeps; one it already breaks (a simulated session started without
+        a passing preview) is not the change's doing."""
+        if self._preview_now is None or self._preview_now[0] is not before:
+            self._preview_now = (before, preview(before))
+        known = {_violation_key(v) for v in self._preview_now[1]["violations"]}
+        checked = preview(after)
+        self._preview_now = (after, checked)
+        return [v for v in checked["violations"] if _violation_key(v) not in known]
 
     def heartbeat(self, page: str | None = None) -> None:
         """A client's heartbeat, forwarded; :class:`SessionEndedError` once it has ended,
@@ -455,6 +591,9 @@ class LiveSession:
                     words = clinical
             if awaiting is not None and awaiting[0] is command:
                 self._awaiting = None
+            if command is Command.ADJUST and self._undo_adjust is not None:
+                self.current_config, self.progress = self._undo_adjust
+                self._undo_adjust = None
             self._refused(command, words)
 
     def _own_heartbeat(self) -> None:
@@ -495,7 +634,8 @@ class LiveSession:
                 "stop_phase": {leg: int(x["stop_phase"]) for leg, x in last.items()},
                 "torque_on": {leg: bool(x["torque_on"]) for leg, x in last.items()},
                 "progress": self.progress.document(), "controlled": self.controlled(),
-                "refusals": {c.value: self.refusal(c) for c in PREDICTED}}
+                "refusals": {c.value: self.refusal(c) for c in (*PREDICTED, Command.ADJUST)},
+                "settings": routine_settings_now(self.current_config)}
 
     # -- viewers ----------------------------------------------------------------------------
     def add_viewer(self, loop: asyncio.AbstractEventLoop) -> Viewer:
@@ -561,7 +701,7 @@ class LiveSession:
         self._awaiting = None  # the state moved: whatever was sent had its effect
         if change.state_changed and change.previous_state is SessionState.IDLE \
                 and change.state not in LATCHED:
-            self.progress.done_s = 0.0  # a start: the loop runs the routine from its start
+            self.progress.restart()  # a start: the loop runs the routine from its start
         if change.new_fault:
             self.fault_t, self.fault_joint = t, self._fault_joint()
             detail = {"fault": change.fault.name.lower(), "joint": self.fault_joint}

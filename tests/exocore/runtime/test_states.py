@@ -121,6 +121,8 @@ def _expected(state: SessionState, command: Command) -> tuple[SessionState, bool
         return state, state is S.LEAD_OUT
     if command is C.ACKNOWLEDGE:
         return (S.IDLE, True) if state in LATCHED else (state, False)
+    if command is C.ADJUST:  # a change of the routine's settings: no transition
+        return state, state in (S.LEAD_IN, S.RUNNING, S.PAUSED)
     raise AssertionError(command)
 
 
