@@ -8,6 +8,7 @@ const id = (m) => Number(m[1]);
 export const ROUTES = [
   [/^#\/setup/, "setup", () => ({})],
   [/^#\/login/, "login", () => ({})],
+  [/^#\/admin/, "admin", () => ({})],
   [/^#\/patients\/new$/, "patient-form", () => ({ id: null })],
   [/^#\/patients\/(\d+)\/edit$/, "patient-form", (m) => ({ id: id(m) })],
   [/^#\/patients\/(\d+)\/new-session$/, "new-session", (m) => ({ patientId: id(m) })],
@@ -36,6 +37,17 @@ export const needsLogin = (hash) => !hash.startsWith("#/setup") && !hash.startsW
 /** The server prints its one-time link as /setup?token=…: the page's own route is
  * #/setup. The address to go to instead, or null when the path is the console's own. */
 export const setupRedirect = (pathname, search) => (pathname === "/setup" ? `/#/setup${search}` : null);
+
+/** Whether a hash is the one-time setup's screen. */
+export const isSetupHash = (hash) => hash.startsWith("#/setup");
+
+/** Where #/setup goes on a console already set up (GET /setup says needed: false): the
+ * console for a logged-in user, else the login; null while setup is still needed (or the
+ * server could not say), when the setup screen shows. */
+export function setupDoneRoute(needed, loggedIn) {
+  if (needed !== false) return null;
+  return loggedIn ? "#/patients" : "#/login";
+}
 
 /** The setup token a #/setup?token=… hash carries ("" when none). */
 export const setupToken = (hash) => new URLSearchParams(hash.split("?")[1] || "").get("token") || "";
