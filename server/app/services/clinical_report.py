@@ -296,6 +296,9 @@ class _EventWords:
             self.command(t, str(d.get("command")))
         elif e.kind == "marker":
             self.items.append({"kind": "marker", "t": t, "label": str(d.get("label", ""))})
+        elif e.kind == "adjusted":
+            self.items.append({"kind": "adjusted", "t": t, "from_cycle": d.get("from_cycle"),
+                               "unit": d.get("unit"), "settings": d.get("settings") or {}})
         elif e.kind == "unattended":
             self.items.append({"kind": "unattended", "t": t, "state": d.get("state"),
                                "unattended_s": d.get("unattended_s")})
@@ -324,6 +327,9 @@ def event_text(item: dict[str, Any]) -> str:
         return f"Routine completed, leg at rest{_seconds(t)}"
     if kind == "marker":
         return f"Marker “{item['label']}”{_seconds(t)}"
+    if kind == "adjusted":
+        return (f"Changed{_seconds(t)}, from {item['unit']} {item['from_cycle']} on: "
+                f"{settings_text(item['settings'])}")
     if kind == "unattended":
         return (f"Ended automatically{_seconds(t)}: left {item['state']} and unattended "
                 f"for {item['unattended_s']} s")
@@ -332,6 +338,42 @@ def event_text(item: dict[str, Any]) -> str:
     if kind == "failed":
         return f"The session could not start: {item['reason']}"
     return f"Command refused{_seconds(t)}: {item['reason']}"
+
+
+def settings_text(settings: dict[str, Any]) -> str:
+    """A change's settings in clinical words: "cycle 17.9 s → 12.0 s, amplitude 60 % →
+    40 %", "ankle excursion 100 % → 50 %"."""
+    parts: list[str] = []
+    for name in ("cycle_duration", "amplitude", "rom_scale"):
+        if name not in settings:
+            continue
+        a, b = settings[name]
+        if name == "cycle_duration":
+            parts.append(f"cycle {a:.1f} s → {b:.1f} s")
+        elif name == "amplitude":
+            parts.append(f"amplitude {100 * a:.0f} % → {100 * b:.0f} %")
+        elif name == "rom_scale":
+            for joint, x, y in zip(("knee", "ankle"), a, b, strict=True):
+                if x != y:
+                    parts.append(f"{joint} excursion {100 * x:.0f} % → {100 * y:.0f} %")
+    return ", ".join(parts) or "no change"
+
+
+def applied_changes(events: list[EventRow]) -> list[dict[str, Any]]:
+    """The routine's changes the loop took, oldest first: each ``adjusted`` event's
+    detail, unless the loop refused it (an ``adjust`` refusal before the next change)."""
+    out: list[dict[str, Any]] = []
+    pending: dict[str, Any] | None = None
+    for e in events:
+        if e.kind == "adjusted":
+            if pending is not None:
+                out.append(pending)
+            pending = dict(e.detail)
+        elif e.kind == "command_refused" and e.detail.get("command") == "adjust":
+            pending = None
+    if pending is not None:
+        out.append(pending)
+    return out
 
 
 def event_lines(events: list[EventRow], origin: float) -> list[dict[str, Any]]:
@@ -356,7 +398,7 @@ def state_times(samples: np.ndarray | None, dt: float) -> dict[str, float | None
 
 
 def dose(row: SessionRow, plan: RoutinePlan | None, samples: np.ndarray | None,
-         dt: float) -> dict[str, Any]:
+         dt: float, changes: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """Repetitions or cycles done of those planned, the routine's time done, active and
     paused time (s), from the first leg's recording (both legs share every period). A
     finished session did its whole routine; another counts its running time, cycles done
@@ -374,11 +416,22 @@ def dose(row: SessionRow, plan: RoutinePlan | None, samples: np.ndarray | None,
     }
     if plan is None:
         return out
-    done = (plan.routine_time if row.status == "finished"
-            else min(times["running"] or 0.0, plan.routine_time))
-    out.update(cycle_duration=plan.cycle, routine_time_planned=plan.routine_time,
+    # The therapist's changes: cycles from ``from_cycle`` on take the new cycle each.
+    segments = [(0, 0.0, plan.cycle)]
+    routine_time = plan.routine_time
+    for change in changes or []:
+        first = int(change["from_cycle"]) - 1
+        cycle = (change.get("settings") or {}).get("cycle_duration", [None, None])[1]
+        k0, at0, c0 = next(seg for seg in reversed(segments) if seg[0] <= first)
+        at = at0 + (first - k0) * c0
+        segments = [seg for seg in segments if seg[0] < first] + [(first, at, cycle or c0)]
+        routine_time = float(change.get("routine_s") or routine_time)
+    done = (routine_time if row.status == "finished"
+            else min(times["running"] or 0.0, routine_time))
+    k0, at0, c0 = next(seg for seg in reversed(segments) if done >= seg[1])
+    out.update(cycle_duration=segments[-1][2], routine_time_planned=routine_time,
                routine_time_done=done, cycles_planned=plan.routine_time / plan.cycle,
-               cycles_done=math.floor(done / plan.cycle + 1e-6),
+               cycles_done=k0 + math.floor((done - at0) / c0 + 1e-6),
                lead_in=plan.lead_in, lead_out=plan.lead_out)
     return out
 
@@ -497,14 +550,17 @@ def session_report(storage: Storage, row: SessionRow, patient: Patient,
     legs = leg_names(row.legs_run)
     first = samples.get(legs[0]) if legs else None
     _, _, status_words = procedure_status(row)
+    changes = applied_changes(events)
     return {
         "session_id": row.id, "status": row.status, "status_text": status_words,
         "patient": {"id": patient.id, "code": patient.code},
         "date": row.started_at if row.started_at is not None else row.created_at,
         "started_at": row.started_at, "ended_at": row.ended_at,
         "therapist": None if therapist is None else therapist.username,
-        "device": device_facts(row), "routine": routine_settings(row),
-        "dose": dose(row, plan, first, dt),
+        "device": device_facts(row),
+        "routine": {**routine_settings(row), "changes": [
+            {**c, "text": settings_text(c.get("settings") or {})} for c in changes]},
+        "dose": dose(row, plan, first, dt, changes),
         "joints": joint_entries(row, samples, plan, previous),
         "rom_source": ROM_FROM_RECORDING if samples else ROM_FROM_METRICS,
         "previous_session": None if before is None else {

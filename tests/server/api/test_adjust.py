@@ -93,6 +93,17 @@ def test_the_gait_period_and_amplitude_change_from_the_next_cycle(tmp_path: Path
                                                                            abs=0.1)
             assert not [e for e in events if e["kind"] == "command_refused"
                         and e["detail"]["command"] == "adjust"]
+            # The report: the change in words among the events, the dose counted with it.
+            report = api.get(f"/api/v1/sessions/{sid}/report").raise_for_status().json()
+            (change,) = report["routine"]["changes"]
+            assert change["text"] == "cycle 2.0 s → 3.0 s, amplitude 60 % → 40 %"
+            texts = [e["text"] for e in report["events"]]
+            assert any(t.startswith("Changed at ") and f"from cycle {first} on: cycle 2.0 s"
+                       in t for t in texts), texts
+            dose = report["dose"]
+            assert dose["cycles_planned"] == 5 and dose["cycles_done"] == 5, dose
+            assert dose["routine_time_planned"] == pytest.approx(out["routine_s"])
+            assert dose["cycle_duration"] == 3.0
             audit = api.get("/api/v1/audit", params={"object_type": "session"}).json()
             assert any(a["action"] == "adjust" and a["object_id"] == sid
                        for a in audit["items"]), audit
