@@ -135,6 +135,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             logger.warning("no administrator yet: open %s to create one (one-time link)",
                            setup_link(console))
         app.state.console = console
+        views.views_of(app).linger_s = settings.live_view_linger_s
         # The 3D views' own origin (a second port): see server/viewer/origin.py.
         viewer = viewer_app(app, [views.viewer_router])
         viewer.add_middleware(SetupGateAndNotice, headers={ORIGIN_AGENT_CLUSTER: "?1"})

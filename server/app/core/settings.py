@@ -64,6 +64,10 @@ class Settings(BaseSettings):
     viewer_port: int = Field(default=0, ge=0, le=65535,
                              description="port of the 3D views' own origin, on the same host "
                                          "(0: any free port, chosen at start-up)")
+    live_view_linger_s: float = Field(default=60.0, ge=0.0, le=3600.0,
+                                      description="[s] a live 3D view stays open this long "
+                                                  "after its session ended, then its viser "
+                                                  "server closes")
     demo: bool = Field(default=False, description="add synthetic patients and a demo login")
     public_url: str | None = Field(default=None, description="the URL users open (setup link, "
                                                      "Origin check); default http://host:port")

@@ -63,6 +63,10 @@ POSE_RATE_HZ = 30.0
 REPLAY_RATE_HZ = 100.0
 #: Open replay views at most (each one is a viser server); the oldest closes first.
 MAX_REPLAYS = 8
+#: [s] a live view stays open this long after its session ended (the page still shows the
+#: leg's last pose while the therapist reads the end), then its viser server closes: one
+#: left per session would pile up servers, threads and ports over a clinic day.
+LIVE_LINGER_S = 60.0
 
 router = APIRouter(tags=["viewer"])
 
@@ -86,6 +90,14 @@ class ConsoleViews:
     replays: dict[str, _Replay] = field(default_factory=dict)
     counter: itertools.count[int] = field(default_factory=lambda: itertools.count(1))
     lock: threading.Lock = field(default_factory=threading.Lock)
+    linger_s: float = LIVE_LINGER_S  # [s] see LIVE_LINGER_S
+
+    def close_live(self, view_id: str, scene: SessionScene) -> None:
+        """Close ``view_id`` if it is still ``scene`` (not a newer view under the id)."""
+        with self.lock:
+            if self.registry.get(view_id) is not scene:
+                return
+        self.registry.remove(view_id)
 
     def close_all(self) -> None:
         for task in self.feeders.values():
@@ -203,6 +215,10 @@ async def _feed(views: ConsoleViews, view_id: str, console: Console, session_id:
     finally:
         poser.close()
         live.remove_viewer(viewer)
+    try:
+        await asyncio.sleep(views.linger_s)  # the session has ended: its last pose a while
+        await run_in_threadpool(views.close_live, view_id, scene)
+    finally:
         views.feeders.pop(view_id, None)
 
 
