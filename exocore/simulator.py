@@ -223,7 +223,11 @@ _LOOP_SIG = types.int64(
 _S_POS, _S_VEL, _S_ACC, _S_FORCE, _S_WIDTH = 0, 2, 4, 6, 8
 
 
-@nb.njit(_LOOP_SIG, **KERNEL_OPTIONS)
+# nogil: a whole session's simulation is one call (about a second for a 600 s session);
+# holding the GIL that long in the console's server (a preview, a change's preview) kept the
+# heartbeats it forwards to running loops from going, and a loop stops the leg after 1 s
+# without one. Released, the rest of the process runs beside it.
+@nb.njit(_LOOP_SIG, nogil=True, **KERNEL_OPTIONS)
 def _run_loop(controller, plant, output, gains, nominal, ctrl_state, plant_p, x0, ref,  # type: ignore[no-untyped-def]
               aux_ref, dist, plant_in, pos_noise, vel_noise, force_noise, tau_limit, quantum,
               estimator, obs_gain, dt, substeps, pos_off, vel_off, has_output, sense_delay,

@@ -152,9 +152,11 @@ def _routine_row(t: float, p: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.n
         out[4 + j] = qdd * sc
 
 
+# nogil: a long session's reference is one call (600 000 samples for 600 s), which the
+# console's server makes beside the heartbeats it forwards (see exocore.simulator._run_loop).
 @nb.njit(types.void(types.float64[::1], types.float64[::1], types.float64[::1],
                     types.float64[:, ::1], types.float64[:, ::1], types.float64[:, ::1]),
-         **_EXACT)
+         nogil=True, **_EXACT)
 def _fill(t: np.ndarray, p: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.ndarray,
           out: np.ndarray) -> None:
     row = np.empty(REF_WIDTH)
