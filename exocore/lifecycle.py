@@ -96,6 +96,7 @@ class Fault(IntEnum):
     WATCHDOG_LOST = 16  # the watchdog process is gone: nothing could stop a dead loop
     OTHER_LEG = 17  # bilateral session: the other leg latched a fault; this one stops with it
     CONTROL_NAN = 18  # the controller's command or the reference is not a finite number
+    SENSOR_DISAGREE = 19  # a joint's two position sensors disagree beyond their tolerance
 
     @property
     def slug(self) -> str:
@@ -122,8 +123,10 @@ FAULT_MESSAGES: dict[Fault, str] = {
     Fault.WATCHDOG_LOST: "the watchdog process is gone: the session stops while it can",
     Fault.OTHER_LEG: "the other leg of the bilateral session stopped",
     Fault.CONTROL_NAN: "the controller or the reference produced a non-finite value",
+    Fault.SENSOR_DISAGREE: "a joint's two position sensors disagree beyond their tolerance "
+                           "(or the second one was lost)",
 }
 
 #: Faults after which a category-1 (hold) stop cannot be trusted: torque is cut at once.
 CATEGORY_0 = frozenset({Fault.SENSOR_NAN, Fault.SENSOR_RANGE, Fault.SENSOR_STUCK, Fault.BRIDGE,
-                        Fault.STOP_FAILED})
+                        Fault.STOP_FAILED, Fault.SENSOR_DISAGREE})

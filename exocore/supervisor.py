@@ -28,9 +28,10 @@ moves, or frozen while the torque sent and the nominal model say the joint must 
 :func:`_frozen_joint`); tracking error above ``tracking_error`` for longer than
 ``tracking_time``; a joint faster than ``speed_fault_factor`` × its limit; bridge errors in a
 row beyond ``bridge_error_budget``; missed deadlines in a row beyond ``overrun_budget``; one
-period later than ``stall_time``; no heartbeat for ``heartbeat_timeout`` while a real-time
-session drives the joints; the recorder's buffer full. Faults stay latched in the returned
-state until :func:`acknowledge`.
+period later than ``stall_time``; a joint's two position sensors disagreeing beyond
+``redundancy_tolerance`` (see :func:`_disagreeing_joint`); no heartbeat for
+``heartbeat_timeout`` while a real-time session drives the joints; the recorder's buffer
+full. Faults stay latched in the returned state until :func:`acknowledge`.
 
 Any number of joints: every per-joint tuple has one value per joint (two for one leg).
 """
@@ -91,6 +92,16 @@ class SafetyLimits:
     # so the pendulum never holds a joint more firmly than a patient's tissues would.
     frozen_tissue_stiffness: float = 1.0  # [N·m/rad]
     frozen_rest_frequency: float = 0.5  # [Hz]
+    # Redundant position sensing: per joint, how far its two position sensors may disagree
+    # (backlash and compliance, or a series elastic joint's spring at the torque limit, plus
+    # both sensors' accuracy); NaN where a joint has no second sensor. () — no joint has one
+    # — reads as NaN per joint. A disagreement beyond it for ``disagree_periods`` periods in
+    # a row, or for as many as fit in ``disagree_time`` if that is fewer, is
+    # ``sensor_disagree`` (category 0): a few periods ride over one noisy read, and the
+    # fault still comes within 10 ms at any rate.
+    redundancy_tolerance: tuple[float, ...] = ()  # [rad]
+    disagree_periods: int = 3
+    disagree_time: float = 0.01  # [s]
 
     @property
     def n_joints(self) -> int:
@@ -127,6 +138,17 @@ class SafetyLimits:
         check_range("frozen_tissue_stiffness", self.frozen_tissue_stiffness, 0.0, 1000.0,
                     "N·m/rad")
         check_range("frozen_rest_frequency", self.frozen_rest_frequency, 0.05, 20.0, "Hz")
+        if not self.redundancy_tolerance:
+            object.__setattr__(self, "redundancy_tolerance", (math.nan,) * n)
+        if len(self.redundancy_tolerance) != n:
+            raise ConfigError("redundancy_tolerance", f"redundancy_tolerance needs one value "
+                                                      f"per joint ({n}, as rom_low; NaN: no "
+                                                      f"second sensor)")
+        for i, tol in enumerate(self.redundancy_tolerance):
+            if not math.isnan(tol):
+                check_range(f"redundancy_tolerance[{i}]", tol, 1e-5, 1.0, "rad")
+        check_range("disagree_periods", self.disagree_periods, 1, 1000)
+        check_range("disagree_time", self.disagree_time, 1e-4, 1.0, "s")
 
     def within_actuators(self, torque_limits: tuple[float, ...]) -> SafetyLimits:
         """These limits with each joint's torque limit no higher than ``torque_limits``
@@ -137,6 +159,11 @@ class SafetyLimits:
         torque = tuple(min(float(a), float(b)) for a, b in zip(self.torque_limit,
                                                                 torque_limits, strict=True))
         return replace(self, torque_limit=torque)
+
+    def with_redundancy(self, tolerance: tuple[float, ...]) -> SafetyLimits:
+        """These limits with the second position sensors a bridge declares: ``tolerance``
+        [rad] per joint, NaN where a joint has none (``()``: none has one)."""
+        return replace(self, redundancy_tolerance=tuple(float(v) for v in tolerance))
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,6 +191,9 @@ class SupervisorState:
     # [rad/s] ∫ of the model's acceleration over the window so far: its mean at the
     # window's end is the rest acceleration (a sliding mode's chatter averages out of it).
     window_accel: tuple[float, ...] = (math.nan, math.nan)
+    # Per joint, the periods in a row its two position sensors have disagreed beyond the
+    # tolerance (0 for a joint with no second sensor).
+    disagree_count: tuple[int, ...] = (0, 0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,6 +233,9 @@ class SupervisorInput:
     # models. None: the pendulum of ``frozen_rest_frequency``.
     rest_stiffness: tuple[float, ...] | None = None
     rest_inertia: tuple[float, ...] | None = None
+    # [rad] each joint's second position sensor (the motor side of a geared or series
+    # elastic joint), NaN where it has none; None: no joint has one.
+    q_redundant: tuple[float, ...] | None = None
 
 
 def shape_torque(limits: SafetyLimits, q: tuple[float, ...], qd: tuple[float, ...],
@@ -259,6 +292,11 @@ def _fit(values: tuple[float, ...], n: int) -> tuple[float, ...]:
     return values if len(values) == n else _nans(n)
 
 
+def _fit_counts(values: tuple[int, ...], n: int) -> tuple[int, ...]:
+    """``values`` if it has one per joint, else 0 per joint (a fresh default state)."""
+    return values if len(values) == n else (0,) * n
+
+
 @dataclass(slots=True)
 class _Watch:
     """This period's counters and timers (the parts of the state every period rewrites).
@@ -279,6 +317,37 @@ class _Watch:
     model_bias: tuple[float, ...]
     rest_accel: tuple[float, ...]
     window_accel: tuple[float, ...]
+    disagree_count: tuple[int, ...]
+
+
+def _disagreeing_joint(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
+                       ) -> tuple[int, tuple[int, ...]]:
+    """(the first joint whose two position sensors disagree for long enough, or −1; each
+    joint's periods in a row of disagreement).
+
+    A joint with a second sensor (a finite ``redundancy_tolerance``) disagrees in a period
+    when |q − q_redundant| is not within the tolerance — written so that a NaN or infinite
+    second reading (a sensor lost) disagrees too. After ``disagree_periods`` such periods in
+    a row, or sooner when one more period would take the run past ``disagree_time`` (a slow
+    bridge: the fault must still come within it), the sensors are not trusted. Judged in
+    every period with a fresh reading, driving or not: neither reading can be trusted, so no
+    hold law can be either (category 0).
+    """
+    n = limits.n_joints
+    counts = list(_fit_counts(s.disagree_count, n))
+    # No second reading where a joint has a second sensor is a sensor lost.
+    red = u.q_redundant if u.q_redundant is not None else _nans(n)
+    found = -1
+    for j in range(n):
+        tol = limits.redundancy_tolerance[j]
+        if math.isnan(tol) or abs(u.q[j] - red[j]) <= tol:
+            counts[j] = 0
+            continue
+        counts[j] += 1
+        if found < 0 and (counts[j] >= limits.disagree_periods
+                          or (counts[j] + 1) * u.dt > limits.disagree_time):
+            found = j
+    return found, tuple(counts)
 
 
 def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
@@ -401,7 +470,7 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     watch = _Watch(s.tracking_since, s.stuck_since, bridge_errors, overruns,
                    _fit(s.changed_at, n), _fit(s.predicted_speed, n),
                    _fit(s.predicted_travel, n), _fit(s.model_bias, n), _fit(s.rest_accel, n),
-                   _fit(s.window_accel, n))
+                   _fit(s.window_accel, n), _fit_counts(s.disagree_count, n))
 
     def hold(fault: Fault, joint: int = -1) -> tuple[Fault, int, _Watch]:
         return fault, joint, watch
@@ -434,6 +503,9 @@ def _first_fault(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         hi = limits.rom_high[j] + limits.plausible_margin
         if not lo <= u.q[j] <= hi:
             return hold(Fault.SENSOR_RANGE, j)
+    disagreeing, watch.disagree_count = _disagreeing_joint(limits, s, u)
+    if disagreeing >= 0:
+        return hold(Fault.SENSOR_DISAGREE, disagreeing)
     model = (*(u.qdd_model or ()), *(u.qdd_bias or ()), *(u.qdd_row or ()),
              *(u.rest_stiffness or ()), *(u.rest_inertia or ()))
     for j in range(n):
@@ -501,7 +573,7 @@ def supervise(limits: SafetyLimits, state: SupervisorState, u: SupervisorInput
     return tau, SupervisorState(tau, w.tracking_since, w.stuck_since, q_prev, w.bridge_errors,
                                 w.overruns, fault, joint, w.changed_at, w.predicted_speed,
                                 w.predicted_travel, w.model_bias, detected, w.rest_accel,
-                                w.window_accel)
+                                w.window_accel, w.disagree_count)
 
 
 def acknowledge(state: SupervisorState) -> SupervisorState:
@@ -511,4 +583,4 @@ def acknowledge(state: SupervisorState) -> SupervisorState:
     return SupervisorState(tau_prev=state.tau_prev, q_prev=state.q_prev, changed_at=_nans(n),
                            predicted_speed=_nans(n), predicted_travel=_nans(n),
                            model_bias=_nans(n), rest_accel=_nans(n),
-                           window_accel=_nans(n))
+                           window_accel=_nans(n), disagree_count=(0,) * n)

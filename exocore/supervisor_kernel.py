@@ -10,7 +10,8 @@ clock, so the control loop can call them every period:
 * :func:`shape_torque_kernel` — :func:`exocore.supervisor.shape_torque`;
 * :func:`supervise_kernel` — :func:`exocore.supervisor.supervise` (its fault checks are
   ``_first_fault``'s; the frozen-reading rule is its own kernel, :func:`frozen_watch_kernel`,
-  shaped as ``_frozen_watch``);
+  shaped as ``_frozen_watch``, and so is the redundant sensors' rule,
+  :func:`disagreeing_joint_kernel`, shaped as ``_disagreeing_joint``);
 * :func:`acknowledge_kernel` — :func:`exocore.supervisor.acknowledge`.
 
 :func:`pack_limits`, :func:`pack_state`, :func:`unpack_state` and :func:`pack_input` convert
@@ -29,20 +30,22 @@ joint ``j`` is at ``N_*_SCALARS + k·n + j`` (:func:`limit_at`, :func:`state_at`
   frozen_window, frozen_tissue_stiffness, then the rest stage's slowest pendulum
   ω_min² = (2π·frozen_rest_frequency)² [1/s²] (not the frequency: :func:`pack_limits`
   computes it as the oracle does, with Python's ``**``, which is the C library's ``pow`` and
-  differs from a compiled x·x in the last bit for about one value in a thousand); then per
-  joint rom_low, rom_high, max_speed, torque_limit, torque_rate.
+  differs from a compiled x·x in the last bit for about one value in a thousand),
+  disagree_periods, disagree_time; then per joint rom_low, rom_high, max_speed,
+  torque_limit, torque_rate, redundancy_tolerance (NaN: no second sensor).
 * state (``N_STATE_SCALARS + N_STATE_JOINT·n``): tracking_since, stuck_since,
   bridge_errors, overruns, fault, fault_joint, detected; then per joint tau_prev, q_prev,
-  changed_at, predicted_speed, predicted_travel, model_bias, rest_accel, window_accel.
-  The counters, the joint and
+  changed_at, predicted_speed, predicted_travel, model_bias, rest_accel, window_accel,
+  disagree_count. The counters, the joint and
   the fault codes (:class:`~exocore.lifecycle.Fault` values) are integers stored as floats,
   exact up to 2⁵³.
 * input (``N_INPUT_SCALARS + N_INPUT_JOINT·n``): t, dt, tracking, bridge_ok,
   missed_deadline, heartbeat_required, recorder_overflow, calibrated (flags: 1.0 true,
   0.0 false), lateness, heartbeat_age, has_qdd_model, has_qdd_bias, has_qdd_row,
   has_rest_stiffness, has_rest_inertia (flags); then per joint q, qd, q_ref, qd_ref, tau_cmd,
-  qdd_model, qdd_bias, qdd_row, rest_stiffness, rest_inertia (the last five NaN when
-  absent).
+  qdd_model, qdd_bias, qdd_row, rest_stiffness, rest_inertia (these five NaN when
+  absent), q_redundant (NaN where a joint has no second sensor, and every joint's when the
+  input has none).
 
 A packed state always has n values per joint field. A :class:`SupervisorState` whose
 q_prev or frozen-watch tuples have another length (a fresh default state has pairs) packs
@@ -95,14 +98,17 @@ L_FROZEN_TRAVEL = 11
 L_FROZEN_WINDOW = 12
 L_FROZEN_TISSUE_STIFFNESS = 13
 L_FROZEN_REST_W2 = 14  # [1/s²] (2π·frozen_rest_frequency)², see the module docstring
-N_LIMIT_SCALARS = 15
+L_DISAGREE_PERIODS = 15
+L_DISAGREE_TIME = 16
+N_LIMIT_SCALARS = 17
 # per-joint blocks (block k of joint j at N_LIMIT_SCALARS + k·n + j)
 L_ROM_LOW = 0
 L_ROM_HIGH = 1
 L_MAX_SPEED = 2
 L_TORQUE_LIMIT = 3
 L_TORQUE_RATE = 4
-N_LIMIT_JOINT = 5
+L_REDUNDANCY_TOLERANCE = 5
+N_LIMIT_JOINT = 6
 
 # --- state ------------------------------------------------------------------------------------
 S_TRACKING_SINCE = 0
@@ -121,7 +127,8 @@ S_PREDICTED_TRAVEL = 4
 S_MODEL_BIAS = 5
 S_REST_ACCEL = 6
 S_WINDOW_ACCEL = 7
-N_STATE_JOINT = 8
+S_DISAGREE_COUNT = 8
+N_STATE_JOINT = 9
 
 # --- input ------------------------------------------------------------------------------------
 I_T = 0
@@ -150,7 +157,8 @@ I_QDD_BIAS = 6
 I_QDD_ROW = 7
 I_REST_STIFFNESS = 8
 I_REST_INERTIA = 9
-N_INPUT_JOINT = 10
+I_Q_REDUNDANT = 10
+N_INPUT_JOINT = 11
 
 # The fault codes the kernels set (Fault's values; numba freezes module globals as constants).
 FAULT_NONE = int(Fault.NONE)
@@ -165,6 +173,7 @@ FAULT_HEARTBEAT = int(Fault.HEARTBEAT)
 FAULT_RECORDER_OVERFLOW = int(Fault.RECORDER_OVERFLOW)
 FAULT_OVERSPEED = int(Fault.OVERSPEED)
 FAULT_CONTROL_NAN = int(Fault.CONTROL_NAN)
+FAULT_SENSOR_DISAGREE = int(Fault.SENSOR_DISAGREE)
 
 
 def limit_at(block: int, n: int, j: int) -> int:
@@ -213,9 +222,11 @@ def pack_limits(limits: SafetyLimits) -> np.ndarray:
                limits.stall_time, limits.heartbeat_timeout, limits.frozen_travel,
                limits.frozen_window, limits.frozen_tissue_stiffness,
                # The oracle's expression, evaluated by Python as the oracle evaluates it.
-               (2.0 * math.pi * limits.frozen_rest_frequency) ** 2)
+               (2.0 * math.pi * limits.frozen_rest_frequency) ** 2,
+               limits.disagree_periods, limits.disagree_time)
     return np.array([*scalars, *limits.rom_low, *limits.rom_high, *limits.max_speed,
-                     *limits.torque_limit, *limits.torque_rate], dtype=np.float64)
+                     *limits.torque_limit, *limits.torque_rate, *limits.redundancy_tolerance],
+                    dtype=np.float64)
 
 
 def _per_joint(values: tuple[float, ...], n: int) -> tuple[float, ...]:
@@ -251,6 +262,9 @@ def pack_state(state: SupervisorState, n: int) -> np.ndarray:
                           (S_WINDOW_ACCEL, state.window_accel)):
         start = state_at(block, n, 0)
         out[start:start + n] = _per_joint(values, n)
+    counts = state.disagree_count if len(state.disagree_count) == n else (0,) * n
+    start = state_at(S_DISAGREE_COUNT, n, 0)
+    out[start:start + n] = counts
     return out
 
 
@@ -281,7 +295,8 @@ def unpack_state(state: np.ndarray) -> SupervisorState:
         changed_at=block(S_CHANGED_AT), predicted_speed=block(S_PREDICTED_SPEED),
         predicted_travel=block(S_PREDICTED_TRAVEL), model_bias=block(S_MODEL_BIAS),
         detected=Fault(_ints(state[S_DETECTED], "detected")),
-        rest_accel=block(S_REST_ACCEL), window_accel=block(S_WINDOW_ACCEL))
+        rest_accel=block(S_REST_ACCEL), window_accel=block(S_WINDOW_ACCEL),
+        disagree_count=tuple(_ints(v, "disagree_count") for v in block(S_DISAGREE_COUNT)))
 
 
 def pack_input(u: SupervisorInput, out: np.ndarray | None = None) -> np.ndarray:
@@ -322,7 +337,9 @@ def pack_input(u: SupervisorInput, out: np.ndarray | None = None) -> np.ndarray:
                                 (I_REST_STIFFNESS, "rest_stiffness",
                                  nans if u.rest_stiffness is None else u.rest_stiffness),
                                 (I_REST_INERTIA, "rest_inertia",
-                                 nans if u.rest_inertia is None else u.rest_inertia)):
+                                 nans if u.rest_inertia is None else u.rest_inertia),
+                                (I_Q_REDUNDANT, "q_redundant",
+                                 nans if u.q_redundant is None else u.q_redundant)):
         if len(values) != n:
             raise ConfigError(name, f"{name} needs one value per joint ({n}, as q)")
         start = input_at(block, n, 0)
@@ -451,6 +468,32 @@ def frozen_watch_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
     return frozen
 
 
+@nb.njit(types.int64(_arr, _arr, _arr, _arr), **SUPERVISOR_KERNEL_OPTIONS)
+def disagreeing_joint_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
+                             state_out: np.ndarray) -> int:
+    """``exocore.supervisor._disagreeing_joint``: the first joint whose two position
+    sensors disagree for long enough, or −1; writes each joint's periods in a row of
+    disagreement into ``state_out`` (which may be ``state_in``). A NaN second reading (an
+    input without one packs NaN per joint) on a joint with a tolerance disagrees, as in the
+    oracle; a NaN tolerance is no second sensor."""
+    n = (limits.size - N_LIMIT_SCALARS) // N_LIMIT_JOINT
+    dt = u[I_DT]
+    found = -1
+    for j in range(n):
+        tol = limits[N_LIMIT_SCALARS + L_REDUNDANCY_TOLERANCE * n + j]
+        count = state_in[N_STATE_SCALARS + S_DISAGREE_COUNT * n + j]
+        if math.isnan(tol) or abs(u[N_INPUT_SCALARS + I_Q * n + j]
+                                  - u[N_INPUT_SCALARS + I_Q_REDUNDANT * n + j]) <= tol:
+            count = 0.0
+        else:
+            count += 1.0
+            if found < 0 and (count >= limits[L_DISAGREE_PERIODS]
+                              or (count + 1.0) * dt > limits[L_DISAGREE_TIME]):
+                found = j
+        state_out[N_STATE_SCALARS + S_DISAGREE_COUNT * n + j] = count
+    return found
+
+
 @nb.njit(types.UniTuple(types.int64, 2)(_arr, _arr, _arr, _arr), **SUPERVISOR_KERNEL_OPTIONS)
 def _first_fault(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
                  state_out: np.ndarray) -> tuple[int, int]:
@@ -495,6 +538,9 @@ def _first_fault(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
         hi = limits[N_LIMIT_SCALARS + L_ROM_HIGH * n + j] + margin
         if not lo <= q <= hi:
             return FAULT_SENSOR_RANGE, j
+    disagreeing = disagreeing_joint_kernel(limits, state_in, u, state_out)
+    if disagreeing >= 0:
+        return FAULT_SENSOR_DISAGREE, disagreeing
     for j in range(n):
         if not (math.isfinite(u[N_INPUT_SCALARS + I_Q_REF * n + j])
                 and math.isfinite(u[N_INPUT_SCALARS + I_QD_REF * n + j])
@@ -600,5 +646,7 @@ def acknowledge_kernel(state: np.ndarray) -> None:
     state[S_FAULT] = FAULT_NONE
     state[S_FAULT_JOINT] = -1.0
     state[S_DETECTED] = FAULT_NONE
-    for k in range(N_STATE_SCALARS + S_CHANGED_AT * n, N_STATE_SCALARS + N_STATE_JOINT * n):
+    for k in range(N_STATE_SCALARS + S_CHANGED_AT * n, N_STATE_SCALARS + S_DISAGREE_COUNT * n):
         state[k] = math.nan
+    for k in range(N_STATE_SCALARS + S_DISAGREE_COUNT * n, N_STATE_SCALARS + N_STATE_JOINT * n):
+        state[k] = 0.0

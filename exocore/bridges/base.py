@@ -13,6 +13,15 @@ harmonic-drive joint with an AMT203 encoder, …) and optionally an :class:`Esto
 
 Units: SI, in the *model* coordinates of :mod:`exocore.models.device` (the controller's
 angles); each actuator maps its raw counts to them with its own sign and zero offset.
+
+Redundant position sensing: a joint with two position sensors (the FHA-14C knee's motor
+encoder through its 100:1 gear against its AMT203 link encoder; a series elastic joint's
+motor-side and link-side encoders across its spring) reports the second one as
+:attr:`BridgeReading.q_redundant` and declares, in
+:attr:`BridgeCapabilities.redundancy_tolerance`, how far the two may disagree; the safety
+supervisor latches ``sensor_disagree`` (category 0) beyond it. For a series elastic joint
+the tolerance is :func:`series_elastic_tolerance`: the spring's deflection at the torque
+limit plus both sensors' accuracy.
 """
 
 from __future__ import annotations
@@ -53,6 +62,35 @@ def exception_text(exc: BaseException) -> str:
     return f"{name}: {exc}"
 
 
+def series_elastic_tolerance(torque_limit: float, stiffness: float, accuracy: float) -> float:
+    """[rad] How far a series elastic joint's motor-side and link-side positions may
+    disagree: the spring's deflection at the torque limit, τ_max / k, plus ``accuracy``
+    (both sensors' errors together: counts, eccentricity, the gear's backlash).
+
+    ``torque_limit`` [N·m], ``stiffness`` k [N·m/rad] of the torsional spring, ``accuracy``
+    [rad].
+    """
+    check_range("torque_limit", torque_limit, 0.0, 1000.0, "N·m")
+    check_range("stiffness", stiffness, 1e-3, 1e7, "N·m/rad")
+    check_range("accuracy", accuracy, 0.0, 1.0, "rad")
+    return torque_limit / stiffness + accuracy
+
+
+def _check_tolerances(tolerance: tuple[float, ...], n: int) -> tuple[float, ...]:
+    """``tolerance`` per joint (``()``: NaN per joint, no second sensor anywhere),
+    each NaN or within (0, 1] rad."""
+    if not tolerance:
+        return (math.nan,) * n
+    if len(tolerance) != n:
+        raise ConfigError("redundancy_tolerance", f"one tolerance per joint ({n}; NaN: no "
+                                                  f"second sensor), got {len(tolerance)}")
+    out = tuple(float(v) for v in tolerance)
+    for i, tol in enumerate(out):
+        if not math.isnan(tol):
+            check_range(f"redundancy_tolerance[{i}]", tol, 1e-5, 1.0, "rad")
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class BridgeCapabilities:
     """What a bridge declares; the runtime and the supervisor plan with it."""
@@ -65,10 +103,16 @@ class BridgeCapabilities:
     needs_homing: bool = False  # must be zeroed (AMT203 zero-set, Dynamixel offset) first
     simulated: bool = False  # True only for the simulator: may run at the ``fast`` pace
     device_watchdog: bool = False  # the device drops torque by itself if the host goes quiet
+    # [rad] per joint, how far its two position sensors may disagree (backlash, compliance,
+    # a series elastic spring at the torque limit, plus accuracy); NaN where a joint has no
+    # second sensor; () — no joint has one — reads as NaN per joint.
+    redundancy_tolerance: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.torque_limits) != len(self.joints):
             raise ConfigError("torque_limits", "one torque limit per joint")
+        object.__setattr__(self, "redundancy_tolerance",
+                           _check_tolerances(self.redundancy_tolerance, len(self.joints)))
         check_range("rate_hz", self.rate_hz, 1.0, 10000.0, "Hz")
         for i, lim in enumerate(self.torque_limits):
             check_range(f"torque_limits[{i}]", lim, 0.0, 1000.0, "N·m")
@@ -90,6 +134,10 @@ class BridgeReading:
     tau: np.ndarray  # [N·m] (n_joints,) applied torque as the device reports it, or NaN
     interaction: np.ndarray = field(default_factory=lambda: np.zeros(2))  # [N·m] per joint
     estop_pressed: bool = False
+    # [rad] (n_joints,) each joint's second position sensor (a geared joint's motor encoder,
+    # a series elastic joint's motor side), in the same model coordinates; NaN where a joint
+    # has none — and where a declared one gave no reading, which the supervisor faults.
+    q_redundant: np.ndarray = field(default_factory=lambda: np.full(2, math.nan))
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +146,8 @@ class ActuatorReading:
     velocity: float = math.nan  # [rad/s]; NaN when the device has no speed reading
     torque: float = math.nan  # [N·m] at the joint, from the device's current/load reading
     temperature: float = math.nan  # [°C] (the one non-SI unit: it is what devices report)
+    # [rad] model coordinates, from the joint's second position sensor (NaN: none, or lost).
+    redundant_position: float = math.nan
 
 
 class Bridge(Protocol):
@@ -153,6 +203,12 @@ class JointActuator(abc.ABC):
     @property
     def device_watchdog(self) -> bool:
         return False
+
+    @property
+    def redundancy_tolerance(self) -> float:
+        """[rad] how far this joint's two position sensors may disagree; NaN: it has no
+        second sensor (its readings' ``redundant_position`` is not judged)."""
+        return math.nan
 
     def is_homed(self) -> bool:
         return True
@@ -222,6 +278,7 @@ class ActuatorBridge:
             estop_input=estop is not None,
             needs_homing=any(j.needs_homing for j in joints),
             device_watchdog=all(j.device_watchdog for j in joints),
+            redundancy_tolerance=tuple(j.redundancy_tolerance for j in joints),
         )
 
     @property
@@ -262,6 +319,7 @@ class ActuatorBridge:
             qd=np.array([r.velocity for r in readings]),
             tau=np.array([r.torque for r in readings]),
             estop_pressed=self._estop.pressed() if self._estop is not None else False,
+            q_redundant=np.array([r.redundant_position for r in readings]),
         )
 
     def write(self, tau: np.ndarray) -> None:

@@ -24,6 +24,14 @@ Fault injection (:class:`FaultInjection`), on the plant's time:
   coupling; beyond the plausible range it is an out-of-range reading);
 * ``tremor`` — a torque of amplitude ``magnitude`` N·m at ``TREMOR_HZ`` on ``joint``.
 
+A second position sensor per joint (``redundant_sensor``, off by default: every reading,
+recording and campaign result stays as it was): the *motor* side of each joint — a geared
+joint's motor encoder, a series elastic joint's motor-side encoder across its spring (the
+spring's deflection τ/k with ``redundant_stiffness``) — read with its own noise stream and
+resolution into :attr:`BridgeReading.q_redundant`; the bridge declares
+``redundancy_tolerance`` for it. :class:`SensorFault` freezes or slips (an offset ramp) one
+joint's *link* sensor (the reading the controller sees) or its *motor* sensor.
+
 :meth:`SimulatorBridge.disable` models the drives' torque-enable line, separate from the data
 link (like a drive's safe-torque-off input): it works even while the link is down.
 """
@@ -38,7 +46,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from exocore.bridges.base import BridgeCapabilities, BridgeError, BridgeReading
+from exocore.bridges.base import (
+    BridgeCapabilities,
+    BridgeError,
+    BridgeReading,
+    series_elastic_tolerance,
+)
 from exocore.bridges.simulated_kernel import (
     FAULT_KINDS,
     NOISE_BLOCK,
@@ -61,8 +74,9 @@ from exocore.simulator import Disturbance
 from exocore.validation import check_range
 
 __all__ = ["DEFAULT_MAGNITUDE", "FAULT_KINDS", "NOISE_BLOCK", "SPASM_DURATION",
-           "STOP_DAMPING", "STOP_STIFFNESS", "TREMOR_HZ", "FaultInjection", "SimulatorBridge",
-           "SimulatorBridgeConfig", "default_duration", "rk4_rigid", "stepper_for"]
+           "STOP_DAMPING", "STOP_STIFFNESS", "TREMOR_HZ", "FaultInjection", "SensorFault",
+           "SimulatorBridge", "SimulatorBridgeConfig", "default_duration", "rk4_rigid",
+           "stepper_for"]
 
 #: The magnitude of a fault when none is given (the fault campaign's): a 2 ms slow reply,
 #: a 0.2 s stall, a 25 N·m spasm; the other kinds have none.
@@ -104,6 +118,29 @@ class FaultInjection(Section):
 
 
 @dataclass(frozen=True, slots=True)
+class SensorFault(Section):
+    """One joint's position sensor failing: the *link* sensor (the reading the controller
+    sees, :attr:`BridgeReading.q`) or the *motor* sensor (the second one,
+    :attr:`BridgeReading.q_redundant`, with ``redundant_sensor``)."""
+
+    sensor: Literal["link", "motor"] = param(doc="which of the joint's two position sensors")
+    kind: Literal["freeze", "slip"] = param(doc="freeze: its reading stops changing; slip: "
+                                                "it drifts off at ``rate`` (a slipping "
+                                                "coupling)")
+    start: float = param(lo=0.0, hi=1e6, unit="s", doc="plant time it starts at")
+    rate: float = param(0.0, -10.0, 10.0, "rad/s", "how fast a slip drifts off")
+    joint: int = param(0, 0, 1, "", "the joint, model order")
+    duration: float = param(math.inf, 1e-6, math.inf, "s", "how long it lasts; null: to the "
+                                                         "end", infinite=True)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    def active(self, t: float) -> bool:
+        return self.start <= t < self.start + self.duration
+
+
+@dataclass(frozen=True, slots=True)
 class SimulatorBridgeConfig(Section):
     """How the simulated device behaves (serialisable; the plant comes from the session)."""
 
@@ -119,6 +156,21 @@ class SimulatorBridgeConfig(Section):
     # hard stops), as a therapist leaves it before pressing start; False: start at x0.
     settle: bool = param(True, doc="start with the leg settled on its hard stops, as an "
                                    "unpowered leg lies; false: at the session's start pose")
+    # A second position sensor per joint (see the module docstring). Its seed is ``seed``'s
+    # own second stream, so the first sensor's readings are the same with it on or off.
+    redundant_sensor: bool = param(False, doc="a second (motor-side) position sensor per "
+                                              "joint, judged by the supervisor")
+    redundant_noise: float = param(2e-4, 0.0, 0.1, "rad", "std of the second sensor's reading")
+    redundant_bits: int = param(16, 0, 24, "", "the second sensor's resolution at the joint")
+    redundant_stiffness: float = param(0.0, 0.0, 1e6, "N·m/rad",
+                                       "a series elastic joint's spring between the two "
+                                       "sensors (0: rigid)")
+    redundant_accuracy: float = param(0.005, 1e-5, 1.0, "rad",
+                                      "how far the two sensors may disagree besides the "
+                                      "spring (counts, noise, backlash); the tolerance "
+                                      "declared adds τ_max / k for a spring")
+    sensor_faults: tuple[SensorFault, ...] = param((), doc="link or motor sensors frozen or "
+                                                           "slipping")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -180,10 +232,13 @@ class SimulatorBridge:
         self._t0 = 0.0  # [s] the clock at open()
         self._stalled: set[int] = set()
         self._nan2 = np.full(2, math.nan)
+        self._second = _SecondSensor(self._cfg, torque_limits) \
+            if self._cfg.redundant_sensor or self._cfg.sensor_faults else None
         self._caps = BridgeCapabilities(
             joints=joints, rate_hz=self._cfg.rate_hz, torque_limits=torque_limits,
             sensors=("position", "torque"), estop_input=self._cfg.estop_input,
-            needs_homing=not self._cfg.homed, simulated=True)
+            needs_homing=not self._cfg.homed, simulated=True,
+            redundancy_tolerance=self._second.tolerance if self._second is not None else ())
         self._tolerance = tuple(lim + 1e-9 for lim in self._caps.torque_limits)  # [N·m]
         # The active faults' bits at the plant time (it changes only in read).
         self._mask = self._active_mask()
@@ -240,12 +295,17 @@ class SimulatorBridge:
         q = np.empty(2)
         mask = self._mask = self._kernels.read(target, steps, self._torque_on, i, self._s, q)
         if mask & READING_FAULTS:
-            return self._read_faulted()
-        if i >= 0:
-            self._noise_i = i + 1
-        self._frozen_q = None
-        return BridgeReading(q, self._nan2.copy(),
-                             self._tau.copy() if self._torque_on else np.zeros(2))
+            reading = self._read_faulted()
+        else:
+            if i >= 0:
+                self._noise_i = i + 1
+            self._frozen_q = None
+            reading = BridgeReading(q, self._nan2.copy(),
+                                    self._tau.copy() if self._torque_on else np.zeros(2))
+        if self._second is not None:
+            self._second.read(reading, self.plant_time, self._x,
+                              self._tau if self._torque_on else np.zeros(2))
+        return reading
 
     def _read_faulted(self) -> BridgeReading:
         """The reading while a fault is active (the plant already advanced)."""
@@ -381,3 +441,51 @@ class SimulatorBridge:
         except BaseException:
             self._mask = self._active_mask()  # the plant time moved: keep the link's state
             raise
+
+
+class _SecondSensor:
+    """The second position sensor of each joint and the :class:`SensorFault` s (see the
+    module docstring): its own noise stream (``seed``'s second), so the link sensor's
+    readings are those of a bridge without it."""
+
+    def __init__(self, cfg: SimulatorBridgeConfig, torque_limits: tuple[float, float]) -> None:
+        self._on = cfg.redundant_sensor
+        self._noise = cfg.redundant_noise
+        bits = cfg.redundant_bits
+        self._quantum = 0.0 if bits == 0 else 2 * math.pi / 2**bits  # [rad] per count
+        self._stiffness = cfg.redundant_stiffness
+        self._faults = cfg.sensor_faults
+        self._rng = np.random.default_rng([cfg.seed, 1])
+        self._held: dict[int, float] = {}  # a frozen sensor's reading, by fault index
+        if not self._on:
+            self.tolerance: tuple[float, ...] = ()
+        elif self._stiffness > 0.0:
+            self.tolerance = tuple(series_elastic_tolerance(lim, self._stiffness,
+                                                            cfg.redundant_accuracy)
+                                   for lim in torque_limits)
+        else:
+            self.tolerance = (cfg.redundant_accuracy,) * 2
+
+    def read(self, reading: BridgeReading, t: float, x: np.ndarray, tau: np.ndarray) -> None:
+        """Fill ``reading.q_redundant`` (plant time ``t``, true state ``x``, the torque the
+        actuators apply ``tau``) and apply the sensor faults active at ``t`` to both."""
+        if self._on:
+            red = np.empty(2)
+            noise = self._rng.normal(0.0, self._noise, 2) if self._noise > 0.0 else (0.0, 0.0)
+            for j in range(2):
+                if x.size >= 8:  # a series elastic plant: its motor angles, x[4:6]
+                    v = float(x[4 + j]) + float(noise[j])
+                else:  # the motor side leads the link by the spring's deflection τ/k
+                    v = float(x[j]) + (float(tau[j]) / self._stiffness
+                                       if self._stiffness > 0.0 else 0.0) + float(noise[j])
+                red[j] = _count(v, self._quantum) if self._quantum > 0.0 else v
+            reading.q_redundant = red
+        for i, f in enumerate(self._faults):
+            if not f.active(t):
+                self._held.pop(i, None)
+                continue
+            values = reading.q if f.sensor == "link" else reading.q_redundant
+            if f.kind == "freeze":
+                values[f.joint] = self._held.setdefault(i, float(values[f.joint]))
+            else:
+                values[f.joint] += f.rate * (t - f.start)

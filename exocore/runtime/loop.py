@@ -96,6 +96,7 @@ from exocore.runtime.period_kernel import (
     V_N_INT,
     V_OBS,
     V_Q,
+    V_Q_REDUNDANT,
     V_QD,
     V_QDD,
     V_REF,
@@ -343,8 +344,10 @@ class ControlLoop:
             raise ConfigError("pace", "the 'fast' pace runs only on the simulator; hardware "
                                       "runs in real time")
         # Never drive harder than the bridge says its actuators take, whatever
-        # limits the caller built from the device's specification.
-        parts = replace(parts, limits=parts.limits.within_actuators(caps.torque_limits))
+        # limits the caller built from the device's specification; and judge the second
+        # position sensors it declares (sensor_disagree).
+        parts = replace(parts, limits=parts.limits.within_actuators(caps.torque_limits)
+                        .with_redundancy(caps.redundancy_tolerance))
         self.parts, self.bridge, self.clock, self.cfg = parts, bridge, clock, config
         self.ring, self.latest, self.status, self.flight = ring, latest, status, flight
         self.commands = commands
@@ -827,6 +830,7 @@ class ControlLoop:
                 return
             self.y[:] = reading.q
             self.tau_meas[:] = reading.tau
+            self._vec[V_Q_REDUNDANT:V_Q_REDUNDANT + 2] = reading.q_redundant
             y = self.y
             if math.isfinite(y[0]) and math.isfinite(y[1]):  # (np.all(np.isfinite) costs 5 µs)
                 observer_update(2, self.obs_first, self.y, self.obs, self.obs_gain,
@@ -864,7 +868,7 @@ class ControlLoop:
                         active and self.cfg.pace == "realtime", self.ring.overflowed,
                         self.calibrated, lateness, hb_age, self._frozen_judged(t, bridge_ok),
                         self.q, self.qd, self.qdd, self.ref, self.tau_cmd, self.tau_sent,
-                        self.obs, self.c_nominal)
+                        self.obs, self.c_nominal, self._vec[V_Q_REDUNDANT:V_Q_REDUNDANT + 2])
         tau = self._supervise(t, bridge_ok)
         self._t, self._tau, self._bridge_ok = t, tau, bridge_ok
 
@@ -876,7 +880,8 @@ class ControlLoop:
         decides. A fault the supervisor latches here is handled as the Python path does."""
         timing = self.timing
         args = (t, lateness, missed, self.clock.now() - self.last_heartbeat, self.obs_first,
-                wall, self.k, self.state.code, reading.q, reading.tau, self.c_state)
+                wall, self.k, self.state.code, reading.q, reading.tau, reading.q_redundant,
+                self.c_state)
         try:
             code = self._steady(*args, timing.block, *self._steady_arrays)
         except TypeError:

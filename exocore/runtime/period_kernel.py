@@ -85,7 +85,8 @@ V_HEARTBEAT_REQUIRED = 39  # 1.0: a real-time session (the supervisor requires h
 V_N_INT = 40  # the controller internals recorded per sample
 V_TORQUE_ON_AT = 41  # [s] session time torque was last switched on
 V_SUP_IN = 42  # (LEG_INPUT_SIZE) the supervisor's input
-N_VEC = V_SUP_IN + LEG_INPUT_SIZE
+V_Q_REDUNDANT = V_SUP_IN + LEG_INPUT_SIZE  # (2) [rad] this period's second position reading
+N_VEC = V_Q_REDUNDANT + 2
 
 # --- what steady_decide returns ------------------------------------------------------------
 #: Not a steady period's reference (the block does not hold τ): nothing was changed; refill
@@ -142,7 +143,8 @@ def _phase_code(state: int, s: np.ndarray) -> int:
 @nb.njit(inline="always")
 def _decide_body(controller: Any, t: float, lateness: float, missed: bool,
                  heartbeat_age: float, first: bool, wall: float, k: int, state: int,
-                 reading_q: np.ndarray, reading_tau: np.ndarray, c_state: np.ndarray,
+                 reading_q: np.ndarray, reading_tau: np.ndarray,
+                 reading_q_redundant: np.ndarray, c_state: np.ndarray,
                  block: np.ndarray, v: np.ndarray, obs_gain: np.ndarray, gains: np.ndarray,
                  nominal: np.ndarray, internals: np.ndarray, limits: np.ndarray,
                  sup: np.ndarray, timing: np.ndarray, ring_header: np.ndarray,
@@ -169,9 +171,11 @@ def _decide_body(controller: Any, t: float, lateness: float, missed: bool,
     tau_cmd = v[V_TAU_CMD:V_TAU_CMD + 2]
     tau_sent = v[V_TAU_SENT:V_TAU_SENT + 2]
     obs = v[V_OBS:V_OBS + 6]
+    q_redundant = v[V_Q_REDUNDANT:V_Q_REDUNDANT + 2]
     for j in range(2):
         y[j] = reading_q[j]
         v[V_TAU_MEAS + j] = reading_tau[j]
+        q_redundant[j] = reading_q_redundant[j]
     if np.isfinite(y[0]) and np.isfinite(y[1]):
         observer_update(2, first, y, obs, obs_gain, dt, tau_sent, nominal, q, qd, qdd)
         code |= OBSERVED
@@ -186,7 +190,7 @@ def _decide_body(controller: Any, t: float, lateness: float, missed: bool,
     x = v[V_SUP_IN:V_SUP_IN + LEG_INPUT_SIZE]
     write_leg_input(x, t, dt, True, True, missed, v[V_HEARTBEAT_REQUIRED] != 0.0,
                     ring_header[3] != 0, True, lateness, heartbeat_age, judged, q, qd, qdd,
-                    ref, tau_cmd, tau_sent, obs, nominal)
+                    ref, tau_cmd, tau_sent, obs, nominal, q_redundant)
     v[V_TAU_BEFORE] = sup[_TAU_PREV]
     v[V_TAU_BEFORE + 1] = sup[_TAU_PREV + 1]
     was_clear = sup[S_FAULT] == 0.0
@@ -220,64 +224,70 @@ def _decide_body(controller: Any, t: float, lateness: float, missed: bool,
     return code
 
 
-_DECIDE_SIG = _i8(_f8, _f8, _b1, _f8, _b1, _f8, _i8, _i8, _a1, _a1, _a1, _a2, _a1, _a1, _a1,
-                  _a1, _a1, _a1, _a1, _a1, _I8, _SAMPLES, _I8)
+_DECIDE_SIG = _i8(_f8, _f8, _b1, _f8, _b1, _f8, _i8, _i8, _a1, _a1, _a1, _a1, _a2, _a1, _a1,
+                  _a1, _a1, _a1, _a1, _a1, _a1, _I8, _SAMPLES, _I8)
 
 
 # One cached wrapper per built-in controller (module-level functions, so numba's disk cache
 # keys them by their source, not by a dispatcher captured anew in every process).
 @nb.njit(_DECIDE_SIG, **SUPERVISOR_KERNEL_OPTIONS)
-def steady_decide_pd(t, lateness, missed, heartbeat_age, first, wall, k, state, reading_q,  # type: ignore[no-untyped-def]
-                     reading_tau, c_state, block, v, obs_gain, gains, nominal, internals, limits,
-                     sup, timing, ring_header, rows, pos):
+def steady_decide_pd(t, lateness, missed, heartbeat_age, first, wall, k, state,  # type: ignore[no-untyped-def]
+                  reading_q, reading_tau, reading_q_redundant, c_state, block, v, obs_gain,
+                  gains, nominal, internals, limits, sup, timing, ring_header, rows, pos):
     return _decide_body(pd_kernel, t, lateness, missed, heartbeat_age, first, wall, k, state,
-                        reading_q, reading_tau, c_state, block, v, obs_gain, gains, nominal,
-                        internals, limits, sup, timing, ring_header, rows, pos)
+                        reading_q, reading_tau, reading_q_redundant, c_state, block, v,
+                        obs_gain, gains, nominal, internals, limits, sup, timing, ring_header,
+                        rows, pos)
 
 
 @nb.njit(_DECIDE_SIG, **SUPERVISOR_KERNEL_OPTIONS)
-def steady_decide_smc(t, lateness, missed, heartbeat_age, first, wall, k, state, reading_q,  # type: ignore[no-untyped-def]
-                      reading_tau, c_state, block, v, obs_gain, gains, nominal, internals, limits,
-                      sup, timing, ring_header, rows, pos):
+def steady_decide_smc(t, lateness, missed, heartbeat_age, first, wall, k, state,  # type: ignore[no-untyped-def]
+                   reading_q, reading_tau, reading_q_redundant, c_state, block, v, obs_gain,
+                   gains, nominal, internals, limits, sup, timing, ring_header, rows, pos):
     return _decide_body(smc_kernel, t, lateness, missed, heartbeat_age, first, wall, k, state,
-                        reading_q, reading_tau, c_state, block, v, obs_gain, gains, nominal,
-                        internals, limits, sup, timing, ring_header, rows, pos)
+                        reading_q, reading_tau, reading_q_redundant, c_state, block, v,
+                        obs_gain, gains, nominal, internals, limits, sup, timing, ring_header,
+                        rows, pos)
 
 
 @nb.njit(_DECIDE_SIG, **SUPERVISOR_KERNEL_OPTIONS)
-def steady_decide_thosmc(t, lateness, missed, heartbeat_age, first, wall, k, state, reading_q,  # type: ignore[no-untyped-def]
-                         reading_tau, c_state, block, v, obs_gain, gains, nominal, internals,
-                         limits, sup, timing, ring_header, rows, pos):
+def steady_decide_thosmc(t, lateness, missed, heartbeat_age, first, wall, k, state,  # type: ignore[no-untyped-def]
+                      reading_q, reading_tau, reading_q_redundant, c_state, block, v, obs_gain,
+                      gains, nominal, internals, limits, sup, timing, ring_header, rows, pos):
     return _decide_body(thosmc_kernel, t, lateness, missed, heartbeat_age, first, wall, k, state,
-                        reading_q, reading_tau, c_state, block, v, obs_gain, gains, nominal,
-                        internals, limits, sup, timing, ring_header, rows, pos)
+                        reading_q, reading_tau, reading_q_redundant, c_state, block, v,
+                        obs_gain, gains, nominal, internals, limits, sup, timing, ring_header,
+                        rows, pos)
 
 
 @nb.njit(_DECIDE_SIG, **SUPERVISOR_KERNEL_OPTIONS)
-def steady_decide_antsmc(t, lateness, missed, heartbeat_age, first, wall, k, state, reading_q,  # type: ignore[no-untyped-def]
-                         reading_tau, c_state, block, v, obs_gain, gains, nominal, internals,
-                         limits, sup, timing, ring_header, rows, pos):
+def steady_decide_antsmc(t, lateness, missed, heartbeat_age, first, wall, k, state,  # type: ignore[no-untyped-def]
+                      reading_q, reading_tau, reading_q_redundant, c_state, block, v, obs_gain,
+                      gains, nominal, internals, limits, sup, timing, ring_header, rows, pos):
     return _decide_body(antsmc_kernel, t, lateness, missed, heartbeat_age, first, wall, k, state,
-                        reading_q, reading_tau, c_state, block, v, obs_gain, gains, nominal,
-                        internals, limits, sup, timing, ring_header, rows, pos)
+                        reading_q, reading_tau, reading_q_redundant, c_state, block, v,
+                        obs_gain, gains, nominal, internals, limits, sup, timing, ring_header,
+                        rows, pos)
 
 
 @nb.njit(_DECIDE_SIG, **SUPERVISOR_KERNEL_OPTIONS)
-def steady_decide_aitsmc(t, lateness, missed, heartbeat_age, first, wall, k, state, reading_q,  # type: ignore[no-untyped-def]
-                         reading_tau, c_state, block, v, obs_gain, gains, nominal, internals,
-                         limits, sup, timing, ring_header, rows, pos):
+def steady_decide_aitsmc(t, lateness, missed, heartbeat_age, first, wall, k, state,  # type: ignore[no-untyped-def]
+                      reading_q, reading_tau, reading_q_redundant, c_state, block, v, obs_gain,
+                      gains, nominal, internals, limits, sup, timing, ring_header, rows, pos):
     return _decide_body(aitsmc_kernel, t, lateness, missed, heartbeat_age, first, wall, k, state,
-                        reading_q, reading_tau, c_state, block, v, obs_gain, gains, nominal,
-                        internals, limits, sup, timing, ring_header, rows, pos)
+                        reading_q, reading_tau, reading_q_redundant, c_state, block, v,
+                        obs_gain, gains, nominal, internals, limits, sup, timing, ring_header,
+                        rows, pos)
 
 
 @nb.njit(_DECIDE_SIG, **SUPERVISOR_KERNEL_OPTIONS)
-def steady_decide_hybrid(t, lateness, missed, heartbeat_age, first, wall, k, state, reading_q,  # type: ignore[no-untyped-def]
-                         reading_tau, c_state, block, v, obs_gain, gains, nominal, internals,
-                         limits, sup, timing, ring_header, rows, pos):
+def steady_decide_hybrid(t, lateness, missed, heartbeat_age, first, wall, k, state,  # type: ignore[no-untyped-def]
+                      reading_q, reading_tau, reading_q_redundant, c_state, block, v, obs_gain,
+                      gains, nominal, internals, limits, sup, timing, ring_header, rows, pos):
     return _decide_body(hybrid_kernel, t, lateness, missed, heartbeat_age, first, wall, k, state,
-                        reading_q, reading_tau, c_state, block, v, obs_gain, gains, nominal,
-                        internals, limits, sup, timing, ring_header, rows, pos)
+                        reading_q, reading_tau, reading_q_redundant, c_state, block, v,
+                        obs_gain, gains, nominal, internals, limits, sup, timing, ring_header,
+                        rows, pos)
 
 
 _WRAPPERS: dict[Any, Any] = {
@@ -331,6 +341,6 @@ def publish_sample(rows: np.ndarray, pos: np.ndarray, compute: float, ring: np.n
 
 
 __all__ = ["NEED_BLOCK", "NEW_FAULT", "N_VEC", "OBSERVED", "PHASE_MOVED", "V_AUX", "V_DT",
-           "V_HEARTBEAT_REQUIRED", "V_N_INT", "V_OBS", "V_Q", "V_QD", "V_QDD", "V_REF",
-           "V_SUP_IN", "V_SUP_TAU", "V_TAU_BEFORE", "V_TAU_CMD", "V_TAU_MEAS", "V_TAU_SENT",
-           "V_TORQUE_ON_AT", "V_Y", "publish_sample", "steady_decide_for"]
+           "V_HEARTBEAT_REQUIRED", "V_N_INT", "V_OBS", "V_Q", "V_QD", "V_QDD", "V_Q_REDUNDANT",
+           "V_REF", "V_SUP_IN", "V_SUP_TAU", "V_TAU_BEFORE", "V_TAU_CMD", "V_TAU_MEAS",
+           "V_TAU_SENT", "V_TORQUE_ON_AT", "V_Y", "publish_sample", "steady_decide_for"]

@@ -33,6 +33,7 @@ from exocore.supervisor_kernel import (
     I_LATENESS,
     I_MISSED_DEADLINE,
     I_Q,
+    I_Q_REDUNDANT,
     I_Q_REF,
     I_QD,
     I_QD_REF,
@@ -58,6 +59,7 @@ _TAU_CMD = input_at(I_TAU_CMD, 2, 0)
 _QDD_MODEL, _QDD_BIAS = input_at(I_QDD_MODEL, 2, 0), input_at(I_QDD_BIAS, 2, 0)
 _QDD_ROW = input_at(I_QDD_ROW, 2, 0)
 _REST_STIFFNESS, _REST_INERTIA = input_at(I_REST_STIFFNESS, 2, 0), input_at(I_REST_INERTIA, 2, 0)
+_Q_REDUNDANT = input_at(I_Q_REDUNDANT, 2, 0)
 
 _f8 = types.float64
 _b1 = types.boolean
@@ -65,13 +67,17 @@ _arr = types.float64[::1]
 
 
 @nb.njit(types.void(_arr, _f8, _f8, _b1, _b1, _b1, _b1, _b1, _b1, _f8, _f8, _b1, _arr, _arr,
-                    _arr, _arr, _arr, _arr, _arr, _arr), **KERNEL_OPTIONS)
+                    _arr, _arr, _arr, _arr, _arr, _arr, _arr), **KERNEL_OPTIONS)
 def write_leg_input(x: np.ndarray, t: float, dt: float, tracking: bool, bridge_ok: bool,
                     missed: bool, heartbeat_required: bool, overflow: bool, calibrated: bool,
                     lateness: float, heartbeat_age: float, judged: bool, q: np.ndarray,
                     qd: np.ndarray, qdd: np.ndarray, ref: np.ndarray, tau_cmd: np.ndarray,
-                    tau_sent: np.ndarray, obs: np.ndarray, p: np.ndarray) -> None:
+                    tau_sent: np.ndarray, obs: np.ndarray, p: np.ndarray,
+                    q_redundant: np.ndarray) -> None:
     """Write one period's supervisor input into ``x``.
+
+    ``q_redundant`` is the reading's second position per joint (NaN where a joint has no
+    second sensor: :attr:`~exocore.bridges.base.BridgeReading.q_redundant`).
 
     ``ref`` is the loop's reference [q (2), q̇ (2), q̈ (2)]; ``obs`` the observer's state,
     whose entries 4–5 are its model-error estimate (``qdd_bias``). When ``judged`` (torque
@@ -98,6 +104,7 @@ def write_leg_input(x: np.ndarray, t: float, dt: float, tracking: bool, bridge_o
         x[_QD_REF + j] = ref[2 + j]
         x[_TAU_CMD + j] = tau_cmd[j]
         x[_QDD_BIAS + j] = obs[4 + j]
+        x[_Q_REDUNDANT + j] = q_redundant[j]
     x[I_HAS_QDD_BIAS] = 1.0
     flag = 1.0 if judged else 0.0
     x[I_HAS_QDD_MODEL] = flag
@@ -143,4 +150,5 @@ def leg_input(x: np.ndarray) -> SupervisorInput:
         qdd_bias=optional(I_HAS_QDD_BIAS, _QDD_BIAS),
         qdd_row=optional(I_HAS_QDD_ROW, _QDD_ROW),
         rest_stiffness=optional(I_HAS_REST_STIFFNESS, _REST_STIFFNESS),
-        rest_inertia=optional(I_HAS_REST_INERTIA, _REST_INERTIA))
+        rest_inertia=optional(I_HAS_REST_INERTIA, _REST_INERTIA),
+        q_redundant=pair(_Q_REDUNDANT))

@@ -163,6 +163,7 @@ def test_the_state_groups_and_codes() -> None:
     assert {S.FAULTED, S.ESTOPPED} == LATCHED
     assert [s.code for s in STATES] == list(range(10))
     assert {Fault.SENSOR_NAN, Fault.SENSOR_RANGE, Fault.SENSOR_STUCK,
-                          Fault.BRIDGE, Fault.STOP_FAILED} == CATEGORY_0
+                          Fault.BRIDGE, Fault.STOP_FAILED, Fault.SENSOR_DISAGREE} == CATEGORY_0
     assert Fault.SENSOR_NAN.slug == "sensor_nan" and Fault.CONTROL_NAN == 18
+    assert Fault.SENSOR_DISAGREE == 19 and Fault.SENSOR_DISAGREE.slug == "sensor_disagree"
     assert set(FAULT_MESSAGES) == set(Fault)

@@ -37,6 +37,8 @@ TINY = 5e-324  # the smallest subnormal
 TWO_PI = 2 * math.pi
 LIM = SafetyLimits(rom_low=(-1.9, 0.0), rom_high=(0.0, 1.1), braking_zone=0.1,
                    max_speed=(3.0, 0.5), torque_limit=(20.0, 5.6), torque_rate=(2000.0, 1000.0))
+#: LIM with a second position sensor on both joints, 5 mrad apart at most.
+LIM_RED = replace(LIM, redundancy_tolerance=(0.005, 0.005))
 PER_JOINT = ("tau_prev", "q_prev", "changed_at", "predicted_speed", "predicted_travel",
              "model_bias", "rest_accel", "window_accel")
 
@@ -55,6 +57,8 @@ def fitted(s: SupervisorState, n: int) -> SupervisorState:
     """``s`` as the oracle reads it: a per-joint tuple of another length is NaN per joint."""
     kw: dict[str, Any] = {name: getattr(s, name) if len(getattr(s, name)) == n else (NAN,) * n
                           for name in PER_JOINT if name != "tau_prev"}
+    # The disagreement counts of a fresh default state read as 0 per joint.
+    kw["disagree_count"] = s.disagree_count if len(s.disagree_count) == n else (0,) * n
     return replace(s, **kw)
 
 
@@ -177,7 +181,13 @@ def safety_limits(draw: st.DrawFn, n: int) -> SafetyLimits:
         frozen_travel=in_range(draw, 1e-4, 1.0, 1e-4, 0.01),
         frozen_window=in_range(draw, 1e-3, 1.0, 1e-3, 0.05),
         frozen_tissue_stiffness=in_range(draw, 0.0, 1000.0, 0.0, 2.0, 1000.0),
-        frozen_rest_frequency=in_range(draw, 0.05, 20.0, 0.05, 0.5, 20.0))
+        frozen_rest_frequency=in_range(draw, 0.05, 20.0, 0.05, 0.5, 20.0),
+        # A second position sensor on some joints (NaN: none), judged over a few periods.
+        redundancy_tolerance=tuple(NAN if draw(BOOL) else in_range(draw, 1e-5, 1.0, 1e-5,
+                                                                    0.005, 1.0)
+                                   for _ in range(n)),
+        disagree_periods=draw(st.integers(1, 4)),
+        disagree_time=in_range(draw, 1e-4, 1.0, 1e-4, 0.003, 0.01))
 
 
 def reading(draw: st.DrawFn, lim: SafetyLimits, j: int) -> float:
@@ -234,7 +244,7 @@ def period(draw: st.DrawFn, lim: SafetyLimits, t: float, dt: float,
             heartbeat_required=draw(BOOL), recorder_overflow=draw(RARELY),
             calibrated=draw(OFTEN), qdd_model=model(draw, n), qdd_bias=model(draw, n),
             qdd_row=model(draw, n), rest_stiffness=stiffness(draw, n),
-            rest_inertia=inertia(draw, n))
+            rest_inertia=inertia(draw, n), q_redundant=second_reading(draw, q, True))
     q = tuple(last_q[j] if last_q is not None and draw(OFTEN)
               else (lim.rom_low[j], lim.rom_high[j])[draw(st.integers(0, 1))] if draw(RARELY)
               else between(draw, lim.rom_low[j], lim.rom_high[j]) for j in range(n))
@@ -259,7 +269,26 @@ def period(draw: st.DrawFn, lim: SafetyLimits, t: float, dt: float,
         rest_stiffness=None if draw(RARELY) else tuple(
             clean(draw, -50.0, 200.0, 0.0, -2.0, 1e300) for _ in range(n)),
         rest_inertia=None if draw(RARELY) else tuple(
-            clean(draw, 1e-3, 2.0, 0.0, -0.1, TINY, 0.05) for _ in range(n)))
+            clean(draw, 1e-3, 2.0, 0.0, -0.1, TINY, 0.05) for _ in range(n)),
+        q_redundant=second_reading(draw, q, False))
+
+
+def second_reading(draw: st.DrawFn, q: tuple[float, ...], wild: bool
+                   ) -> tuple[float, ...] | None:
+    """The second position sensors' reading: absent (None: NaN on every joint), or each
+    joint's reading off by a little (inside and outside the tolerances drawn, exactly at
+    5 mrad), lost (NaN), or (wild) anything special."""
+    if draw(RARELY):
+        return None
+    out = []
+    for qj in q:
+        if wild and draw(KIND) == 0:
+            out.append(draw(SPECIAL))
+        elif draw(RARELY):
+            out.append(NAN)
+        else:
+            out.append(qj + clean(draw, -0.02, 0.02, 0.0, 0.005, -0.005, 2.0))
+    return tuple(out)
 
 
 def resting_run(draw: st.DrawFn, lim: SafetyLimits, t: float, dt: float
@@ -295,7 +324,7 @@ def resting_run(draw: st.DrawFn, lim: SafetyLimits, t: float, dt: float
                                                       for _ in range(n)),
             tracking=draw(SELDOM) != 0, qdd_model=None if draw(SELDOM) == 0 else accel,
             qdd_bias=bias, qdd_row=row if with_row else None, rest_stiffness=stiff,
-            rest_inertia=inert))
+            rest_inertia=inert, q_redundant=q))
         t += dt
     return inputs
 
@@ -349,7 +378,8 @@ def scenarios(draw: st.DrawFn) -> tuple[SafetyLimits, SupervisorState, list[Supe
         fault=Fault.NONE if draw(BOOL) else draw(st.sampled_from(list(Fault))),
         fault_joint=draw(st.integers(-1, n - 1)),
         changed_at=tuple(since(draw, t, wild) for _ in range(n)),
-        detected=draw(st.sampled_from(list(Fault))), **watch)
+        detected=draw(st.sampled_from(list(Fault))),
+        disagree_count=tuple(draw(st.integers(0, 4)) for _ in range(n)), **watch)
     if resting:
         return lim, state, run, [draw(SELDOM) == 0 for _ in run]
     inputs = [first]
@@ -468,6 +498,12 @@ FAULT_RUNS: list[tuple[str, list[SupervisorInput], Fault, int]] = [
     ("inertia NaN", hold(1, rest_inertia=(0.1, NAN)), Fault.SENSOR_NAN, -1),
     ("sensor range", hold(1, q=(-1.0, 1.1 + math.radians(15.0) + 1e-9)), Fault.SENSOR_RANGE, 1),
     ("control NaN", hold(1, tau_cmd=(1.0, NAN)), Fault.CONTROL_NAN, 1),
+    # The second sensors (LIM_RED: 5 mrad on both joints) 6 mrad apart on joint 1 for three
+    # periods, or lost on joint 0.
+    ("sensors disagree", hold(LIM_RED.disagree_periods, q_redundant=(-1.0, 0.506)),
+     Fault.SENSOR_DISAGREE, 1),
+    ("second sensor lost", hold(LIM_RED.disagree_periods, q_redundant=(NAN, 0.5)),
+     Fault.SENSOR_DISAGREE, 0),
     ("reference NaN", hold(1, qd_ref=(-INF, 0.0)), Fault.CONTROL_NAN, 0),
     ("overspeed", hold(1, qd=(0.0, 0.5 * 1.5 + 0.01)), Fault.OVERSPEED, 1),
     # Frozen: 50 rad/s² predicted, the reading bit-identical: 10 mrad after about 20 periods.
@@ -488,10 +524,12 @@ FAULT_RUNS: list[tuple[str, list[SupervisorInput], Fault, int]] = [
                          ids=[r[0] for r in FAULT_RUNS])
 def test_every_fault_kind_latches_as_in_the_oracle(inputs: list[SupervisorInput], fault: Fault,
                                                    joint: int) -> None:
-    state = run_both(LIM, SupervisorState(), inputs)
+    lim = LIM_RED if fault is Fault.SENSOR_DISAGREE else LIM
+    state = run_both(lim, SupervisorState(), inputs)
     assert (state.fault, state.fault_joint) == (fault, joint)
     # Latched: a clean period keeps it, and shows nothing itself; acknowledging clears it.
-    state = run_both(LIM, state, [u(1.0)], [True])
+    clean_input = u(1.0, q_redundant=(-1.0, 0.5)) if lim is LIM_RED else u(1.0)
+    state = run_both(lim, state, [clean_input], [True])
     assert state.fault is Fault.NONE and state.detected is Fault.NONE
 
 
@@ -535,6 +573,7 @@ def test_a_fresh_default_state_packs_as_no_torque_and_no_reading(n: int) -> None
         assert len(getattr(s, name)) == n and all(map(math.isnan, getattr(s, name)))
     assert (s.bridge_errors, s.overruns, s.fault, s.fault_joint, s.detected) == (
         0, 0, Fault.NONE, -1, Fault.NONE)
+    assert s.disagree_count == (0,) * n
 
 
 def test_a_fresh_default_state_supervises_as_in_the_oracle() -> None:
@@ -598,6 +637,13 @@ def test_an_input_packs_into_its_layout_and_refuses_a_wrong_length() -> None:
         assert err.value.field == name
     with pytest.raises(ConfigError):
         sk.pack_input(x, np.zeros(sk.input_size(3)))
+    # No second reading packs as NaN on every joint (a declared sensor then disagrees).
+    assert np.isnan(out[sk.input_at(sk.I_Q_REDUNDANT, 2, 0)])
+    z = sk.pack_input(u(0.0, q_redundant=(-1.001, 0.5)))
+    assert z[sk.input_at(sk.I_Q_REDUNDANT, 2, 0)] == -1.001
+    with pytest.raises(ConfigError) as err:
+        sk.pack_input(u(0.0, q_redundant=(1.0,)))
+    assert err.value.field == "q_redundant"
 
 
 def test_the_limits_pack_into_their_layout() -> None:
@@ -608,6 +654,10 @@ def test_the_limits_pack_into_their_layout() -> None:
     assert arr[sk.limit_at(sk.L_ROM_HIGH, 2, 1)] == 1.1
     assert arr[sk.limit_at(sk.L_TORQUE_RATE, 2, 1)] == 1000.0
     assert arr[sk.L_FROZEN_TISSUE_STIFFNESS] == LIM.frozen_tissue_stiffness
+    assert np.isnan(arr[sk.limit_at(sk.L_REDUNDANCY_TOLERANCE, 2, 1)])
+    red = sk.pack_limits(LIM_RED)
+    assert red[sk.limit_at(sk.L_REDUNDANCY_TOLERANCE, 2, 1)] == 0.005
+    assert red[sk.L_DISAGREE_PERIODS] == 3 and red[sk.L_DISAGREE_TIME] == 0.01
 
 
 def test_the_slowest_pendulum_is_packed_as_the_oracle_computes_it() -> None:
