@@ -255,7 +255,8 @@ def failsafe_for(config: RuntimeConfig) -> Callable[[], None] | None:
     """The action the watchdog runs from outside the loop process, built without opening
     anything (None: the device dies with the loop, as the simulator does)."""
     if config.bridge in KNEE_ANKLE_BRIDGES:
-        return config.hardware.failsafe()
+        # the rig's knee drive is emulated in the loop process: only the ankle needs one
+        return config.hardware.failsafe(with_knee=config.bridge == "knee_ankle")
     return None
 
 

@@ -200,21 +200,22 @@ def test_a_hardware_bridge_imports_no_emulator() -> None:
 
 
 def test_the_hardware_bridge_kind_loads_no_emulator_and_the_rig_is_its_own_kind() -> None:
-    """Building the knee–ankle hardware bridge (refused: no knee amplifier yet) loads no
-    emulator module, lazily or not; the emulated rig is chosen only by its own kind."""
+    """Building the knee–ankle hardware bridge (which fails here at its first device: no
+    spidev link for the knee's AMT203) loads no emulator module, lazily or not; the
+    emulated rig is chosen only by its own kind."""
     import subprocess
     import sys
 
     code = ("import sys\n"
             "from exocore.clock import ManualClock\n"
             "from exocore.runtime.session_runtime import RuntimeConfig, build_parts, make_bridge\n"
-            "from exocore.validation import ConfigError\n"
+            "from exocore.bridges.base import BridgeError\n"
             "cfg = RuntimeConfig(bridge='knee_ankle')\n"
             "_, plan = build_parts(cfg)\n"
             "try:\n"
             "    make_bridge(cfg, plan, ManualClock())\n"
-            "except ConfigError as err:\n"
-            "    print(err.field, 'emulated_rig' in str(err))\n"
+            "except BridgeError as err:\n"
+            "    print(err.code, 'spidev' in str(err))\n"
             "print(sorted(m for m in sys.modules if m.startswith('exocore.emulators')))\n"
             "from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig\n"
             "from exocore.bridges.dynamixel import Mx106Config\n"
@@ -227,7 +228,7 @@ def test_the_hardware_bridge_kind_loads_no_emulator_and_the_rig_is_its_own_kind(
             "    print(type(bridge).__name__, 'exocore.emulators.rig' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=120, cwd=REPO)
-    assert out.stdout.split("\n")[:3] == ["bridge True", "[]", "ActuatorBridge True"], out
+    assert out.stdout.split("\n")[:3] == ["not_open True", "[]", "ActuatorBridge True"], out
 
 
 def test_pydantic_core_is_imported_only_inside_the_pydantic_hook() -> None:

@@ -109,6 +109,7 @@ class Cia402Drive:
         self._torque = 0
         self._owed = {1: 0, 2: 0}  # TPDO number -> frames still due for SYNCs sent
         self._emcy: str | None = None  # the active EMCY, until the drive's error reset
+        self._emcys_seen: list[str] = []  # every EMCY since take_emcys(), even if reset since
         self._started = False
         network.subscribe(0x180 + cfg.node_id, self._on_tpdo1)
         network.subscribe(0x280 + cfg.node_id, self._on_tpdo2)
@@ -213,6 +214,13 @@ class Cia402Drive:
         """SYNCs sent so far."""
         return self._periods
 
+    def take_emcys(self) -> list[str]:
+        """The EMCYs (other than error resets) received since the last call, as text: one
+        the drive has reset again within the same period (a heartbeat loss the next host
+        heartbeat clears) still counts."""
+        seen, self._emcys_seen = self._emcys_seen, []
+        return seen
+
     @property
     def fault(self) -> str | None:
         """The drive's fault: the active EMCY, else the statusword's fault bit; or None."""
@@ -303,4 +311,5 @@ class Cia402Drive:
             return
         self._emcy = (f"drive {self.config.node_id}: EMCY 0x{code:04X} ({o.emcy_text(code)}), "
                       f"register 0x{register:02X}")
+        self._emcys_seen.append(self._emcy)
         log.warning("%s", self._emcy)
