@@ -82,6 +82,9 @@ class KneeConfig:
     spi_bus: int = param(0, 0, 255, "", "Linux spidev bus")
     spi_device: int = param(0, 0, 255, "", "Linux spidev chip select")
     assume_homed: bool = param(True, doc="the encoder zero comes from an earlier calibration")
+    redundancy_tolerance: float = param(0.015, 1e-4, 0.2, "rad",
+                                        "how far the motor encoder through the gear may "
+                                        "disagree with the link encoder (sensor_disagree)")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -174,7 +177,8 @@ def cia402_knee(config: KneeAnkleHardwareConfig, clock: Clock, spi: SpiTransport
     return Cia402Joint("knee", open_bus or default_bus,
                        Amt203(spi, clock, k.encoder_config), clock, k.drive_config(period),
                        Cia402JointConfig(motor_sign=k.motor_sign,
-                                         safety_factor=k.safety_factor),
+                                         safety_factor=k.safety_factor,
+                                         redundancy_tolerance=k.redundancy_tolerance),
                        assume_homed=k.assume_homed, failsafe=k.failsafe())
 
 

@@ -110,7 +110,8 @@ class EmulatedCia402Knee(Cia402Joint):
                          clock, k.drive_config(max(config.loop_period(), RIG_PERIOD)),
                          Cia402JointConfig(motor_sign=k.motor_sign,
                                            safety_factor=k.safety_factor,
-                                           max_missed=RIG_MAX_MISSED),
+                                           max_missed=RIG_MAX_MISSED,
+                                           redundancy_tolerance=k.redundancy_tolerance),
                          assume_homed=k.assume_homed, failsafe=None)
 
     def open(self) -> None:

@@ -101,6 +101,9 @@ class Cia402JointConfig:
     motor_sign: int = 1  # +1: positive drive torque / counts turn the joint towards +q
     safety_factor: float = 2.0  # [-] period = factor × (bus time + link-encoder read)
     max_missed: int = 3  # [periods] in a row without this period's TPDOs before a timeout
+    #: [rad] how far the motor encoder through the gear may disagree with the link encoder
+    #: (the supervisor's sensor_disagree; see docs/hardware.md for the figure)
+    redundancy_tolerance: float = 0.015
 
     def __post_init__(self) -> None:
         if self.motor_sign not in (1, -1):
@@ -108,6 +111,7 @@ class Cia402JointConfig:
                                             "1, -1")
         check_range("safety_factor", self.safety_factor, 1.0, 100.0)
         check_range("max_missed", self.max_missed, 1, 1000)
+        check_range("redundancy_tolerance", self.redundancy_tolerance, 1e-4, 0.2, "rad")
 
 
 @dataclass(frozen=True, slots=True)
@@ -353,7 +357,14 @@ class Cia402Joint(JointActuator):
             return ActuatorReading(position=self._link)
         sign = self._cfg.motor_sign
         return ActuatorReading(position=self._link, velocity=sign * reading.velocity,
-                               torque=sign * reading.torque)
+                               torque=sign * reading.torque,
+                               redundant_position=self.motor_angle)
+
+    @property
+    def redundancy_tolerance(self) -> float:
+        """[rad] the motor encoder through the gear against the link encoder: the gear's
+        windup at the torque limit plus both encoders' accuracy."""
+        return self._cfg.redundancy_tolerance
 
     def command_torque(self, tau: float) -> None:
         """[N·m] at the joint, sent with the next period's SYNC; refused beyond the limit;

@@ -222,3 +222,19 @@ def test_the_loop_rate_is_the_slower_of_the_mx106_and_the_can_bus() -> None:
     assert 1.0 / slow_bus.loop_period() == pytest.approx(slow_bus.knee.rate_hz())
     # 445 bits a period (RPDO1, SYNC, TPDO1, TPDO2, heartbeat, with 20 % stuffing)
     assert can_period_time(125_000) == pytest.approx(445.2 / 125_000)
+
+
+def test_the_motor_encoder_through_the_gear_is_the_knees_second_position_sensor() -> None:
+    """Each reading carries the motor's angle as the second position (the supervisor's
+    sensor_disagree judges it against the link's with the declared tolerance); frozen on
+    the drive while the knee moves, the two part beyond the tolerance."""
+    with _knee() as (joint, emulated, clock):
+        assert joint.redundancy_tolerance == pytest.approx(0.015)
+        joint.enable_torque()
+        moving = [r for r in _periods(joint, clock, 40, tau=3.0)
+                  if math.isfinite(r.redundant_position)]
+        assert moving and all(abs(r.redundant_position - r.position) < 0.005 for r in moving)
+        _drive(emulated).freeze_motor_encoder()
+        after = [r for r in _periods(joint, clock, 60, tau=3.0)
+                 if math.isfinite(r.redundant_position)]
+        assert after[-1].position - after[-1].redundant_position > joint.redundancy_tolerance
