@@ -363,8 +363,12 @@ class Cia402Joint(JointActuator):
     @property
     def redundancy_tolerance(self) -> float:
         """[rad] the motor encoder through the gear against the link encoder: the gear's
-        windup at the torque limit plus both encoders' accuracy."""
-        return self._cfg.redundancy_tolerance
+        windup at the torque limit plus both encoders' accuracy (configured), plus how far
+        the joint can turn between the two samples — the motor's at the SYNC, the link's
+        read after it, within one period — at the actuator's top speed (6.1 rad/s: 6 mrad
+        at 1 kHz)."""
+        drive = self.drive_config
+        return self._cfg.redundancy_tolerance + drive.period * drive.drive.max_speed
 
     def command_torque(self, tau: float) -> None:
         """[N·m] at the joint, sent with the next period's SYNC; refused beyond the limit;

@@ -229,7 +229,8 @@ def test_the_motor_encoder_through_the_gear_is_the_knees_second_position_sensor(
     sensor_disagree judges it against the link's with the declared tolerance); frozen on
     the drive while the knee moves, the two part beyond the tolerance."""
     with _knee() as (joint, emulated, clock):
-        assert joint.redundancy_tolerance == pytest.approx(0.015)
+        # the configured 15 mrad plus a period at the FHA-14C's top speed (58 r/min)
+        assert joint.redundancy_tolerance == pytest.approx(0.015 + PERIOD * 58 * math.pi / 30)
         joint.enable_torque()
         moving = [r for r in _periods(joint, clock, 40, tau=3.0)
                   if math.isfinite(r.redundant_position)]
