@@ -2,6 +2,7 @@
 // buffers, the replay's overlay, the progress series, the leg colours and what a profile
 // version changed. Pure (no DOM, no uPlot), so that they
 // can be tested on their own (web/tests/chart-data.test.js).
+import { sessionName, whenDay } from "./format.js";
 
 /** A chart's size for its container's width (at least 280 px wide). */
 export function chartSize(clientWidth, fallback = 560, height = 150) {
@@ -113,29 +114,44 @@ export const LEG_COLOURS = Object.freeze({ left: "#1f4fa3", right: "#b3541e" });
 /** A leg's colour (a session of one unnamed leg: the right's). */
 export const legColour = (leg) => LEG_COLOURS[leg] || LEG_COLOURS.right;
 
+/** The same legs' lighter colours, for what the leg should do (the desired angle, drawn
+ * dashed): the leg's hue, still 3:1 on white; the measured angle is the leg's own colour,
+ * solid. */
+export const LEG_DESIRED_COLOURS = Object.freeze({ left: "#5a82c8", right: "#c96a30" });
+
+/** A leg's desired-angle colour (lighter than legColour, the same hue). */
+export const desiredColour = (leg) => LEG_DESIRED_COLOURS[leg] || LEG_DESIRED_COLOURS.right;
+
+/** The legend's swatch of a chart series (uPlot's legend markers): a solid line's is
+ * filled, a dashed line's is a dashed outline; both in the series' own colour. */
+export const legendMarker = (series) => ({ dash: series.dash ? "dashed" : "solid", fill: series.dash ? "transparent" : series.stroke });
+
 // -- the patient's progress ---------------------------------------------------------------
 
 /** A session's place on the progress charts' x axis: its number among the patient's
  * sessions (1 for the first; the API's ``number``, else its place in the list). */
 export const sessionNumber = (s, i) => s.number ?? i + 1;
 
-/** A session's date on the progress charts ("24 Dec 2026", the browser's time zone). */
-export const sessionDate = (epochS) => new Date(epochS * 1000).toLocaleDateString("en-GB", { day: "numeric", month: "short", year: "numeric" });
+/** A session's date on the progress charts ("2026-12-24", the browser's time zone: the
+ * console's one date format, format.js when). */
+export const sessionDate = (epochS) => whenDay(epochS);
 
-/** A session's label on the progress charts: "#3, 24 Dec 2026". */
-export const sessionLabel = (s, i) => `#${sessionNumber(s, i)}, ${sessionDate(s.created_at)}`;
+/** A session's label on the progress charts and their tables: "Session 3, 2026-12-24". */
+export const sessionLabel = (s, i) => `${sessionName(sessionNumber(s, i))}, ${sessionDate(s.created_at)}`;
 
 /** Whether a session ran to its end (the API's ``completed``; else its status
  * "finished"): only those make the trend line; a stopped, e-stopped or faulted one is
  * marked apart. */
 export const completed = (s) => (s.completed ?? s.status === "finished");
 
-/** The x axis's tick labels: "#n" and its day under it ("#3\n24 Dec") at a session's whole
- * number, none between (``labels``: number → "#n, date"). */
+/** The x axis's tick labels: the session's number and its day under it ("3\n12-24") at a
+ * session's whole number, none between (``labels``: number → "Session n, date"; the axis
+ * is titled "session (number, date)"). */
 export function sessionTicks(values, labels) {
   return values.map((v) => {
     const label = Number.isInteger(v) ? labels.get(v) : undefined;
-    return label ? label.replace(", ", "\n").replace(/ \d{4}$/, "") : "";
+    const m = label ? label.match(/^Session (\d+), \d{4}-(\d{2}-\d{2})$/) : null;
+    return m ? `${m[1]}\n${m[2]}` : "";
   });
 }
 
@@ -153,7 +169,7 @@ export function byOutcome(items, values) {
 
 /** The progress charts' data, one point per session at its number: mean tracking RMS over
  * the joints and legs [°], length [min], pain and comfort (0–10), each split by outcome
- * (byOutcome); ``labels`` maps a number to its "#n, date". */
+ * (byOutcome); ``labels`` maps a number to its "Session n, date". */
 export function progressPoints(items) {
   const s = progressSeries(items);
   return {

@@ -2,14 +2,17 @@
 import uPlot from "/node_modules/uplot/dist/uPlot.esm.js";
 import { h } from "./dom.js";
 import {
-  alignLegs, appendSamples, chartSize, columns, completed, deg, legBuffer, legColour, overlayNearest, progressPoints, progressSeries, romJointsAndLegs,
+  alignLegs, appendSamples, chartSize, columns, completed, deg, desiredColour, legBuffer, legColour, legendMarker, overlayNearest, progressPoints,
+  progressSeries, romJointsAndLegs,
   SESSION_STEPS, sessionLabel, sessionNumber, sessionTicks, trimBuffer,
 } from "./chart-data.js";
 
-// Colours with at least 3:1 contrast on white (WCAG 2.1 non-text contrast).
-const ACTUAL = "#1f4fa3";
+// Colours with at least 3:1 contrast on white (WCAG 2.1 non-text contrast). Blue and
+// orange are the legs' (chart-data.js LEG_COLOURS) on every chart: a quantity that is no
+// leg's (the progress charts' RMS, pain) has a colour of its own.
+const RMS = "#0f6e6e";
 const DESIRED = "#1a7f37";
-const TORQUE = "#b3541e";
+const PAIN = "#8b1e5b";
 const OTHER = "#7a3fa0";
 const WINDOW_S = 10;
 const MAX_POINTS = 3000;
@@ -40,8 +43,11 @@ function makePlot(container, title, series, data) {
     title, ...size(container),
     scales: { x: { time: false }, y: {}, ...(right ? { right: {} } : {}) },
     axes,
-    series: [{ label: "t [s]" }, ...series.map((s) => ({ label: s.label, stroke: s.stroke, width: 1.5, dash: s.dash, scale: s.scale || "y" }))],
-    legend: { live: false },
+    series: [{ label: "t [s]" }, ...series.map((s) => ({ label: s.label, stroke: s.stroke, width: s.dash ? 1.5 : 2, dash: s.dash, scale: s.scale || "y" }))],
+    // The legend says which line is which: a solid swatch for a solid line (measured), a
+    // dashed outline for a dashed one (desired, torque).
+    legend: { live: false, markers: {
+      dash: (u, i) => (i ? legendMarker(series[i - 1]).dash : "solid"), fill: (u, i) => (i ? legendMarker(series[i - 1]).fill : "transparent") } },
   }, data, container);
   window.exoCharts.push(plot);
   return plot;
@@ -71,10 +77,11 @@ export class LiveCharts {
     this.joints.forEach((j, i) => {
       const box = h("figure", { class: "chart", "aria-label": `${j}: desired and measured angle${both ? ", both legs" : ""}` });
       this.element.append(box);
-      // One colour per leg (chart-data.js LEG_COLOURS); the line's dash tells what it is.
+      // One hue per leg (chart-data.js LEG_COLOURS): measured in the leg's colour, solid;
+      // desired lighter and dashed (the legend's swatches say so).
       const angle = this.legs.flatMap((leg) => [
         { label: name(leg, "measured [°]"), stroke: legColour(leg), unit: "°" },
-        { label: name(leg, "desired [°]"), stroke: legColour(leg), dash: [6, 4] }]);
+        { label: name(leg, "desired [°]"), stroke: desiredColour(leg), dash: [6, 4] }]);
       this.plots.push(["angle", i, makePlot(box, `${j} angle`, angle, [[], ...angle.map(() => [])])]);
       const box2 = h("figure", { class: "chart", "aria-label": `${j}: tracking error and torque${both ? ", both legs" : ""}` });
       this.element.append(box2);
@@ -149,8 +156,8 @@ export function replayCharts(joints, leg, legName = null) {
         const box = h("figure", { class: "chart", "aria-label": `${j} angle over the session` });
         element.append(box);
         plots.push(makePlot(box, `${j} angle`, [
-          { label: "measured [°]", stroke: legName ? legColour(legName) : ACTUAL, unit: "°" },
-          { label: "desired [°]", stroke: legName ? legColour(legName) : DESIRED, dash: [6, 4] },
+          { label: `${legName ? `${legName} ` : ""}measured [°]`, stroke: legColour(legName), unit: "°" },
+          { label: `${legName ? `${legName} ` : ""}desired [°]`, stroke: desiredColour(legName), dash: [6, 4] },
           { label: "compared session [°]", stroke: OTHER }], dataFor(i)));
       });
     },
@@ -175,10 +182,10 @@ export const STOPPED_COLOUR = "#b42318";
 export { LEG_COLOURS } from "./chart-data.js";
 
 /** The x axis of a progress chart: the sessions by number, whole numbers only, each tick
- * "#n" over its date. */
+ * the number over its date. */
 function sessionAxis(labels) {
-  // space: the least room [px] a tick takes, so that "#n" over "24 Dec" never overlaps.
-  return { label: "session (#, date)", incrs: SESSION_STEPS, space: 40, size: 58, values: (u, vals) => sessionTicks(vals, labels) };
+  // space: the least room [px] a tick takes, so that "3" over "12-24" never overlaps.
+  return { label: "session (number, date)", incrs: SESSION_STEPS, space: 40, size: 58, values: (u, vals) => sessionTicks(vals, labels) };
 }
 
 /** Half a session either side of the first and last (the first and last bars whole). */
@@ -230,10 +237,10 @@ export function progressCharts(progress) {
   window.exoProgressTrend = {};
   const points = progressPoints(items);
   return h("div", { class: "progress-grid", id: "progress-charts" },
-    quantityChart("rms", "Tracking RMS", "°", points, [{ label: "tracking RMS [°]", colour: ACTUAL, values: points.rms }]),
+    quantityChart("rms", "Tracking RMS", "°", points, [{ label: "tracking RMS [°]", colour: RMS, values: points.rms }]),
     quantityChart("length", "Session length", "min", points, [{ label: "length [min]", colour: DESIRED, values: points.minutes }]),
     quantityChart("scores", "Pain and comfort", "score 0–10", points, [
-      { label: "pain (0–10)", colour: TORQUE, values: points.pain },
+      { label: "pain (0–10)", colour: PAIN, values: points.pain },
       { label: "comfort (0–10)", colour: OTHER, dash: [6, 4], values: points.comfort }], [0, 10]));
 }
 

@@ -84,15 +84,19 @@ export function errorName(path, name) {
   return `${lead} ${/^[A-Z]{2}/.test(name) ? name : name[0].toLowerCase() + name.slice(1)}`;
 }
 
-/** One labelled input for a schema property: type, range, unit and help from the schema. */
-export function fieldFromSchema(root, path, name, prop, value, parentUnit) {
-  const p = resolveRef(root, prop);
+/** One labelled input for a schema property: type, range, unit and help from the schema.
+ * ``blank``: the field starts empty (not at the schema's default) and must be filled — a
+ * new patient's own measures, which no default may stand for. */
+export function fieldFromSchema(root, path, name, prop, value, parentUnit, blank = false) {
+  const p = resolveRef(root, { ...prop, ...(blank ? { default: undefined } : {}) });
+  if (blank) p.default = undefined;
   const id = `f-${path.replaceAll(".", "-")}`;
   const { text: label, unit, name: labelName } = fieldLabel(name, p, parentUnit);
   let input;
   if (p.enum) {
-    input = h("select", { id, name: path, "data-path": path },
-      p.nullable ? h("option", { value: "" }, "—") : null,
+    input = h("select", { id, name: path, "data-path": path, required: blank, "data-required": blank ? "true" : undefined,
+      "data-label": labelName, "data-choices": blank ? p.enum.join(", ") : undefined },
+      p.nullable || blank ? h("option", { value: "", selected: blank && value === undefined }, blank ? "— choose —" : "—") : null,
       ...p.enum.map((v) => h("option", { value: v, selected: v === (value ?? p.default) }, v)));
   } else if (p.type === "boolean") {
     input = h("input", { id, name: path, type: "checkbox", "data-path": path, checked: value ?? p.default });
@@ -100,12 +104,14 @@ export function fieldFromSchema(root, path, name, prop, value, parentUnit) {
     // A field that always has a value (not nullable, with a default) cannot be emptied: left
     // out, the server would store its default in the place of the value it had.
     input = numberInput({ id, name: path, "data-path": path, value: value ?? p.default ?? "" },
-      { ...specFromSchema(p, unit), label: errorName(path, labelName), required: !p.nullable && p.default !== undefined });
+      { ...specFromSchema(p, unit), label: errorName(path, labelName), required: blank || (!p.nullable && p.default !== undefined) });
+    if (blank) input.required = true;
   } else {
     input = h("input", { id, name: path, type: "text", "data-path": path, value: value ?? p.default ?? "",
-      maxlength: p.maxLength, pattern: p.pattern });
+      maxlength: p.maxLength, pattern: p.pattern, required: blank });
   }
-  const hint = [p.description, rangeText(p, unit)].filter(Boolean).join(" · ");
+  const hint = [blank ? "required" : "", p.description, rangeText(p, unit) || (blank && p.enum ? `one of ${p.enum.join(", ")}` : "")]
+    .filter(Boolean).join(" · ");
   input.setAttribute("aria-describedby", `${id}-hint ${id}-error`);
   return h("div", { class: "field" }, h("label", { for: id }, label), input,
     h("span", { class: "hint", id: `${id}-hint` }, hint),
@@ -141,6 +147,20 @@ export function showFieldErrors(form, errors) {
   }
   if (first) first.focus();
   return unplaced;
+}
+
+/** Check the form's required select boxes (a choice the model needs, with no default to
+ * stand for it): each empty one refused at its field with its choices; true when all are
+ * chosen. Left empty, the server would store its default in place of the patient's own. */
+export function checkRequiredChoices(form) {
+  let first = null;
+  for (const el of form.querySelectorAll("select[data-required]")) {
+    const missing = el.value === "";
+    setFieldError(el, missing ? `${el.dataset.label}: required; choose ${el.dataset.choices.split(", ").join(" or ")}` : "");
+    if (missing && !first) first = el;
+  }
+  if (first) first.focus();
+  return first === null;
 }
 
 export function clearFieldErrors(form) {

@@ -8,8 +8,25 @@ export function fmt(v) {
   return String(v);
 }
 
-/** A stored time (s since the epoch) in the browser's locale. */
-export const when = (epochS) => new Date(epochS * 1000).toLocaleString();
+const pad2 = (n) => String(n).padStart(2, "0");
+
+/** A stored time (s since the epoch) as the console writes every date: "2026-12-24 14:05"
+ * in the browser's time zone (``seconds``: "2026-12-24 14:05:03"). ISO-like and 24-hour,
+ * so that it reads the same in every locale (the browser's own "12/24/2026, 2:05 PM" is
+ * ambiguous outside the US); "—" for none. The one place a date is formatted. */
+export function when(epochS, seconds = false) {
+  if (epochS === null || epochS === undefined || !Number.isFinite(Number(epochS))) return "—";
+  const d = new Date(Number(epochS) * 1000);
+  const day = `${d.getFullYear()}-${pad2(d.getMonth() + 1)}-${pad2(d.getDate())}`;
+  return `${day} ${pad2(d.getHours())}:${pad2(d.getMinutes())}${seconds ? `:${pad2(d.getSeconds())}` : ""}`;
+}
+
+/** A stored time's day only: "2026-12-24" (the same function's first part). */
+export const whenDay = (epochS) => when(epochS).slice(0, 10);
+
+/** A session as a therapist names it: its number among the patient's sessions ("Session 3",
+ * the patient page's and the progress charts' number); the database id is for URLs only. */
+export const sessionName = (number) => (number ? `Session ${number}` : "Session");
 
 /** The live page's "Time left": the seconds still to run when the session's length is
  * known, else the session time reached. */
@@ -22,18 +39,34 @@ const WAITING = { paused: "paused", faulted: "stopped", estopped: "stopped", idl
 /** The routine's progress as a therapist counts it, from the server's ``progress``
  * (routers/live.py): "repetition 2 of 3" (ACL, a custom routine) or "cycle 14 of 20"
  * (gait), and the routine's time left, which stands still while paused and after a stop
- * (then said, with why: "38 s (paused)"). ``ended``: the session's loop has exited. */
-export function progressText(progress, state, ended = false) {
+ * (then said, with why: "38 s (paused)"). ``ended``: the session's loop has exited, with
+ * ``endStatus`` (its row's status): the count it reached is said (finalProgressText). */
+export function progressText(progress, state, ended = false, endStatus = null) {
   if (!progress) return { count: "—", left: "—" };
   const count = `${progress.unit} ${progress.index} of ${progress.count}`;
   const secs = Math.ceil(progress.left_s - 1e-9);
   const left = secs < 60 ? `${secs} s` : `${Math.floor(secs / 60)} min ${secs % 60} s`;
   const why = ended ? "ended" : WAITING[state];
+  if (ended) return { count: finalProgressText(progress, endStatus), left: endStatus === "finished" ? "0 s" : `${left} (ended)` };
   if (state === "lead_in" && !ended) return { count: `lead-in, then ${count}`, left };
   if (state === "lead_out" && !ended) return { count: progress.left_s > 0 ? `${count}, ramping to rest` : "routine done, ramping to rest", left };
   if (state === "finished") return { count: `all ${progress.count} ${progress.unit}s done`, left: "0 s" };
   return { count, left: why ? `${left} (${why})` : left };
 }
+
+/** The routine's count once the session has ended, from the furthest progress its last
+ * start reached: "67 of 67 cycles done" (finished), "stopped at cycle 14 of 67" (any other
+ * end). Never the count a reset progress would give ("cycle 1 of 67"). */
+export function finalProgressText(progress, endStatus) {
+  if (!progress) return "—";
+  const { unit, count } = progress;
+  if (endStatus === "finished") return `${count} of ${count} ${unit}${count === 1 ? "" : "s"} done`;
+  return `stopped at ${unit} ${progress.index} of ${count}`;
+}
+
+/** The furthest of two progress documents of one start (the larger ``done_s``): the page
+ * keeps it so that the end says how far the routine got. */
+export const furthestProgress = (kept, doc) => (!kept || !doc || doc.done_s >= kept.done_s ? doc || kept : kept);
 
 // What stopped a session, in a therapist's words, by the loop's fault name. A joint's fault
 // names the joint ("knee encoder frozen").
@@ -41,6 +74,7 @@ const FAULT_WORDS = {
   estop_command: () => "E-STOP pressed",
   estop_input: () => "the device's E-STOP button pressed",
   sensor_stuck: (j) => `${j || "a joint's"} encoder frozen`,
+  sensor_disagree: (j) => `${j || "a joint's"} two position sensors disagree`,
   sensor_nan: (j) => `${j || "a joint's"} sensor gave no reading`,
   sensor_range: (j) => `${j || "a joint's"} reading out of its plausible range`,
   tracking: (j) => `${j || "a joint"} could not follow the routine (tracking error too large for too long)`,
@@ -82,12 +116,44 @@ export function legAfterStop(stopPhase, torqueOn) {
   return "torque off";
 }
 
+/** The stop's state in words, the one source the E-STOP button and the stop panel both
+ * read (each leg's newest stop phase and torque): ``key`` ("held", "releasing", "off"),
+ * the button's text and the panel's sentence say the same at each moment. */
+export function stopStateWords(stopPhase, torqueOn) {
+  const now = legAfterStop(stopPhase, torqueOn);
+  const key = now === "torque off" ? "off" : now === "releasing the leg" ? "releasing" : "held";
+  return { key, button: `Stopped — ${now}`, panel: now === "torque off" ? "The torque is off." : `The loop is ${now}.` };
+}
+
+/** The loop time a session's own time counts from, read from its recorded events: the
+ * first state it entered out of idle (the Start), the origin the session report counts
+ * its events from (clinical_report.session_origin); null before any start. */
+export function sessionOrigin(events) {
+  const start = (events || []).find((e) => e.kind === "state" && e.t !== null && e.t !== undefined
+    && (e.detail || {}).state && e.detail.state !== "idle");
+  return start ? start.t : null;
+}
+
+/** An event's stamp in session time, as the report counts it (``t`` loop time, ``origin``
+ * the Start's loop time): "12.40 s · ", "before the start · ", "" without a time; the loop
+ * time itself while the Start is not known yet. */
+export function sessionStamp(t, origin) {
+  if (t === null || t === undefined) return "";
+  if (origin === null || origin === undefined) return `${t.toFixed(2)} s · `;
+  return t < origin - 1e-9 ? "before the start · " : `${(t - origin).toFixed(2)} s · `;
+}
+
 /** One line of the alarm history from a recorded event (GET …/events), stamped with its
- * own session time: { text, error }. */
-export function alarmLine(e, reloaded = false) {
+ * own session time (counted from ``origin``, see sessionStamp): { text, error }. */
+export function alarmLine(e, reloaded = false, origin = 0) {
+  const { body, error } = alarmEntry(e, reloaded);
+  return { text: `${sessionStamp(e.t, origin)}${body}`, error };
+}
+
+/** An event's alarm line before its stamp: { t, body, error }. */
+export function alarmEntry(e, reloaded = false) {
   const d = e.detail || {};
-  const stamp = e.t === null || e.t === undefined ? "" : `${e.t.toFixed(2)} s · `;
-  const line = (text, error = false) => ({ text: `${stamp}${text}`, error });
+  const line = (body, error = false) => ({ t: e.t ?? null, body, error });
   switch (e.kind) {
     case "fault": return line(stopSentence(d.fault, d.joint, null, reloaded), true);
     case "command_refused": return line(`${d.command} refused: ${d.reason}`, true);
@@ -98,6 +164,23 @@ export function alarmLine(e, reloaded = false) {
     case "ended": return line(`session ended (${d.status})`);
     default: return line(eventLine({ ...e, t: null }).trim());
   }
+}
+
+/** The live socket's message as an alarm entry ({ t, body, error }), or null for none. */
+export function liveMessageEntry(msg) {
+  if (msg.type === "alarm" && msg.fault) return alarmEntry({ kind: "fault", t: msg.t, detail: msg });
+  if (msg.type === "alarm") return { t: msg.t ?? null, body: msg.message || "alarm", error: true };
+  if (msg.type === "refused") return alarmEntry({ kind: "command_refused", t: msg.t, detail: msg });
+  if (msg.type === "event") return { t: null, body: `${msg.kind || "event"} ${JSON.stringify(msg.detail || {})}`, error: false };
+  return null;
+}
+
+/** A controller's choice in the list: its name and its summary's first words, up to the
+ * first parenthesis, semicolon or colon ("antsmc — adaptive nonsingular terminal sliding
+ * mode"). */
+export function controllerChoice(c) {
+  const words = (c.summary || "").split(/\s*[(;:]/)[0].trim();
+  return words ? `${c.name} — ${words}` : c.name;
 }
 
 /** The worst loop lateness shown, decaying slowly (1 % a message) so that one late period
@@ -166,19 +249,34 @@ export function metricsRows(metrics) {
   return rows;
 }
 
+/** Per joint (and leg: "left_hip" when both legs ran) a session's tracking RMS and worst
+ * error [°] and peak torque [N·m]: the session report's figures (GET …/report: the routine
+ * itself, before any stop — the one definition the console shows), else the stored
+ * metrics' (a session without a report). */
+export function trackingFigures(session, report) {
+  if (report && Array.isArray(report.joints)) {
+    const both = report.joints.some((j) => j.leg !== report.joints[0].leg);
+    return Object.fromEntries(report.joints.map((j) => [both ? `${j.leg}_${j.joint}` : j.joint,
+      { rms: j.tracking_rms_deg, max: j.tracking_worst_deg, peak: j.torque_applied_peak }]));
+  }
+  const joints = ((session.metrics || {}).joints) || {};
+  return Object.fromEntries(Object.entries(joints).map(([k, m]) => [k, { rms: m.rmse_deg, max: m.max_abs_deg, peak: m.torque_peak }]));
+}
+
 /** Two (or more) sessions' figures side by side: per joint (and leg) tracking error and
- * peak torque, then the sessions' length and the patient's scores; [label, ...cells]. */
-export function compareRows(sessions) {
-  const perJoint = sessions.map((x) => ((x.metrics || {}).joints) || {});
+ * peak torque (trackingFigures: from each session's report when given), then the
+ * sessions' length and the patient's scores; [label, ...cells]. */
+export function compareRows(sessions, reports = []) {
+  const perJoint = sessions.map((x, n) => trackingFigures(x, reports[n]));
   const keys = [...new Set(perJoint.flatMap((m) => Object.keys(m)))].sort();
   return [
     ["Routine", ...sessions.map((x) => `${x.routine} · ${x.legs_run}`)],
     ["Status", ...sessions.map((x) => x.status)],
     ["Length", ...sessions.map(sessionLength)],
     ...keys.flatMap((k) => [
-      [`${k} tracking RMS [°]`, ...perJoint.map((m) => fmt(m[k] && m[k].rmse_deg))],
-      [`${k} max error [°]`, ...perJoint.map((m) => fmt(m[k] && m[k].max_abs_deg))],
-      [`${k} peak torque [N·m]`, ...perJoint.map((m) => fmt(m[k] && m[k].torque_peak))]]),
+      [`${k} tracking RMS [°]`, ...perJoint.map((m) => fmt(m[k] && m[k].rms))],
+      [`${k} max error [°]`, ...perJoint.map((m) => fmt(m[k] && m[k].max))],
+      [`${k} peak torque [N·m]`, ...perJoint.map((m) => fmt(m[k] && m[k].peak))]]),
     ["Pain (0–10)", ...sessions.map((x) => fmt(x.pain_score))],
     ["Comfort (0–10)", ...sessions.map((x) => fmt(x.comfort_score))],
   ];

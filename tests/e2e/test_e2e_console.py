@@ -92,6 +92,7 @@ def test_create_a_patient_bad_value_shown_at_its_field_and_nothing_saved(
     listed = api(page, "GET", "/patients")
     assert json.loads(listed["body"])["total"] == 0
     assert serious_violations(page) == []
+    page.select_option("#f-sex", "female")
     page.fill("#f-height_m", "1.72")
     page.fill("#f-mass_kg", "70")
     page.select_option("#f-affected_side", "both")
@@ -302,16 +303,21 @@ def test_compare_two_sessions_of_a_patient_overlaid_and_side_by_side(page: Page)
     page.wait_for_selector("#compare-table")
     headers = page.eval_on_selector_all("#compare-table thead th",
                                         "els => els.map(e => e.textContent)")
-    assert headers == ["Figure", f"Session {sid}", f"Session {other}"]
-    # both sessions' tracking error side by side, each its own session's figure
+    # each session by its number among the patient's sessions, never its database id
+    numbers = {e["session_id"]: e["number"] for e in json.loads(
+        api(page, "GET", f"/patients/{first['patient_id']}/progress")["body"])["sessions"]}
+    assert headers == ["Figure", f"Session {numbers[sid]}", f"Session {numbers[other]}"]
+    # both sessions' tracking error side by side, each its own session's report's figure
+    # (the routine itself, before any stop: the one the report shows)
     second = ended(page, other)
-    knee = next(k for k in first["metrics"]["joints"] if k.endswith("knee"))
+    knees = [next(j for j in json.loads(api(page, "GET", f"/sessions/{x}/report")["body"])["joints"]
+                  if j["joint"] == "knee") for x in (sid, other)]
+    assert all(k["tracking_rms_deg"] is not None for k in knees), knees
     row = page.evaluate("""(label) => [...document.querySelectorAll('#compare-table tbody tr')]
         .filter((tr) => tr.querySelector('th').textContent === label)
         .map((tr) => [...tr.querySelectorAll('td')].map((td) => td.textContent))[0]""",
-                        f"{knee} tracking RMS [°]")
-    assert row == [f"{first['metrics']['joints'][knee]['rmse_deg']:.2f}",
-                   f"{second['metrics']['joints'][knee]['rmse_deg']:.2f}"]
+                        "knee tracking RMS [°]")
+    assert row == [f"{k['tracking_rms_deg']:.2f}" for k in knees], (row, knees)
     # the overlay: the other session's measured angle on this one's time axis, where both ran
     overlay = page.evaluate("""() => { const d = window.exoCharts[0].data;
         const pts = d[0].map((t, i) => [t, d[1][i], d[3][i]]).filter((p) => p[2] !== null);

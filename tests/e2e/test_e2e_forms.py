@@ -129,6 +129,11 @@ def test_words_in_the_patient_forms_number_fields_are_refused_and_nothing_is_sen
     page.click("a:has-text('New patient')")
     page.wait_for_selector("#patient-form")
     page.fill("#f-code", CODE)
+    # the patient's own measures start empty and are required: the others entered, so that
+    # the words in the number fields are all that is refused
+    page.select_option("#f-sex", "female")
+    page.fill("#f-height_m", "1.68")
+    page.select_option("#f-affected_side", "right")
     retype(page, "#f-mass_kg", "seventy two")
     retype(page, "#f-acl_grade", "two")
     # what the user typed stays in the field: nothing drops or replaces it

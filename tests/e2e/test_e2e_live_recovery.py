@@ -4,7 +4,8 @@
 * progress as a therapist counts it ("cycle i of n") and the routine's time left, which
   stands still while paused and after an E-STOP (and says so);
 * after an E-STOP the page says what happened in words with the session time of the stop —
-  the time the server recorded for it — and what the loop does with the leg; Acknowledge is
+  the time the server recorded for it, counted from the session's Start as the report counts
+  it — and what the loop does with the leg; Acknowledge is
   disabled with the loop's reason in its title until the stop has released the leg, then
   acknowledges; Start again restarts the routine from its first cycle (a start the loop
   refuses is said in words, as it happens); after E-STOP and End session the page says the
@@ -136,12 +137,28 @@ def estop_and_wait_released(page: Page, sid: int) -> str:
     return said
 
 
+def session_origin(recorded: list[dict[str, Any]]) -> float:
+    """[s] the loop time the session's own time counts from, as the report counts it: the
+    Start, the first state the server recorded out of idle."""
+    starts = [e["t"] for e in recorded if e["kind"] == "state" and e["t"] is not None
+              and (e["detail"] or {}).get("state") not in (None, "idle")]
+    assert starts, f"no start recorded: {recorded}"
+    return float(starts[0])
+
+
+def session_stamp(t: float, origin: float) -> str:
+    """An event's stamp on the live page: its session time, or before the Start."""
+    return "before the start · " if t < origin - 1e-9 else f"{t - origin:.2f} s · "
+
+
 def stop_time_recorded(page: Page, sid: int, fault: str) -> float:
-    """The session time the server recorded the latest ``fault`` at."""
-    found = [e for e in events(page, sid) if e["kind"] == "fault"
-             and e["detail"]["fault"] == fault]
+    """[s] the session time (from the Start) the server recorded the latest ``fault`` at."""
+    recorded = events(page, sid)
+    found = [e for e in recorded if e["kind"] == "fault" and e["detail"]["fault"] == fault]
     assert found, f"no {fault} event recorded"
-    return float(found[-1]["t"])
+    at = float(found[-1]["t"]) - session_origin(recorded)
+    assert at >= 0.0, (at, found[-1])
+    return at
 
 
 def start_again(page: Page) -> None:
@@ -259,8 +276,10 @@ def test_a_reload_asks_first_then_says_why_the_session_stopped(served: Served,
     assert text(page, "#stop-what") == ("The session stopped because this page was closed or "
                                         f"reloaded (no heartbeat) at {at:.1f} s")
     # The whole alarm history, each line at its own recorded time (the fault at its own,
-    # not re-stamped with the time the page connected).
+    # not re-stamped with the time the page connected), counted from the Start as the
+    # report counts it (not the loop's own time).
     recorded = events(page, sid)
+    origin = session_origin(recorded)
     page.wait_for_function("(n) => document.querySelectorAll('#alarms li').length >= n",
                            arg=len(recorded), timeout=15_000)
     lines = [str(x) for x in page.locator("#alarms li").all_text_contents()]
@@ -269,7 +288,8 @@ def test_a_reload_asks_first_then_says_why_the_session_stopped(served: Served,
         (at, heartbeat_lines)
     for e in recorded:
         if e["kind"] == "state" and e["t"] is not None:
-            assert any(x.startswith(f"{e['t']:.2f} s · state: ") for x in lines), (e, lines)
+            stamp = session_stamp(float(e["t"]), origin)
+            assert any(x.startswith(f"{stamp}state: ") for x in lines), (e, stamp, lines)
     shots(page, "reloaded")
     # The reloaded page controls the session: it acknowledges and ends it.
     page.wait_for_function("() => !document.querySelector('#acknowledge').disabled",

@@ -4,7 +4,7 @@ the simulator (the fast pace; the E-STOP and the fault are the simulator's injec
 the fault campaign makes them):
 
 * progress: sessions on the x axis by number, whole-number ticks only, each labelled
-  "#n, date"; one quantity per chart (no axis mixing units); the e-stopped and faulted
+  "Session n, date"; one quantity per chart (no axis mixing units); the e-stopped and faulted
   sessions drawn as hollow red markers and left out of the trend line; the ROM reached of a
   stopped session from its active part (the API's figures, drawn);
 * the effective ROM in the same words on the patient page and in the preview, with the
@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from collections.abc import Callable
+from datetime import datetime
 from typing import Any
 
 import numpy as np
@@ -122,6 +124,9 @@ def test_progress_sessions_by_number_with_whole_ticks_and_dated_labels(page: Pag
     _open_patient(page)
     sessions = STATE["progress"]["sessions"]
     assert [s["number"] for s in sessions] == [1, 2, 3, 4]
+    # each session's day in the browser's time zone (the server's machine's, here)
+    days = {s["number"]: datetime.fromtimestamp(s["created_at"]).strftime("%Y-%m-%d")
+            for s in sessions}
     for key in ("rms", "length", "scores"):
         axis = page.evaluate(f"""() => {{ const u = window.exoProgressTrend.{key};
             return {{ x: u.data[0], splits: u.axes[0]._splits, values: u.axes[0]._values,
@@ -129,17 +134,25 @@ def test_progress_sessions_by_number_with_whole_ticks_and_dated_labels(page: Pag
         assert axis["x"] == [1, 2, 3, 4]
         assert axis["splits"], key
         assert all(float(v).is_integer() for v in axis["splits"]), axis  # never 1.2, 1.4
-        shown = [v for v in axis["values"] if v]
-        assert shown and all(v.startswith("#") for v in shown), axis
+        # at a session's whole number its number over its day (MM-DD), none between
+        ticks = dict(zip(axis["splits"], axis["values"], strict=True))
+        shown = {v: text for v, text in ticks.items() if text}
+        assert shown, axis
+        for v, text in shown.items():
+            assert re.fullmatch(r"\d+\n\d{2}-\d{2}", text), axis
+            assert text == f"{int(v)}\n{days[int(v)][5:]}", (v, text, days)
         assert axis["y"] in ("°", "min", "score 0–10")  # one quantity per axis
-    # the hover legend names a point "#n, date" (uPlot's x value formatter)
+    # the hover legend names a point "Session n, date" (uPlot's x value formatter), the
+    # date as the console writes every date
     label = page.evaluate("() => { const u = window.exoProgressTrend.rms;"
                           " return u.series[0].value(u, 2); }")
-    assert label.startswith("#2, ") and label[4:].split()[-1].isdigit(), label
+    assert re.fullmatch(r"Session 2, \d{4}-\d{2}-\d{2}", label), label
+    assert label == f"Session 2, {days[2]}", (label, days)
     rows = page.eval_on_selector_all(
         "#progress-table tbody tr",
         "els => els.map((tr) => [...tr.cells].map((c) => c.textContent))")
-    assert [r[0].split(",")[0] for r in rows] == ["#1", "#2", "#3", "#4"]
+    assert [r[0].split(",")[0] for r in rows] == ["Session 1", "Session 2", "Session 3",
+                                                  "Session 4"]
     assert [r[2] for r in rows] == ["yes", "no (stopped)", "yes", "no (stopped)"]
 
 
@@ -242,13 +255,30 @@ def test_one_leg_devices_offer_one_leg(page: Page) -> None:
     page.select_option("#f-legs", "right")
 
 
+def test_a_device_change_clears_the_verdict_and_the_hardware_start_waits(page: Page) -> None:
+    """The device changes of the test before cleared the preview's verdict: a new passing
+    preview, then a change to the hardware bridge clears it again, and its start waits for
+    a passing preview of this configuration."""
+    assert "Passed" not in (page.text_content("#preview") or "")
+    assert page.is_visible("#preview-stale")
+    _previewed(page)
+    page.select_option("#f-device", "knee_ankle")
+    assert page.locator("#preview-result").count() == 0
+    assert "Passed" not in (page.text_content("#preview") or "")
+    assert page.is_visible("#preview-stale")
+    assert page.text_content("#start-button") == "Start on hardware"
+    assert page.is_disabled("#start-button")
+    _previewed(page)
+    assert page.is_enabled("#start-button")
+
+
 def test_a_refused_preview_leaves_no_earlier_pass(page: Page) -> None:
     assert "Passed" in (page.text_content("#preview") or "")  # from the test before
-    page.select_option("#f-device", "knee_ankle")
     page.select_option("#f-pace", "fast")  # refused by the server: hardware runs in real time
-    page.click("#preview-button")
-    # cleared at once, before the answer
+    # the change cleared the pass at once, before any new preview
     assert "Passed" not in (page.text_content("#preview") or "")
+    assert page.is_disabled("#start-button")
+    page.click("#preview-button")
     page.wait_for_selector("#preview-result.error", timeout=60_000)
     text = page.text_content("#preview") or ""
     assert "Refused" in text and "Passed" not in text

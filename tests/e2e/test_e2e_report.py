@@ -125,7 +125,14 @@ def test_the_report_shows_rom_in_degrees_against_target_and_the_last_session(
         assert row[4] == f"{_deg(prev['min'])}° to {_deg(prev['max'])}°"
         assert re.fullmatch(r"[+−±]\d+\.\d°", row[5]), row[5]
     assert rep["previous_session"]["id"] == MADE["first"]
-    assert f"session {MADE['first']}" in (page.text_content("#report-rom") or "")
+    # each session named by its number among the patient's sessions (the database id is
+    # for URLs only), the previous one with its day as the console writes dates
+    numbers = {e["session_id"]: e["number"]
+               for e in _get(page, f"/patients/{MADE['patient']}/progress")["sessions"]}
+    assert facts["Session"] == f"Session {numbers[MADE['second']]}", facts
+    rom_text = page.text_content("#report-rom") or ""
+    assert re.search(rf"Compared with Session {numbers[MADE['first']]} \(\d{{4}}-\d{{2}}-\d{{2}}\)",
+                     rom_text), rom_text
     effort = _cells(page, "report-effort-table")
     for row, j in zip(effort, rep["joints"], strict=True):
         assert row[1] == f"{j['tracking_rms_deg']:.2f}°"

@@ -10,9 +10,10 @@ export function metricsTable(metrics) {
   return h("section", {}, h("h2", {}, "Metrics"), h("table", { class: "list metrics" }, h("tbody", {}, ...rows)));
 }
 
-/** Two sessions' figures side by side (see format.js compareRows). */
-export function compareTable(sessions) {
+/** Two sessions' figures side by side (see format.js compareRows; ``reports``: each
+ * session's report, whose tracking figures are the ones shown; ``names``: "Session n"). */
+export function compareTable(sessions, reports = [], names = []) {
   return h("table", { class: "list", id: "compare-table" },
-    h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Figure"), ...sessions.map((x) => h("th", { scope: "col" }, `Session ${x.id}`)))),
-    h("tbody", {}, ...compareRows(sessions).map(([label, ...cells]) => h("tr", {}, h("th", { scope: "row" }, label), ...cells.map((c) => h("td", {}, c))))));
+    h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Figure"), ...sessions.map((x, i) => h("th", { scope: "col" }, names[i] || "Session")))),
+    h("tbody", {}, ...compareRows(sessions, reports).map(([label, ...cells]) => h("tr", {}, h("th", { scope: "row" }, label), ...cells.map((c) => h("td", {}, c))))));
 }

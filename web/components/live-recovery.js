@@ -3,14 +3,17 @@
 // and what the therapist can do next (Acknowledge once the stop has released, then Start
 // again or End), with the loop's reason whenever it cannot be done yet.
 import { h } from "../dom.js";
-import { legAfterStop, stopSentence } from "../format.js";
+import { stopSentence, stopStateWords } from "../format.js";
 
 const LATCHED = ["faulted", "estopped"];
 
 /** The panel; ``update(view)`` redraws it from the session's snapshot and the page's own
  * knowledge: { state, fault, fault_joint, fault_t, stop_phase, torque_on, refusals, message,
- * ended, endStatus, reloaded, acknowledged, relayedFrom }; ``relayedFrom``: the station that
- * runs it when it is another one (its controls are there, so the way back is said there). */
+ * ended, endStatus, reloaded, acknowledged, relayedFrom, origin, legNow }; ``relayedFrom``: the
+ * station that runs it when it is another one (its controls are there, so the way back is
+ * said there); ``origin``: the Start's loop time, which the stop's time is counted from (as
+ * on the report); ``legNow``: what the stop does with the leg now, in the words the E-STOP
+ * button says too (stopStateWords of the page's newest samples), else the snapshot's. */
 export function recoveryPanel() {
   const what = h("p", { id: "stop-what", class: "stop-what" });
   const leg = h("p", { id: "stop-leg" });
@@ -23,7 +26,8 @@ export function recoveryPanel() {
     const latched = LATCHED.includes(v.state);
     const there = v.relayedFrom ? ` on station ${v.relayedFrom}` : "";
     if (latched && v.fault && v.fault !== "none") {
-      lastStop = stopSentence(v.fault, v.fault_joint, v.fault_t, v.reloaded && v.fault === "heartbeat");
+      const t = v.fault_t === null || v.fault_t === undefined ? v.fault_t : v.fault_t - (v.origin ?? 0);
+      lastStop = stopSentence(v.fault, v.fault_joint, t, v.reloaded && v.fault === "heartbeat");
     }
     element.hidden = !lastStop && !v.ended;
     what.textContent = lastStop;
@@ -33,8 +37,7 @@ export function recoveryPanel() {
       return;
     }
     if (latched) {
-      const now = legAfterStop(v.stop_phase, v.torque_on);
-      leg.textContent = now === "torque off" ? "The torque is off." : `The loop is ${now}.`;
+      leg.textContent = v.legNow || stopStateWords(v.stop_phase, v.torque_on).panel;
       const why = (v.refusals || {}).acknowledge;
       next.textContent = why
         ? `Acknowledge is not possible yet: ${why}.`

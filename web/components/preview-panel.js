@@ -16,6 +16,13 @@ export function showPreviewRunning(out) {
   out.replaceChildren(h("h2", {}, "Preview"), h("p", { id: "preview-running" }, "Previewing… (simulating the session on the patient's model)"));
 }
 
+/** The panel once an input changed after a preview: its verdict was for another
+ * configuration, so none is shown (a green "Passed" would stand for what is not sent). */
+export function showPreviewStale(out) {
+  out.replaceChildren(h("h2", {}, "Preview"),
+    h("p", { id: "preview-stale", class: "hint" }, "The configuration changed since the last preview: run a preview of this one (a hardware start needs it)."));
+}
+
 /** The panel when the server refused the preview (its message; the fields show theirs). */
 export function showPreviewRefused(out, err) {
   out.replaceChildren(h("h2", {}, "Preview"),

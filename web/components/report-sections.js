@@ -2,7 +2,7 @@
 // what, the dose, range of motion, tracking and torque, events, the therapist's assessment
 // as printed, the signature line, and the technical details folded away.
 import { h } from "../dom.js";
-import { when } from "../format.js";
+import { sessionName, when, whenDay } from "../format.js";
 import { loopHealthFact } from "../loop-health.js";
 import { facts } from "./page.js";
 import {
@@ -22,11 +22,13 @@ function loopTimingWords(health) {
   return health.verdict === "poor" ? "poor — results may be affected" : "good";
 }
 
-/** Patient, date, therapist, device, routine, status. */
-export function headerFacts(report, session) {
+/** Patient (its code), session (its number among the patient's), date, therapist, device,
+ * routine, status. */
+export function headerFacts(report, session, number) {
   const device = `${report.device.title}${report.device.simulated ? " (simulated leg)" : ` (${report.device.bridge})`}`;
   return h("dl", { class: "facts report-facts", id: "report-facts" }, ...facts([
     ["Patient", report.patient.code],
+    ["Session", sessionName(number)],
     ["Date", report.date ? when(report.date) : "—"],
     ["Therapist", report.therapist || "—"],
     ["Device", device],
@@ -45,16 +47,19 @@ export function doseSection(report) {
   return section("report-dose", "Dose", h("dl", { class: "facts", id: "report-dose-facts" }, ...facts(doseRows(report.dose))));
 }
 
-/** ROM reached per leg and joint against the target and the last session, in degrees. */
-export function romSection(report) {
+/** ROM reached per leg and joint against the target and the last session, in degrees
+ * (``numbers``: the patient's session numbers by id, to name the last one). */
+export function romSection(report, numbers = new Map()) {
   const prev = report.previous_session;
-  const lastHead = prev ? `Last session (${prev.date ? new Date(prev.date * 1000).toLocaleDateString() : `#${prev.id}`})` : "Last session";
+  const prevName = prev ? sessionName(numbers.get(prev.id)) : "";
+  const prevDay = prev && prev.date ? ` (${whenDay(prev.date)})` : "";
+  const lastHead = prev ? `Last session (${prevName})` : "Last session";
   const rows = report.joints.map((j) => [jointName(j), degRange(j.rom_reached_deg), degRange(j.rom_target_deg),
     percent(j.rom_of_target), degRange(j.rom_previous_deg), degChange(j.rom_span_change_deg)]);
   return section("report-rom", "Range of motion reached (degrees)",
     table("report-rom-table", "Range of motion reached per leg and joint, in degrees",
       ["Joint", "Reached", "Target", "Target covered", lastHead, "Change of range"], rows),
-    h("p", { class: "hint" }, prev ? `Compared with session ${prev.id}, the patient's previous completed session of this routine.`
+    h("p", { class: "hint" }, prev ? `Compared with ${prevName}${prevDay}, the patient's previous completed session of this routine.`
       : "No previous completed session of this routine to compare with.",
     " Reached during the routine itself: the lead-in and lead-out from and to rest, and any stop, are left out."));
 }

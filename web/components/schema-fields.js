@@ -12,13 +12,15 @@ const inWords = (name) => { const w = name.replaceAll("_", " "); return w[0].toU
  * one word in camel case), which is no label: then the field's name in words. */
 const groupTitle = (p, name) => (p.title && !/^[A-Z][a-z]+[A-Z]\w*$/.test(p.title) ? p.title : inWords(name));
 
-/** The fields of ``schema``'s properties, filled from ``values`` (the stored document). */
-export function schemaFields(schema, values = {}) {
+/** The fields of ``schema``'s properties, filled from ``values`` (the stored document).
+ * ``blank``: the names of the fields that start empty and must be filled (see
+ * fieldFromSchema). */
+export function schemaFields(schema, values = {}, blank = []) {
   const out = [];
   for (const [name, prop] of Object.entries(schema.properties)) {
     const resolved = resolveRef(schema, prop);
     if (!isObject(resolved)) {
-      out.push(fieldFromSchema(schema, name, name, prop, values[name]));
+      out.push(fieldFromSchema(schema, name, name, prop, values[name], undefined, blank.includes(name)));
       continue;
     }
     // The group's own title (the server's schema names it), with the unit its fields share.

@@ -44,7 +44,7 @@ export function uploadForm(patientId, custom, choices, onStored) {
       "OpenSim .mot: gait2392 names and signs, inDegrees in the header. ",
       "The server checks it for this patient and keeps it only if it passes",
       limits ? ` (${limits}; uniform steps)` : "", ": it must fit the usable ROM (the effective ROM less the braking margin at each end) as recorded, never scaled."),
-    h("div", { class: "grid" },
+    h("div", { class: "grid fit-content" },
       labelled("Routine file (CSV or OpenSim .mot)", file),
       labelled("Name", name),
       labelled("Device", device, "whose two joints the file gives"),

@@ -8,22 +8,37 @@
 import { ApiError, get, liveSocketUrl, post } from "../api.js";
 import { LiveCharts } from "../charts.js";
 import { h } from "../dom.js";
-import { alarmLine, chartLegs, decayedWorst, jointNames, latenessText, liveMessageLine, progressText, relayedText } from "../format.js";
+import {
+  alarmEntry, chartLegs, decayedWorst, furthestProgress, jointNames, latenessText, liveMessageEntry, progressText, relayedText,
+  sessionName, sessionOrigin, sessionStamp, stopStateWords,
+} from "../format.js";
 import { PAGE_ID, estopHeartbeat, heartbeatSession, keptByThisTab, startHeartbeat, stopHeartbeat } from "../heartbeat.js";
 import { show, title } from "../components/page.js";
 import { claimControl, releaseControl, watchingBanner } from "../components/live-control.js";
 import { recoveryPanel } from "../components/live-recovery.js";
+import { adjustPanel } from "../components/adjust-panel.js";
+import { adjustedText } from "../adjust-text.js";
+import { sessionNumbersOf } from "../components/session-number.js";
+import { doseCountText } from "../components/report-text.js";
 
 const ESTOP_TEXT = {
   ready: "E-STOP (Esc)", sent: "E-STOP sent", stopped: "Stopped",
-  held: "Stopped — holding the leg", off: "Stopped — torque off",
+  // The stop's state words (format.js stopStateWords, which the stop panel reads too).
+  held: stopStateWords({ leg: 1 }, { leg: true }).button,
+  releasing: stopStateWords({ leg: 2 }, { leg: true }).button,
+  off: stopStateWords({ leg: 3 }, { leg: false }).button,
 };
+// States in which a stop is latched: the newest alarm in the head stands while in one.
+const LATCHED = ["faulted", "estopped"];
 // States in which the loop drives the leg: leaving the page then stops it by heartbeat.
 const MOVING = ["lead_in", "running", "paused", "lead_out"];
 const NOT_MOVING = ["idle", "faulted", "estopped"];
 
 export async function render(root, { id }) {
   const s = await get(`/sessions/${id}`);
+  // Who and which session, as the therapist names them: the patient's code and the
+  // session's number among the patient's sessions.
+  const [patient, numbers] = await Promise.all([get(`/patients/${s.patient_id}`).catch(() => null), sessionNumbersOf(s.patient_id)]);
   const joints = jointNames(s);
   // A page of this tab kept this session running, and this one is a fresh load (not the hop
   // from the new-session screen, which beats already): the tab was reloaded.
@@ -36,16 +51,45 @@ export async function render(root, { id }) {
   const timeLeft = h("output", { id: "time-left" }, "—");
   const health = h("output", { id: "loop-health" }, "—");
   const alarms = h("ul", { id: "alarms", "aria-live": "assertive" });
+  const patientCode = h("output", { id: "live-patient" }, patient ? patient.code : "—");
   const commandError = h("p", { id: "command-error", class: "error", role: "alert", hidden: true });
   // The newest alarm also stays in view in the page's head, beside E-STOP and the state.
   const latestAlarm = h("p", { id: "latest-alarm", class: "latest-alarm", "aria-hidden": "true" }, "");
-  const alarm = (text, error = true) => {
-    alarms.prepend(h("li", error ? { class: "error" } : {}, text));
-    // An alarm stays in the head until a newer alarm; plain events show only until then.
-    if (error || !latestAlarm.classList.contains("error")) {
-      latestAlarm.textContent = text;
-      latestAlarm.classList.toggle("error", error);
+  // The alarm list's entries ({ t, body, error }, oldest first), each stamped with its
+  // session time as the report counts it: from the Start (``origin``, the loop time of
+  // the first state out of idle, which the server recorded), not when this page heard of
+  // it. Stamped again once the Start is known.
+  const entries = [];
+  let origin = null;
+  // The head's line: the newest alarm while it stands; once the state has moved on (an
+  // acknowledgement, a start again, the end) it says it was cleared. Plain events show
+  // only until an alarm.
+  let latest = null;
+  let latestCleared = false;
+  const showLatest = () => {
+    if (!latest) { latestAlarm.textContent = ""; latestAlarm.className = "latest-alarm"; return; }
+    const text = `${sessionStamp(latest.t, origin)}${latest.body}`;
+    latestAlarm.textContent = latest.error && latestCleared ? `Last alarm: ${text} (cleared)` : text;
+    latestAlarm.className = `latest-alarm${latest.error ? (latestCleared ? " cleared" : " error") : ""}`;
+  };
+  const stampAll = () => {
+    alarms.replaceChildren(...entries.map((x) => h("li", x.error ? { class: "error" } : {}, `${sessionStamp(x.t, origin)}${x.body}`)).reverse());
+    showLatest();
+  };
+  const addEntry = (entry) => {
+    entries.push(entry);
+    alarms.prepend(h("li", entry.error ? { class: "error" } : {}, `${sessionStamp(entry.t, origin)}${entry.body}`));
+    if (entry.error || !latest || !latest.error || latestCleared) {
+      latest = entry;
+      latestCleared = false;
     }
+    showLatest();
+  };
+  const alarm = (text, error = true) => addEntry({ t: null, body: text, error });
+  const knowOrigin = (t) => {
+    if (origin !== null || t === null || t === undefined) return;
+    origin = t;
+    stampAll();
   };
   // Whether this page controls the session: null while it asks the server (then its
   // controls are shown, disabled), true, or false (it watches).
@@ -72,9 +116,26 @@ export async function render(root, { id }) {
   // does not wait for them.
   const estop = h("button", { type: "button", class: "estop", id: "estop", "aria-keyshortcuts": "Escape", "data-estop": "ready" },
     ESTOP_TEXT.ready);
-  // Per leg, whether its newest sample had the torque off (undefined until one arrives; a
-  // session whose loop has exited has it off).
-  const torqueOff = Object.fromEntries(chartLegs(s).map((leg) => [leg, s.live ? undefined : true]));
+  // Per leg, the newest stop phase and torque the loop reported (its samples, or the
+  // snapshot when that is newer): the one source of what the stop does with the leg, for
+  // the button and the stop panel alike. { t, phase, on } (undefined until known; a session
+  // whose loop has exited has the torque off).
+  const legStop = Object.fromEntries(chartLegs(s).map((leg) => [leg, s.live
+    ? (s.live.stop_phase && leg in s.live.stop_phase ? { t: s.live.t ?? -Infinity, phase: s.live.stop_phase[leg], on: s.live.torque_on[leg] } : undefined)
+    : { t: Infinity, phase: 3, on: false }]));
+  const noteStop = (leg, t, phase, on) => {
+    const known = legStop[leg];
+    if (known && known.t > t) return false;
+    const changed = !known || known.phase !== phase || known.on !== on;
+    legStop[leg] = { t, phase, on };
+    return changed;
+  };
+  const stopWords = () => {
+    const legs = Object.values(legStop);
+    if (legs.includes(undefined)) return null;
+    return stopStateWords(Object.fromEntries(Object.entries(legStop).map(([leg, x]) => [leg, x.phase])),
+      Object.fromEntries(Object.entries(legStop).map(([leg, x]) => [leg, x.on])));
+  };
   const start = h("button", { type: "button", id: "start", class: "primary" }, "Start");
   const pause = h("button", { type: "button", id: "pause" }, "Pause");
   const resume = h("button", { type: "button", id: "resume" }, "Resume");
@@ -94,13 +155,15 @@ export async function render(root, { id }) {
   };
   // What the loop does with the leg once it has confirmed the stop: a category-1 stop holds
   // the leg (then releases it and turns the torque off); a category-0 stop, or a leg that was
-  // not driven, has its torque off at once. Said from the samples' own torque.
+  // not driven, has its torque off at once. Said from the samples' own stop phase and torque
+  // (stopStateWords: the stop panel says the same words).
   const confirmedEstop = () => {
-    const legs = Object.values(torqueOff);
-    if (legs.includes(undefined)) return "stopped";
-    return legs.every(Boolean) ? "off" : "held";
+    const words = stopWords();
+    return words ? words.key : "stopped";
   };
   const recovery = recoveryPanel();
+  // The routine's settings, changed from the next cycle on (controlling page only).
+  const adjust = adjustPanel(id);
   const controlButtons = [start, pause, resume, acknowledge, stop];
   // Each button acts, or is disabled with the reason in its title: the loop's own reason
   // for a refusal now (the snapshot's ``refusals``), the session's end, or another page's
@@ -127,21 +190,44 @@ export async function render(root, { id }) {
     able(stop, blocked || (view.state === "lead_out" ? "already ramping down to rest" : ""));
     for (const b of controlButtons) b.hidden = Boolean(watching || relayed);
     estop.hidden = Boolean(relayed);
+    adjust.update({ ...view, settings: blocked || relayed ? null : view.settings });
   };
+  // The furthest progress of the current start: what the end says the routine reached
+  // (a progress reset by the loop's exit would read "cycle 1 of n").
+  let reached = s.live && s.live.progress ? s.live.progress : null;
+  // An ended session loaded afresh: its dose as the report counts it.
+  let endedDose = null;
   const showProgress = (doc) => {
-    if (doc) view.progress = doc;
-    const words = progressText(view.progress, view.state, view.ended);
+    if (doc && !view.ended) {
+      view.progress = doc;
+      reached = furthestProgress(reached, doc);
+    }
+    if (view.ended && !reached && endedDose) {
+      progress.textContent = `${doseCountText(endedDose)} done`;
+      timeLeft.textContent = "0 s (ended)";
+      return;
+    }
+    const words = progressText(view.ended ? reached : view.progress, view.state, view.ended, view.endStatus);
     progress.textContent = words.count;
     timeLeft.textContent = words.left;
   };
   const redraw = () => {
-    recovery.update(view);
+    const words = stopWords();
+    recovery.update({ ...view, origin, legNow: words ? words.panel : null });
     showControls();
     showProgress();
   };
   let shownState = null;
   const setState = (value) => {
-    if (shownState !== null && value !== shownState) alarm(alarmLine({ kind: "state", t: view.t, detail: { state: value } }).text, false);
+    if (shownState !== null && value !== shownState) {
+      // Out of idle: the Start, whose loop time the session's time counts from.
+      if (shownState === "idle" && value !== "idle") knowOrigin(view.t);
+      // A start again counts the routine from its beginning.
+      if (["idle", ...LATCHED].includes(shownState) && MOVING.includes(value)) reached = null;
+      addEntry(alarmEntry({ kind: "state", t: view.t, detail: { state: value } }));
+      // The stop is over (acknowledged, started again): its alarm no longer stands.
+      if (!LATCHED.includes(value) && latest && latest.error) { latestCleared = true; showLatest(); }
+    }
     if (value !== "idle" && NOT_MOVING.includes(value)) stoppedOnce = true;
     shownState = value;
     state.textContent = value; state.className = `state ${value}`;
@@ -197,12 +283,15 @@ export async function render(root, { id }) {
   // E-STOP, the controls, the state, the progress and the newest alarm stay in view (a
   // sticky head) however far the page scrolls, on a tablet too.
   const head = h("div", { class: "live-head" }, controls,
-    h("dl", { class: "facts status-line" }, h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Progress"), h("dd", {}, progress),
+    h("dl", { class: "facts status-line" }, h("dt", {}, "Patient"), h("dd", {}, patientCode),
+      h("dt", {}, "State"), h("dd", {}, state), h("dt", {}, "Progress"), h("dd", {}, progress),
       h("dt", {}, "Time left"), h("dd", {}, timeLeft), h("dt", {}, "Loop timing"), h("dd", {}, health)),
     latestAlarm);
-  show(root, head, banner.element, relayedNote, commandError, title(`Session ${id} · ${s.routine} · ${s.legs_run}`),
+  const name = sessionName(numbers.get(s.id));
+  show(root, head, banner.element, relayedNote, commandError,
+    title(`${patient ? `${patient.code} · ` : ""}${name} · ${s.routine} · ${s.legs_run}`),
     s.bilateral_note ? h("p", { class: "hint" }, s.bilateral_note) : null,
-    recovery.element,
+    recovery.element, adjust.element,
     h("div", { class: "live-grid" }, h("div", { class: "view" }, view3d), charts.element),
     h("section", { class: "card", "aria-labelledby": "alarms-h" }, h("h2", { id: "alarms-h" }, "Alarms and events"), alarms));
   charts.mount();
@@ -245,12 +334,23 @@ export async function render(root, { id }) {
   redraw();
   // The session's whole alarm history, each line stamped with its own session time (the
   // live socket adds what happens from now on).
-  get(`/sessions/${id}/events`).then((events) => {
-    for (const e of events) {
-      const line = alarmLine(e, reloaded && e.kind === "fault" && (e.detail || {}).fault === "heartbeat");
-      alarm(line.text, line.error);
-    }
-  }).catch((err) => alarm(`alarm history: ${err.message}`));
+  const history = (events) => {
+    for (const e of events) addEntry(alarmEntry(e, reloaded && e.kind === "fault" && (e.detail || {}).fault === "heartbeat"));
+    knowOrigin(sessionOrigin(events));
+    // A stop in the history that is over by now: said as cleared.
+    if (!LATCHED.includes(view.state) && latest && latest.error) { latestCleared = true; showLatest(); }
+    redraw();
+  };
+  get(`/sessions/${id}/events`).then(history).catch((err) => alarm(`alarm history: ${err.message}`));
+  // The Start's own event can still be on its way to the database when the page loads
+  // (the new-session screen starts the session before this page asks): asked again.
+  let originTries = 0;
+  const originTimer = setInterval(() => {
+    if (origin !== null || view.ended || ++originTries > 10) { clearInterval(originTimer); return; }
+    if (view.state === "idle") return;
+    get(`/sessions/${id}/events`).then((events) => { knowOrigin(sessionOrigin(events)); redraw(); }).catch(() => {});
+  }, 1000);
+  if (view.ended) get(`/sessions/${id}/report`).then((r) => { endedDose = r.dose; showProgress(); }).catch(() => {});
   let worstLate = 0;
   ws.addEventListener("message", (ev) => {
     const msg = JSON.parse(ev.data);
@@ -261,11 +361,11 @@ export async function render(root, { id }) {
       health.textContent = timing.text;
       health.className = timing.className;
       showProgress(msg.progress);
-      // The torque the loop sent is exactly zero once it has turned the torque off.
-      const off = msg.tau.at(-1).every((tau) => tau === 0);
-      if (torqueOff[msg.leg] !== off) {
-        torqueOff[msg.leg] = off;
+      // The newest sample's stop phase and torque: the button and the panel both follow it.
+      const k = msg.t.length - 1;
+      if (k >= 0 && msg.stop_phase && msg.torque_on && noteStop(msg.leg, msg.t[k], msg.stop_phase[k], Boolean(msg.torque_on[k]))) {
         if (shownState === "estopped") showEstop(confirmedEstop());
+        if (LATCHED.includes(view.state)) recovery.update({ ...view, origin, legNow: (stopWords() || {}).panel || null });
       }
       return;
     }
@@ -283,6 +383,9 @@ export async function render(root, { id }) {
     }
     if (msg.type === "state") {
       Object.assign(view, msg);
+      for (const leg of Object.keys(msg.stop_phase || {})) {
+        if (leg in legStop) noteStop(leg, msg.t ?? -Infinity, msg.stop_phase[leg], Boolean((msg.torque_on || {})[leg]));
+      }
       setState(msg.state);
       if (beatWhenStopped && controlling && !MOVING.includes(msg.state)) beat();
       if (!controlling && !relayed && !view.ended && msg.controlled === false) banner.show("No page sends its heartbeat now: take over to control it here.");
@@ -292,12 +395,20 @@ export async function render(root, { id }) {
     if (msg.type === "end") {
       stopHeartbeat();
       Object.assign(view, { ended: true, endStatus: msg.status });
+      for (const leg of Object.keys(legStop)) legStop[leg] = { t: Infinity, phase: 3, on: false };
       if (estop.dataset.estop !== "ready") showEstop("off");
+      if (latest && latest.error) latestCleared = true;
+      showLatest();
       banner.hide();
       redraw();
     }
-    const line = liveMessageLine(msg);
-    if (line) alarm(line.text, line.error);
+    if (msg.type === "adjusted") {
+      adjust.adjusted(msg);
+      addEntry({ t: msg.t ?? null, body: adjustedText(msg), error: false });
+      return;
+    }
+    const entry = liveMessageEntry(msg);
+    if (entry) addEntry(entry);
   });
   ws.addEventListener("close", (ev) => {
     if (ev.code === 1008) alarm(`live view refused: ${ev.reason}`);
@@ -309,6 +420,7 @@ export async function render(root, { id }) {
   if (s.live) takeControl(false);
   else stopHeartbeat();
   return () => {
+    clearInterval(originTimer);
     document.removeEventListener("keydown", onKey);
     window.removeEventListener("beforeunload", onBeforeUnload);
     window.removeEventListener("pagehide", onPageHide);

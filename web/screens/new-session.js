@@ -2,13 +2,13 @@
 // start needs a passing preview of the exact configuration.
 import { ApiError, get, post } from "../api.js";
 import { clearFieldErrors, h, numberInput, resolveRef, showFieldErrors, specFromSchema } from "../dom.js";
-import { fmt } from "../format.js";
+import { controllerChoice, fmt } from "../format.js";
 import { startHeartbeat } from "../heartbeat.js";
 import { schemas } from "../schemas.js";
 import { collect } from "../components/collect.js";
 import { gainsEditor } from "../components/gains-editor.js";
 import { errorBox, labelled, show, showError, title } from "../components/page.js";
-import { previewPanel, renderPreview, showPreviewRefused, showPreviewRunning } from "../components/preview-panel.js";
+import { previewPanel, renderPreview, showPreviewRefused, showPreviewRunning, showPreviewStale } from "../components/preview-panel.js";
 import { uploadForm, uploadParameters } from "../components/upload-form.js";
 
 export async function render(root, { patientId }) {
@@ -28,8 +28,15 @@ export async function render(root, { patientId }) {
   imported.items.forEach(addCustom);
   const routineSel = h("select", { name: "routine", "data-path": "routine" },
     ...routines.routines.map((r) => h("option", { value: r.name }, r.title)), customGroup);
+  // Each controller by its name and the summary's first words; its whole summary under
+  // the box (a select as wide as a paragraph-long option would not fit any screen).
   const controllerSel = h("select", { name: "controller", "data-path": "controller" },
-    ...controllers.controllers.map((c) => h("option", { value: c.name }, `${c.name} — ${c.summary || ""}`)));
+    ...controllers.controllers.map((c) => h("option", { value: c.name, title: c.summary || "" }, controllerChoice(c))));
+  const controllerHint = h("span", { class: "hint", id: "controller-summary" });
+  const showControllerSummary = () => {
+    const c = controllers.controllers.find((x) => x.name === controllerSel.value);
+    controllerHint.textContent = c && c.summary ? c.summary : "";
+  };
   const legsSel = h("select", { name: "legs", "data-path": "legs" });
   const deviceSel = h("select", { name: "device", "data-path": "device" },
     ...devices.bridges.map((b) => h("option", { value: b.name }, `${b.name} (${b.kind})`)));
@@ -72,19 +79,20 @@ export async function render(root, { patientId }) {
       ? `Imported routine “${custom.name}”: device ${custom.device}; joints ${custom.joints.join(", ")}; ${custom.n_samples} rows at ${fmt(custom.rate_hz)} Hz, ${fmt(custom.duration_s)} s a play; played as recorded on ${twoLeg ? "each leg from its own columns" : "one leg"}`
       : `Device: ${r.device}; joints ${r.joints.join(", ")}`));
     gains.show(controllerSel.value);
+    showControllerSummary();
   }
   routineSel.addEventListener("change", syncRoutine);
   // The legs the user chose stand when a device change takes "both" away and gives it back.
   let chosenLegs = null;
   legsSel.addEventListener("change", () => { chosenLegs = legsSel.value; });
   deviceSel.addEventListener("change", () => syncLegs(chosenLegs || undefined));
-  controllerSel.addEventListener("change", () => gains.show(controllerSel.value));
+  controllerSel.addEventListener("change", () => { gains.show(controllerSel.value); showControllerSummary(); });
   const previewOut = previewPanel();
   const previewBtn = h("button", { type: "button", id: "preview-button" }, "Preview");
   const startSim = h("button", { type: "submit", class: "primary", id: "start-button" }, "Start");
   const form = h("form", { class: "card", id: "session-form" }, title(`New session for ${patient.code}`),
-    h("div", { class: "grid" },
-      labelled("Routine", routineSel), labelled("Legs", legsSel), labelled("Controller", controllerSel),
+    h("div", { class: "grid fit-content" },
+      labelled("Routine", routineSel), labelled("Legs", legsSel), withHint(labelled("Controller", controllerSel), controllerHint),
       labelled("Device", deviceSel), labelled("Pace", paceSel),
       labelled("Repetitions", reps, "cycles; or give a duration"), labelled("Duration [s]", duration, "overrides repetitions")),
     params, gains.element, box, h("div", { class: "actions" }, previewBtn, startSim));
@@ -111,21 +119,44 @@ export async function render(root, { patientId }) {
     startSim.textContent = hardware ? "Start on hardware" : "Start simulated session";
     startSim.title = ok ? "" : "a hardware start needs a passing preview of this exact configuration";
   }
-  form.addEventListener("change", syncStart);
+  // Any change of an input (the device, the legs, a number, a gain) clears the preview's
+  // verdict: it was for another configuration. The hardware start then waits for a new
+  // preview, and a preview still running when it changed is not taken for this one.
+  let previewShown = false;
+  let edits = 0;
+  const configurationChanged = () => {
+    edits += 1;
+    if (passedHash !== null || previewShown) {
+      passedHash = null;
+      previewShown = false;
+      showPreviewStale(previewOut);
+    }
+    syncStart();
+  };
+  form.addEventListener("input", configurationChanged);
+  form.addEventListener("change", configurationChanged);
   previewBtn.addEventListener("click", async () => {
     box.hidden = true; clearFieldErrors(form);
     const sent = body();
     if (sent === null) return;
     // An earlier result does not stand for this configuration: cleared before it is sent.
     passedHash = null;
+    previewShown = false;
     showPreviewRunning(previewOut);
     previewBtn.disabled = true; previewBtn.textContent = "Previewing…";
+    const asked = edits;
     try {
       const res = await post("/sessions/preview", sent);
+      if (asked !== edits) {
+        showPreviewStale(previewOut);
+        return;
+      }
       passedHash = res.passed ? JSON.stringify(sent) : null;
+      previewShown = true;
       renderPreview(previewOut, res);
     } catch (err) {
       if (err instanceof ApiError) showFieldErrors(form, err.fieldErrors());
+      previewShown = true;
       showPreviewRefused(previewOut, err);
       showError(box, err);
     } finally {
@@ -160,10 +191,18 @@ export async function render(root, { patientId }) {
     addCustom(row);
     routineSel.value = `custom:${row.id}`;
     syncRoutine();
-    syncStart();
+    configurationChanged();
   });
   show(root, form, previewOut, upload);
   return () => {};
+}
+
+/** A labelled field with a hint of its own under the input (its text set later). */
+function withHint(field, hint) {
+  field.querySelector(".field-error").before(hint);
+  const input = field.querySelector("select, input");
+  input.setAttribute("aria-describedby", `${hint.id} ${input.getAttribute("aria-describedby") || ""}`.trim());
+  return field;
 }
 
 /** The legs a session on ``bridge`` may run (GET /devices' bridge; its ``legs`` when it

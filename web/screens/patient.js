@@ -3,7 +3,7 @@ import { get } from "../api.js";
 import { progressCharts, progressLegend, progressTable, romProgressCharts, sessionNumbers } from "../charts.js";
 import { versionHistory } from "../chart-data.js";
 import { h } from "../dom.js";
-import { sessionHref, when } from "../format.js";
+import { sessionHref, sessionName, when } from "../format.js";
 import { loopHealthMarker } from "../loop-health.js";
 import { facts, show, title } from "../components/page.js";
 import { defaultMarginDeg, romSection } from "../components/rom-bars.js";
@@ -42,9 +42,9 @@ function torqueCapsText(caps) {
 function sessionHistory(items, numbers) {
   return h("section", { class: "card", "aria-labelledby": "history-h" }, h("h2", { id: "history-h" }, "Sessions"),
     items.length ? h("table", { class: "list" },
-      h("thead", {}, h("tr", {}, ...["#", "When", "Routine", "Legs", "Status", ""].map((c) => h("th", { scope: "col" }, c)))),
+      h("thead", {}, h("tr", {}, ...["Session", "When", "Routine", "Legs", "Status", ""].map((c) => h("th", { scope: "col" }, c)))),
       h("tbody", {}, ...items.map((s) => h("tr", {},
-        h("td", { title: `session id ${s.id}` }, numbers.has(s.id) ? `#${numbers.get(s.id)}` : String(s.id)),
+        h("td", {}, sessionName(numbers.get(s.id))),
         h("td", {}, when(s.created_at)),
         h("td", {}, s.routine), h("td", {}, s.legs_run),
         h("td", {}, h("span", { class: `status ${s.status}` }, s.status), timingMarker(s)),

@@ -3,9 +3,10 @@
 import { get, viewerPost } from "../api.js";
 import { replayCharts } from "../charts.js";
 import { h } from "../dom.js";
-import { jointNames } from "../format.js";
+import { fmt, jointNames, sessionName, trackingFigures, whenDay } from "../format.js";
 import { compareTable } from "../components/figures.js";
 import { show, title } from "../components/page.js";
+import { sessionNumbersOf } from "../components/session-number.js";
 
 const CHANNELS = "t,q_deg,q_ref_deg,tau";
 const PLAY_TICK_MS = 50;
@@ -13,7 +14,10 @@ const PLAY_TICK_MS = 50;
 export async function render(root, { id }) {
   let viewError = null;
   const s = await get(`/sessions/${id}`);
-  const others = (await get(`/sessions?patient_id=${s.patient_id}&limit=100`)).items.filter((x) => x.id !== id);
+  const [list, numbers, report, patient] = await Promise.all([get(`/sessions?patient_id=${s.patient_id}&limit=100`),
+    sessionNumbersOf(s.patient_id), get(`/sessions/${id}/report`).catch(() => null), get(`/patients/${s.patient_id}`).catch(() => null)]);
+  const others = list.items.filter((x) => x.id !== id);
+  const name = (sid) => sessionName(numbers.get(sid));
   const data = await get(`/sessions/${id}/samples?every=10&channels=${CHANNELS}`);
   const joints = jointNames(s);
   const view = await viewerPost(`/viewer/replay/${id}`).catch((err) => { viewError = err; return null; });
@@ -25,8 +29,14 @@ export async function render(root, { id }) {
   const speed = h("select", { id: "speed", "aria-label": "Speed" }, ...["0.5", "1", "2", "4"].map((v) => h("option", { value: v, selected: v === "1" }, `${v}×`)));
   const play = h("button", { type: "button", id: "play" }, "Play");
   const compareSel = h("select", { id: "compare", "aria-label": "Compare with" }, h("option", { value: "" }, "compare with…"),
-    ...others.map((o) => h("option", { value: o.id }, `session ${o.id} (${o.routine}, ${o.status})`)));
-  const charts = replayCharts(joints, data.legs[legs[0]]);
+    ...others.map((o) => h("option", { value: o.id }, `${name(o.id)} (${whenDay(o.created_at)}, ${o.routine}, ${o.status})`)));
+  const charts = replayCharts(joints, data.legs[legs[0]], legs[0]);
+  // The session's tracking figures: the report's own (one definition: the routine itself,
+  // before any stop), so that the replay and the report never disagree.
+  const figures = trackingFigures(s, report);
+  const figureList = h("dl", { class: "facts replay-figures", id: "replay-figures" },
+    ...Object.entries(figures).flatMap(([joint, f]) => [h("dt", {}, `${joint.replace("_", " ")} tracking RMS`),
+      h("dd", { "data-joint": joint }, f.rms === null || f.rms === undefined ? "—" : `${fmt(f.rms)}°`)]));
   let timer = null;
   // One seek in flight at a time; the newest position asked meanwhile follows it.
   let pending = null;
@@ -58,20 +68,23 @@ export async function render(root, { id }) {
   compareSel.addEventListener("change", async () => {
     if (!compareSel.value) { charts.compare(null); compareOut.hidden = true; return; }
     const otherId = Number(compareSel.value);
-    const [other, otherRow] = await Promise.all([
-      get(`/sessions/${otherId}/samples?every=10&channels=${CHANNELS}`), get(`/sessions/${otherId}`)]);
+    const [other, otherRow, otherReport] = await Promise.all([
+      get(`/sessions/${otherId}/samples?every=10&channels=${CHANNELS}`), get(`/sessions/${otherId}`),
+      get(`/sessions/${otherId}/report`).catch(() => null)]);
     const otherLeg = other.legs[legs[0]] ? legs[0] : Object.keys(other.legs)[0];
     charts.compare(other.legs[otherLeg]);
-    compareOut.replaceChildren(h("h2", {}, `Session ${id} beside session ${otherId}`),
-      h("p", { class: "hint" }, `Charts: session ${otherId}'s measured ${otherLeg} leg overlaid (“compared session”) on session ${id}'s ${legs[0]} leg, at the same session time.`),
-      compareTable([s, otherRow]));
+    compareOut.replaceChildren(h("h2", {}, `${name(id)} beside ${name(otherId)}`),
+      h("p", { class: "hint" }, `Charts: ${name(otherId)}'s measured ${otherLeg} leg overlaid (“compared session”) on ${name(id)}'s ${legs[0]} leg, at the same session time.`),
+      compareTable([s, otherRow], [report, otherReport], [name(id), name(otherId)]));
     compareOut.hidden = false;
   });
-  show(root, title(`Replay of session ${id}`),
+  show(root, title(`Replay · ${patient ? `${patient.code} · ` : ""}${name(id)}`),
     viewError ? h("p", { class: "error", role: "alert" }, `3D replay unavailable: ${viewError.message}`) : null,
     h("div", { class: "controls", role: "toolbar", "aria-label": "Replay controls" }, play, speed, scrub, clock, compareSel,
       h("a", { class: "button", href: `#/sessions/${id}` }, "Summary")),
-    h("div", { class: "live-grid" }, h("div", { class: "view" }, frame), charts.element), compareOut);
+    h("div", { class: "live-grid" }, h("div", { class: "view" }, frame), charts.element),
+    h("section", { class: "card", "aria-labelledby": "replay-figures-h" }, h("h2", { id: "replay-figures-h" }, "Tracking (as on the report)"), figureList),
+    compareOut);
   charts.mount();
   return () => {
     if (timer) clearInterval(timer);

@@ -2,8 +2,10 @@
 // scores, and its exports. The figures are the server's (GET /sessions/{id}/report).
 import { ApiError, exportUrl, get, patch } from "../api.js";
 import { clearFieldErrors, h, numberInput, showFieldErrors } from "../dom.js";
+import { sessionName } from "../format.js";
 import { loopHealthFlag } from "../loop-health.js";
 import { collect } from "../components/collect.js";
+import { sessionNumbersOf } from "../components/session-number.js";
 import { labelled, show, title } from "../components/page.js";
 import {
   assessmentSection, detailsSection, doseSection, effortSection, eventsSection, headerFacts, romSection,
@@ -14,6 +16,7 @@ const EXPORTS = [["csv", "CSV (units in headers, angles in degrees)"], ["mcap", 
 
 export async function render(root, { id }) {
   const [s, report] = await Promise.all([get(`/sessions/${id}`), get(`/sessions/${id}/report`)]);
+  const numbers = await sessionNumbersOf(s.patient_id);
   const timing = loopHealthFlag(s.loop_health);
   const assessment = assessmentSection(s);
   show(root,
@@ -22,12 +25,13 @@ export async function render(root, { id }) {
       h("a", { class: "button", href: `#/sessions/${id}/replay` }, "Replay"),
       h("a", { class: "button", href: `#/patients/${s.patient_id}` }, "Patient")),
     h("article", { class: "report clinical-report", id: "report" },
-      title(`Session report ${id}`),
+      // The patient's code and the session's number head the printed page.
+      title(`Session report · ${report.patient.code} · ${sessionName(numbers.get(s.id))}`),
       // Above the results it qualifies, and printed with them.
       timing ? h("p", { class: "warn loop-health", id: "loop-health-flag", role: "note" }, timing.text) : null,
-      headerFacts(report, s),
+      headerFacts(report, s, numbers.get(s.id)),
       h("div", { class: "report-columns" }, routineSection(report), doseSection(report)),
-      romSection(report),
+      romSection(report, numbers),
       effortSection(report),
       eventsSection(report),
       assessment,

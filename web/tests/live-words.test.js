@@ -30,7 +30,8 @@ test("progress as a therapist counts it; time left stands still, and says why, w
   assert.deepEqual(progressText(acl(20, 34), "running"), { count: "repetition 2 of 3", left: "34 s" });
   assert.deepEqual(progressText(acl(20, 34), "paused"), { count: "repetition 2 of 3", left: "34 s (paused)" });
   assert.deepEqual(progressText(acl(20, 33.2), "estopped"), { count: "repetition 2 of 3", left: "34 s (stopped)" });
-  assert.deepEqual(progressText(acl(20, 34), "estopped", true), { count: "repetition 2 of 3", left: "34 s (ended)" });
+  assert.deepEqual(progressText(acl(20, 34), "estopped", true, "estopped"), { count: "stopped at repetition 2 of 3", left: "34 s (ended)" });
+  assert.deepEqual(progressText({ ...acl(54, 0), index: 3 }, "lead_out", true, "finished"), { count: "3 of 3 repetitions done", left: "0 s" });
   assert.deepEqual(progressText({ unit: "cycle", index: 14, count: 20, done_s: 80, routine_s: 120, left_s: 40 }, "running"),
     { count: "cycle 14 of 20", left: "40 s" });
   assert.equal(progressText({ ...acl(20, 592), routine_s: 600 }, "estopped").left, "9 min 52 s (stopped)");

@@ -2,7 +2,7 @@
 import assert from "node:assert/strict";
 import { test } from "node:test";
 import {
-  byOutcome, completed, LEG_COLOURS, legColour, profileChanges, profileFieldName, profileValue, progressPoints,
+  byOutcome, completed, desiredColour, LEG_COLOURS, LEG_DESIRED_COLOURS, legColour, legendMarker, profileChanges, profileFieldName, profileValue, progressPoints,
   SESSION_STEPS, sessionDate, sessionLabel, sessionTicks, versionHistory,
 } from "../chart-data.js";
 
@@ -13,13 +13,13 @@ const session = (number, status, rms, extra = {}) => ({
   joints: { knee: { tracking_rmse_deg: rms }, ankle: { tracking_rmse_deg: rms + 2 } }, duration_s: 60 * number, ...extra,
 });
 
-test("sessions are labelled '#n, date' and ticked at whole numbers only", () => {
+test("sessions are labelled 'Session n, date' (ISO-like) and ticked at whole numbers only", () => {
   const s = session(3, "finished", 1);
-  assert.equal(sessionDate(s.created_at), "24 Dec 2026");
-  assert.equal(sessionLabel(s, 0), "#3, 24 Dec 2026");
-  assert.equal(sessionLabel({ created_at: DAY }, 4), "#5, 22 Dec 2026"); // no number: its place
-  const labels = new Map([[1, "#1, 22 Dec 2026"], [2, "#2, 23 Dec 2026"]]);
-  assert.deepEqual(sessionTicks([1, 1.2, 1.4, 2, 3], labels), ["#1\n22 Dec", "", "", "#2\n23 Dec", ""]);
+  assert.equal(sessionDate(s.created_at), "2026-12-24");
+  assert.equal(sessionLabel(s, 0), "Session 3, 2026-12-24");
+  assert.equal(sessionLabel({ created_at: DAY }, 4), "Session 5, 2026-12-22"); // no number: its place
+  const labels = new Map([[1, "Session 1, 2026-12-22"], [2, "Session 2, 2026-12-23"]]);
+  assert.deepEqual(sessionTicks([1, 1.2, 1.4, 2, 3], labels), ["1\n12-22", "", "", "2\n12-23", ""]);
   assert.ok(SESSION_STEPS.every(Number.isInteger));
 });
 
@@ -34,7 +34,7 @@ test("stopped, e-stopped and faulted sessions are apart from the trend", () => {
   assert.deepEqual(p.rms.trend, [2, null, null, 3]);
   assert.deepEqual(p.rms.stopped, [null, 28, 10, null]);
   assert.deepEqual(p.minutes.trend, [1, null, null, 4]);
-  assert.equal(p.labels.get(2), "#2, 23 Dec 2026");
+  assert.equal(p.labels.get(2), "Session 2, 2026-12-23");
 });
 
 test("one colour per leg, the same for every chart", () => {
@@ -42,6 +42,26 @@ test("one colour per leg, the same for every chart", () => {
   assert.equal(legColour("left"), LEG_COLOURS.left);
   assert.equal(legColour("right"), LEG_COLOURS.right);
   assert.throws(() => { LEG_COLOURS.left = "#000"; }, TypeError); // defined once, frozen
+});
+
+// WCAG 2.1 relative luminance and contrast on white.
+const contrastOnWhite = (hex) => {
+  const c = [1, 3, 5].map((i) => parseInt(hex.slice(i, i + 2), 16) / 255).map((x) => (x <= 0.03928 ? x / 12.92 : ((x + 0.055) / 1.055) ** 2.4));
+  return 1.05 / (0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2] + 0.05);
+};
+
+test("desired is the leg's hue, lighter, and told apart in the legend by its dashed swatch", () => {
+  for (const leg of ["left", "right"]) {
+    assert.notEqual(desiredColour(leg), legColour(leg));
+    assert.ok(contrastOnWhite(desiredColour(leg)) >= 3, `${leg} desired below 3:1`);
+    assert.ok(contrastOnWhite(desiredColour(leg)) < contrastOnWhite(legColour(leg)), `${leg} desired not lighter`);
+  }
+  // each leg's desired colour is nearer its own leg's than the other leg's (the same hue)
+  const dist = (a, b) => [1, 3, 5].reduce((sum, i) => sum + Math.abs(parseInt(a.slice(i, i + 2), 16) - parseInt(b.slice(i, i + 2), 16)), 0);
+  assert.ok(dist(LEG_DESIRED_COLOURS.left, LEG_COLOURS.left) < dist(LEG_DESIRED_COLOURS.left, LEG_COLOURS.right));
+  assert.ok(dist(LEG_DESIRED_COLOURS.right, LEG_COLOURS.right) < dist(LEG_DESIRED_COLOURS.right, LEG_COLOURS.left));
+  assert.deepEqual(legendMarker({ stroke: "#1f4fa3" }), { dash: "solid", fill: "#1f4fa3" });
+  assert.deepEqual(legendMarker({ stroke: "#5a82c8", dash: [6, 4] }), { dash: "dashed", fill: "transparent" });
 });
 
 test("a profile version lists what changed, old → new, in degrees and cm", () => {
