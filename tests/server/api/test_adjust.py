@@ -14,8 +14,15 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.server.api.test_live_control import PAGE_A, PAGE_B, PATIENT, Beating, command, \
-    messages, wait_live
+from tests.server.api.test_live_control import (
+    PAGE_A,
+    PAGE_B,
+    PATIENT,
+    Beating,
+    command,
+    messages,
+    wait_live,
+)
 from tests.support.server import live_server
 
 
