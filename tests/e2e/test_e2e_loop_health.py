@@ -57,9 +57,13 @@ def test_a_poor_session_is_flagged_on_its_report_and_in_the_list(served: Served,
 
     page.goto(f"{served.base}/#/patients/{pid}")
     page.wait_for_selector("#history-h")
-    # The first cell is the patient's session number; its title names the session's id.
-    rows = {row.query_selector("td").get_attribute("title"): row  # type: ignore[union-attr]
+    # Each row names the patient's session ("Session n") and opens it by its id (the URL).
+    rows = {row.query_selector("a:has-text('Open')").get_attribute("href"): row  # type: ignore[union-attr]
             for row in page.query_selector_all("section:has(#history-h) tbody tr")}
-    assert rows[f"session id {ids['poor']}"].query_selector(".loop-health-marker") is not None
-    assert rows[f"session id {ids['good']}"].query_selector(".loop-health-marker") is None
+    poor = next(r for href, r in rows.items() if href.rstrip("/").endswith(f"/{ids['poor']}"))
+    good = next(r for href, r in rows.items() if href.rstrip("/").endswith(f"/{ids['good']}"))
+    assert poor.query_selector(".loop-health-marker") is not None
+    assert good.query_selector(".loop-health-marker") is None
+    assert (poor.query_selector("td").text_content(),  # type: ignore[union-attr]
+            good.query_selector("td").text_content()) == ("Session 1", "Session 2")  # type: ignore[union-attr]
     assert serious_violations(page) == []
