@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import time
+from typing import Any
 
 from playwright.sync_api import Page
 
@@ -60,8 +61,10 @@ def test_a_poor_session_is_flagged_on_its_report_and_in_the_list(served: Served,
     # Each row names the patient's session ("Session n") and opens it by its id (the URL).
     rows = {row.query_selector("a:has-text('Open')").get_attribute("href"): row  # type: ignore[union-attr]
             for row in page.query_selector_all("section:has(#history-h) tbody tr")}
-    poor = next(r for href, r in rows.items() if href.rstrip("/").endswith(f"/{ids['poor']}"))
-    good = next(r for href, r in rows.items() if href.rstrip("/").endswith(f"/{ids['good']}"))
+    def row_of(sid: int) -> Any:
+        return next(r for href, r in rows.items() if (href or "").endswith(f"/{sid}"))
+
+    poor, good = row_of(ids["poor"]), row_of(ids["good"])
     assert poor.query_selector(".loop-health-marker") is not None
     assert good.query_selector(".loop-health-marker") is None
     assert (poor.query_selector("td").text_content(),  # type: ignore[union-attr]
