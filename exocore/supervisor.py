@@ -98,7 +98,8 @@ class SafetyLimits:
     # — reads as NaN per joint. A disagreement beyond it for ``disagree_periods`` periods in
     # a row, or for as many as fit in ``disagree_time`` if that is fewer, is
     # ``sensor_disagree`` (category 0): a few periods ride over one noisy read, and the
-    # fault still comes within 10 ms at any rate.
+    # fault still comes within 10 ms at any rate. A missing second reading counts towards
+    # ``disagree_periods`` only (see :func:`_disagreeing_joint`).
     redundancy_tolerance: tuple[float, ...] = ()  # [rad]
     disagree_periods: int = 3
     disagree_time: float = 0.01  # [s]
@@ -329,7 +330,11 @@ def _disagreeing_joint(limits: SafetyLimits, s: SupervisorState, u: SupervisorIn
     when |q − q_redundant| is not within the tolerance — written so that a NaN or infinite
     second reading (a sensor lost) disagrees too. After ``disagree_periods`` such periods in
     a row, or sooner when one more period would take the run past ``disagree_time`` (a slow
-    bridge: the fault must still come within it), the sensors are not trusted. Judged in
+    bridge: the fault must still come within it), the sensors are not trusted. A missing
+    second reading ends the run by ``disagree_periods`` alone: on a slow bridge one late
+    frame (a drive's TPDO that missed its period, which the bridge rides over for a few
+    periods) is not yet a lost sensor, while two readings that differ are evidence at once;
+    three missing in a row are a lost sensor at any rate. Judged in
     every period with a fresh reading, driving or not: neither reading can be trusted, so no
     hold law can be either (category 0).
     """
@@ -345,7 +350,8 @@ def _disagreeing_joint(limits: SafetyLimits, s: SupervisorState, u: SupervisorIn
             continue
         counts[j] += 1
         if found < 0 and (counts[j] >= limits.disagree_periods
-                          or (counts[j] + 1) * u.dt > limits.disagree_time):
+                          or (math.isfinite(red[j])
+                              and (counts[j] + 1) * u.dt > limits.disagree_time)):
             found = j
     return found, tuple(counts)
 

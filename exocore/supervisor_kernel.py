@@ -475,20 +475,22 @@ def disagreeing_joint_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.nda
     sensors disagree for long enough, or −1; writes each joint's periods in a row of
     disagreement into ``state_out`` (which may be ``state_in``). A NaN second reading (an
     input without one packs NaN per joint) on a joint with a tolerance disagrees, as in the
-    oracle; a NaN tolerance is no second sensor."""
+    oracle, but ends the run by ``disagree_periods`` alone; a NaN tolerance is no second
+    sensor."""
     n = (limits.size - N_LIMIT_SCALARS) // N_LIMIT_JOINT
     dt = u[I_DT]
     found = -1
     for j in range(n):
         tol = limits[N_LIMIT_SCALARS + L_REDUNDANCY_TOLERANCE * n + j]
         count = state_in[N_STATE_SCALARS + S_DISAGREE_COUNT * n + j]
-        if math.isnan(tol) or abs(u[N_INPUT_SCALARS + I_Q * n + j]
-                                  - u[N_INPUT_SCALARS + I_Q_REDUNDANT * n + j]) <= tol:
+        red = u[N_INPUT_SCALARS + I_Q_REDUNDANT * n + j]
+        if math.isnan(tol) or abs(u[N_INPUT_SCALARS + I_Q * n + j] - red) <= tol:
             count = 0.0
         else:
             count += 1.0
             if found < 0 and (count >= limits[L_DISAGREE_PERIODS]
-                              or (count + 1.0) * dt > limits[L_DISAGREE_TIME]):
+                              or (math.isfinite(red)
+                                  and (count + 1.0) * dt > limits[L_DISAGREE_TIME])):
                 found = j
         state_out[N_STATE_SCALARS + S_DISAGREE_COUNT * n + j] = count
     return found

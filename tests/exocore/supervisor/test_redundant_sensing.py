@@ -242,21 +242,47 @@ def test_a_still_leg_with_a_loaded_spring_and_noisy_sensors_is_no_fault() -> Non
     assert (s.fault, s.fault_joint) == (Fault.SENSOR_DISAGREE, 0)
 
 
-def test_a_slow_loop_faults_within_10_ms_and_a_nan_second_reading_is_a_lost_sensor() -> None:
-    """At 200 Hz two periods fit in 10 ms, at 100 Hz one; a lost second sensor (NaN) counts
-    as a disagreement."""
-    lim = SafetyLimits(rom_low=(-1.9, -0.5), rom_high=(0.0, 1.1), braking_zone=0.1,
-                       max_speed=(3.0, 3.0), torque_limit=(20.0, 5.6),
-                       redundancy_tolerance=(0.005, 0.005))
+_SLOW_LIMITS = SafetyLimits(rom_low=(-1.9, -0.5), rom_high=(0.0, 1.1), braking_zone=0.1,
+                            max_speed=(3.0, 3.0), torque_limit=(20.0, 5.6),
+                            redundancy_tolerance=(0.005, 0.005))
+
+
+def _second_readings(dt: float, seconds: list[float]) -> SupervisorState:
+    """The supervisor after one period per second reading of joint 1 (joint 1 at 0.5)."""
+    s = SupervisorState()
+    for i, red in enumerate(seconds):
+        _, s = supervise(_SLOW_LIMITS, s, SupervisorInput(
+            t=i * dt, dt=dt, q=(-1.0, 0.5), qd=(0.0, 0.0), q_ref=(-1.0, 0.5),
+            qd_ref=(0.0, 0.0), tau_cmd=(0.0, 0.0), q_redundant=(-1.0, red)))
+        if s.fault is not Fault.NONE:
+            break
+    return s
+
+
+def test_a_slow_loop_faults_within_10_ms_on_a_disagreement() -> None:
+    """At 200 Hz two periods fit in 10 ms, at 100 Hz one."""
     for dt, periods in ((0.005, 2), (0.01, 1), (0.001, 3), (0.004, 2)):
-        s = SupervisorState()
-        for i in range(periods):
-            assert s.fault is Fault.NONE, (dt, i)
-            _, s = supervise(lim, s, SupervisorInput(
-                t=i * dt, dt=dt, q=(-1.0, 0.5), qd=(0.0, 0.0), q_ref=(-1.0, 0.5),
-                qd_ref=(0.0, 0.0), tau_cmd=(0.0, 0.0), q_redundant=(-1.0, math.nan)))
+        assert _second_readings(dt, [0.52] * (periods - 1)).fault is Fault.NONE, dt
+        s = _second_readings(dt, [0.52] * periods)
         assert (s.fault, s.fault_joint) == (Fault.SENSOR_DISAGREE, 1), dt
         assert periods * dt <= 0.010 + 1e-12
+
+
+def test_a_missing_second_reading_is_a_lost_sensor_after_disagree_periods_at_any_rate() -> None:
+    """A NaN second reading is a late frame for a period or two (a drive's TPDO that missed
+    its SYNC on a 100 Hz rig: the bridge rides over it for ``max_missed`` periods), a lost
+    sensor from the third in a row, at every rate."""
+    periods = _SLOW_LIMITS.disagree_periods
+    for dt in (0.001, 0.004, 0.005, 0.01):
+        assert _second_readings(dt, [math.nan] * (periods - 1)).fault is Fault.NONE, dt
+        # a late frame between fresh agreeing ones resets the run
+        late = [0.5, math.nan, math.nan, 0.5, math.nan, math.nan, 0.5]
+        assert _second_readings(dt, late).fault is Fault.NONE, dt
+        s = _second_readings(dt, [math.nan] * periods)
+        assert (s.fault, s.fault_joint) == (Fault.SENSOR_DISAGREE, 1), dt
+    # a late frame then a reading that disagrees: the disagreement is evidence at once
+    s = _second_readings(0.01, [math.nan, 0.52])
+    assert (s.fault, s.fault_joint) == (Fault.SENSOR_DISAGREE, 1)
     assert "second one was lost" in FAULT_MESSAGES[Fault.SENSOR_DISAGREE]
 
 
