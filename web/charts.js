@@ -95,12 +95,20 @@ export class LiveCharts {
     // (same page, same compositor), which without a GPU renders on the CPU and can take
     // seconds a frame on a busy machine; the charts' data and axes then still follow the
     // session, and show on the next frame.
-    this.timer = setInterval(() => { if (this.dirty) this.paint(); }, 1000 / PAINT_HZ);
+    this.timer = setInterval(() => { if (this.dirty && performance.now() >= this.heldUntil) this.paint(); }, 1000 / PAINT_HZ);
+  }
+
+  /** No repaint for ``ms`` (0: repaint again): the page's thread is left to what it must
+   * show first (an E-STOP's confirmation); the samples still come into the buffers. */
+  hold(ms) {
+    this.heldUntil = ms > 0 ? performance.now() + ms : 0;
   }
 
   stop() {
     clearInterval(this.timer);
   }
+
+  heldUntil = 0;
 
   push(msg) {
     const b = this.buf[msg.leg] || this.buf[this.legs[0]];

@@ -17,13 +17,14 @@
 // for good too and tells the page { takenOver: true, reason }.
 //
 // Each answer also carries the loop's state; the answers to beats sent after the page's
-// E-STOP say so (afterEstop), and one beat goes at once with the E-STOP: the page confirms
-// the stop on its button from them, without waiting behind the samples queued on its live
-// socket.
+// E-STOP say so (afterEstop), and beats go at once with the E-STOP and soon after it. The
+// socket answers the E-STOP itself with the loop's state once the loop has latched it. The
+// page confirms the stop on its button from the first of these, without waiting behind the
+// samples queued on its live socket.
 const SOCKET_MS = 100;
 // [ms] after the page's E-STOP, beats besides the one at once: the loop takes a few
 // milliseconds to stop, and the next regular beat may be a period away.
-const ESTOP_KICKS_MS = [30, 100];
+const ESTOP_KICKS_MS = [15, 30, 50, 75, 100, 150];
 const ENDED = 409;
 const NOT_CONTROLLER = 4409;
 let timers = [];
@@ -36,10 +37,12 @@ let run = 0;
 let presses = 0;
 let kick = null;
 
-function openSocket(sessionId, pageId, onTakenOver) {
+function openSocket(sessionId, pageId, onTakenOver, onStopAnswer) {
   const scheme = location.protocol === "https:" ? "wss:" : "ws:";
   const page = pageId ? `?page=${encodeURIComponent(pageId)}` : "";
   socket = new WebSocket(`${scheme}//${location.host}/api/v1/sessions/${sessionId}/heartbeat${page}`);
+  // The server's one reply: the loop's state once it has latched this socket's E-STOP.
+  socket.onmessage = (ev) => { if (typeof ev.data === "string") onStopAnswer(ev.data); };
   socket.onclose = (ev) => {
     socket = null;
     if (ev.code === NOT_CONTROLLER) onTakenOver(ev.reason);
@@ -78,7 +81,7 @@ onmessage = (ev) => {
     run += 1;
     kick = null;
     postMessage({ ok: false, status: NOT_CONTROLLER, stats, takenOver: true, reason });
-  });
+  }, (state) => answered(true, 200, state, presses > 0));
   const answered = (ok, status, state, afterEstop) => {
     if (mine !== run) return;
     if (status === ENDED) {
@@ -88,7 +91,9 @@ onmessage = (ev) => {
       postMessage({ ok, status, stats, ended: true });
       return;
     }
-    postMessage({ ok, status, stats, state, afterEstop });
+    // When the answer reached this thread, on the page's clock (a worker's own time origin
+    // differs): the page tells the loop's answer apart from its own delay in showing it.
+    postMessage({ ok, status, stats, state, afterEstop, at: performance.timeOrigin + performance.now() });
   };
   const beat = () => {
     const sentFor = presses;

@@ -35,8 +35,9 @@ function note() {
 
 /** Run the heartbeat of session ``id`` (kept if it already runs); ``onFailure(status)`` on
  * a failed POST other than 409 (the session no longer runs: the heartbeat then stops);
- * ``onLoopState(state)`` with the loop's state from each answer to a beat sent after the
- * page's E-STOP (estopHeartbeat); ``onTakenOver(reason)`` when another page has taken the
+ * ``onLoopState(state, at)`` with the loop's state from each answer to a beat sent after the
+ * page's E-STOP (estopHeartbeat), ``at`` when the worker had it (performance.timeOrigin +
+ * performance.now() there); ``onTakenOver(reason)`` when another page has taken the
  * session over (the heartbeat has then stopped). */
 export function startHeartbeat(id, onFailure, onLoopState, onTakenOver) {
   if (heart.id !== id) {
@@ -55,7 +56,7 @@ export function startHeartbeat(id, onFailure, onLoopState, onTakenOver) {
       return;
     }
     if (!ev.data.ok && ev.data.status !== 409 && onFailure) onFailure(ev.data.status);
-    if (ev.data.ok && ev.data.afterEstop && ev.data.state && onLoopState) onLoopState(ev.data.state);
+    if (ev.data.ok && ev.data.afterEstop && ev.data.state && onLoopState) onLoopState(ev.data.state, ev.data.at);
   };
   note();
 }

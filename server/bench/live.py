@@ -18,7 +18,9 @@ and two extra WebSocket viewers of the live stream. It reports, for the watched 
 * the two extra viewers' sample messages per second;
 * E-STOP on the page, pressed ``ESTOP_TRIALS`` times with the 3D view loaded: press → the
   first painted frame showing it sent, press → the first painted frame showing the server's
-  confirmation (p50 / p99 / max [ms]), each stop acknowledged and started again from the page;
+  confirmation (p50 / p99 / max [ms]), and where the latter's time goes (press → the
+  heartbeat worker's answer saying the loop stopped, → the page's thread having it); each
+  stop acknowledged and started again from the page;
   a fault the loop latched by itself meanwhile (a stall, a late heartbeat on a loaded
   machine) is listed, acknowledged and started again from the page, and the presses go on;
 * the loop's lateness (p50, p99, p99.9, max [µs]) and periods over 1 ms late in the
@@ -199,9 +201,11 @@ def _start_again(page: Any) -> None:
     _press_until(page, "#start", f"() => {STATE} !== 'idle'", "the session started again")
 
 
-def _press(page: Any) -> tuple[float, float] | str:
-    """One press of E-STOP on the running session: press → the frame showing it sent and
-    press → the frame showing the confirmation [ms], as the page measures them from the
+def _press(page: Any) -> tuple[float, float, float | None, float | None] | str:
+    """One press of E-STOP on the running session: press → the frame showing it sent,
+    press → the frame showing the confirmation, press → the heartbeat worker's first answer
+    saying the loop has stopped, press → the page's thread having that answer [ms] (the last
+    two None when the live socket's state came first), as the page measures them from the
     click event's timestamp (``window.exoStats``, web/screens/live.js); or, when the loop
     latched a fault by itself before the press took effect, what the page says of it."""
     wait_page(page, f"() => ['running', 'faulted'].includes({STATE})", ESTOP_TIMEOUT,
@@ -214,11 +218,13 @@ def _press(page: Any) -> tuple[float, float] | str:
     pressed = f"window.exoStats.estopPressedAt !== {json.dumps(before)}"
     wait_page(page, f"() => ({pressed} && window.exoStats.estopConfirmedFrameMs !== null) "
                     f"|| {STATE} === 'faulted'", ESTOP_TIMEOUT, "the E-STOP confirmed")
-    sent, confirmed = page.evaluate("() => [window.exoStats.estopSentFrameMs, "
-                                    "window.exoStats.estopConfirmedFrameMs]")
+    sent, confirmed, answered, seen = page.evaluate(
+        "() => [window.exoStats.estopSentFrameMs, window.exoStats.estopConfirmedFrameMs, "
+        "window.exoStats.estopAnsweredMs, window.exoStats.estopAnswerSeenMs]")
     if sent is None or confirmed is None:
         return str(_page_shows(page)["alarm"])
-    return float(sent), float(confirmed)
+    return (float(sent), float(confirmed), None if answered is None else float(answered),
+            None if seen is None else float(seen))
 
 
 def _figures(ms: list[float]) -> dict[str, float]:
@@ -247,6 +253,8 @@ def estop_trials(page: Any, trials: int, sessions: BenchSessions, url: str) -> d
     cannot finish ends the presses (``failures``)."""
     sent: list[float] = []
     confirmed: list[float] = []
+    answered: list[float] = []
+    answer_seen: list[float] = []
     faults: list[str] = []
     failures: list[str] = []
     while len(sent) < trials and len(faults) <= MAX_FAULTS:
@@ -257,6 +265,9 @@ def estop_trials(page: Any, trials: int, sessions: BenchSessions, url: str) -> d
             else:
                 sent.append(got[0])
                 confirmed.append(got[1])
+                if got[2] is not None and got[3] is not None:
+                    answered.append(got[2])
+                    answer_seen.append(got[3])
             if not _replaced(page, sessions, url, faults):
                 _start_again(page)
         except SessionsEndedError as exc:
@@ -273,6 +284,10 @@ def estop_trials(page: Any, trials: int, sessions: BenchSessions, url: str) -> d
             break
     return {"trials": len(sent), "press_to_sent_frame_ms": _figures(sent),
             "press_to_confirmed_frame_ms": _figures(confirmed),
+            # where the confirmation's time goes: the server and the loop (the worker's
+            # answer), the page's thread (the answer handed over), then the frame
+            "press_to_loop_answer_ms": _figures(answered),
+            "press_to_answer_on_page_ms": _figures(answer_seen),
             "faults_between_presses": faults, "failures": failures}
 
 

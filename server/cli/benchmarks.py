@@ -91,6 +91,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
             text += (f"E-STOP on the page ({e['trials']} presses): press to the frame showing it "
                      f"sent p50 {sent['p50']:.0f} ms p99 {sent['p99']:.0f} ms; to the frame "
                      f"showing it confirmed p50 {seen['p50']:.0f} ms p99 {seen['p99']:.0f} ms\n")
+            ans, on_page = e["press_to_loop_answer_ms"], e["press_to_answer_on_page_ms"]
+            text += (f"  of which press to the loop's answer p50 {ans['p50']:.0f} ms p99 "
+                     f"{ans['p99']:.0f} ms, to the page's thread having it p50 "
+                     f"{on_page['p50']:.0f} ms p99 {on_page['p99']:.0f} ms\n")
     else:
         duration = 60.0 if args.duration is None else args.duration
         check_range("--duration", duration, 0.5, 3600.0, "s")

@@ -21,6 +21,8 @@ import { adjustedText } from "../adjust-text.js";
 import { sessionNumbersOf } from "../components/session-number.js";
 import { doseCountText } from "../components/report-text.js";
 
+// [ms] the charts wait at most after an E-STOP press for the loop's confirmation.
+const ESTOP_CHART_HOLD_MS = 1000;
 const ESTOP_TEXT = {
   ready: "E-STOP (Esc)", sent: "E-STOP sent", stopped: "Stopped",
   // The stop's state words (format.js stopStateWords, which the stop panel reads too).
@@ -146,6 +148,8 @@ export async function render(root, { id }) {
     estop.dataset.estop = phase;
     estop.textContent = ESTOP_TEXT[phase];
     const st = window.exoStats;
+    // Confirmed (or back to ready): the charts paint again (see pressEstop).
+    if (phase !== "sent") charts.hold(0);
     if (st.estopPressedAt !== null && st.estopPressedAt !== undefined && (phase === "sent" || phase === "held" || phase === "off")) {
       const key = phase === "sent" ? "estopSentFrameMs" : "estopConfirmedFrameMs";
       // The time the frame that paints it runs its scripts (its own time stamp can be older:
@@ -248,6 +252,11 @@ export async function render(root, { id }) {
     const st = window.exoStats;
     st.estopPressedAt = ev.timeStamp;
     st.estopShownAfterMs = null; st.estopSentFrameMs = null; st.estopConfirmedFrameMs = null;
+    st.estopAnsweredMs = null; st.estopAnswerSeenMs = null;
+    // Until the loop confirms the stop (a second at most) the charts do not repaint: a
+    // repaint holds this thread for tens of ms on a machine without a GPU, and the
+    // confirmation waits behind it. The samples keep coming in.
+    charts.hold(ESTOP_CHART_HOLD_MS);
     showEstop("sent");
   };
   start.addEventListener("click", () => send("start"));
@@ -298,7 +307,15 @@ export async function render(root, { id }) {
   const ws = new WebSocket(liveSocketUrl(id));
   // The heartbeat's answers after a press confirm the stop on the button as soon as the
   // loop has it (the state line waits for the live socket, behind its queued samples).
-  const loopState = (value) => { if (value === "estopped" && estop.dataset.estop === "sent") showEstop(confirmedEstop()); };
+  // When the answer reached the worker and this thread are kept for `exoconsole bench live`.
+  const loopState = (value, at) => {
+    const st = window.exoStats;
+    if (value === "estopped" && st.estopPressedAt !== null && st.estopAnsweredMs === null) {
+      st.estopAnsweredMs = at - (performance.timeOrigin + st.estopPressedAt);
+      st.estopAnswerSeenMs = performance.now() - st.estopPressedAt;
+    }
+    if (value === "estopped" && estop.dataset.estop === "sent") showEstop(confirmedEstop());
+  };
   const takenOver = (reason) => {
     controlling = false;
     banner.show(`Another page took it over${reason ? ` (${reason})` : ""}. This page sends no heartbeat and has no controls but E-STOP.`);
@@ -329,7 +346,7 @@ export async function render(root, { id }) {
     }
     showControls();
   };
-  Object.assign(window.exoStats, { estopPressedAt: null, estopShownAfterMs: null, estopSentFrameMs: null, estopConfirmedFrameMs: null });
+  Object.assign(window.exoStats, { estopPressedAt: null, estopShownAfterMs: null, estopSentFrameMs: null, estopConfirmedFrameMs: null, estopAnsweredMs: null, estopAnswerSeenMs: null });
   setState(state.textContent);
   redraw();
   // The session's whole alarm history, each line stamped with its own session time (the

@@ -117,8 +117,30 @@ test("an E-STOP beats at once, and only answers to beats sent after it count for
   loopState = "estopped";
   await settle();
   await pass(100);
-  assert.equal(posts.length, 4, "and two soon after");
+  assert.equal(posts.length, 7, "and five more within 100 ms (15, 30, 50, 75, 100)");
+  await pass(100);
+  assert.equal(posts.length, 9, "then the kick at 150 ms and the regular beat at 200 ms");
   assert.ok(posted.slice(1).every((m) => m.afterEstop && m.state === "estopped"));
+  assert.ok(posted.every((m) => Number.isFinite(m.at)), "each answer says when the worker had it");
+});
+
+test("the socket's answer to the E-STOP is the loop's state, for the latest press only", async () => {
+  answers = [200];
+  start(10);
+  await settle();
+  const [socket] = FakeSocket.made;
+  posted.length = 0;
+  // an answer that came before any press (none is sent, but one could be late) counts for none
+  socket.onmessage({ data: "running" });
+  assert.deepEqual(posted.map((m) => [m.state, m.afterEstop]), [["running", false]]);
+  worker({ data: { estop: true } });
+  socket.onmessage({ data: "estopped" });
+  const last = posted.at(-1);
+  assert.deepEqual([last.ok, last.status, last.state, last.afterEstop], [true, 200, "estopped", true]);
+  // a binary frame is not an answer
+  const before = posted.length;
+  socket.onmessage({ data: new ArrayBuffer(1) });
+  assert.equal(posted.length, before);
 });
 
 test("an E-STOP after the session's end posts nothing", async () => {

@@ -403,5 +403,6 @@ class EventOut(BaseModel):
 class CommandOut(BaseModel):
     id: int
     command: str
-    state: str | None
+    state: str | None = Field(description="the loop's own state when the command was answered "
+                              "(the live socket's state follows the samples, behind it)")
     status: str

@@ -14,7 +14,11 @@ it like ``POST …/estop``). The page sends its E-STOP both here, from the worke
 ``POST …/estop`` from its own thread: the press must not wait for a busy main thread or a
 request queued behind others in the server's thread pool.
 
-Replies: none (the client learns that the session ended from the close, code 1000).
+Replies: to ``estop`` only, one text message, the loop's own state (its status block) as
+soon as it is ``estopped`` (a fault latched before is superseded by the e-stop), or as it is
+``ESTOP_CONFIRM_S`` later: the page confirms the stop on its button from it, with no request
+of its own to wait for (the client learns that the session ended from the close, code
+1000).
 Refusal as for the live socket: accepted and closed at once with 1008.
 
 The controlling page: the socket's ``?page=`` is the page's own id (see routers/live.py). A
@@ -35,13 +39,17 @@ from exocore.runtime.states import Command
 from server.app.access import accept_session_socket, other_station_refusal
 from server.app.console import Console
 from server.app.routers.live import OTHER_STATION, refused_id
-from server.app.services.live_sessions import NotControllerError, SessionEndedError
+from server.app.services.live_sessions import LiveSession, NotControllerError, SessionEndedError
 
 router = APIRouter(tags=["live"])
 #: The one message besides a beat: the page's E-STOP, sent here too (see the module doc).
 ESTOP = "estop"
 #: [s] how often an idle socket checks that its session still runs.
 ENDED_CHECK = 0.5
+#: [s] how long the answer to ``estop`` waits for the loop to latch it, and how often it
+#: looks (the loop takes it within a period or two).
+ESTOP_CONFIRM_S = 1.0
+ESTOP_CONFIRM_POLL_S = 0.002
 #: The close code for a beat from a page that does not control the session (4000-4999 are
 #: the application's; 409 as the REST answer).
 NOT_CONTROLLER = 4409
@@ -60,6 +68,7 @@ async def heartbeat(ws: WebSocket, session_id: int) -> None:
         await ws.close(OTHER_STATION, elsewhere[:120])
         return
     page = ws.query_params.get("page") or None
+    confirming: set[asyncio.Task[None]] = set()  # the answers to ``estop`` under way
     with contextlib.suppress(WebSocketDisconnect, RuntimeError):
         while True:
             session = console.sessions.get(session_id)
@@ -76,6 +85,10 @@ async def heartbeat(ws: WebSocket, session_id: int) -> None:
                 # of a latched session changes nothing).
                 with contextlib.suppress(BrokenPipeError, OSError):
                     session.command(Command.ESTOP)
+                # One answer under way at a time: a burst of presses gets one answer.
+                confirming = {task for task in confirming if not task.done()}
+                if not confirming:
+                    confirming.add(asyncio.create_task(_confirm_estop(ws, session)))
                 assert who is not None
                 await run_in_threadpool(_record_estop, console, session_id, who.user_id,
                                         session.last_t)
@@ -87,6 +100,19 @@ async def heartbeat(ws: WebSocket, session_id: int) -> None:
                     return
                 except SessionEndedError:
                     continue  # the loop has ended: the next turn closes with 1000
+
+
+async def _confirm_estop(ws: WebSocket, session: LiveSession) -> None:
+    """Answer an ``estop`` with the loop's state once it has latched the stop (or as it is
+    after ESTOP_CONFIRM_S); a socket closed meanwhile gets nothing."""
+    loop = asyncio.get_running_loop()
+    until = loop.time() + ESTOP_CONFIRM_S
+    state = session.loop_state.value
+    while state != "estopped" and loop.time() < until:
+        await asyncio.sleep(ESTOP_CONFIRM_POLL_S)
+        state = session.loop_state.value
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError, OSError):
+        await ws.send_text(state)
 
 
 def _record_estop(console: Console, session_id: int, user_id: int, t: float) -> None:

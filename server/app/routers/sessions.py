@@ -269,7 +269,9 @@ def _command(session_id: int, command: Command, who: Principal, console: Console
                                    t=live.last_t, user_id=who.user_id)
         if command.value in AUDITED_COMMANDS:
             console.storage.accounts.audit(who.user_id, command.value, "session", session_id)
-    return CommandOut(id=session_id, command=command.value, state=live.state.value,
+    # The loop's own state (its status block), not the drained samples' behind it: the
+    # answer to a heartbeat after an E-STOP is what confirms the stop on the page.
+    return CommandOut(id=session_id, command=command.value, state=live.loop_state.value,
                       status=live.final_status or live.state.value)
 
 

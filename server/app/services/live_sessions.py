@@ -567,6 +567,12 @@ class LiveSession:
             return self.process.state
         return self.state
 
+    @property
+    def loop_state(self) -> SessionState:
+        """The loop's own state now (its status block), ahead of :attr:`state`, which
+        follows the drained samples: what a command's answer says."""
+        return self._loop_state()
+
     def _refused(self, command: Command, reason: str) -> None:
         """A refusal recorded and told to the viewers, as it happens."""
         self.storage.events.add(self.session_id, "command_refused",

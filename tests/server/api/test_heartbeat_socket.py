@@ -56,8 +56,10 @@ def test_the_heartbeat_socket_alone_keeps_a_session_running_and_its_silence_stop
                     assert time.monotonic() < deadline, row
                     time.sleep(0.2)
                 assert (live.get("fault") or row.get("fault")) == "heartbeat"
-                # the page's E-STOP on the same socket: straight to the loop, then recorded
+                # the page's E-STOP on the same socket: straight to the loop, then recorded;
+                # the socket answers with the loop's state once the loop has it
                 ws.send("estop")
+                assert ws.recv(timeout=10) == "estopped"
                 deadline = time.monotonic() + 20.0
                 while (api.get(f"/api/v1/sessions/{sid}").json().get("live") or {}).get(
                         "state") != "estopped":
