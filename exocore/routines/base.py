@@ -113,6 +113,16 @@ def _fourier_eval(x: np.ndarray, c0: np.ndarray, a: np.ndarray, b: np.ndarray, o
             out[j, 2, i] = f2
 
 
+def smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s(x) = 10x³ − 15x⁴ + 6x⁵ on [0, 1] (x clamped to it), with s'(x) and s''(x): the
+    minimum-jerk weight, 0 → 1 with zero slope and curvature at both ends (C²)."""
+    x = np.clip(x, 0.0, 1.0)
+    s = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+    s1 = 30.0 * x * x * (1.0 - x) ** 2
+    s2 = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x)
+    return s, s1, s2
+
+
 def quintic(t: np.ndarray, duration: float, start: np.ndarray, end: np.ndarray) -> np.ndarray:
     """Quintic transition matching position, velocity and acceleration at both ends.
 

@@ -60,7 +60,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from exocore.controllers.base import AUX_FORCE_REF, AUX_FORCE_REF_RATE, N_AUX
-from exocore.routines.base import FourierSeries, evaluate_series
+from exocore.routines.base import FourierSeries, evaluate_series, smoothstep
 from exocore.validation import ConfigError, check_choice, check_range
 
 TWO_PI = 2.0 * math.pi
@@ -110,12 +110,6 @@ def moment_series(knots: tuple[tuple[float, float], ...], harmonics: int = HARMO
     )
 
 
-def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """s(x) = 10x³ − 15x⁴ + 6x⁵ on [0, 1] (clamped) and s'(x)."""
-    x = np.clip(x, 0.0, 1.0)
-    return x**3 * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) ** 2
-
-
 @dataclass(frozen=True, slots=True)
 class GaitInteractionProfile:
     """Periodic interaction-torque reference over the gait cycle (see the module docstring)."""
@@ -142,7 +136,7 @@ class GaitInteractionProfile:
         pdot = TWO_PI / self.period  # [rad/s]
         values = evaluate_series(self._series, self.phase + pdot * t)
         if self.ramp_time > 0.0:
-            r, r1 = _smoothstep(t / self.ramp_time)
+            r, r1, _ = smoothstep(t / self.ramp_time)
             r1 = r1 / self.ramp_time
         else:
             r, r1 = np.ones_like(t), np.zeros_like(t)

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from exocore.routines.base import REF_WIDTH, FourierSeries, evaluate_series
+from exocore.routines.base import REF_WIDTH, FourierSeries, evaluate_series, smoothstep
 from exocore.validation import check_range
 
 HARMONICS = 12
@@ -89,15 +89,6 @@ def gait_series() -> tuple[FourierSeries, FourierSeries]:
     return periodic_projection(HIP_TERMS), periodic_projection(KNEE_TERMS)
 
 
-def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """s(x) = 10x³ − 15x⁴ + 6x⁵ on [0, 1] (clamped), with s' and s''."""
-    x = np.clip(x, 0.0, 1.0)
-    s = x**3 * (10 - 15 * x + 6 * x * x)
-    s1 = 30 * x * x * (1 - x) ** 2
-    s2 = 60 * x * (1 - x) * (1 - 2 * x)
-    return s, s1, s2
-
-
 @dataclass(frozen=True, slots=True)
 class GaitTrajectory:
     """Gait cycles for one leg of the hip–knee exoskeleton."""
@@ -125,7 +116,7 @@ class GaitTrajectory:
         if self.ramp_time <= 0.0:
             one = np.ones_like(t)
             return self.amplitude * one, 0.0 * one, 0.0 * one
-        s, s1, s2 = _smoothstep(t / self.ramp_time)
+        s, s1, s2 = smoothstep(t / self.ramp_time)
         k = self.amplitude
         return k * s, k * s1 / self.ramp_time, k * s2 / self.ramp_time**2
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from exocore.routines.acl import AclStraightLegExtension
-from exocore.routines.base import REF_WIDTH, MappedRoutine, Routine
+from exocore.routines.base import REF_WIDTH, MappedRoutine, Routine, smoothstep
 from exocore.routines.gait import GaitTrajectory
 from exocore.validation import ConfigError, check_range
 
@@ -71,14 +71,6 @@ def blend_time(before: Routine, after: Routine) -> float:
     gait's quarter cycle is its stance's first half)."""
     lengths = [x for x in (cycle_length(before), cycle_length(after)) if x is not None]
     return min(MAX_BLEND, 0.25 * min(lengths)) if lengths else MAX_BLEND
-
-
-def _weight(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """w(s) = 10s³ − 15s⁴ + 6s⁵ on [0, 1] and its first two derivatives in s."""
-    w = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
-    w1 = 30.0 * s * s * (1.0 - s) ** 2
-    w2 = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s)
-    return w, w1, w2
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,7 +113,7 @@ class SplicedRoutine:
             tm = t[mixed]
             b = self.before.evaluate(tm)
             a = self.after.evaluate(tm - self.at + self.skip)
-            w, w1, w2 = _weight((tm - self.at) / self.blend)
+            w, w1, w2 = smoothstep((tm - self.at) / self.blend)
             w1, w2 = w1 / self.blend, w2 / self.blend**2
             w, w1, w2 = w[:, None], w1[:, None], w2[:, None]
             d = a - b
