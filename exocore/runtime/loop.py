@@ -159,6 +159,11 @@ PACES = ("realtime", "fast")
 #: [rad/s] a start is refused while a joint moves faster than this (a falling or swinging
 #: leg; the encoder's flicker at rest stays well below it).
 START_MAX_SPEED = 0.5
+#: [s] how long every joint must have stayed below START_MAX_SPEED, torque off, before a
+#: start is taken: a swinging leg passes through zero speed at each turning point, where
+#: one reading alone calls it still (a start there met the swing's full speed a few
+#: milliseconds later: an overspeed stop).
+START_STILL_TIME = 0.3
 
 #: [rad] how far outside its ROM a joint may rest and still start (see _start_refusal).
 START_TOLERANCE = math.radians(5.0)
@@ -372,6 +377,9 @@ class ControlLoop:
         self._tau_prev_at = state_at(S_TAU_PREV, 2, 0)
         self.k = 0  # period index
         self.torque_on = False
+        # [s], [rad/s] loop time and speed of the last period, torque off, that a joint
+        # moved faster than START_MAX_SPEED (see _start_refusal)
+        self._moved_at, self._moved_speed = -math.inf, 0.0
         self.refusals: list[tuple[Command, str]] = []
         # Each refusal as it happens: to the parent (``refusal_log``, set by the loop's
         # process), or to a bilateral loop that speaks for both legs (``on_refusal``).
@@ -682,6 +690,10 @@ class ControlLoop:
         if speed > START_MAX_SPEED:
             return (f"the leg is moving ({speed:.2f} rad/s): wait until it is still, then "
                     "start")
+        ago = self.k * self.period - self._moved_at
+        if ago < START_STILL_TIME:
+            return (f"the leg is moving (it swung at {self._moved_speed:.2f} rad/s "
+                    f"{ago:.2f} s ago): wait until it is still, then start")
         # An unpowered leg may rest against a hard stop just past the ROM end: the lead-in
         # brings it inward (the supervisor allows only inward torque there). Further out,
         # the reading or the set-up is wrong.
@@ -840,6 +852,10 @@ class ControlLoop:
                 self.q[:] = self.y  # the controller sees the reading; speeds are estimated
             else:
                 self.q[:] = self.y
+            if not self.torque_on:
+                fastest = max(abs(self.qd[0]), abs(self.qd[1]))
+                if fastest > START_MAX_SPEED:
+                    self._moved_at, self._moved_speed = t, float(fastest)
         active = self.state in ACTIVE and self.stop_seq.phase == STOP_NONE
         if active:
             self._reference(t)

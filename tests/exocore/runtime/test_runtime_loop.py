@@ -13,7 +13,15 @@ from exocore.bridges.base import BridgeCapabilities
 from exocore.bridges.simulated import SimulatorBridge
 from exocore.clock import ManualClock
 from exocore.runtime.channels import ESTOP_HELD, ESTOP_OFF, ESTOP_SEEN
-from exocore.runtime.loop import STOP_HOLD, STOP_OFF, STOP_RELEASE, ControlLoop, LoopConfig
+from exocore.runtime.loop import (
+    START_MAX_SPEED,
+    START_STILL_TIME,
+    STOP_HOLD,
+    STOP_OFF,
+    STOP_RELEASE,
+    ControlLoop,
+    LoopConfig,
+)
 from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig, build_parts
 from exocore.runtime.states import STATES, Fault, SessionState
 from exocore.session import Patient
@@ -105,6 +113,28 @@ def test_illegal_commands_are_refused_with_their_reason_and_change_nothing() -> 
     reasons = dict(r.outcome.refusals)
     assert "pause" in reasons and "acknowledge" in reasons
     assert "already" in reasons["start"]
+    assert r.outcome.state is SessionState.FINISHED
+
+
+def test_a_start_waits_until_the_leg_has_been_still_not_only_slow_for_a_moment() -> None:
+    """An unpowered leg left at its start pose falls onto its stops (faster than
+    START_MAX_SPEED for a quarter of a second here), then slows. A start while it is slow
+    but had swung within START_STILL_TIME is refused, saying how fast and how long ago; a
+    start once it has been still that long is taken."""
+    probe = run([], sim={"settle": False}, max_periods=1000, session=session(duration=2.0))
+    speed = np.abs(probe.samples["qd"]).max(axis=1)
+    t = probe.samples["t"]
+    last_fast = float(t[speed > START_MAX_SPEED].max())
+    soon = last_fast + 0.5 * START_STILL_TIME  # [s] slow now, fast a moment ago
+    assert speed[t >= soon][0] < START_MAX_SPEED
+    later = last_fast + START_STILL_TIME + 0.2
+    r = run([(soon, "start"), (later, "start")], sim={"settle": False},
+            session=session(duration=2.0))
+    reasons = [why for command, why in r.outcome.refusals if command == "start"]
+    assert len(reasons) == 1 and "swung at" in reasons[0] and "s ago" in reasons[0], reasons
+    s = r.samples
+    started = s["t"][s["state"] == SessionState.LEAD_IN.code]
+    assert started.size and started.min() >= later
     assert r.outcome.state is SessionState.FINISHED
 
 
