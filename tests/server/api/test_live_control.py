@@ -35,6 +35,7 @@ PATIENT = {"code": "CTL-1", "sex": "female", "height_m": 1.70, "mass_kg": 65.0,
 PAGE_A, PAGE_B = "page-a-0123456789", "page-b-0123456789"
 #: [s] plant time the injected encoder freeze begins.
 FREEZE_AT = 4.0
+FREEZE_FOR = 2.0  # [s]
 
 
 class Beating:
@@ -183,7 +184,7 @@ def test_one_page_controls_others_are_refused_until_they_take_over(tmp_path: Pat
 
 def test_a_fault_is_stamped_when_it_latched_and_a_restart_counts_afresh(
         tmp_path: Path) -> None:
-    freeze = {"kind": "encoder_freeze", "start": FREEZE_AT, "duration": 2.0}
+    freeze = {"kind": "encoder_freeze", "start": FREEZE_AT, "duration": FREEZE_FOR}
     with live_server(tmp_path / "data") as server:
         auth = {"Authorization": f"Bearer {server.admin_token()}"}
         with httpx.Client(base_url=server.url, headers=auth, timeout=120.0) as api, \
@@ -202,7 +203,7 @@ def test_a_fault_is_stamped_when_it_latched_and_a_restart_counts_afresh(
             assert stopped["fault"] == "sensor_stuck", stopped
             # Stamped when it latched (the freeze plus the check's own window),
             # not when it was read.
-            assert FREEZE_AT <= stopped["fault_t"] <= FREEZE_AT + 2.0, stopped
+            assert FREEZE_AT <= stopped["fault_t"] <= FREEZE_AT + FREEZE_FOR, stopped
             assert stopped["fault_joint"] in ("knee", "ankle"), stopped
             time.sleep(1.0)
             later = live(api, sid)
@@ -225,7 +226,11 @@ def test_a_fault_is_stamped_when_it_latched_and_a_restart_counts_afresh(
             assert "acknowledge it first" in refused.json()["detail"]
             assert command(api, sid, "acknowledge", PAGE_A).status_code == 200
             wait_live(api, sid, "idle", lambda s: s["state"] == "idle")
-            # Started again (the freeze is over): the routine runs from its start.
+            # Started again once the freeze is over: a start just before its end met the
+            # reading's jump back to the true angle (an overspeed stop, rightly).
+            wait_live(api, sid, "past the freeze",
+                      lambda s: s["t"] > FREEZE_AT + FREEZE_FOR + 0.5, 30.0)
+            # The routine runs from its start.
             # The loop may refuse the start while the unpowered leg still swings or
             # rests out of range: that refusal is recorded in words, and a later
             # start is taken.
