@@ -15,9 +15,13 @@ Decisions:
 
 * ACL (the knee–ankle device) takes (shank, foot) as its (calf, foot) links and the knee and
   ankle ROM; gait takes (thigh, shank) and the hip and knee ROM (:data:`ROUTINE_JOINTS`,
-  :data:`ROUTINE_LINKS`). The core needs both joints of a pair, so a pair with one side
-  missing is taken as missing, and falls back to the core's default (lengths from height by
-  de Leva, ROM the device's).
+  :data:`ROUTINE_LINKS`). The core takes the two links as a pair, so a pair of lengths with
+  one side missing is taken as missing and falls back to the core's default (both from the
+  height by de Leva: two lengths of one body, not one measured and one estimated).
+* A joint's measured ROM always applies, also when the device's other joint has none: that
+  one takes the device's own ROM. (Dropping the pair would run a gait session on the
+  device's knee ROM 0–110° for a patient whose knee was measured at 5–95° while the hip was
+  not: past what the patient can do, with the patient page showing 5–95°.)
 * A torque cap above the actuator's is not an error of the profile (the profile does not
   know the device): the stricter of the two applies.
 """
@@ -31,6 +35,7 @@ from typing import Any, Literal
 
 from exocore.anthropometry import BodyMeasurements
 from exocore.config import check_fields, param
+from exocore.session.config import ROUTINE_DEVICES
 from exocore.validation import ConfigError
 
 Joint = Literal["hip", "knee", "ankle"]
@@ -128,13 +133,16 @@ class PatientProfile:
         """The session's ``patient`` document (:class:`~exocore.session.config.Patient`) for
         ``routine``'s device."""
         links = [getattr(self, name) for name in ROUTINE_LINKS[routine]]
-        roms = [self.rom(j) for j in ROUTINE_JOINTS[routine]]
-        both_rom = all(r is not None for r in roms)
+        device = ROUTINE_DEVICES[routine].joints
+        measured = [self.rom(j) for j in ROUTINE_JOINTS[routine]]
+        roms = [m if m is not None else (d.rom_min, d.rom_max)
+                for m, d in zip(measured, device, strict=True)]
+        any_rom = any(m is not None for m in measured)
         return {
             "body_mass": self.body_mass, "height": self.height, "sex": self.sex,
             "link_lengths": (links[0], links[1]) if all(v is not None for v in links) else None,
-            "rom_min": (roms[0][0], roms[1][0]) if both_rom else None,  # type: ignore[index]
-            "rom_max": (roms[0][1], roms[1][1]) if both_rom else None,  # type: ignore[index]
+            "rom_min": (roms[0][0], roms[1][0]) if any_rom else None,
+            "rom_max": (roms[0][1], roms[1][1]) if any_rom else None,
         }
 
     def torque_cap(self, routine: str, actuator: Sequence[float]) -> _PAIR | None:

@@ -488,8 +488,10 @@ def _leg_motion(config: SessionConfig, device: DeviceSpec, leg: str) -> _LegMoti
                 raise
             raise ConfigError("patient.link_lengths",
                               f"{err} (estimated from the patient's height "
-                              f"{config.patient.height:.2f} m; measure the limbs and set "
-                              "patient.link_lengths)") from err
+                              f"{config.patient.height:.2f} m; measure the "
+                              f"{' and '.join(link.name for link in device.links)} and enter "
+                              "them in the patient's profile, or patient.link_lengths in a "
+                              "script)") from err
         # The patient's ROM is one per joint (Patient.rom_min/rom_max), the same for both
         # legs; each leg's routine is checked against it.
         rom_low, rom_high = _effective_rom(device, config.patient, config.rom_margin)

@@ -9,8 +9,9 @@ import pytest
 
 from exocore.runtime.session_runtime import OneLegDeviceError
 from exocore.service import SessionRequest, leg_names, plan_runtime
-from exocore.session import ROUTINE_DEVICES
-from exocore.session.patient import DEFAULT_PROFILE, PatientProfile
+from exocore.session import ROUTINE_DEVICES, Patient, SessionConfig
+from exocore.session.patient import DEFAULT_PROFILE, ROUTINE_JOINTS, PatientProfile
+from exocore.session.plan import build_session
 from exocore.validation import ConfigError
 
 STORED = {"mass_kg": 82.0, "height_m": 1.83, "sex": "female", "affected_side": "both",
@@ -37,11 +38,31 @@ def test_a_stored_profile_is_read_into_si_and_its_clinical_only_fields_left_out(
     assert PatientProfile.from_document({}) == DEFAULT_PROFILE
 
 
-def test_a_pair_with_one_side_missing_falls_back_to_the_core_default() -> None:
-    p = PatientProfile.from_document({"thigh_m": 0.45, "rom": {"knee": {"min_deg": 0.0,
-                                                                        "max_deg": 90.0}}})
+def test_lengths_with_one_side_missing_fall_back_to_the_core_default() -> None:
+    p = PatientProfile.from_document({"thigh_m": 0.45})
     assert p.session_patient("gait")["link_lengths"] is None  # no shank
-    assert p.session_patient("acl")["rom_min"] is None  # no ankle ROM
+    assert p.session_patient("acl")["rom_min"] is None  # no ROM measured at all
+
+
+@pytest.mark.parametrize("routine", ["acl", "gait"])
+def test_a_measured_joint_rom_applies_when_the_devices_other_joint_has_none(
+        routine: str) -> None:
+    """The knee measured 5–95°, the hip and ankle not: every session of either device runs
+    the knee inside 5–95°, the other joint inside the device's own ROM."""
+    p = PatientProfile.from_document({"rom": {"knee": {"min_deg": 5.0, "max_deg": 95.0}}})
+    doc = p.session_patient(routine)
+    knee = ROUTINE_JOINTS[routine].index("knee")
+    other = ROUTINE_DEVICES[routine].joints[1 - knee]
+    assert (doc["rom_min"][knee], doc["rom_max"][knee]) == pytest.approx(
+        (math.radians(5.0), math.radians(95.0)))
+    assert (doc["rom_min"][1 - knee], doc["rom_max"][1 - knee]) == (other.rom_min,
+                                                                   other.rom_max)
+    # the plan's effective ROM: the knee's usable range inside 5–95° less the margin
+    config = SessionConfig(routine=routine, patient=Patient(**doc))  # type: ignore[arg-type]
+    leg = build_session(config).legs[0]
+    usable = ROUTINE_DEVICES[routine].joints[knee].model_rom(
+        math.radians(5.0) + config.rom_margin, math.radians(95.0) - config.rom_margin)
+    assert (leg.rom_low[knee], leg.rom_high[knee]) == pytest.approx(usable)
 
 
 @pytest.mark.parametrize(("doc", "field", "words"), [
