@@ -79,9 +79,19 @@ export function progressSeries(items) {
     const v = Object.values(s.joints || {}).map((j) => j[key]).filter((y) => y !== null && y !== undefined);
     return v.length ? v.reduce((a, b) => a + b, 0) / v.length : null;
   };
+  // Each joint (of each leg) its own tracking RMS: a mean over joints would hide one that
+  // got worse behind another that got better (an ankle's 0.45° against a knee's 0.05°).
+  const names = [];
+  for (const s of items) for (const name of Object.keys(s.joints || {})) if (!names.includes(name)) names.push(name);
+  const rmsJoints = names.map((name) => {
+    const any = items.map((s) => (s.joints || {})[name]).find(Boolean);
+    return { name, joint: any.joint ?? name, leg: any.leg ?? null,
+      values: items.map((s) => ((s.joints || {})[name] ? (s.joints[name].tracking_rmse_deg ?? null) : null)) };
+  });
   return {
     x: items.map(sessionNumber),
     rms: items.map((s) => mean(s, "tracking_rmse_deg")),
+    rmsJoints,
     minutes: items.map((s) => (s.duration_s ? s.duration_s / 60 : null)),
     pain: items.map((s) => s.pain_score ?? null),
     comfort: items.map((s) => s.comfort_score ?? null),
@@ -167,15 +177,17 @@ export function byOutcome(items, values) {
   };
 }
 
-/** The progress charts' data, one point per session at its number: mean tracking RMS over
- * the joints and legs [°], length [min], pain and comfort (0–10), each split by outcome
- * (byOutcome); ``labels`` maps a number to its "Session n, date". */
+/** The progress charts' data, one point per session at its number: tracking RMS per joint
+ * and leg [°] (``rmsJoints``: [{name, joint, leg, values}]; ``rms`` their mean, for the
+ * table), length [min], pain and comfort (0–10), each split by outcome (byOutcome);
+ * ``labels`` maps a number to its "Session n, date". */
 export function progressPoints(items) {
   const s = progressSeries(items);
   return {
     x: s.x,
     labels: new Map(items.map((it, i) => [sessionNumber(it, i), sessionLabel(it, i)])),
     rms: byOutcome(items, s.rms),
+    rmsJoints: s.rmsJoints.map((j) => ({ ...j, values: byOutcome(items, j.values) })),
     minutes: byOutcome(items, s.minutes),
     pain: byOutcome(items, s.pain),
     comfort: byOutcome(items, s.comfort),

@@ -245,11 +245,24 @@ export function progressCharts(progress) {
   window.exoProgressTrend = {};
   const points = progressPoints(items);
   return h("div", { class: "progress-grid", id: "progress-charts" },
-    quantityChart("rms", "Tracking RMS", "°", points, [{ label: "tracking RMS [°]", colour: RMS, values: points.rms }]),
+    quantityChart("rms", "Tracking RMS per joint", "°", points, rmsParts(points.rmsJoints)),
     quantityChart("length", "Session length", "min", points, [{ label: "length [min]", colour: DESIRED, values: points.minutes }]),
     quantityChart("scores", "Pain and comfort", "score 0–10", points, [
       { label: "pain (0–10)", colour: PAIN, values: points.pain },
       { label: "comfort (0–10)", colour: OTHER, dash: [6, 4], values: points.comfort }], [0, 10]));
+}
+
+/** The tracking RMS chart's series, one per joint and leg: a leg's joints in the leg's
+ * colour (one-leg sessions: the joints in colours of their own), the second joint dashed. */
+function rmsParts(joints) {
+  const legs = new Set(joints.map((j) => j.leg).filter(Boolean));
+  const order = [...new Set(joints.map((j) => j.joint))];
+  return joints.map((j) => ({
+    label: `${legs.size > 1 ? `${j.leg} ` : ""}${j.joint} RMS [°]`,
+    colour: legs.size > 1 ? legColour(j.leg) : [RMS, OTHER][order.indexOf(j.joint) % 2],
+    dash: order.indexOf(j.joint) % 2 ? [6, 4] : undefined,
+    values: j.values,
+  }));
 }
 
 /** The progress figures as a table, a row per session. */

@@ -159,15 +159,18 @@ def test_progress_sessions_by_number_with_whole_ticks_and_dated_labels(page: Pag
 def test_stopped_sessions_are_marked_and_left_out_of_the_trend(page: Page) -> None:
     sessions = STATE["progress"]["sessions"]
     data = page.evaluate("() => window.exoProgressTrend.rms.data")
-    mean = [np.mean([j["tracking_rmse_deg"] for j in s["joints"].values()
-                     if j["tracking_rmse_deg"] is not None]) for s in sessions]
-    trend, stopped = data[1], data[2]
-    for i, s in enumerate(sessions):
-        if s["completed"]:
-            assert trend[i] == _approx(mean[i]) and stopped[i] is None
-        else:
-            assert trend[i] is None
-    assert stopped[1] == _approx(mean[1])  # the e-stopped one, apart
+    # one series pair (trend, stopped) per joint, in the API's order: never their mean
+    names = list(sessions[0]["joints"])
+    assert len(data) == 1 + 2 * len(names)
+    for k, name in enumerate(names):
+        rms = [s["joints"][name]["tracking_rmse_deg"] for s in sessions]
+        trend, stopped = data[1 + 2 * k], data[2 + 2 * k]
+        for i, s in enumerate(sessions):
+            if s["completed"]:
+                assert trend[i] == _approx(rms[i]) and stopped[i] is None
+            else:
+                assert trend[i] is None
+        assert stopped[1] == _approx(rms[1])  # the e-stopped one, apart
     scores = page.evaluate("() => window.exoProgressTrend.scores.data")
     assert scores[1] == [PAIN[0], None, PAIN[2], None]  # pain, completed: the trend
     assert scores[2] == [None, PAIN[1], None, PAIN[3]]  # pain, stopped: marked apart

@@ -69,7 +69,8 @@ test("progressSeries: mean RMS over joints, minutes, scores", () => {
   const s = progressSeries([
     { joints: { a: { tracking_rmse_deg: 1 }, b: { tracking_rmse_deg: 3 } }, duration_s: 90, pain_score: 2 },
     { joints: { a: { tracking_rmse_deg: null } }, comfort_score: 7 }]);
-  assert.deepEqual(s, { x: [1, 2], rms: [2, null], minutes: [1.5, null], pain: [2, null], comfort: [null, 7] });
+  assert.deepEqual(s, { x: [1, 2], rms: [2, null], minutes: [1.5, null], pain: [2, null], comfort: [null, 7],
+    rmsJoints: [{ name: "a", joint: "a", leg: null, values: [1, null] }, { name: "b", joint: "b", leg: null, values: [3, null] }] });
 });
 
 test("deg and romJointsAndLegs", () => {

@@ -33,6 +33,10 @@ test("stopped, e-stopped and faulted sessions are apart from the trend", () => {
   // mean over the joints: (rms + rms + 2) / 2
   assert.deepEqual(p.rms.trend, [2, null, null, 3]);
   assert.deepEqual(p.rms.stopped, [null, 28, 10, null]);
+  // each joint its own series, split alike: the ankle's rise is not averaged away
+  assert.deepEqual(p.rmsJoints.map((j) => j.name), ["knee", "ankle"]);
+  assert.deepEqual(p.rmsJoints[0].values, { trend: [1, null, null, 2], stopped: [null, 27, 9, null] });
+  assert.deepEqual(p.rmsJoints[1].values, { trend: [3, null, null, 4], stopped: [null, 29, 11, null] });
   assert.deepEqual(p.minutes.trend, [1, null, null, 4]);
   assert.equal(p.labels.get(2), "Session 2, 2026-12-23");
 });
