@@ -104,7 +104,8 @@ def seed_demo(storage: Storage, passwords: Passwords, catalogue: Catalogue) -> N
                 legs_requested=planned.legs_requested, legs_run=planned.legs_run,
                 config=planned.runtime.to_dict(), config_hash=planned.config_hash,
                 software_version=version("exoconsole"), rate_hz=1000.0, created_at=now,
-                started_at=now, ended_at=now + planned.runtime.session.repetitions,
+                # as long as the recording: the session's length on the patient's page
+                started_at=now, ended_at=now + float(np.ptp(records[legs[0]]["t"])),
                 metrics=metrics, skipped_periods=0, pain_score=2 - k,
                 loop_health=recordings.loop_health_document(
                     # An offline simulation keeps every period: none missed or skipped.

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 
 from server.app.services.demo import DEMO_PASSWORD, DEMO_USER, PATIENTS
@@ -42,6 +43,10 @@ def test_demo_seeds_patients_sessions_and_a_login_once(tmp_path: Path) -> None:
         progress = c.get(f"/api/v1/patients/{s['patient_id']}/progress").json()
         assert progress["count"] == 2
         assert all(p["pain_score"] is not None for p in progress["sessions"])
+        # a session's length is its recording's, as the report's active time says
+        last = got[next(iter(got))]["t"]
+        assert progress["sessions"][-1]["duration_s"] == pytest.approx(
+            last[-1] - last[0], abs=0.02)
     # A second start with --demo adds nothing.
     app2 = build_app(tmp_path, demo=True)
     with TestClient(app2) as c:
