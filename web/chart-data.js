@@ -30,6 +30,15 @@ export function appendSamples(b, msg, nJoints) {
   }
 }
 
+/** [lo, hi] widened about its middle to span ``span`` at least; no data (null or
+ * non-finite ends) gives [−span/2, span/2]. */
+export function spanAtLeast(lo, hi, span) {
+  if (!Number.isFinite(lo) || !Number.isFinite(hi)) return [-span / 2, span / 2];
+  if (hi - lo >= span) return [lo, hi];
+  const mid = (lo + hi) / 2;
+  return [mid - span / 2, mid + span / 2];
+}
+
 /** Drop a buffer's samples older than ``windowS`` before its newest, and any beyond
  * ``maxPoints``; the number dropped. */
 export function trimBuffer(b, windowS, maxPoints) {

@@ -4,7 +4,7 @@ import { h } from "./dom.js";
 import {
   alignLegs, appendSamples, chartSize, columns, completed, deg, desiredColour, legBuffer, legColour, legendMarker, overlayNearest, progressPoints,
   progressSeries, romJointsAndLegs,
-  SESSION_STEPS, sessionLabel, sessionNumber, sessionTicks, trimBuffer,
+  SESSION_STEPS, spanAtLeast, sessionLabel, sessionNumber, sessionTicks, trimBuffer,
 } from "./chart-data.js";
 
 // Colours with at least 3:1 contrast on white (WCAG 2.1 non-text contrast). Blue and
@@ -15,6 +15,8 @@ const DESIRED = "#1a7f37";
 const PAIN = "#8b1e5b";
 const OTHER = "#7a3fa0";
 const WINDOW_S = 10;
+// The least span of the live charts' axes: angle [°], tracking error [°], torque [N·m].
+const LIVE_SPANS = Object.freeze({ angle: 10, error: 1, torque: 2 });
 const MAX_POINTS = 3000;
 
 // Paint statistics for the tests and `exoconsole bench live` (read-only for the page).
@@ -33,15 +35,18 @@ const size = (el) => chartSize(el.clientWidth);
 
 /** A chart of series over time. A series with ``scale: "right"`` is drawn against an axis
  * of its own on the right (another quantity: its own unit and ticks). */
-function makePlot(container, title, series, data) {
+function makePlot(container, title, series, data, axis = {}) {
   const right = series.find((s) => s.scale === "right");
   // space: the least room [px] between ticks; uPlot's 30 leaves a 150 px chart's small
   // range (a torque of a few N·m) one tick.
-  const axes = [{ label: "t [s]" }, { label: series[0].unit || "", scale: "y", space: 18 }];
-  if (right) axes.push({ label: right.unit, scale: "right", side: 1, space: 18, grid: { show: false } });
+  const axes = [{ label: "t [s]" }, { label: axis.y || series[0].unit || "", scale: "y", space: 18 }];
+  if (right) axes.push({ label: axis.right || right.unit, scale: "right", side: 1, space: 18, grid: { show: false } });
+  // A scale spans at least its ``spans`` entry: a leg held still (paused) would otherwise
+  // fill the chart with its sensor's noise, which reads as a tremor.
+  const scale = (key) => (axis.spans && axis.spans[key] ? { range: (u, lo, hi) => uPlot.rangeNum(...spanAtLeast(lo, hi, axis.spans[key]), 0.1, true) } : {});
   const plot = new uPlot({
     title, ...size(container),
-    scales: { x: { time: false }, y: {}, ...(right ? { right: {} } : {}) },
+    scales: { x: { time: false }, y: scale("y"), ...(right ? { right: scale("right") } : {}) },
     axes,
     series: [{ label: "t [s]" }, ...series.map((s) => ({ label: s.label, stroke: s.stroke, width: s.dash ? 1.5 : 2, dash: s.dash, scale: s.scale || "y" }))],
     // The legend says which line is which: a solid swatch for a solid line (measured), a
@@ -82,14 +87,16 @@ export class LiveCharts {
       const angle = this.legs.flatMap((leg) => [
         { label: name(leg, "measured [°]"), stroke: legColour(leg), unit: "°" },
         { label: name(leg, "desired [°]"), stroke: desiredColour(leg), dash: [6, 4] }]);
-      this.plots.push(["angle", i, makePlot(box, `${j} angle`, angle, [[], ...angle.map(() => [])])]);
+      this.plots.push(["angle", i, makePlot(box, `${j} angle`, angle, [[], ...angle.map(() => [])],
+        { y: "angle [°]", spans: { y: LIVE_SPANS.angle } })]);
       const box2 = h("figure", { class: "chart", "aria-label": `${j}: tracking error and torque${both ? ", both legs" : ""}` });
       this.element.append(box2);
       // The error in degrees on the left axis, the torque in N·m on its own right axis.
       const torque = [
         ...this.legs.map((leg) => ({ label: name(leg, "error [°]"), stroke: legColour(leg), unit: "°" })),
         ...this.legs.map((leg) => ({ label: name(leg, "torque [N·m]"), stroke: legColour(leg), dash: [5, 3], unit: "N·m", scale: "right" }))];
-      this.plots.push(["torque", i, makePlot(box2, `${j} error and torque`, torque, [[], ...torque.map(() => [])])]);
+      this.plots.push(["torque", i, makePlot(box2, `${j} error and torque`, torque, [[], ...torque.map(() => [])],
+        { y: "error [°]", right: "torque [N·m]", spans: { y: LIVE_SPANS.error, right: LIVE_SPANS.torque } })]);
     });
     // On a timer, not requestAnimationFrame: the page's frames wait for the 3D view's
     // (same page, same compositor), which without a GPU renders on the CPU and can take

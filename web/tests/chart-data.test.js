@@ -2,7 +2,7 @@
 import assert from "node:assert/strict";
 import { test } from "node:test";
 import {
-  alignLegs, appendSamples, chartSize, columns, deg, legBuffer, overlayNearest, progressSeries, romJointsAndLegs, trimBuffer,
+  alignLegs, appendSamples, chartSize, columns, deg, legBuffer, overlayNearest, progressSeries, romJointsAndLegs, spanAtLeast, trimBuffer,
 } from "../chart-data.js";
 
 const msg = (t, q, qr, tau, wall) => ({ t, q_deg: q, q_ref_deg: qr, tau, wall });
@@ -79,4 +79,12 @@ test("deg and romJointsAndLegs", () => {
   assert.deepEqual(romJointsAndLegs([
     { joints: { 1: { joint: "knee", leg: "right", rom_reached_rad: [0, 1] }, 2: { joint: "ankle", leg: "right" } } },
     { joints: { 3: { joint: "knee", leg: "left", rom_reached_rad: [0, 1] } } }]), { joints: ["knee", "ankle"], legs: ["left", "right"] });
+});
+
+test("spanAtLeast: a still leg's narrow range widened about its middle, a wide one kept", () => {
+  const [lo, hi] = spanAtLeast(-6.8, -6.6, 10);
+  assert.ok(Math.abs(hi - lo - 10) < 1e-9 && Math.abs((lo + hi) / 2 + 6.7) < 1e-9);
+  assert.deepEqual(spanAtLeast(0, 40, 10), [0, 40]);
+  assert.deepEqual(spanAtLeast(null, null, 2), [-1, 1]);
+  assert.deepEqual(spanAtLeast(Infinity, -Infinity, 1), [-0.5, 0.5]);
 });
