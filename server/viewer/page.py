@@ -19,6 +19,12 @@ Why the page is not served untouched:
   software can exceed — left the view blank for good, its panel open saying "Inactive".
   The script has the client retry whenever the frame is shown (the page visible), whatever
   holds the focus, and stop while the page is hidden.
+* **Frames the view draws.** viser's client draws on every animation frame (60 a second),
+  but the pose it draws changes about 25 times a second (the live view's update rate), so
+  most of those frames draw the same picture again. Without a GPU every one is drawn on the
+  CPU, the CPU the console page's E-STOP, charts and the control loop share: the script lets
+  the client draw at most :data:`VIEW_MAX_FPS` frames a second (animation frame callbacks of
+  the skipped frames wait for the next drawn one), which shows every pose.
 
 Nothing of viser's is changed on disk: the page is read from viser's installed client
 (:data:`VISER_CLIENT_INDEX`) and the additions are inserted into the copy served.
@@ -56,12 +62,47 @@ FRAME_SCRIPT = """
 })();
 """
 
+#: [1/s] the 3D view's frames at most: above the live view's pose updates (about 25/s).
+VIEW_MAX_FPS = 30
+
+#: ``requestAnimationFrame`` gated to frames at least 1/VIEW_MAX_FPS apart (less 2 ms of a
+#: display's jitter): every callback of a drawn frame runs in it, the others wait for the
+#: next drawn frame; ids stay valid for ``cancelAnimationFrame`` while they wait.
+FRAME_RATE_SCRIPT = """
+(() => {
+  "use strict";
+  const FRAME_MS = 1000 / VIEW_MAX_FPS;
+  const raf = window.requestAnimationFrame.bind(window);
+  const caf = window.cancelAnimationFrame.bind(window);
+  let drawn = -Infinity;
+  const draws = (t) => {
+    if (t === drawn) return true;
+    if (t - drawn >= FRAME_MS - 2) { drawn = t; return true; }
+    return false;
+  };
+  let next = 0;
+  const waiting = new Map();
+  window.requestAnimationFrame = (callback) => {
+    const id = ++next;
+    const frame = (t) => {
+      if (draws(t)) { waiting.delete(id); callback(t); } else waiting.set(id, raf(frame));
+    };
+    waiting.set(id, raf(frame));
+    return id;
+  };
+  window.cancelAnimationFrame = (id) => {
+    const native = waiting.get(id);
+    if (native !== undefined) { caf(native); waiting.delete(id); }
+  };
+})();
+""".replace("VIEW_MAX_FPS", str(VIEW_MAX_FPS))
+
 _HEAD = re.compile(rb"<head[^>]*>", re.IGNORECASE)
 
 
 def frame_additions() -> bytes:
     return (f'<style id="exo-view-style">{FRAME_STYLE}</style>'
-            f'<script id="exo-view-script">{FRAME_SCRIPT}</script>').encode()
+            f'<script id="exo-view-script">{FRAME_SCRIPT}{FRAME_RATE_SCRIPT}</script>').encode()
 
 
 @functools.cache
@@ -76,4 +117,5 @@ def viewer_page_html() -> bytes:
     return page[:head.end()] + frame_additions() + page[head.end():]
 
 
-__all__ = ["FRAME_SCRIPT", "FRAME_STYLE", "VISER_CLIENT_INDEX", "viewer_page_html"]
+__all__ = ["FRAME_RATE_SCRIPT", "FRAME_SCRIPT", "FRAME_STYLE", "VIEW_MAX_FPS", "VISER_CLIENT_INDEX",
+           "viewer_page_html"]

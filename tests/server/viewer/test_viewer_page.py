@@ -4,13 +4,23 @@ focus) first in its head, and nothing else changed."""
 
 from __future__ import annotations
 
+import json
 import re
+import subprocess
+from pathlib import Path
 
 import httpx
 from starlette.requests import HTTPConnection
 
 from exocore.session import SessionConfig
-from server.viewer.page import FRAME_SCRIPT, FRAME_STYLE, VISER_CLIENT_INDEX, viewer_page_html
+from server.viewer.page import (
+    FRAME_RATE_SCRIPT,
+    FRAME_SCRIPT,
+    FRAME_STYLE,
+    VIEW_MAX_FPS,
+    VISER_CLIENT_INDEX,
+    viewer_page_html,
+)
 from server.viewer.proxy import ViewerRegistry
 from server.viewer.scene import SessionScene
 from server.viewer.urdf import session_urdfs
@@ -52,3 +62,53 @@ def test_the_viewer_route_serves_that_page_uncached() -> None:
     assert r.headers["content-type"].startswith("text/html")
     assert r.headers["cache-control"] == "no-store"
     assert r.content == viewer_page_html()
+
+
+#: The frame-rate script run in Node against a display of 60 frames a second: a render loop
+#: that asks for the next frame from each frame (as viser's does), a second callback asked
+#: in a drawn frame, and one cancelled while it waits. Prints what ran, as JSON.
+FRAME_RATE_HARNESS = """
+const queue = new Map(); let nativeId = 0;
+const window = {
+  requestAnimationFrame: (cb) => { queue.set(++nativeId, cb); return nativeId; },
+  cancelAnimationFrame: (id) => { queue.delete(id); },
+};
+globalThis.window = window;
+%s
+let draws = 0, extra = 0, cancelledRan = false, cancelled = null;
+const loop = (t) => {
+  draws += 1;
+  if (draws === 5) window.requestAnimationFrame(() => { extra += 1; });
+  // asked in the first drawn frame: it waits through the next (skipped) frame
+  if (draws === 1) cancelled = window.requestAnimationFrame(() => { cancelledRan = true; });
+  window.requestAnimationFrame(loop);
+};
+window.requestAnimationFrame(loop);
+let frames = 0;
+for (let k = 0; k < 120; k++) {  // 2 s of display frames, 16.7 ms apart
+  const t = k * 1000 / 60;
+  if (k === 2) window.cancelAnimationFrame(cancelled);  // after a skipped frame
+  const due = [...queue.values()]; queue.clear(); frames += 1;
+  for (const cb of due) cb(t);
+}
+console.log(JSON.stringify({ draws, extra, cancelledRan, frames }));
+"""
+
+
+def test_the_view_draws_at_most_its_frame_rate_and_every_callback_runs_in_a_drawn_frame(
+        tmp_path: Path) -> None:
+    """Each of the view's animation frames is drawn on the CPU without a GPU: the script
+    halves a 60 Hz display's frames to VIEW_MAX_FPS, runs every waiting callback in the
+    next drawn frame, and a cancelled one never."""
+    harness = tmp_path / "frame_rate.js"
+    harness.write_text(FRAME_RATE_HARNESS % FRAME_RATE_SCRIPT)
+    out = subprocess.run(["node", str(harness)], capture_output=True, text=True, check=True)
+    ran = json.loads(out.stdout)
+    assert ran["frames"] == 120
+    assert ran["draws"] == 2 * VIEW_MAX_FPS  # every other frame of 60 Hz, for 2 s
+    assert ran["extra"] == 1 and ran["cancelledRan"] is False
+
+
+def test_the_frame_rate_script_is_served_in_the_views_page() -> None:
+    found = ADDITIONS.search(viewer_page_html())
+    assert found is not None and FRAME_RATE_SCRIPT.encode() in found.group()
