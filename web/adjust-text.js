@@ -1,6 +1,12 @@
 // The therapist's change of the routine during a session, in the console's units: what the
 // form's values (seconds, percent) ask of POST /sessions/{id}/adjust (SI), and the change in
-// words. Pure functions (no page, no API): tested in web/tests/adjust.test.js.
+// words (format.js, re-exported); and the live page's figures that follow from it
+// (screens/live.js): the time left of the routine as adjusted, the alarm list in time order.
+// Pure functions (no page, no API): tested in web/tests/adjust.test.js and
+// web/tests/live-events.test.js.
+import { adjustedText } from "./format.js";
+
+export { adjustedText };
 
 /** The form's fields for a routine's settings now (``settings``: the live snapshot's, SI). */
 export function adjustFields(settings) {
@@ -65,18 +71,52 @@ export function formField(apiField) {
   return apiField === "rom_scale" ? "knee_excursion" : apiField;
 }
 
-/** The change the server took, in words: "From cycle 3 on: period 2.0 s → 3.0 s, amplitude
- * 60 % → 40 %". */
-export function adjustedText(out) {
-  const parts = [];
-  const s = out.settings || {};
-  if (s.cycle_duration) parts.push(`${out.unit === "cycle" ? "period" : "repetition"} ${s.cycle_duration[0].toFixed(1)} s → ${s.cycle_duration[1].toFixed(1)} s`);
-  if (s.amplitude) parts.push(`amplitude ${Math.round(100 * s.amplitude[0])} % → ${Math.round(100 * s.amplitude[1])} %`);
-  if (s.rom_scale) {
-    ["knee", "ankle"].forEach((joint, i) => {
-      const [a, b] = [s.rom_scale[0][i], s.rom_scale[1][i]];
-      if (a !== b) parts.push(`${joint} excursion ${Math.round(100 * a)} % → ${Math.round(100 * b)} %`);
-    });
-  }
-  return `From ${out.unit} ${out.from_cycle} on: ${parts.join(", ") || "no change"}`;
+
+// -- the live page's words -------------------------------------------------------------------
+
+
+/** The progress the live page shows, from the one shown (``kept``) and a message's
+ * (``doc``: the server's progress document with ``at``, the loop time of the message):
+ * the newest by loop time (the socket's state and change messages overtake queued samples,
+ * which are then older news); the routine as last adjusted (``routineS``: the adjust
+ * answer's or ``adjusted`` message's routine_s, null before any); within one start
+ * (``since``: the loop time of the latest start) the time done never goes back, and while
+ * ``frozen`` (paused, stopped) it stands at what was shown. */
+export function progressShown(kept, doc, { routineS = null, frozen = false, since = null } = {}) {
+  if (!doc) return kept;
+  const at = doc.at ?? -Infinity;
+  const keptAt = kept ? kept.at ?? -Infinity : -Infinity;
+  if (kept && at < keptAt) return kept;
+  const sameStart = Boolean(kept) && (since === null || since === undefined || keptAt >= since);
+  const base = sameStart && (frozen || kept.done_s > doc.done_s) ? kept : doc;
+  const routine = routineS ?? doc.routine_s;
+  const done = Math.min(base.done_s, routine);
+  return { ...base, at, done_s: done, routine_s: routine, left_s: Math.max(0, routine - done) };
+}
+
+const STANDS = { paused: "paused", faulted: "stopped", estopped: "stopped", idle: "not running" };
+
+/** The head's "Time left" from the progress shown: "9 min 7 s", said with why it stands
+ * ("(paused)", "(stopped)"); once the session has ended, none (never a time still to run). */
+export function liveTimeLeft(progress, state, ended = false) {
+  if (ended) return "none: the session has ended";
+  if (!progress) return "—";
+  const secs = Math.max(0, Math.ceil(progress.routine_s - progress.done_s - 1e-9));
+  if (state === "finished" || secs === 0) return "0 s (routine done)";
+  const left = secs < 60 ? `${secs} s` : `${Math.floor(secs / 60)} min ${secs % 60} s`;
+  return STANDS[state] ? `${left} (${STANDS[state]})` : left;
+}
+
+/** Put ``entry`` ({ t, body, error }) into the alarm list ``entries`` in session-time
+ * order (oldest first; one without a time is heard now: after what is known); the index it
+ * took, or -1 when the same line (time and words) is there already (the history repeats
+ * what the live socket said). */
+export function insertEntry(entries, entry) {
+  const key = entry.t ?? (entries.length ? entries[entries.length - 1].key : -Infinity);
+  if (entry.t !== null && entry.t !== undefined
+      && entries.some((x) => x.t === entry.t && x.body === entry.body)) return -1;
+  let i = entries.length;
+  while (i > 0 && entries[i - 1].key > key) i -= 1;
+  entries.splice(i, 0, { ...entry, key });
+  return i;
 }

@@ -143,6 +143,22 @@ export function sessionStamp(t, origin) {
   return t < origin - 1e-9 ? "before the start · " : `${(t - origin).toFixed(2)} s · `;
 }
 
+/** The change the server took, in words: "From cycle 3 on: period 2.0 s → 3.0 s, amplitude
+ * 60 % → 40 %". */
+export function adjustedText(out) {
+  const parts = [];
+  const s = out.settings || {};
+  if (s.cycle_duration) parts.push(`${out.unit === "cycle" ? "period" : "repetition"} ${s.cycle_duration[0].toFixed(1)} s → ${s.cycle_duration[1].toFixed(1)} s`);
+  if (s.amplitude) parts.push(`amplitude ${Math.round(100 * s.amplitude[0])} % → ${Math.round(100 * s.amplitude[1])} %`);
+  if (s.rom_scale) {
+    ["knee", "ankle"].forEach((joint, i) => {
+      const [a, b] = [s.rom_scale[0][i], s.rom_scale[1][i]];
+      if (a !== b) parts.push(`${joint} excursion ${Math.round(100 * a)} % → ${Math.round(100 * b)} %`);
+    });
+  }
+  return `From ${out.unit} ${out.from_cycle} on: ${parts.join(", ") || "no change"}`;
+}
+
 /** One line of the alarm history from a recorded event (GET …/events), stamped with its
  * own session time (counted from ``origin``, see sessionStamp): { text, error }. */
 export function alarmLine(e, reloaded = false, origin = 0) {
@@ -150,19 +166,43 @@ export function alarmLine(e, reloaded = false, origin = 0) {
   return { text: `${sessionStamp(e.t, origin)}${body}`, error };
 }
 
-/** An event's alarm line before its stamp: { t, body, error }. */
+const words = (name) => String(name).replaceAll("_", " ");
+
+/** A recorded event's details that are plain values, in words ("joint knee, limit s 2");
+ * nested values are left out (never JSON on the page). */
+function plainDetail(detail) {
+  return Object.entries(detail || {})
+    .filter(([, v]) => v !== null && v !== undefined && v !== "" && typeof v !== "object")
+    .map(([k, v]) => `${words(k)} ${v}`).join(", ");
+}
+
+/** One recorded event (GET …/events, or the live socket's) as the alarm list's entry
+ * before its stamp: { t, body, error }. Every kind reads in words, one this page does not
+ * know too (its name and plain values). ``reloaded``: a heartbeat fault is this tab's reload. */
 export function alarmEntry(e, reloaded = false) {
   const d = e.detail || {};
   const line = (body, error = false) => ({ t: e.t ?? null, body, error });
   switch (e.kind) {
-    case "fault": return line(stopSentence(d.fault, d.joint, null, reloaded), true);
-    case "command_refused": return line(`${d.command} refused: ${d.reason}`, true);
-    case "command": return line(d.command === "estop" ? "E-STOP pressed" : `${d.command} sent`, d.command === "estop");
-    case "state": return line(`state: ${String(d.state).replace("_", "-")}`);
-    case "take_over": return line("taken over by another page");
+    case "fault": return line(stopSentence(d.fault, d.joint, null, reloaded) || "stopped", true);
+    case "adjusted": return line(adjustedText(d));
+    case "take_over": return line("control taken over by another page");
+    case "marker": return line(d.label ? `marker: ${d.label}` : "marker");
+    case "command":
+      if (d.command === "estop") return line("E-STOP pressed", true);
+      return line(`${d.command ? words(d.command) : "a command"} sent`);
+    case "command_refused":
+      return line(`${d.command ? words(d.command) : "a command"} refused${d.reason ? `: ${d.reason}` : ""}`, true);
+    case "state": return line(`state: ${String(d.state).replaceAll("_", "-")}`);
+    case "ready": return line(d.note ? `ready: ${d.note}` : "ready");
+    case "failed": return line(`the session could not start${d.message ? `: ${d.message}` : ""}`, true);
+    case "interrupted":
+      return line(`interrupted: the console's server stopped while the session ran${d.reason ? ` (${d.reason})` : ""}`, true);
     case "unattended": return line(`ended: nobody attended it for ${d.unattended_s} s (${d.state})`);
     case "ended": return line(`session ended (${d.status})`);
-    default: return line(eventLine({ ...e, t: null }).trim());
+    default: {
+      const rest = plainDetail(d);
+      return line(`${words(e.kind || "event")}${rest ? `: ${rest}` : ""}`);
+    }
   }
 }
 
@@ -171,7 +211,7 @@ export function liveMessageEntry(msg) {
   if (msg.type === "alarm" && msg.fault) return alarmEntry({ kind: "fault", t: msg.t, detail: msg });
   if (msg.type === "alarm") return { t: msg.t ?? null, body: msg.message || "alarm", error: true };
   if (msg.type === "refused") return alarmEntry({ kind: "command_refused", t: msg.t, detail: msg });
-  if (msg.type === "event") return { t: null, body: `${msg.kind || "event"} ${JSON.stringify(msg.detail || {})}`, error: false };
+  if (msg.type === "event") return alarmEntry({ kind: msg.kind, t: msg.t ?? null, detail: msg.detail });
   return null;
 }
 
@@ -222,14 +262,15 @@ export function liveMessageLine(msg) {
   if (msg.type === "alarm" && msg.fault) return alarmLine({ kind: "fault", t: msg.t, detail: msg });
   if (msg.type === "alarm") return { error: true, text: `${fmt(msg.t)} s · ${msg.message || "alarm"}` };
   if (msg.type === "refused") return alarmLine({ kind: "command_refused", t: msg.t, detail: msg });
-  if (msg.type === "event") return { error: false, text: `${msg.kind || "event"} ${JSON.stringify(msg.detail || {})}` };
+  if (msg.type === "event") return alarmLine({ kind: msg.kind, t: msg.t ?? null, detail: msg.detail });
   return null;
 }
 
 /** A recorded event on the session report. */
 export function eventLine(e) {
   const at = e.t !== null && e.t !== undefined ? `${e.t.toFixed(2)} s · ` : "";
-  return `${at}${e.kind} ${Object.keys(e.detail || {}).length ? JSON.stringify(e.detail) : ""}`;
+  const rest = plainDetail(e.detail);
+  return `${at}${words(e.kind || "event")}${rest ? `: ${rest}` : ""}`;
 }
 
 /** A session's length in minutes, "—" until it has ended. */

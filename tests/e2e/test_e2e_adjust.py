@@ -7,8 +7,10 @@ is an ``adjusted`` event. Screenshot: screenshots/live-adjust-*.png at both size
 from __future__ import annotations
 
 import json
+import re
 import time
 from collections.abc import Iterator
+from itertools import pairwise
 from typing import Any
 
 import pytest
@@ -33,6 +35,18 @@ def each_session_ended(page: Page) -> Iterator[None]:
 
 def _events(page: Page, sid: int) -> list[dict[str, Any]]:
     return list(json.loads(api(page, "GET", f"/sessions/{sid}/events")["body"]))
+
+
+def _seconds_left(words: str) -> float:
+    """The head's "Time left" ("9 min 7 s", "42 s") in seconds."""
+    m = re.fullmatch(r"(?:(\d+) min )?(\d+) s", words)
+    assert m, words
+    return 60.0 * int(m.group(1) or 0) + int(m.group(2))
+
+
+def _done_s(page: Page, sid: int) -> float:
+    return float(json.loads(api(page, "GET", f"/sessions/{sid}")["body"])["live"]["progress"]
+                 ["done_s"])
 
 
 def test_a_clinic_and_a_patient(served: Served, page: Page) -> None:
@@ -77,6 +91,36 @@ def test_the_gait_period_and_amplitude_change_from_the_live_page(served: Served,
     # Among the alarms and events, at the session time the page counts from (the Start).
     page.wait_for_function("() => [...document.querySelectorAll('#alarms li')]"
                            ".some((li) => li.textContent.includes('From cycle'))")
+    # The time left is the routine's as adjusted, and it counts down (never up).
+    routine_s = float(adjusted["detail"]["routine_s"])
+    lefts = []
+    for _ in range(5):
+        lefts.append((_seconds_left(str(page.text_content("#time-left"))), _done_s(page, sid)))
+        time.sleep(0.5)
+    assert all(b[0] <= a[0] for a, b in pairwise(lefts)), lefts
+    for left, done in lefts:
+        assert abs(left - (routine_s - done)) <= 3.0, (left, routine_s, done)
+    # A second tab builds its list from the recorded history: every line in words, the
+    # newest first, and the head's line the newest by time.
+    second = page.context.new_page()
+    try:
+        second.goto(page.url)
+        second.wait_for_function("() => [...document.querySelectorAll('#alarms li')]"
+                                 ".some((li) => li.textContent.includes('From cycle'))",
+                                 timeout=30_000)
+        time.sleep(1.0)
+        seen = second.evaluate("() => ({lines: [...document.querySelectorAll('#alarms li')]"
+                               ".map((li) => li.textContent), latest: document.querySelector("
+                               "'#latest-alarm').textContent})")
+        lines = [str(x) for x in seen["lines"]]
+        assert not [x for x in lines if re.search(r"[{}\[\]\"]", x)], lines
+        assert any(x.endswith(f"From cycle {adjusted['detail']['from_cycle']} on: period "
+                              "6.0 s → 5.0 s, amplitude 60 % → 50 %") for x in lines), lines
+        stamps = [float(m.group(1)) for x in lines if (m := re.match(r"(\d+\.\d+) s · ", x))]
+        assert stamps == sorted(stamps, reverse=True), lines
+        assert seen["latest"] == lines[0], seen
+    finally:
+        second.close()
     # The panel shows the settings the loop now runs (once its field is not being edited).
     page.click("#state")
     page.wait_for_function("() => document.querySelector('#adjust-amplitude').value === '50'",

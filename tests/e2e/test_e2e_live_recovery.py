@@ -247,6 +247,8 @@ def test_after_an_estop_the_page_says_what_happened_and_leads_back(
     for button in ("#start", "#pause", "#resume", "#acknowledge", "#stop"):
         assert page.is_disabled(button), button
         assert page.get_attribute(button, "title") == "the session has ended", button
+    # Ended: no time is left to run (never a remaining time).
+    assert text(page, "#time-left") == "none: the session has ended", text(page, "#time-left")
 
 
 def test_a_reload_asks_first_then_says_why_the_session_stopped(served: Served,
@@ -373,7 +375,11 @@ def test_a_second_tab_watches_until_it_takes_over(served: Served, page: Page) ->
                                  f"{second.get_attribute('#pause', 'title')!r}, "
                                  f"{live_snapshot(page, sid)}") from err
         page.wait_for_selector("#watching:not([hidden])", timeout=15_000)
-        assert "Another page took it over" in text(page, "#watching")
+        # Said in the page's own words: one sentence, no database id, no nested brackets.
+        taken = text(page, "#watching")
+        assert "Another page took control of this session. This page now only watches; " \
+            "take over to control it here." in taken, taken
+        assert f"session {sid}" not in taken.lower() and "(" not in taken, taken
         assert page.is_hidden("#pause")
         time.sleep(0.5)
         assert beats_sent(page, sid, 2.0) == 0, "the first page still sends heartbeats"

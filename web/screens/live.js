@@ -17,7 +17,7 @@ import { show, title } from "../components/page.js";
 import { claimControl, releaseControl, watchingBanner } from "../components/live-control.js";
 import { recoveryPanel } from "../components/live-recovery.js";
 import { adjustPanel } from "../components/adjust-panel.js";
-import { adjustedText } from "../adjust-text.js";
+import { adjustedText, insertEntry, liveTimeLeft, progressShown } from "../adjust-text.js";
 import { sessionNumbersOf } from "../components/session-number.js";
 import { doseCountText } from "../components/report-text.js";
 
@@ -35,6 +35,9 @@ const LATCHED = ["faulted", "estopped"];
 // States in which the loop drives the leg: leaving the page then stops it by heartbeat.
 const MOVING = ["lead_in", "running", "paused", "lead_out"];
 const NOT_MOVING = ["idle", "faulted", "estopped"];
+// Another page took control: the banner's words (no database id; the server's message is
+// for scripts).
+const TAKEN_OVER = "Another page took control of this session. This page now only watches; take over to control it here.";
 
 export async function render(root, { id }) {
   const s = await get(`/sessions/${id}`);
@@ -57,7 +60,8 @@ export async function render(root, { id }) {
   const commandError = h("p", { id: "command-error", class: "error", role: "alert", hidden: true });
   // The newest alarm also stays in view in the page's head, beside E-STOP and the state.
   const latestAlarm = h("p", { id: "latest-alarm", class: "latest-alarm", "aria-hidden": "true" }, "");
-  // The alarm list's entries ({ t, body, error }, oldest first), each stamped with its
+  // The alarm list's entries ({ t, body, error }, oldest by session time first: the history
+  // heard after a live line goes before it; insertEntry), each stamped with its
   // session time as the report counts it: from the Start (``origin``, the loop time of
   // the first state out of idle, which the server recorded), not when this page heard of
   // it. Stamped again once the Start is known.
@@ -74,15 +78,20 @@ export async function render(root, { id }) {
     latestAlarm.textContent = latest.error && latestCleared ? `Last alarm: ${text} (cleared)` : text;
     latestAlarm.className = `latest-alarm${latest.error ? (latestCleared ? " cleared" : " error") : ""}`;
   };
+  const item = (x) => h("li", x.error ? { class: "error" } : {}, `${sessionStamp(x.t, origin)}${x.body}`);
   const stampAll = () => {
-    alarms.replaceChildren(...entries.map((x) => h("li", x.error ? { class: "error" } : {}, `${sessionStamp(x.t, origin)}${x.body}`)).reverse());
+    alarms.replaceChildren(...entries.map(item).reverse());
     showLatest();
   };
+  // The head's line is the newest by time: an older line (the history, heard after the
+  // live socket's) goes into its place in the list and leaves the head as it is.
   const addEntry = (entry) => {
-    entries.push(entry);
-    alarms.prepend(h("li", entry.error ? { class: "error" } : {}, `${sessionStamp(entry.t, origin)}${entry.body}`));
+    const at = insertEntry(entries, entry);
+    if (at < 0) return;
+    if (at < entries.length - 1) { stampAll(); return; }
+    alarms.prepend(item(entries[at]));
     if (entry.error || !latest || !latest.error || latestCleared) {
-      latest = entry;
+      latest = entries[at];
       latestCleared = false;
     }
     showLatest();
@@ -109,6 +118,13 @@ export async function render(root, { id }) {
       // A refusal by the loop also comes on the live socket, as an alarm line; this says
       // it beside the controls, where the press was.
       commandError.hidden = false;
+      // Another page has control: said in the page's own words (the server's names the
+      // session by its database id).
+      if (err instanceof ApiError && err.status === 409 && /controlled from another page/.test(err.message)) {
+        commandError.textContent = `${command} not sent. ${TAKEN_OVER}`;
+        takenOver();
+        return;
+      }
       commandError.textContent = err instanceof ApiError ? err.message : `${command}: ${err.message}`;
     }
   };
@@ -196,24 +212,31 @@ export async function render(root, { id }) {
     estop.hidden = Boolean(relayed);
     adjust.update({ ...view, settings: blocked || relayed ? null : view.settings });
   };
+  // The progress shown (progressShown): the newest by loop time, of the routine as last
+  // adjusted (``routineS``, from the ``adjusted`` message), counted from the latest start
+  // (``startedAt``, its loop time), frozen while paused or stopped.
+  let shown = s.live && s.live.progress ? { ...s.live.progress, at: s.live.t ?? null } : null;
+  let routineS = null;
+  let startedAt = null;
   // The furthest progress of the current start: what the end says the routine reached
   // (a progress reset by the loop's exit would read "cycle 1 of n").
-  let reached = s.live && s.live.progress ? s.live.progress : null;
+  let reached = shown;
   // An ended session loaded afresh: its dose as the report counts it.
   let endedDose = null;
-  const showProgress = (doc) => {
+  // ``doc``: a message's progress document, ``at`` its loop time.
+  const showProgress = (doc, at = null) => {
     if (doc && !view.ended) {
-      view.progress = doc;
-      reached = furthestProgress(reached, doc);
+      shown = progressShown(shown, { ...doc, at }, { routineS, since: startedAt, frozen: view.state === "paused" || LATCHED.includes(view.state) });
+      view.progress = shown;
+      reached = furthestProgress(reached, shown);
     }
+    // Once ended, no time is left: what was done is said instead.
+    timeLeft.textContent = liveTimeLeft(shown, view.state, view.ended);
     if (view.ended && !reached && endedDose) {
       progress.textContent = `${doseCountText(endedDose)} done`;
-      timeLeft.textContent = "0 s (ended)";
       return;
     }
-    const words = progressText(view.ended ? reached : view.progress, view.state, view.ended, view.endStatus);
-    progress.textContent = words.count;
-    timeLeft.textContent = words.left;
+    progress.textContent = progressText(view.ended ? reached : shown, view.state, view.ended, view.endStatus).count;
   };
   const redraw = () => {
     const words = stopWords();
@@ -226,8 +249,10 @@ export async function render(root, { id }) {
     if (shownState !== null && value !== shownState) {
       // Out of idle: the Start, whose loop time the session's time counts from.
       if (shownState === "idle" && value !== "idle") knowOrigin(view.t);
-      // A start again counts the routine from its beginning.
-      if (["idle", ...LATCHED].includes(shownState) && MOVING.includes(value)) reached = null;
+      // A start again counts the routine from its beginning, with its latest settings.
+      if (["idle", ...LATCHED].includes(shownState) && MOVING.includes(value)) {
+        reached = null; routineS = null; startedAt = view.t ?? null;
+      }
       addEntry(alarmEntry({ kind: "state", t: view.t, detail: { state: value } }));
       // The stop is over (acknowledged, started again): its alarm no longer stands.
       if (!LATCHED.includes(value) && latest && latest.error) { latestCleared = true; showLatest(); }
@@ -316,9 +341,11 @@ export async function render(root, { id }) {
     }
     if (value === "estopped" && estop.dataset.estop === "sent") showEstop(confirmedEstop());
   };
-  const takenOver = (reason) => {
+  // Said in the page's own words: the server's reason is for scripts (it names the
+  // session by its database id, which the page calls "Session n").
+  const takenOver = () => {
     controlling = false;
-    banner.show(`Another page took it over${reason ? ` (${reason})` : ""}. This page sends no heartbeat and has no controls but E-STOP.`);
+    banner.show(TAKEN_OVER);
     showControls();
   };
   // The heartbeat keeps a real-time session running: closing the tab stops the leg safely.
@@ -377,7 +404,7 @@ export async function render(root, { id }) {
       const timing = latenessText(worstLate);
       health.textContent = timing.text;
       health.className = timing.className;
-      showProgress(msg.progress);
+      showProgress(msg.progress, msg.t.length ? msg.t[msg.t.length - 1] : null);
       // The newest sample's stop phase and torque: the button and the panel both follow it.
       const k = msg.t.length - 1;
       if (k >= 0 && msg.stop_phase && msg.torque_on && noteStop(msg.leg, msg.t[k], msg.stop_phase[k], Boolean(msg.torque_on[k]))) {
@@ -404,6 +431,7 @@ export async function render(root, { id }) {
         if (leg in legStop) noteStop(leg, msg.t ?? -Infinity, msg.stop_phase[leg], Boolean((msg.torque_on || {})[leg]));
       }
       setState(msg.state);
+      showProgress(msg.progress, msg.t ?? null);
       if (beatWhenStopped && controlling && !MOVING.includes(msg.state)) beat();
       if (!controlling && !relayed && !view.ended && msg.controlled === false) banner.show("No page sends its heartbeat now: take over to control it here.");
       redraw();
@@ -421,10 +449,16 @@ export async function render(root, { id }) {
     }
     if (msg.type === "adjusted") {
       adjust.adjusted(msg);
+      // The routine as adjusted: its time left from now on.
+      if (typeof msg.routine_s === "number") routineS = msg.routine_s;
+      showProgress(msg.progress, msg.t ?? null);
       addEntry({ t: msg.t ?? null, body: adjustedText(msg), error: false });
       return;
     }
-    const entry = liveMessageEntry(msg);
+    // A refused change was undone by the server: its routine is the one before it.
+    if (msg.type === "refused" && msg.command === "adjust") routineS = null;
+    // Any other event the socket says, in words too.
+    const entry = msg.type === "event" ? alarmEntry({ kind: msg.kind, t: msg.t ?? null, detail: msg.detail }) : liveMessageEntry(msg);
     if (entry) addEntry(entry);
   });
   ws.addEventListener("close", (ev) => {

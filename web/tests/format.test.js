@@ -65,13 +65,13 @@ test("liveMessageLine: faults and alarms are errors, events are not, samples non
   assert.deepEqual(liveMessageLine({ type: "alarm" }), { error: true, text: "— s · alarm" });
   assert.deepEqual(liveMessageLine({ type: "refused", command: "start", reason: "the leg is moving", t: 9.5 }),
     { error: true, text: "9.50 s · start refused: the leg is moving" });
-  assert.deepEqual(liveMessageLine({ type: "event", kind: "pause", detail: { by: "x" } }), { error: false, text: 'pause {"by":"x"}' });
+  assert.deepEqual(liveMessageLine({ type: "event", kind: "pause_all", detail: { by: "x", nested: { a: 1 } } }), { error: false, text: "pause all: by x" });
   assert.equal(liveMessageLine({ type: "samples" }), null);
 });
 
 test("eventLine and sessionLength", () => {
-  assert.equal(eventLine({ t: 1.234, kind: "start", detail: {} }), "1.23 s · start ");
-  assert.equal(eventLine({ t: null, kind: "created", detail: { a: 1 } }), 'created {"a":1}');
+  assert.equal(eventLine({ t: 1.234, kind: "start", detail: {} }), "1.23 s · start");
+  assert.equal(eventLine({ t: null, kind: "created", detail: { a_b: 1, c: [1] } }), "created: a b 1");
   assert.equal(sessionLength({ started_at: 100, ended_at: 190 }), "1.5 min");
   assert.equal(sessionLength({ started_at: 100 }), "—");
 });

@@ -503,8 +503,8 @@ class LiveSession:
                 and now - self._controller_seen < CONTROLLER_LAPSE_S
             if present and not take_over:
                 raise NotControllerError(
-                    f"session {self.session_id} is controlled from another page (heard from "
-                    f"{now - self._controller_seen:.1f} s ago); watch it here, or take over")
+                    f"session {self.session_id} is controlled from another page, heard from "
+                    f"{now - self._controller_seen:.1f} s ago; watch it, or take over")
             if present:
                 self._handing_over, self._handover_until = holder, now + HANDOVER_S
             self._controller, self._controller_seen = page, now
@@ -529,8 +529,8 @@ class LiveSession:
             self.claim(page)
         except NotControllerError:
             raise NotControllerError(f"session {self.session_id} is controlled from another "
-                                     "page: this page only watches it (take over to control "
-                                     "it here)") from None
+                                     "page; a page that does not control it only watches it "
+                                     "and must take over to control it") from None
         if beat:
             with self._lock:
                 self._handing_over = None  # the controlling page beats: the hand-over is done
