@@ -103,6 +103,14 @@ export class LiveCharts {
     // seconds a frame on a busy machine; the charts' data and axes then still follow the
     // session, and show on the next frame.
     this.timer = setInterval(() => { if (this.dirty && performance.now() >= this.heldUntil) this.paint(); }, 1000 / PAINT_HZ);
+    // Sized again when their column's width changes (a tablet turned, a window resized): a
+    // chart sized for a wider column would push the page wider than the screen.
+    let width = null;
+    this.resized = new ResizeObserver(() => {
+      const now = this.element.clientWidth;
+      if (now !== width) { width = now; this.fit(); }
+    });
+    this.resized.observe(this.element);
   }
 
   /** No repaint for ``ms`` (0: repaint again): the page's thread is left to what it must
@@ -113,6 +121,7 @@ export class LiveCharts {
 
   stop() {
     clearInterval(this.timer);
+    if (this.resized) this.resized.disconnect();
   }
 
   heldUntil = 0;

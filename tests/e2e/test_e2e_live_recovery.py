@@ -429,5 +429,13 @@ def test_on_a_tablet_estop_state_progress_and_the_newest_alarm_stay_in_view(
                 assert box["width"] > 0 and box["top"] >= 0 and box["bottom"] <= box["vh"] \
                     and box["left"] >= 0 and box["right"] <= box["vw"], (width, selector, box)
             page.screenshot(path=str(SHOTS / f"live-tablet-{width}x{height}.png"))
+        # Landscape, at the top of the page: the charts are beside the 3D view, the first
+        # one starting on the first screen (not below the view, past the fold).
+        page.set_viewport_size({"width": 1024, "height": 768})
+        page.evaluate("() => window.scrollTo(0, 0)")
+        time.sleep(0.5)
+        view, chart = _in_view(page, "#view3d"), _in_view(page, "#live-charts .chart")
+        assert chart["left"] >= view["right"] - 1 and chart["top"] < view["bottom"], (view, chart)
+        assert chart["top"] < chart["vh"], chart
     finally:
         page.set_viewport_size({"width": 1280, "height": 800})
