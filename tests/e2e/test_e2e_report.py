@@ -140,6 +140,11 @@ def test_the_report_shows_rom_in_degrees_against_target_and_the_last_session(
         assert row[4] in ("within the cap", "at the cap (command limited)")
     dose = page.text_content("#report-dose-facts") or ""
     assert "Repetitions done" in dose and "Routine time" in dose
+    # A 4-s routine of ~18-s repetitions: whole counts only, the partial one in words.
+    assert rep["dose"]["cycles_planned"] == 0 and abs(rep["dose"]["partial_cycle"] - 4.0) < 1e-9
+    assert "no complete repetition: the routine is one partial repetition of 4.0 s" in dose, dose
+    assert not re.search(r"\d\.\d+ planned", dose), dose
+    assert rep["previous_session"]["legs_compared"] == ["right"]
     # Nothing paused or stopped it: the one event is its end.
     ended = page.eval_on_selector_all("#report-events li", "els => els.map(e => e.textContent)")
     assert len(ended) == 1 and re.fullmatch(r"Routine completed, leg at rest at \d+\.\d s",

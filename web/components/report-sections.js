@@ -6,7 +6,8 @@ import { sessionName, when, whenDay } from "../format.js";
 import { loopHealthFact } from "../loop-health.js";
 import { facts } from "./page.js";
 import {
-  capText, degChange, degRange, degrees, doseRows, jointName, percent, routineRows, scoreText, seconds, torqueText,
+  capText, degChange, degRange, degrees, doseRows, jointName, percent, previousText, routineRows, scoreText, seconds,
+  torqueText,
 } from "./report-text.js";
 
 const section = (id, heading, ...body) => h("section", { class: "report-section", id, "aria-labelledby": `${id}-h` },
@@ -59,8 +60,7 @@ export function romSection(report, numbers = new Map()) {
   return section("report-rom", "Range of motion reached (degrees)",
     table("report-rom-table", "Range of motion reached per leg and joint, in degrees",
       ["Joint", "Reached", "Target", "Target covered", lastHead, "Change of range"], rows),
-    h("p", { class: "hint" }, prev ? `Compared with ${prevName}${prevDay}, the patient's previous completed session of this routine.`
-      : "No previous completed session of this routine to compare with.",
+    h("p", { class: "hint", id: "report-rom-previous" }, previousText(prev, [...new Set(report.joints.map((j) => j.leg))], prevName, prevDay),
     " Reached during the routine itself: the lead-in and lead-out from and to rest, and any stop, are left out."));
 }
 

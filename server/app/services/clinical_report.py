@@ -32,7 +32,28 @@ Decisions:
 * **Time into the session** counts from the first recorded sample that was not idle (the
   Start); a session with no such sample counts from the loop's start.
 * **Previous session**: the newest *finished* session of the same patient, created before
-  this one, of the same routine (the same uploaded table for a custom routine).
+  this one, of the same routine (the same uploaded table for a custom routine) that ran at
+  least one of this session's legs. Its figures are compared leg by leg and joint by joint
+  (a right knee with a right knee, never with a left one, whether either session ran one
+  leg or both): a leg it did not run, or a joint it holds no figure for, has none
+  (``rom_previous_deg`` null), and ``previous_session.legs_compared`` names the legs that
+  have one (empty: nothing to compare, which the console says in words instead of
+  claiming a comparison).
+* **Dose counted in whole repetitions or cycles**: ``cycles_planned`` is the number of
+  *complete* repetitions or gait cycles the routine holds, never a fraction. A routine
+  planned by its duration that does not end on a whole cycle (20 s of 17.95-s ACL
+  repetitions) ends with a partial one: its length is ``partial_cycle`` (s; null when the
+  routine ends on a whole cycle) and ``partial_cycle_done`` says whether it was run; the
+  console writes "1 of 1 repetitions, plus a partial one of 2.0 s". ``cycles_done`` counts
+  the complete ones done. (The live screen's "n of n" counts the partial one as a cycle.)
+* **Dose after a change**: a change during the session (``adjusted`` events the loop took)
+  re-plans the routine: the planned routine time is the last change's ``routine_s``, the
+  cycles before its ``from_cycle`` keep their old length and those after take the new
+  one, so the cycles planned are the cycles before the change plus the whole new cycles
+  that fit in the rest. ``dose.routine_time_planned`` and ``dose.cycles_planned`` are the
+  one planned figure of the report (``routine.duration`` and ``routine.repetitions`` stay
+  the settings as set at the start; ``dose.adjusted_from_cycle`` is the first change's
+  cycle, null without a change).
 * **Target ROM**: the range of the routine's reference as planned (fitted into the
   patient's effective ROM), rebuilt from the stored configuration; ``null`` when that
   configuration can no longer be planned.
@@ -96,6 +117,17 @@ class RoutinePlan:
     lead_in: float  # [s]
     lead_out: float  # [s]
     targets: dict[str, list[tuple[float, float]]]
+
+
+#: [s] How far a routine time may miss a whole cycle and still count it whole: the
+#: ``adjusted`` event's ``routine_s`` is rounded to the millisecond.
+WHOLE_TOLERANCE = 1e-3
+
+
+def whole_cycles(seconds: float, cycle: float) -> int:
+    """The complete cycles of ``cycle`` s in ``seconds`` (a cycle short by less than
+    :data:`WHOLE_TOLERANCE` counts)."""
+    return max(0, math.floor((seconds + WHOLE_TOLERANCE) / cycle))
 
 
 def routine_plan(config: dict[str, Any], catalogue: Catalogue | None) -> RoutinePlan | None:
@@ -199,8 +231,10 @@ def _stored_joint(row: SessionRow, key: str) -> dict[str, Any]:
 
 
 def previous_session(storage: Storage, row: SessionRow) -> SessionRow | None:
-    """The patient's newest finished session before ``row`` of the same routine."""
+    """The patient's newest finished session before ``row`` of the same routine that ran
+    at least one of its legs."""
     table = (row.config.get("session") or {}).get("routine_table")
+    legs = set(leg_names(row.legs_run))
     offset, page = 0, 200
     while True:
         rows, total = storage.sessions.page(row.clinic_id, row.patient_id, "finished",
@@ -210,29 +244,38 @@ def previous_session(storage: Storage, row: SessionRow) -> SessionRow | None:
                     other.created_at == row.created_at and other.id > row.id):
                 continue
             if other.routine == row.routine and (
-                    (other.config.get("session") or {}).get("routine_table") == table):
+                    (other.config.get("session") or {}).get("routine_table") == table) and (
+                    legs & set(leg_names(other.legs_run))):
                 return other
         offset += page
         if offset >= total:
             return None
 
 
-def rom_reached(storage: Storage, row: SessionRow) -> tuple[dict[str, tuple[float, float]],
-                                                              str]:
-    """``{prefix + joint: (min, max)}`` clinical radians over the exercise, from the
+def _leg_joint(row: SessionRow, key: str) -> tuple[str, str]:
+    """``(leg, joint)`` of a stored figure's key: ``left_knee``, or ``knee`` of the one leg
+    the session ran."""
+    for leg in ("left", "right"):
+        if key.startswith(f"{leg}_"):
+            return leg, key[len(leg) + 1:]
+    return leg_names(row.legs_run)[0], key
+
+
+def rom_reached(storage: Storage, row: SessionRow
+                ) -> tuple[dict[tuple[str, str], tuple[float, float]], str]:
+    """``{(leg, joint): (min, max)}`` clinical radians over the exercise, from the
     recording (or the stored metrics when there is none), and where it came from."""
     legs = recordings.read_samples(storage.samples, row.id, clinic_id=row.clinic_id)
     if not legs or "session" not in row.config:
         stored = ((row.metrics or {}).get("rom_reached") or {})
-        return {k: (float(v["min"]), float(v["max"])) for k, v in stored.items()}, \
-            ROM_FROM_METRICS
+        return {_leg_joint(row, k): (float(v["min"]), float(v["max"]))
+                for k, v in stored.items()}, ROM_FROM_METRICS
     device = recordings.device_for(row.config)
-    out: dict[str, tuple[float, float]] = {}
+    out: dict[tuple[str, str], tuple[float, float]] = {}
     for leg, s in legs.items():
-        prefix = f"{leg}_" if len(legs) > 1 else ""
         for name, fig in zip(device.joint_names, leg_figures(device, s), strict=True):
             if fig["rom"] is not None:
-                out[prefix + name] = fig["rom"]
+                out[(leg, name)] = fig["rom"]
     return out, ROM_FROM_RECORDING
 
 
@@ -402,7 +445,9 @@ def dose(row: SessionRow, plan: RoutinePlan | None, samples: np.ndarray | None,
     """Repetitions or cycles done of those planned, the routine's time done, active and
     paused time (s), from the first leg's recording (both legs share every period). A
     finished session did its whole routine; another counts its running time, cycles done
-    being the complete ones."""
+    being the complete ones. Planned and done are whole counts, the routine's last
+    partial cycle apart, and are those of the routine as changed during the session
+    (module docstring)."""
     session = row.config.get("session") or {}
     times = state_times(samples, dt)
     out: dict[str, Any] = {
@@ -410,6 +455,7 @@ def dose(row: SessionRow, plan: RoutinePlan | None, samples: np.ndarray | None,
         "planned_by": "duration" if session.get("duration") is not None else "repetitions",
         "active_time": times["active"], "paused_time": times["paused"],
         "cycle_duration": None, "cycles_planned": None, "cycles_done": None,
+        "partial_cycle": None, "partial_cycle_done": None, "adjusted_from_cycle": None,
         "routine_time_planned": None, "routine_time_done": None,
         "lead_in": None, "lead_out": None,
         "amplitude": session.get("amplitude") if session.get("routine") == "gait" else None,
@@ -428,10 +474,21 @@ def dose(row: SessionRow, plan: RoutinePlan | None, samples: np.ndarray | None,
         routine_time = float(change.get("routine_s") or routine_time)
     done = (routine_time if row.status == "finished"
             else min(times["running"] or 0.0, routine_time))
+    # Planned: the cycles before the last change, then the whole ones of the new length
+    # that fit in the rest of the routine as changed; what is left over is a partial one.
+    k1, at1, c1 = segments[-1]
+    rest = max(0.0, routine_time - at1)
+    planned = k1 + whole_cycles(rest, c1)
+    partial = rest - (planned - k1) * c1
+    partial_cycle = partial if partial > WHOLE_TOLERANCE else None
     k0, at0, c0 = next(seg for seg in reversed(segments) if done >= seg[1])
-    out.update(cycle_duration=segments[-1][2], routine_time_planned=routine_time,
-               routine_time_done=done, cycles_planned=plan.routine_time / plan.cycle,
-               cycles_done=k0 + math.floor((done - at0) / c0 + 1e-6),
+    out.update(cycle_duration=c1, routine_time_planned=routine_time,
+               routine_time_done=done, cycles_planned=planned,
+               cycles_done=min(planned, k0 + whole_cycles(done - at0, c0)),
+               partial_cycle=partial_cycle,
+               partial_cycle_done=(None if partial_cycle is None
+                                   else done >= routine_time - WHOLE_TOLERANCE),
+               adjusted_from_cycle=(int(changes[0]["from_cycle"]) if changes else None),
                lead_in=plan.lead_in, lead_out=plan.lead_out)
     return out
 
@@ -500,7 +557,8 @@ def _joint_entry(leg: str, joint: str, fig: dict[str, Any] | None, stored: dict[
 
 
 def joint_entries(row: SessionRow, samples: dict[str, np.ndarray], plan: RoutinePlan | None,
-                  previous: dict[str, tuple[float, float]]) -> list[dict[str, Any]]:
+                  previous: dict[tuple[str, str], tuple[float, float]]
+                  ) -> list[dict[str, Any]]:
     if "session" not in row.config:
         return []
     device = recordings.device_for(row.config)
@@ -517,7 +575,8 @@ def joint_entries(row: SessionRow, samples: dict[str, np.ndarray], plan: Routine
             rom = fig["rom"] if fig else _stored_rom(row, key)
             targets = plan.targets.get(leg) if plan else None
             out.append(_joint_entry(leg, joint, fig, _stored_joint(row, key), rom,
-                                    targets[j] if targets else None, previous.get(key),
+                                    targets[j] if targets else None,
+                                    previous.get((leg, joint)),
                                     caps[j]))
     return out
 
@@ -551,6 +610,7 @@ def session_report(storage: Storage, row: SessionRow, patient: Patient,
     first = samples.get(legs[0]) if legs else None
     _, _, status_words = procedure_status(row)
     changes = applied_changes(events)
+    joints = joint_entries(row, samples, plan, previous)
     return {
         "session_id": row.id, "status": row.status, "status_text": status_words,
         "patient": {"id": patient.id, "code": patient.code},
@@ -561,11 +621,14 @@ def session_report(storage: Storage, row: SessionRow, patient: Patient,
         "routine": {**routine_settings(row), "changes": [
             {**c, "text": settings_text(c.get("settings") or {})} for c in changes]},
         "dose": dose(row, plan, first, dt, changes),
-        "joints": joint_entries(row, samples, plan, previous),
+        "joints": joints,
         "rom_source": ROM_FROM_RECORDING if samples else ROM_FROM_METRICS,
         "previous_session": None if before is None else {
             "id": before.id, "date": before.started_at or before.created_at,
-            "rom_source": previous_source},
+            "rom_source": previous_source, "legs_run": before.legs_run,
+            # The legs of this report with a previous figure to compare (module docstring).
+            "legs_compared": [leg for leg in leg_names(row.legs_run) if any(
+                j["leg"] == leg and j["rom_previous_deg"] is not None for j in joints)]},
         "events": event_lines(events, session_origin(samples, events)),
         "pain_score": row.pain_score, "comfort_score": row.comfort_score, "notes": row.notes,
         "details": technical_details(row), "units": UNITS,

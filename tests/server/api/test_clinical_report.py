@@ -103,8 +103,10 @@ def test_a_bilateral_gait_report_has_rom_in_degrees_against_target_and_last_sess
     dose = rep["dose"]
     assert dose["unit"] == "gait cycle" and dose["cycle_duration"] == 6.0
     assert dose["routine_time_planned"] == pytest.approx(20.0)
-    assert dose["cycles_planned"] == pytest.approx(20.0 / 6.0)
-    assert dose["cycles_done"] == 3  # finished: 20 s of 6 s cycles
+    # Whole cycles: three of 6 s in the 20-s routine, then a partial one of 2 s, run.
+    assert dose["cycles_planned"] == 3 and dose["cycles_done"] == 3
+    assert dose["partial_cycle"] == pytest.approx(2.0) and dose["partial_cycle_done"] is True
+    assert rep["previous_session"]["legs_compared"] == ["left", "right"]
     assert rep["events"] == []  # nothing paused or stopped the demo's sessions
     assert (rep["pain_score"], rep["comfort_score"]) == (newer["pain_score"],
                                                          newer["comfort_score"])
@@ -253,3 +255,99 @@ def test_a_session_without_a_recording_reports_its_stored_figures(console: Conso
     assert knee["torque_commanded_peak"] == 21.6 and knee["commanded_above_cap"] is True
     assert knee["torque_applied_peak"] is None and knee["torque_within_cap"] is None
     assert rep["dose"]["active_time"] is None and rep["events"] == []
+
+
+def test_a_routine_planned_by_time_counts_whole_repetitions_and_its_partial_one(
+        demo: TestClient) -> None:
+    """ACL-001's 20-s routine of 17.95-s repetitions: one whole repetition planned and
+    done, then a partial one of 2.05 s, never "1.1 planned"."""
+    c = demo
+    codes = {p["id"]: p["code"] for p in c.get("/api/v1/patients").json()["items"]}
+    sid = next(s["id"] for s in c.get("/api/v1/sessions").json()["items"]
+               if codes[s["patient_id"]] == "ACL-001")
+    dose = _report(c, sid)["dose"]
+    assert dose["unit"] == "repetition" and dose["planned_by"] == "duration"
+    assert dose["cycles_planned"] == 1 and isinstance(dose["cycles_planned"], int)
+    assert dose["cycles_done"] == 1
+    assert dose["partial_cycle"] == pytest.approx(20.0 - dose["cycle_duration"])
+    assert 1.0 < dose["partial_cycle"] < 3.0 and dose["partial_cycle_done"] is True
+    assert dose["adjusted_from_cycle"] is None
+
+
+def _add_event(console: Console, sid: int, kind: str, detail: dict[str, Any],
+               t: float) -> None:
+    console.app.state.console.storage.events.add(sid, kind, detail, t=t)
+
+
+def test_the_dose_is_planned_as_adjusted_during_the_session(console: Console) -> None:
+    """A 30-s gait routine of 6-s cycles changed to 5-s cycles from cycle 3 on (the
+    ``adjusted`` event as the live session stores it: ``routine_s`` = the first two cycles'
+    12 s + the 30-s routine at 5 s from its own cycle 3 on): 2 + 4 cycles planned in 32 s,
+    one planned figure for the whole report."""
+    c, h = console.client, console.headers
+    r = c.post("/api/v1/sessions", json={"patient_id": console.patient_id, "routine": "gait",
+                                         "legs": "right", "pace": "fast", "duration_s": 30.0},
+               headers=h)  # the gait's own period: 6 s
+    assert r.status_code == 201, r.text
+    s = wait_ended(c, h, r.json()["id"])
+    assert s["status"] == "finished", s
+    before = _report(c, s["id"], h)["dose"]
+    assert before["cycles_planned"] == 5 and before.get("partial_cycle") is None, before
+    _add_event(console, s["id"], "adjusted", {
+        "from_cycle": 3, "unit": "cycle", "settings": {"cycle_duration": [6.0, 5.0]},
+        "routine_s": 12.0 + 30.0 - 2 * 5.0}, t=8.0)
+    rep = _report(c, s["id"], h)
+    dose = rep["dose"]
+    assert dose["routine_time_planned"] == pytest.approx(32.0)
+    assert dose["cycles_planned"] == 6 and dose["cycles_done"] == 6, dose
+    assert dose["partial_cycle"] is None and dose["cycle_duration"] == 5.0
+    assert dose["adjusted_from_cycle"] == 3
+    assert [ch["text"] for ch in rep["routine"]["changes"]] == ["cycle 6.0 s → 5.0 s"]
+    # A second change, from cycle 5 on, to 4-s cycles, leaving a partial one at the end.
+    _add_event(console, s["id"], "adjusted", {
+        "from_cycle": 5, "unit": "cycle", "settings": {"cycle_duration": [5.0, 4.0]},
+        "routine_s": 32.0 - 4 * 1.0 + 1.0}, t=9.0)  # not whole: 1 s left over
+    dose = _report(c, s["id"], h)["dose"]
+    # 2 cycles of 6 s, 2 of 5 s (22 s), then 29 - 22 = 7 s of 4-s cycles: 1 and 3 s over.
+    assert dose["routine_time_planned"] == pytest.approx(29.0)
+    assert dose["cycles_planned"] == 5 and dose["partial_cycle"] == pytest.approx(3.0)
+    assert dose["cycles_done"] == 5 and dose["partial_cycle_done"] is True
+    assert dose["adjusted_from_cycle"] == 3 and dose["cycle_duration"] == 4.0
+
+
+def _run(console: Console, legs: str) -> int:
+    c, h = console.client, console.headers
+    r = c.post("/api/v1/sessions", json={"patient_id": console.patient_id, "routine": "acl",
+                                         "legs": legs, "pace": "fast", "duration_s": 2.0},
+               headers=h)
+    assert r.status_code == 201, r.text
+    s = wait_ended(c, h, r.json()["id"])
+    assert s["status"] == "finished" and s["legs_run"] == legs, s
+    return int(s["id"])
+
+
+def test_the_last_session_is_compared_leg_by_leg(console: Console) -> None:
+    """A right-leg session, a left-leg one, a bilateral one: the left-leg session has no
+    previous session (the right leg's is not its own), the bilateral one is compared
+    with the left-leg one on its left leg only, and says so (``legs_compared``)."""
+    c, h = console.client, console.headers
+    right, left, both = _run(console, "right"), _run(console, "left"), _run(console, "both")
+    assert _report(c, left, h)["previous_session"] is None
+    rep = _report(c, both, h)
+    prev = rep["previous_session"]
+    assert prev["id"] == left and prev["legs_run"] == "left"
+    assert prev["legs_compared"] == ["left"]
+    theirs = _samples(c, left, h)["left"]
+    for j in rep["joints"]:
+        if j["leg"] == "right":
+            assert j["rom_previous_deg"] is None and j["rom_span_change_deg"] is None
+            continue
+        lo, hi = _routine_range(theirs, ("knee", "ankle").index(j["joint"]))
+        assert (j["rom_previous_deg"]["min"], j["rom_previous_deg"]["max"]) == pytest.approx(
+            (lo, hi), abs=1e-9)
+    # A right-leg session after them: the bilateral one's right leg is its last.
+    again = _report(c, _run(console, "right"), h)
+    assert again["previous_session"]["id"] == both
+    assert again["previous_session"]["legs_compared"] == ["right"]
+    assert all(j["rom_previous_deg"] is not None for j in again["joints"])
+    assert right < left < both
