@@ -33,6 +33,7 @@ from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from starlette.requests import HTTPConnection
 
 from exocore.session import SessionConfig
+from server.viewer.page import VIEW_MAX_FPS
 from server.viewer.proxy import ViewerRegistry
 from server.viewer.scene import SessionScene
 from server.viewer.urdf import session_urdfs
@@ -258,6 +259,16 @@ def the_view_draws_the_legs_alone(page: Page, what: str) -> None:
         picture(page, f"failed-view3d-{what.replace(' ', '-').replace(',', '')}")
         raise
     viser_shows_nothing_of_its_own(view)
+    # The view's frames are gated (server/viewer/page.py): a render loop in the frame gets
+    # at most VIEW_MAX_FPS a second however fast the display runs.
+    frames = view.evaluate("""() => new Promise((done) => {
+        let n = 0; const t0 = performance.now();
+        const frame = () => { n += 1;
+            if (performance.now() - t0 < 2000) requestAnimationFrame(frame);
+            else done([n, performance.now() - t0]); };
+        requestAnimationFrame(frame); })""")
+    assert frames[0] <= VIEW_MAX_FPS * frames[1] / 1000.0 + 2, frames
+    print(f"{what}: the view's render loop ran {frames[0]} frames in {frames[1]:.0f} ms")
 
 
 def picture(page: Page, name: str) -> None:
