@@ -102,7 +102,9 @@ export class LiveCharts {
     // (same page, same compositor), which without a GPU renders on the CPU and can take
     // seconds a frame on a busy machine; the charts' data and axes then still follow the
     // session, and show on the next frame.
-    this.timer = setInterval(() => { if (this.dirty && performance.now() >= this.heldUntil) this.paint(); }, 1000 / PAINT_HZ);
+    // One chart per tick, PAINT_HZ sweeps a second: a repaint of every chart at once is one
+    // long task on the page's thread, which an E-STOP press arriving during it waits for.
+    this.timer = setInterval(() => this.tick(), 1000 / (PAINT_HZ * Math.max(1, this.plots.length)));
     // Sized again when their column's width changes (a tablet turned, a window resized): a
     // chart sized for a wider column would push the page wider than the screen.
     let width = null;
@@ -141,14 +143,44 @@ export class LiveCharts {
     return alignLegs(this.legs.map((leg) => this.buf[leg]));
   }
 
+  /** The next chart of the sweep under way, or a new sweep's first once new samples came
+   * (the samples of a sweep are those at its start: its charts show the same moment). */
+  tick() {
+    if (performance.now() < this.heldUntil) return;
+    if (!this.sweep) {
+      if (!this.dirty) return;
+      this.dirty = false;
+      this.sweep = this.aligned();
+      this.next = 0;
+      if (!this.sweep) return;
+    }
+    const legs = this.sweep;
+    this.draw(this.plots[this.next], legs);
+    this.next += 1;
+    if (this.next >= this.plots.length) { this.sweep = null; this.painted(legs); }
+  }
+
+  sweep = null;
+
+  next = 0;
+
+  draw([kind, i, plot], legs) {
+    const ys = kind === "angle" ? legs.flatMap((b) => [b.q[i], b.qr[i]]) : [...legs.map((b) => b.err[i]), ...legs.map((b) => b.tau[i])];
+    plot.setData([legs[0].t, ...ys]);
+  }
+
+  /** Every chart at once (the sweep's figures too). */
   paint() {
     const legs = this.aligned();
     this.dirty = false;
+    this.sweep = null;
     if (!legs) return;
-    for (const [kind, i, plot] of this.plots) {
-      const ys = kind === "angle" ? legs.flatMap((b) => [b.q[i], b.qr[i]]) : [...legs.map((b) => b.err[i]), ...legs.map((b) => b.tau[i])];
-      plot.setData([legs[0].t, ...ys]);
-    }
+    for (const p of this.plots) this.draw(p, legs);
+    this.painted(legs);
+  }
+
+  /** A sweep's statistics (every chart now shows the samples up to ``legs``' newest). */
+  painted(legs) {
     stats.paints += 1;
     stats.lastPaintAt = performance.now();
     if (stats.lastReceivedAt) stats.latencies.push(stats.lastPaintAt - stats.lastReceivedAt);
