@@ -102,9 +102,13 @@ export class LiveCharts {
     // (same page, same compositor), which without a GPU renders on the CPU and can take
     // seconds a frame on a busy machine; the charts' data and axes then still follow the
     // session, and show on the next frame.
-    // One chart per tick, PAINT_HZ sweeps a second: a repaint of every chart at once is one
-    // long task on the page's thread, which an E-STOP press arriving during it waits for.
-    this.timer = setInterval(() => this.tick(), 1000 / (PAINT_HZ * Math.max(1, this.plots.length)));
+    // PAINT_HZ sweeps a second at most, one chart per task: a repaint of every chart at once
+    // is one long task on the page's thread, which an E-STOP press arriving during it waits
+    // for; between the sweep's charts the page takes its input. The next chart is a message
+    // to this page (a timer's would wait 4 ms or more, and on a loaded machine far longer).
+    this.step = new MessageChannel();
+    this.step.port1.onmessage = () => { this.pending = false; this.tick(); };
+    this.timer = setInterval(() => { if (!this.pending) this.tick(); }, 1000 / PAINT_HZ);
     // Sized again when their column's width changes (a tablet turned, a window resized): a
     // chart sized for a wider column would push the page wider than the screen.
     let width = null;
@@ -123,6 +127,7 @@ export class LiveCharts {
 
   stop() {
     clearInterval(this.timer);
+    if (this.step) this.step.port1.onmessage = null;
     if (this.resized) this.resized.disconnect();
   }
 
@@ -144,7 +149,8 @@ export class LiveCharts {
   }
 
   /** The next chart of the sweep under way, or a new sweep's first once new samples came
-   * (the samples of a sweep are those at its start: its charts show the same moment). */
+   * (the samples of a sweep are those at its start: its charts show the same moment). A
+   * hold (an E-STOP's) stops the sweep where it is; the next tick after it goes on. */
   tick() {
     if (performance.now() < this.heldUntil) return;
     if (!this.sweep) {
@@ -157,12 +163,20 @@ export class LiveCharts {
     const legs = this.sweep;
     this.draw(this.plots[this.next], legs);
     this.next += 1;
-    if (this.next >= this.plots.length) { this.sweep = null; this.painted(legs); }
+    if (this.next >= this.plots.length) {
+      this.sweep = null;
+      this.painted(legs);
+    } else {
+      this.pending = true;
+      this.step.port2.postMessage(null);
+    }
   }
 
   sweep = null;
 
   next = 0;
+
+  pending = false;
 
   draw([kind, i, plot], legs) {
     const ys = kind === "angle" ? legs.flatMap((b) => [b.q[i], b.qr[i]]) : [...legs.map((b) => b.err[i]), ...legs.map((b) => b.tau[i])];
