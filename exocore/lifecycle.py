@@ -112,7 +112,7 @@ FAULT_MESSAGES: dict[Fault, str] = {
     Fault.BRIDGE: "the device bridge reported an error or stopped answering",
     Fault.OVERRUN: "the control loop missed too many deadlines in a row",
     Fault.STALL: "the control loop stalled",
-    Fault.HEARTBEAT: "the heartbeat from the watching console or script stopped",
+    Fault.HEARTBEAT: "the heartbeat from the controlling console page or script stopped",
     Fault.RECORDER_OVERFLOW: "the recorder stopped reading samples (buffer full)",
     Fault.HOST_LOST: "the process that started the session is gone",
     Fault.OVERSPEED: "a joint moved faster than its speed limit",

@@ -310,7 +310,7 @@ def test_the_loop_publishes_its_fault_message_the_moment_it_faults(
         assert _wait_for(lambda: sp.fault is Fault.HEARTBEAT, 10, sp, heartbeat=False)
         got = sp.message()
         assert got is not None
-        assert got[1] == "the heartbeat from the watching console or script stopped"
+        assert got[1] == "the heartbeat from the controlling console page or script stopped"
 
 
 @pytest.mark.parametrize("legs", ["right", "both"])
