@@ -194,12 +194,16 @@ class RoutineProgress:
         self.changes = [c for c in self.changes if c[0] < first] + [(first, at, cycle_s)]
         self.routine_s = at + whole_s - first * cycle_s
         self.cycle_s, self.whole_s = cycle_s, whole_s
+        # the cycles the routine now holds: those before the change, then the rest at the
+        # new length (a last, partial one counted, as at the start: "cycle k of n")
+        self.count = first + _cycles_in(self.routine_s - at, cycle_s)
 
     def restart(self) -> None:
         """A start: the loop runs the routine from its start with the latest settings."""
         self.done_s = 0.0
         self.changes = []
         self.first_cycle_s, self.routine_s = self.cycle_s, self.whole_s
+        self.count = _cycles_in(self.whole_s, self.cycle_s)
 
     @classmethod
     def of(cls, config: RuntimeConfig, routine_s: float) -> RoutineProgress:
@@ -208,8 +212,8 @@ class RoutineProgress:
             count = sess.repetitions
             return cls("repetition", count, routine_s / count, routine_s)
         cycle = sess.cycle_duration or (PAPER_CYCLE if sess.routine == "acl" else GAIT_PERIOD)
-        count = max(1, math.ceil(routine_s / cycle - 1e-9))
-        return cls("cycle" if sess.routine == "gait" else "repetition", count, cycle, routine_s)
+        return cls("cycle" if sess.routine == "gait" else "repetition",
+                   _cycles_in(routine_s, cycle), cycle, routine_s)
 
     def feed(self, states: np.ndarray, dt: float) -> None:
         running = int(np.count_nonzero(states == _STATE_CODE[SessionState.RUNNING]))
@@ -220,6 +224,11 @@ class RoutineProgress:
         return {"unit": self.unit, "index": index, "count": self.count,
                 "done_s": round(self.done_s, 3), "routine_s": round(self.routine_s, 3),
                 "left_s": round(max(0.0, self.routine_s - self.done_s), 3)}
+
+
+def _cycles_in(seconds: float, cycle_s: float) -> int:
+    """Cycles of ``cycle_s`` in ``seconds`` of routine, a last partial one counted (≥ 1)."""
+    return max(1, math.ceil(seconds / cycle_s - 1e-9))
 
 
 def _violation_key(v: dict[str, Any]) -> tuple[Any, ...]:

@@ -12,8 +12,10 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 
+from exocore.runtime.states import STATES, SessionState
 from tests.server.api.test_live_control import (
     PAGE_A,
     PAGE_B,
@@ -93,11 +95,15 @@ def test_the_gait_period_and_amplitude_change_from_the_next_cycle(tmp_path: Path
             (adjusted,) = [e for e in events if e["kind"] == "adjusted"]
             assert adjusted["detail"]["settings"] == out["settings"]
             assert adjusted["detail"]["from_cycle"] == first
-            states = {e["detail"]["state"]: e["t"] for e in events if e["kind"] == "state"}
-            # The routine ran its first cycles at 2 s, the rest at 3 s (±0.1 s: the
-            # state events' times are those of the drained samples that carried them).
-            assert states["lead_out"] - states["running"] == pytest.approx(out["routine_s"],
-                                                                           abs=0.1)
+            # The routine ran its first cycles at 2 s, the rest at 3 s: its length is the
+            # recorded periods in the running state (the state events' times are those of
+            # the drained samples that carried them, which a loaded machine batches).
+            legs = api.get(f"/api/v1/sessions/{sid}/samples",
+                           params={"channels": "t,state", "every": 1}).json()["legs"]
+            for got in legs.values():
+                t, state = np.asarray(got["t"]), np.asarray(got["state"])
+                running = t[state == STATES.index(SessionState.RUNNING)]
+                assert running[-1] - running[0] == pytest.approx(out["routine_s"], abs=0.01)
             assert not [e for e in events if e["kind"] == "command_refused"
                         and e["detail"]["command"] == "adjust"]
             # The report: the change in words among the events, the dose counted with it.

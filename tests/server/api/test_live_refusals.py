@@ -82,3 +82,23 @@ def test_progress_counts_the_routine_in_running_only(routine: str, unit: str,
     assert progress.document() == doc
     progress.feed(np.full(10 * one * count, running, dtype=np.int8), dt)
     assert progress.document()["index"] == count and progress.document()["left_s"] == 0.0
+
+
+def test_a_change_of_the_cycle_counts_the_cycles_the_routine_now_holds() -> None:
+    """A 600 s gait routine of 6 s cycles (100), 6 s → 5 s from the 7th: the count is the
+    cycles that start within the routine as changed, not the 100 planned at the start; a
+    start again runs them all at 5 s."""
+    progress = RoutineProgress("cycle", 100, 6.0, 600.0)
+    dt = 0.001
+    running = STATES.index(SessionState.RUNNING)
+    progress.feed(np.full(33_000, running, dtype=np.int8), dt)  # 33 s: in cycle 6
+    first = progress.next_cycle()
+    assert first == 6
+    progress.change(first, 5.0, 600.0)
+    starts = [k for k in range(1000) if progress.cycle_starts_at(k) < progress.routine_s - 1e-9]
+    assert progress.count == len(starts) == 6 + math.ceil((progress.routine_s - 36.0) / 5.0)
+    assert progress.count != 100
+    doc = progress.document()
+    assert doc["count"] == progress.count and doc["index"] == 6  # 33 s: the 6th, 30–36 s
+    progress.restart()
+    assert progress.count == 120 and progress.document()["index"] == 1
