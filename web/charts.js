@@ -94,7 +94,8 @@ export class LiveCharts {
       // The error in degrees on the left axis, the torque in N·m on its own right axis.
       const torque = [
         ...this.legs.map((leg) => ({ label: name(leg, "error [°]"), stroke: legColour(leg), unit: "°" })),
-        ...this.legs.map((leg) => ({ label: name(leg, "torque [N·m]"), stroke: legColour(leg), dash: [5, 3], unit: "N·m", scale: "right" }))];
+        // the torque in the leg's lighter hue, dashed: another quantity than the error
+        ...this.legs.map((leg) => ({ label: name(leg, "torque [N·m]"), stroke: desiredColour(leg), dash: [5, 3], unit: "N·m", scale: "right" }))];
       this.plots.push(["torque", i, makePlot(box2, `${j} error and torque`, torque, [[], ...torque.map(() => [])],
         { y: "error [°]", right: "torque [N·m]", spans: { y: LIVE_SPANS.error, right: LIVE_SPANS.torque } })]);
     });

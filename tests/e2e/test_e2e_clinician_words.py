@@ -8,7 +8,7 @@ a real server and a real SQLite file:
 * one session has one number everywhere ("Session n", its place among the patient's
   sessions, never the database id) and the patient's code is on the live page and the
   report's head; dates read "2026-12-24 14:05";
-* the live charts: measured solid in the leg's colour, desired lighter and dashed, the
+* the live charts: measured solid in the leg's colour, desired (and torque) lighter and dashed, the
   legend's swatches saying which, each leg one colour on every chart;
 * at the end the live page says how far the routine got ("2 of 2 cycles done", "stopped at
   cycle k of n"); after an E-STOP its button and the stop panel say the same at each moment;
@@ -275,11 +275,17 @@ def _check_live_chart_colours(page: Page) -> None:
         marker = angle["markers"][series["label"]]
         assert marker["style"] == ("dashed" if series["dash"] else "solid"), (series, marker)
         assert (marker["fill"] == "rgba(0, 0, 0, 0)") == series["dash"], (series, marker)
+    lighter = {leg: by_label[f"{leg} desired [°]"]["stroke"] for leg in colour}
     for chart in charts:
         for s in chart["series"]:
             leg = s["label"].split()[0]
-            if leg in colour and "desired" not in s["label"]:
-                assert s["stroke"] == colour[leg], (chart["title"], s)
+            if leg not in colour:
+                continue
+            # the leg's colour, lighter for what is another quantity on the chart (the
+            # desired angle; the torque beside the error), which is dashed too
+            other = "desired" in s["label"] or "torque" in s["label"]
+            assert s["stroke"] == (lighter if other else colour)[leg], (chart["title"], s)
+            assert s["dash"] == other, (chart["title"], s)
 
 
 def test_an_estopped_session_one_stop_state_report_times_and_its_stopped_count(
