@@ -50,7 +50,7 @@ export function watchingBanner(onTakeOver) {
   });
   return {
     element,
-    show(text) { why.textContent = text || "This page sends no heartbeat and has no controls but E-STOP."; element.hidden = false; },
+    show(text) { why.textContent = text || "This page only watches: E-STOP works here, the other controls are on the page in control."; element.hidden = false; },
     hide() { element.hidden = true; },
   };
 }
