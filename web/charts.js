@@ -184,16 +184,6 @@ export class LiveCharts {
     plot.setData([legs[0].t, ...ys]);
   }
 
-  /** Every chart at once (the sweep's figures too). */
-  paint() {
-    const legs = this.aligned();
-    this.dirty = false;
-    this.sweep = null;
-    if (!legs) return;
-    for (const p of this.plots) this.draw(p, legs);
-    this.painted(legs);
-  }
-
   /** A sweep's statistics (every chart now shows the samples up to ``legs``' newest). */
   painted(legs) {
     stats.paints += 1;
