@@ -399,8 +399,15 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     price: a reading frozen there is caught later (the ACL ankle frozen 14 s in).
 
     In both stages a reading still bit-identical while the travel exceeds ``frozen_travel``
-    is frozen. Judged while the controller drives (``u.tracking``), where a frozen reading
-    means blind torque. A change of the reading, torque off, a stop's hold law, or a joint at
+    is frozen. Only joints with a single position sensor are watched: where a joint has a
+    second one (a finite ``redundancy_tolerance``), a frozen reading of either shows as the
+    two parting by the tolerance (:func:`_disagreeing_joint`), whatever the reference does,
+    and the rigid model this watch needs does not hold for a series elastic joint, whose
+    link feels the torque sent only through its spring (a healthy gait session on paper
+    001's springs stopped ``sensor_stuck``), nor on a slow rig whose drive chatters (the
+    100 Hz knee rig under load: a knee at a turning point read still for two periods).
+    Judged while the controller drives (``u.tracking``), where a frozen reading means blind
+    torque. A change of the reading, torque off, a stop's hold law, or a joint at
     or past a ROM end (where the hard stop can hold it) starts a new window; a reading frozen
     inside the ROM while the joint heads for an end (the worst case) is judged. (Judging a
     joint at an end one-sidedly — only travel away from the stop — flagged a foot resting on
@@ -417,12 +424,15 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     frozen = -1
     for j in range(n):
         if u.qdd_model is None or not u.tracking or u.q[j] != prev[j] \
-                or not limits.rom_low[j] < u.q[j] < limits.rom_high[j]:
+                or not limits.rom_low[j] < u.q[j] < limits.rom_high[j] \
+                or not math.isnan(limits.redundancy_tolerance[j]):
             # Changed, or torque off (nothing says the joint must move), or a stop's hold
             # law drives (bounded, decaying torque; in a release the leg's fast-changing
             # coupling outruns the held model correction), or at or past a ROM end (a leg
             # resting on its hard stop: the stop's reaction, which no model predicts,
-            # balances whatever the torque adds): start a window.
+            # balances whatever the torque adds), or a joint with a second position sensor
+            # (its comparison, _disagreeing_joint, bounds a frozen reading's travel by the
+            # tolerance in every phase, without a model): start a window.
             since[j], speed[j], travel[j] = u.t, u.qd[j], 0.0
             bias[j] = u.qdd_bias[j] if u.qdd_bias is not None else 0.0
             rest[j], summed[j] = math.nan, 0.0

@@ -422,7 +422,8 @@ def frozen_watch_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
         summed = state_in[N_STATE_SCALARS + S_WINDOW_ACCEL * n + j]
         if not has_model or not tracking or q != prev or not (
                 limits[N_LIMIT_SCALARS + L_ROM_LOW * n + j] < q
-                < limits[N_LIMIT_SCALARS + L_ROM_HIGH * n + j]):
+                < limits[N_LIMIT_SCALARS + L_ROM_HIGH * n + j]) \
+                or not math.isnan(limits[N_LIMIT_SCALARS + L_REDUNDANCY_TOLERANCE * n + j]):
             since, speed, travel = t, u[N_INPUT_SCALARS + I_QD * n + j], 0.0
             bias = u[N_INPUT_SCALARS + I_QDD_BIAS * n + j] if has_bias else 0.0
             rest, summed = math.nan, 0.0

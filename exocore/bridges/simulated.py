@@ -71,7 +71,7 @@ from exocore.clock import Clock
 from exocore.config import Section, check_fields, param
 from exocore.models.two_link import rigid_deriv
 from exocore.simulator import Disturbance
-from exocore.validation import check_range
+from exocore.validation import ConfigError, check_range
 
 __all__ = ["DEFAULT_MAGNITUDE", "FAULT_KINDS", "NOISE_BLOCK", "SPASM_DURATION",
            "STOP_DAMPING", "STOP_STIFFNESS", "TREMOR_HZ", "FaultInjection", "SensorFault",
@@ -201,8 +201,17 @@ class SimulatorBridge:
                  config: SimulatorBridgeConfig | None = None,
                  disturbance: Disturbance | None = None,
                  plant_deriv: Any = rigid_deriv,
-                 stops: tuple[tuple[float, float], tuple[float, float]] | None = None) -> None:
+                 stops: tuple[tuple[float, float], tuple[float, float]] | None = None,
+                 spring: tuple[float, float] | None = None,
+                 spring_peak: float = 28.0) -> None:
         self._cfg = config or SimulatorBridgeConfig()
+        # A series elastic plant (x = [q, q̇, θ, θ̇], exocore.models.sea): the command drives
+        # the motors, the hard stops and a spasm act on the links, the motor-side encoder is
+        # always there (the device has both), and the torque read is the spring's.
+        self._spring = None if spring is None else (float(spring[0]), float(spring[1]))
+        if self._spring is not None and np.asarray(x0).size < 8:
+            raise ConfigError("x0", "a series elastic plant's state is [q₁, q₂, q̇₁, q̇₂, θ₁, "
+                                    f"θ₂, θ̇₁, θ̇₂], got {np.asarray(x0).size} values")
         self._rk4 = stepper_for(plant_deriv)
         self._kernels = kernels_for(self._rk4)
         self._clock = clock
@@ -218,7 +227,7 @@ class SimulatorBridge:
         # parts the bridge reads or writes itself are views of it.
         self._s = pack_state(np.array(x0, dtype=np.float64), self._dt, self._quantum, stops,
                              np.ascontiguousarray(plant_array, dtype=np.float64),
-                             self._cfg.faults)
+                             self._cfg.faults, motor_side=self._spring is not None)
         views = state_views(self._s)
         self._x, self._tau = views.x, views.tau  # [N·m] the held command
         self._noise_block = views.noise  # drawn on the first reading (see _noise)
@@ -232,8 +241,14 @@ class SimulatorBridge:
         self._t0 = 0.0  # [s] the clock at open()
         self._stalled: set[int] = set()
         self._nan2 = np.full(2, math.nan)
-        self._second = _SecondSensor(self._cfg, torque_limits) \
-            if self._cfg.redundant_sensor or self._cfg.sensor_faults else None
+        # The springs' tolerance is their deflection at the actuator's peak torque, not at
+        # the session's cap: the motor's inertia winds a spring past the command for a few
+        # milliseconds when the controller reverses (paper 001's ANTSMC does, every cycle).
+        self._second = _SecondSensor(self._cfg, (spring_peak, spring_peak)
+                                     if self._spring is not None else torque_limits,
+                                     self._spring) \
+            if self._cfg.redundant_sensor or self._cfg.sensor_faults \
+            or self._spring is not None else None
         self._caps = BridgeCapabilities(
             joints=joints, rate_hz=self._cfg.rate_hz, torque_limits=torque_limits,
             sensors=("position", "torque"), estop_input=self._cfg.estop_input,
@@ -305,6 +320,12 @@ class SimulatorBridge:
         if self._second is not None:
             self._second.read(reading, self.plant_time, self._x,
                               self._tau if self._torque_on else np.zeros(2))
+            if self._spring is not None:
+                # The joint's torque sensor is its spring: K (θ − q) from the two encoders,
+                # as the hardware bridge computes it (paper 001 §2, §6.2).
+                red, link = reading.q_redundant, reading.q
+                reading.tau = np.array((self._spring[0] * (red[0] - link[0]),
+                                        self._spring[1] * (red[1] - link[1])))
         return reading
 
     def _read_faulted(self) -> BridgeReading:
@@ -448,8 +469,10 @@ class _SecondSensor:
     module docstring): its own noise stream (``seed``'s second), so the link sensor's
     readings are those of a bridge without it."""
 
-    def __init__(self, cfg: SimulatorBridgeConfig, torque_limits: tuple[float, float]) -> None:
-        self._on = cfg.redundant_sensor
+    def __init__(self, cfg: SimulatorBridgeConfig, torque_limits: tuple[float, float],
+                 spring: tuple[float, float] | None = None,
+                 spring_peak: float = 28.0) -> None:
+        self._on = cfg.redundant_sensor or spring is not None
         self._noise = cfg.redundant_noise
         bits = cfg.redundant_bits
         self._quantum = 0.0 if bits == 0 else 2 * math.pi / 2**bits  # [rad] per count
@@ -459,6 +482,9 @@ class _SecondSensor:
         self._held: dict[int, float] = {}  # a frozen sensor's reading, by fault index
         if not self._on:
             self.tolerance: tuple[float, ...] = ()
+        elif spring is not None:  # each joint's own spring at its torque limit
+            self.tolerance = tuple(series_elastic_tolerance(lim, k, cfg.redundant_accuracy)
+                                   for lim, k in zip(torque_limits, spring, strict=True))
         elif self._stiffness > 0.0:
             self.tolerance = tuple(series_elastic_tolerance(lim, self._stiffness,
                                                             cfg.redundant_accuracy)

@@ -31,11 +31,17 @@ the kernel, not six — each array argument costs about 0.1 µs of dispatch from
 
 * scalars: plant time [s], period [s], the held torque command (2) [N·m], the encoder
   quantum [rad] (0: no rounding), a flag for hard stops, the stops lo₁, lo₂, hi₁, hi₂ [rad],
-  the RK4 stage inputs (3 × 2, rows t, t + h/2, t + h) [N·m], then the sizes n_x (plant
-  state), n_p (plant parameters), n_f (faults) as floats;
+  the RK4 stage inputs (3 rows, t, t + h/2, t + h, of U_WIDTH in the plant input layout of
+  :mod:`exocore.models.joint_effects`) [N·m], then the sizes n_x (plant state), n_p (plant
+  parameters), n_f (faults) as floats, and a flag for a series elastic plant;
 * then the plant state x (n_x), the RK4 scratch (5 × n_x), the plant parameters (n_p), the
   fault table (n_f × F_COLS) and the encoder noise of NOISE_BLOCK readings (NOISE_BLOCK × 2)
   [rad].
+
+A rigid plant takes everything as its joint's torque (U_JOINT): the held command, less the
+hard stops' push, plus a spasm or tremor. A series elastic plant (``motor_side``) takes the
+command on its motor (U_ACTUATOR) and the rest on its link (U_DISTURBANCE), beyond the
+spring: the hard stops are the link's, and a spasm is the patient's muscle on the link.
 
 A fault table row is its kind (the index in :data:`FAULT_KINDS`), start [s], end = start +
 duration [s], magnitude, joint; a fault is active at t when start ≤ t < end, as
@@ -53,6 +59,7 @@ import numpy as np
 from numba import types
 
 from exocore.kernel_options import KERNEL_OPTIONS
+from exocore.models.joint_effects import U_ACTUATOR, U_DISTURBANCE, U_JOINT
 from exocore.models.rk4 import rk4_step
 from exocore.models.two_link import rigid_deriv
 from exocore.validation import ConfigError
@@ -87,11 +94,17 @@ S_TAU = 2  # [N·m] held command, 2
 S_QUANTUM = 4  # [rad] per encoder count; 0: no rounding
 S_HAS_STOPS = 5  # 1.0: hard stops act
 S_STOPS = 6  # [rad] lo₁, lo₂, hi₁, hi₂
-S_U = 10  # [N·m] RK4 stage inputs, 3 × 2 row-major
-S_NX = 16  # n_x, the plant state's size
-S_NP = 17  # n_p, the plant parameters' size
-S_NF = 18  # n_f, the number of faults
-S_X = 19  # the plant state; the blocks after it start where the sizes say
+S_U = 10  # [N·m] RK4 stage inputs, 3 × U_WIDTH row-major, each row in the plant input layout
+S_NX = 28  # n_x, the plant state's size
+S_NP = 29  # n_p, the plant parameters' size
+S_NF = 30  # n_f, the number of faults
+S_MOTOR = 31  # 1.0: the command drives a motor behind a spring (a series elastic plant)
+S_X = 32  # the plant state; the blocks after it start where the sizes say
+
+#: A stage row: the plant input layout of :mod:`exocore.models.joint_effects` — the joint's
+#: total torque (U_JOINT, what a rigid plant reads), the actuator's (U_ACTUATOR) and the
+#: link's external torque (U_DISTURBANCE), two each.
+U_WIDTH = 6
 
 # --- fault table columns ------------------------------------------------------------------
 F_KIND = 0
@@ -119,7 +132,8 @@ def fault_table(faults: Sequence[Any]) -> np.ndarray:
 
 def pack_state(x0: np.ndarray, dt: float, quantum: float,
                stops: tuple[tuple[float, float], tuple[float, float]] | None,
-               plant: np.ndarray, faults: Sequence[Any]) -> np.ndarray:
+               plant: np.ndarray, faults: Sequence[Any], motor_side: bool = False
+               ) -> np.ndarray:
     """A fresh state array (see the module docstring): plant time 0, no torque held, the
     noise block zero (the bridge draws it on its first reading)."""
     x = np.asarray(x0, dtype=np.float64)
@@ -135,6 +149,7 @@ def pack_state(x0: np.ndarray, dt: float, quantum: float,
         s[S_HAS_STOPS] = 1.0
         s[S_STOPS:S_STOPS + 4] = (stops[0][0], stops[0][1], stops[1][0], stops[1][1])
     s[S_NX], s[S_NP], s[S_NF] = n_x, n_p, n_f
+    s[S_MOTOR] = 1.0 if motor_side else 0.0
     v = state_views(s)
     v.x[:] = x
     v.plant[:] = p
@@ -228,17 +243,43 @@ def active_mask(t: float, faults: np.ndarray) -> int:
 
 
 @nb.njit(inline="always")
+def _link_slot(s: np.ndarray, k: int, j: int) -> int:
+    """Where stage ``k``'s torque from outside the actuator on joint ``j`` goes (a hard
+    stop, a spasm, a tremor, a disturbance): a rigid plant's joint torque, where it adds to
+    the command; a series elastic plant's link, beyond the spring (the motor's is the
+    command alone)."""
+    return S_U + U_WIDTH * k + (U_DISTURBANCE if s[S_MOTOR] != 0.0 else U_JOINT) + j
+
+
+@nb.njit(inline="always")
+def _step(stepper: Any, t: float, dt: float, x: np.ndarray, p: np.ndarray, work: np.ndarray,
+          s: np.ndarray) -> None:
+    """One RK4 period of the plant, its stage rows as its inputs."""
+    stepper(t, dt, x, s[S_U:S_U + U_WIDTH], s[S_U + U_WIDTH:S_U + 2 * U_WIDTH],
+            s[S_U + 2 * U_WIDTH:S_U + 3 * U_WIDTH], p, work)
+
+
+@nb.njit(inline="always")
 def _hold_torque(torque_on: bool, s: np.ndarray) -> None:
-    """Every stage's input: the command held over the period (nothing with torque off)."""
+    """Every stage's input: the command held over the period (nothing with torque off) —
+    the joint's torque of a rigid plant; a series elastic plant's motor torque, its link's
+    external torque starting from zero."""
+    motor = s[S_MOTOR] != 0.0
     for k in range(3):
+        row = S_U + U_WIDTH * k
         for j in range(2):
-            s[S_U + 2 * k + j] = s[S_TAU + j] if torque_on else 0.0
+            held = s[S_TAU + j] if torque_on else 0.0
+            if motor:
+                s[row + U_ACTUATOR + j] = held
+                s[row + U_DISTURBANCE + j] = 0.0
+            else:
+                s[row + U_JOINT + j] = held
 
 
 @nb.njit(inline="always")
 def _add_stops(s: np.ndarray) -> None:
     """The hard stops' torque (on the state at the period's start, held over the period)
-    subtracted from every stage's input."""
+    subtracted from every stage's input on the link (:func:`_link_slot`)."""
     if s[S_HAS_STOPS] == 0.0:
         return
     for j in range(2):
@@ -248,7 +289,7 @@ def _add_stops(s: np.ndarray) -> None:
         if over != 0.0:
             push = STOP_STIFFNESS * over + STOP_DAMPING * v
             for k in range(3):
-                s[S_U + 2 * k + j] -= push
+                s[_link_slot(s, k, j)] -= push
 
 
 @nb.njit(inline="always")
@@ -269,10 +310,10 @@ def _finish_period(stepper: Any, s: np.ndarray) -> None:
             tk = t if k == 0 else t_mid if k == 1 else t_end
             if start <= tk < end:
                 if kind == KIND_SPASM:
-                    s[S_U + 2 * k + j] += mag
+                    s[_link_slot(s, k, j)] += mag
                 else:
-                    s[S_U + 2 * k + j] += mag * math.sin(TREMOR_OMEGA * (tk - start))
-    stepper(t, dt, x, s[S_U:S_U + 2], s[S_U + 2:S_U + 4], s[S_U + 4:S_U + 6], p, work)
+                    s[_link_slot(s, k, j)] += mag * math.sin(TREMOR_OMEGA * (tk - start))
+    _step(stepper, t, dt, x, p, work, s)
     s[S_T] = t_end
 
 
@@ -302,7 +343,7 @@ def _step_disturbed_body(stepper: Any, torque_on: bool, s: np.ndarray, d: np.nda
     _hold_torque(torque_on, s)
     for k in range(3):
         for j in range(2):
-            s[S_U + 2 * k + j] += d[k, j]
+            s[_link_slot(s, k, j)] += d[k, j]
     _finish_period(stepper, s)
 
 
@@ -312,10 +353,10 @@ def _settle_body(stepper: Any, max_steps: int, still: float, s: np.ndarray) -> N
     dt = s[S_DT]
     quiet = 0
     for _ in range(max_steps):
-        for i in range(6):
+        for i in range(3 * U_WIDTH):
             s[S_U + i] = 0.0
         _add_stops(s)
-        stepper(0.0, dt, x, s[S_U:S_U + 2], s[S_U + 2:S_U + 4], s[S_U + 4:S_U + 6], p, work)
+        _step(stepper, 0.0, dt, x, p, work, s)
         # max(|v₁|, |v₂|) < still, NaN included (a NaN speed is not still)
         quiet = quiet + 1 if abs(x[2]) < still and abs(x[3]) < still else 0
         if quiet >= 200:

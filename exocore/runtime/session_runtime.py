@@ -23,6 +23,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from exocore.bridges.base import Bridge
+from exocore.bridges.harmonic_drive import FHA_14C_100
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig, build_knee_ankle_bridge
 from exocore.bridges.simulated import SimulatorBridge, SimulatorBridgeConfig
 from exocore.clock import Clock
@@ -32,6 +33,7 @@ from exocore.config import (
     check_fields,
     param,
 )
+from exocore.models.sea import SeaParams
 from exocore.runtime.bilateral import BilateralLoop
 from exocore.runtime.channels import (
     FlightRecorder,
@@ -181,15 +183,19 @@ def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], Sessi
                                     "its routine is 'acl'")
     sess = config.session
     if config.bridge == "simulator":
-        # The simulator bridge runs the rigid leg; the lab's other plants are the offline
-        # simulator's (exoconsole simulate), not yet the runtime's.
-        for name, value, plain in (("session.plant", sess.plant, "rigid"),
-                                   ("session.user", sess.user, "none"),
+        # The simulator bridge runs the rigid leg or series elastic joints (paper 001's
+        # hip–knee exoskeleton); a coupled virtual user and a force reference are the
+        # offline simulator's (exoconsole simulate), not yet the runtime's.
+        for name, value, plain in (("session.user", sess.user, "none"),
                                    ("session.force_reference", sess.force_reference, "none")):
             if value != plain:
                 raise ConfigError(name, f"{name} = {value!r}: the runtime's simulator bridge "
-                                        f"runs the rigid leg only ({plain!r}); use "
+                                        f"runs without it ({plain!r}); use "
                                         "'exoconsole simulate' for the lab's plants")
+        if sess.plant == "sea" and sess.routine != "gait":
+            raise ConfigError("session.plant", "session.plant = 'sea' is the hip–knee gait "
+                                               "exoskeleton's series elastic joints (paper "
+                                               "001): its routine is 'gait'")
         if sess.effects != type(sess.effects)() or sess.delays != type(sess.delays)():
             raise ConfigError("session.effects", "friction, backlash and delays are not yet "
                                                  "modelled by the runtime's simulator bridge")
@@ -238,9 +244,18 @@ def _leg_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock, i: int) 
         if len(plan.legs) > 1:
             sim = replace(sim, seed=sim.seed + i, faults=tuple(
                 f for f in sim.faults if f.leg == i or f.kind == "estop_button"))
+        torque_limits = (float(limits[0]), float(limits[1]))
+        if config.session.plant == "sea":
+            # Series elastic joints: the motors behind paper 001's springs, each joint's
+            # motor-side encoder the supervisor's second sensor (exocore.bridges.simulated).
+            assert lp.compiled is not None
+            spring = (config.session.sea or SeaParams()).stiffness
+            return SimulatorBridge(lp.compiled.params, np.asarray(lp.x0), device.joint_names,
+                                   torque_limits, clock, sim, plan.disturbance,
+                                   plant_deriv=lp.compiled.deriv, stops=stops, spring=spring,
+                                   spring_peak=FHA_14C_100.peak_torque)
         return SimulatorBridge(lp.plant.to_array(), np.asarray(lp.x0), device.joint_names,
-                               (float(limits[0]), float(limits[1])), clock, sim,
-                               plan.disturbance, stops=stops)
+                               torque_limits, clock, sim, plan.disturbance, stops=stops)
     if config.bridge == "knee_ankle":
         return build_knee_ankle_bridge(config.hardware, clock)
     if config.bridge == "emulated_rig":

@@ -106,8 +106,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         limits["torque_cap"] = list(parse_numbers(args.torque_cap, "--torque-cap",
                                                   "limits.torque_cap", (2,),
                                                   "two values T1,T2 [N·m]"))
+    if args.plant == "sea" and args.routine != "gait":
+        raise ConfigError("--plant", "--plant sea is the hip–knee gait exoskeleton's series "
+                                     "elastic joints: give --routine gait")
     request = SessionRequest(routine=args.routine, controller=args.controller,
                              duration=args.duration, legs=args.legs, pace=args.pace,
+                             options={"plant": args.plant},
                              simulator={"faults": [_fault_document(f) for f in args.fault]},
                              limits=limits, exit_when_latched=True)
     planned = plan_runtime(request, catalogue=default_catalogue())
@@ -212,6 +216,9 @@ def add_parser(sub: Any) -> None:
     run.add_argument("--pace", choices=("realtime", "fast"), default="realtime")
     run.add_argument("--legs", choices=("left", "right", "both"), default="right",
                      help="the leg, or both legs (one loop drives both in the same period)")
+    run.add_argument("--plant", choices=("rigid", "sea"), default="rigid",
+                     help="the simulated joints: rigid, or paper 001's series elastic "
+                          "actuators (gait; a motor and a link encoder per joint)")
     run.add_argument("--fault", action="append", default=[], metavar="KIND@T[:MAG[:JOINT[:LEG]]]",
                      help="inject a simulator fault at session time T [s]: "
                           "encoder_freeze, nan, dropped_link, slow_replies, spasm, "

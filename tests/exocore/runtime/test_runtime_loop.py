@@ -257,11 +257,18 @@ def test_runtime_configuration_round_trips_through_json() -> None:
 
 
 @pytest.mark.parametrize(("kw", "field"), [
-    ({"plant": "sea"}, "session.plant"),
     ({"user": "resist"}, "session.user"),
+    ({"force_reference": "gait"}, "session.force_reference"),
 ])
 def test_the_runtime_refuses_plants_its_simulator_bridge_does_not_model(kw: dict[str, object],
                                                                         field: str) -> None:
     with pytest.raises(ConfigError) as err:
         build_parts(RuntimeConfig(session=session(routine="gait", controller="pd", **kw)))
     assert err.value.field == field
+
+
+def test_series_elastic_joints_are_the_gait_exoskeletons_only() -> None:
+    with pytest.raises(ConfigError) as err:
+        build_parts(RuntimeConfig(session=session(routine="acl", plant="sea")))
+    assert err.value.field == "session.plant"
+    assert "gait" in str(err.value)

@@ -199,6 +199,17 @@ def test_run_drives_both_legs_through_the_runtime(capsys: pytest.CaptureFixture[
     assert report["skipped_periods"] == {"count": 0, "gaps": []}
 
 
+def test_run_drives_series_elastic_joints_on_both_legs(capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    assert main(["run", "--routine", "gait", "--plant", "sea", "--legs", "both",
+                 "--pace", "fast", "--duration", "6", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["config"]["session"]["plant"] == "sea"
+    assert report["outcome"]["state"] == "finished", report["outcome"]["message"]
+    assert main(["run", "--routine", "acl", "--plant", "sea", "--pace", "fast"]) == 2
+    assert "--plant" in capsys.readouterr().err
+
+
 def test_a_fractional_fault_joint_is_refused_with_the_field_named(
         capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--fault", "spasm@3:10:0.5"]) == 2
