@@ -8,16 +8,26 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
+from exocore.bridges.base import ActuatorBridge, BridgeReading
 from exocore.bridges.dynamixel import Mx106Config
 from exocore.bridges.dynamixel.tables import P2Table
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig, KneeConfig
 from exocore.clock import MonotonicClock
 from exocore.emulators.mx106 import Mx106Emulator, ServoParams
-from exocore.emulators.rig import RIG_PERIOD, build_emulated_rig
-from exocore.runtime.loop import LoopConfig
+from exocore.emulators.rig import RIG_PERIOD, EmulatedCia402Knee, build_emulated_rig
+from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
+from exocore.runtime.loop import ControlLoop, LoopConfig, run_loop
 from exocore.runtime.process import SessionProcess
-from exocore.runtime.session_runtime import LimitOverrides, RuntimeConfig
+from exocore.runtime.session_runtime import (
+    LimitOverrides,
+    RuntimeConfig,
+    build_leg_parts,
+    make_bridges,
+    make_loop,
+)
+from exocore.runtime.states import Command, Fault
 from exocore.session import SessionConfig
 from exocore.session.plan import build_session
 
@@ -106,3 +116,68 @@ def test_a_real_time_acl_session_on_the_can_knee_rig_finishes_without_a_fault() 
         # the knee moved with its reference (the first seconds of the ACL extension)
         assert np.ptp(samples["q_ref"][on, 0]) > 0.05
         assert np.ptp(samples["q"][on, 0]) > 0.5 * np.ptp(samples["q_ref"][on, 0])
+
+
+class _Beats:
+    """The console's part, in the loop's own process: start, then a heartbeat every five
+    periods."""
+
+    def __init__(self, clock: MonotonicClock) -> None:
+        self.clock, self.n = clock, 0
+
+    def poll(self) -> list[tuple[Command, float]]:
+        self.n += 1
+        if self.n == 1:
+            return [(Command.START, self.clock.now())]
+        return [(Command.HEARTBEAT, self.clock.now())] if self.n % 5 == 0 else []
+
+
+def test_a_frozen_link_encoder_on_the_rigs_knee_is_caught_by_its_drives_motor_encoder(
+        ) -> None:
+    # The knee has two position sensors, so the model-based frozen-reading watch leaves it
+    # to their comparison: the AMT203 frozen in the lead-in's rest, while the drive's own
+    # encoder follows the knee the controller drives blind. Caught once the two part by the
+    # tolerance — at the rig's 100 Hz 75.7 mrad (4.3°), most of it the sampling skew at the
+    # drive's top speed — with the knee's true travel no more than that.
+    session = SessionConfig(duration=3.0, lead_in=1.0, lead_out=0.5, uncertainty=0.0)
+    model = build_session(session).legs[0].plant
+    foot = model.I2 + model.m2 * model.lc2 ** 2
+    with _WeightedFoot(model.g * model.m2 * model.lc2, model.alpha, foot) as emu:
+        cfg = RuntimeConfig(session=session, bridge="emulated_rig", hardware=_rig_config(emu),
+                            limits=LimitOverrides(tracking_error=math.radians(20.0),
+                                                  stall_time=0.5, overrun_budget=50),
+                            loop=LoopConfig(exit_when_latched=True))
+        parts, plan = build_leg_parts(cfg)
+        clock = MonotonicClock()
+        bridge = make_bridges(cfg, plan, clock)[0]
+        assert isinstance(bridge, ActuatorBridge)
+        knee = bridge.joints[0]
+        assert isinstance(knee, EmulatedCia402Knee)
+        ring, status, flight = SampleRing(20_000), StatusBlock(), FlightRecorder(500)
+        loop = make_loop(cfg, parts, (bridge,), clock, ring, LatestSample(), status, flight,
+                         _Beats(clock))
+        assert isinstance(loop, ControlLoop)
+        true: list[tuple[float, float]] = []
+        frozen_at: list[float] = []
+        read = bridge.read
+
+        def observed() -> BridgeReading:
+            t = loop.k * loop.period
+            if not frozen_at and loop.torque_on and t >= 1.5:
+                knee.link_encoder.freeze()
+                frozen_at.append(t)
+            reading = read()
+            if knee.emulated.drive is not None:
+                true.append((t, knee.emulated.drive.position))
+            return reading
+
+        bridge.read = observed  # type: ignore[method-assign]
+        outcome = run_loop(loop)
+    assert frozen_at, "the session ended before the freeze"
+    assert outcome.fault is Fault.SENSOR_DISAGREE, outcome.message
+    s = ring.drain()
+    caught = float(s["t"][np.nonzero(s["fault"] != 0)[0][0]])
+    path = np.array([q for t, q in true if frozen_at[0] <= t <= caught])
+    tolerance = bridge.capabilities.redundancy_tolerance[0]
+    assert tolerance == pytest.approx(0.015 + RIG_PERIOD * 58.0 * 2 * math.pi / 60.0)  # 58 r/min
+    assert float(np.abs(path - path[0]).max()) <= tolerance + math.radians(0.5)
