@@ -1,0 +1,41 @@
+"""A script runs paper 001's series elastic gait exoskeleton through the REST API, as it runs
+the rigid one: the session's options carry ``plant = "sea"``, its record and samples say so."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from server.app.services.exports import fetch_records
+from tests.support.server import PATIENT, console_with_patient
+
+
+def test_a_scripted_gait_session_on_series_elastic_joints_runs_and_records(tmp_path: Path
+                                                                          ) -> None:
+    with console_with_patient(tmp_path) as console:
+        c, h = console.client, console.headers
+        r = c.post("/api/v1/patients", json={**PATIENT, "code": "SEA-1",
+                                             "affected_side": "both"}, headers=h)
+        assert r.status_code == 201, r.text
+        body = {"patient_id": r.json()["id"], "routine": "gait", "legs": "both",
+                "pace": "fast", "duration_s": 8.0, "options": {"plant": "sea"}}
+        r = c.post("/api/v1/sessions", json=body, headers=h)
+        assert r.status_code == 201, r.text
+        sid = int(r.json()["id"])
+        deadline = time.monotonic() + 300.0
+        while (s := c.get(f"/api/v1/sessions/{sid}", headers=h).json())["ended_at"] is None:
+            assert time.monotonic() < deadline, s["status"]
+            time.sleep(0.2)
+        assert s["status"] == "finished", s
+        legs = fetch_records(c, sid)
+        assert set(legs) == {"left", "right"}
+        for rec in legs.values():
+            # The torque read is the spring's: it differs from the torque sent, and is there.
+            on = rec["torque_on"] == 1
+            assert (rec["tau_meas"][on] != rec["tau"][on]).any()
+        # On the ACL device the runtime refuses the springs, naming the field.
+        refused = c.post("/api/v1/sessions", json={"patient_id": console.patient_id,
+                                                   "pace": "fast",
+                                                   "options": {"plant": "sea"}}, headers=h)
+        assert refused.status_code == 422, refused.text
+        assert "plant" in refused.text
