@@ -3,11 +3,10 @@ the rigid one: the session's options carry ``plant = "sea"``, its record and sam
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from server.app.services.exports import fetch_records
-from tests.support.server import PATIENT, console_with_patient
+from tests.support.server import PATIENT, console_with_patient, wait_ended
 
 
 def test_a_scripted_gait_session_on_series_elastic_joints_runs_and_records(tmp_path: Path
@@ -22,10 +21,7 @@ def test_a_scripted_gait_session_on_series_elastic_joints_runs_and_records(tmp_p
         r = c.post("/api/v1/sessions", json=body, headers=h)
         assert r.status_code == 201, r.text
         sid = int(r.json()["id"])
-        deadline = time.monotonic() + 300.0
-        while (s := c.get(f"/api/v1/sessions/{sid}", headers=h).json())["ended_at"] is None:
-            assert time.monotonic() < deadline, s["status"]
-            time.sleep(0.2)
+        s = wait_ended(c, h, sid, 300.0)
         assert s["status"] == "finished", s
         legs = fetch_records(c, sid)
         assert set(legs) == {"left", "right"}
