@@ -196,6 +196,8 @@ def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], Sessi
             raise ConfigError("session.plant", "session.plant = 'sea' is the hip–knee gait "
                                                "exoskeleton's series elastic joints (paper "
                                                "001): its routine is 'gait'")
+        if sess.plant == "sea":
+            _check_springs(sess.sea or SeaParams(), sess.dt, config.simulator)
         if sess.effects != type(sess.effects)() or sess.delays != type(sess.delays)():
             raise ConfigError("session.effects", "friction, backlash and delays are not yet "
                                                  "modelled by the runtime's simulator bridge")
@@ -205,6 +207,36 @@ def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], Sessi
                   limits=safety_limits(plan, config.limits, i))
         for i, lp in enumerate(plan.legs))
     return parts, plan
+
+
+#: [rad] the most two position sensors of a joint may be declared to disagree
+#: (BridgeCapabilities.redundancy_tolerance): a spring softer than peak torque / this winds
+#: further than any joint's range.
+MAX_SPRING_TOLERANCE = 1.0
+
+
+def _check_springs(sea: SeaParams, dt: float, simulator: SimulatorBridgeConfig) -> None:
+    """Refuse, before the loop process starts, springs the simulator bridge cannot run.
+
+    Too soft: at the actuator's peak torque the spring would wind more than
+    :data:`MAX_SPRING_TOLERANCE` — no exoskeleton joint has such a spring, and its encoders'
+    tolerance could not be declared. Too stiff: the motor's mode on its spring,
+    ω = √(K/B), must be resolved by one RK4 step a period (ω·dt ≤ 2, inside RK4's stability
+    limit of 2.8; the bridge integrates once per period); a stiffer spring's simulation
+    diverges. Paper 001's springs (573 and 1719 N·m/rad, B = 0.1 kg·m²) are well inside both
+    at 1 kHz.
+    """
+    peak = FHA_14C_100.peak_torque
+    soft = peak / (MAX_SPRING_TOLERANCE - simulator.redundant_accuracy)
+    for j, (k, b) in enumerate(zip(sea.stiffness, sea.motor_inertia, strict=True)):
+        stiff = 4.0 * b / (dt * dt)  # ω·dt = 2
+        if not soft <= k <= stiff:
+            raise ConfigError(f"session.sea.stiffness[{j}]",
+                              f"session.sea.stiffness[{j}] = {k:g} N·m/rad: the runtime's "
+                              f"simulator runs springs from {soft:.1f} N·m/rad (softer ones "
+                              f"wind more than {MAX_SPRING_TOLERANCE:g} rad at the actuator's "
+                              f"{peak:g} N·m) to {stiff:.3g} N·m/rad (stiffer ones, with this "
+                              f"motor inertia of {b:g} kg·m², are not resolved at dt = {dt:g} s)")
 
 
 def make_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock) -> Bridge:

@@ -267,6 +267,18 @@ def test_the_runtime_refuses_plants_its_simulator_bridge_does_not_model(kw: dict
     assert err.value.field == field
 
 
+@pytest.mark.parametrize(("stiffness", "joint"), [((20.0, 1719.0), 0), ((573.0, 1e6), 1)])
+def test_springs_the_simulator_cannot_run_are_refused_before_the_loop_starts(
+        stiffness: tuple[float, float], joint: int) -> None:
+    from exocore.models.sea import SeaParams
+
+    with pytest.raises(ConfigError) as err:
+        build_parts(RuntimeConfig(session=session(routine="gait", plant="sea",
+                                                  sea=SeaParams(stiffness=stiffness))))
+    assert err.value.field == f"session.sea.stiffness[{joint}]"
+    assert "N·m/rad" in str(err.value)
+
+
 def test_series_elastic_joints_are_the_gait_exoskeletons_only() -> None:
     with pytest.raises(ConfigError) as err:
         build_parts(RuntimeConfig(session=session(routine="acl", plant="sea")))

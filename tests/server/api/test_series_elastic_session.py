@@ -35,3 +35,8 @@ def test_a_scripted_gait_session_on_series_elastic_joints_runs_and_records(tmp_p
                                                    "options": {"plant": "sea"}}, headers=h)
         assert refused.status_code == 422, refused.text
         assert "plant" in refused.text
+        # A spring the simulator cannot run is refused before any loop starts, named.
+        soft = c.post("/api/v1/sessions", json={**body, "options": {
+            "plant": "sea", "sea": {"stiffness": [20.0, 1719.0]}}}, headers=h)
+        assert soft.status_code == 422, soft.text
+        assert "sea.stiffness[0]" in soft.text
