@@ -50,6 +50,9 @@ from exocore.validation import ConfigError, check_range
 FROZEN_REST_SPEED = 0.03
 #: How many ``frozen_window`` a joint the moving stage still predicts moving stays in it.
 FROZEN_MOVING_WINDOWS = 2.0
+#: How many ``frozen_window`` the frozen-reading check waits, judging nothing, after a period
+#: that ran a whole period or more late (see :func:`_frozen_watch`, *after a gap*).
+FROZEN_GAP_WINDOWS = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -398,6 +401,17 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     controller, frozen (``sensor_stuck`` on an ACL session with a knee ROM from 0°). The
     price: a reading frozen there is caught later (the ACL ankle frozen 14 s in).
 
+    *After a gap* (a missed deadline, or a period started ``u.dt`` or more late: the loop
+    was preempted, and the reading spans the gap while the observer took it as one
+    period's change), the
+    check judges nothing for :data:`FROZEN_GAP_WINDOWS` windows, and its next window starts
+    then. Why: the observer's speed, which seeds each window, is off for about as long (a
+    healthy gait knee, 19.7 ms preempted, read still for 36 ms while its joint, pushed ahead
+    of the reference by the gap, waited for it; the seed said 0.4 rad/s, and the check
+    stopped the session ``sensor_stuck``). The hold is kept as a window start in the future
+    (``changed_at`` > t). The price: a reading frozen within 0.1 s of a gap is judged up to
+    0.1 s later; a loop late that often faults ``overrun`` first.
+
     In both stages a reading still bit-identical while the travel exceeds ``frozen_travel``
     is frozen. Only joints with a single position sensor are watched: where a joint has a
     second one (a finite ``redundancy_tolerance``), a frozen reading of either shows as the
@@ -422,18 +436,25 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         list(_fit(s.rest_accel, n)), list(_fit(s.window_accel, n)))
     slowest = (2.0 * math.pi * limits.frozen_rest_frequency) ** 2  # [1/s²]
     frozen = -1
+    # A missed deadline, or a period started a whole period late (False for NaN: a stall
+    # fault, judged elsewhere).
+    gap = u.missed_deadline or u.lateness >= u.dt
     for j in range(n):
+        if gap:
+            since[j] = u.t + FROZEN_GAP_WINDOWS * limits.frozen_window
         if u.qdd_model is None or not u.tracking or u.q[j] != prev[j] \
                 or not limits.rom_low[j] < u.q[j] < limits.rom_high[j] \
-                or not math.isnan(limits.redundancy_tolerance[j]):
+                or not math.isnan(limits.redundancy_tolerance[j]) or u.t < since[j]:
             # Changed, or torque off (nothing says the joint must move), or a stop's hold
             # law drives (bounded, decaying torque; in a release the leg's fast-changing
             # coupling outruns the held model correction), or at or past a ROM end (a leg
             # resting on its hard stop: the stop's reaction, which no model predicts,
             # balances whatever the torque adds), or a joint with a second position sensor
             # (its comparison, _disagreeing_joint, bounds a frozen reading's travel by the
-            # tolerance in every phase, without a model): start a window.
-            since[j], speed[j], travel[j] = u.t, u.qd[j], 0.0
+            # tolerance in every phase, without a model), or after a gap: start a window
+            # (a gap's hold keeps its start in the future).
+            since[j] = since[j] if u.t < since[j] else u.t
+            speed[j], travel[j] = u.qd[j], 0.0
             bias[j] = u.qdd_bias[j] if u.qdd_bias is not None else 0.0
             rest[j], summed[j] = math.nan, 0.0
             continue

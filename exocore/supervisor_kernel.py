@@ -71,6 +71,7 @@ from numba import types
 from exocore.kernel_options import KERNEL_OPTIONS
 from exocore.lifecycle import Fault
 from exocore.supervisor import (
+    FROZEN_GAP_WINDOWS,
     FROZEN_MOVING_WINDOWS,
     FROZEN_REST_SPEED,
     SafetyLimits,
@@ -411,6 +412,7 @@ def frozen_watch_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
     tissue = limits[L_FROZEN_TISSUE_STIFFNESS]
     window = limits[L_FROZEN_WINDOW]
     frozen = -1
+    gap = u[I_MISSED_DEADLINE] != 0.0 or u[I_LATENESS] >= dt
     for j in range(n):
         q = u[N_INPUT_SCALARS + I_Q * n + j]
         prev = state_in[N_STATE_SCALARS + S_Q_PREV * n + j]
@@ -420,11 +422,15 @@ def frozen_watch_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
         bias = state_in[N_STATE_SCALARS + S_MODEL_BIAS * n + j]
         rest = state_in[N_STATE_SCALARS + S_REST_ACCEL * n + j]
         summed = state_in[N_STATE_SCALARS + S_WINDOW_ACCEL * n + j]
+        if gap:
+            since = t + FROZEN_GAP_WINDOWS * window
         if not has_model or not tracking or q != prev or not (
                 limits[N_LIMIT_SCALARS + L_ROM_LOW * n + j] < q
                 < limits[N_LIMIT_SCALARS + L_ROM_HIGH * n + j]) \
-                or not math.isnan(limits[N_LIMIT_SCALARS + L_REDUNDANCY_TOLERANCE * n + j]):
-            since, speed, travel = t, u[N_INPUT_SCALARS + I_QD * n + j], 0.0
+                or not math.isnan(limits[N_LIMIT_SCALARS + L_REDUNDANCY_TOLERANCE * n + j]) \
+                or t < since:
+            since = since if t < since else t
+            speed, travel = u[N_INPUT_SCALARS + I_QD * n + j], 0.0
             bias = u[N_INPUT_SCALARS + I_QDD_BIAS * n + j] if has_bias else 0.0
             rest, summed = math.nan, 0.0
         else:

@@ -86,7 +86,8 @@ def test_the_gait_period_and_amplitude_change_from_the_live_page(served: Served,
                                               "amplitude": [0.6, 0.5]}
     assert f"From cycle {adjusted['detail']['from_cycle']} on" in said
     # The change (its check and preview) did not stop the session: no fault, still running.
-    assert not [e for e in _events(page, sid) if e["kind"] == "fault"], _events(page, sid)
+    faults = [e for e in _events(page, sid) if e["kind"] == "fault"]
+    assert not faults, json.dumps(faults)
     assert page.text_content("#state") == "running"
     # Among the alarms and events, at the session time the page counts from (the Start).
     page.wait_for_function("() => [...document.querySelectorAll('#alarms li')]"
@@ -95,6 +96,8 @@ def test_the_gait_period_and_amplitude_change_from_the_live_page(served: Served,
     routine_s = float(adjusted["detail"]["routine_s"])
     lefts = []
     for _ in range(5):
+        faults = [e for e in _events(page, sid) if e["kind"] == "fault"]
+        assert not faults, json.dumps(faults)
         lefts.append((_seconds_left(str(page.text_content("#time-left"))), _done_s(page, sid)))
         time.sleep(0.5)
     assert all(b[0] <= a[0] for a, b in pairwise(lefts)), lefts

@@ -32,6 +32,22 @@ def realtime_session(duration: float = 30.0) -> RuntimeConfig:
     return RuntimeConfig(session=SessionConfig(duration=duration))
 
 
+class PreemptedClock(ManualClock):
+    """A manual clock that loses ``gaps`` [(at, seconds)]: the first advance past each ``at``
+    lands ``seconds`` later — the loop's process taken off its CPU between two periods, as a
+    loaded machine does (the loop then starts its next period that late, its reading
+    spanning the gap)."""
+
+    def __init__(self, gaps: list[tuple[float, float]]) -> None:
+        super().__init__()
+        self.gaps = sorted(gaps)
+
+    def advance(self, seconds: float) -> None:
+        super().advance(seconds)
+        while self.gaps and self.now() >= self.gaps[0][0]:
+            super().advance(self.gaps.pop(0)[1])
+
+
 class TimedCommands:
     """Commands released when the (manual) clock reaches their time."""
 
@@ -83,13 +99,13 @@ def run(schedule: list[tuple[float, str]] | None = None, *, faults: tuple[FaultI
         pace: str = "fast", ring_capacity: int = 200_000, max_periods: int | None = 60_000,
         heartbeat_every: float | None = None, closed_at: float | None = None,
         sim: dict[str, Any] | None = None, exit_when_latched: bool = True,
-        **runtime: Any) -> Run:
+        clock: ManualClock | None = None, **runtime: Any) -> Run:
     sess = runtime.pop("session", session())
     runtime.setdefault("loop", LoopConfig(pace=pace, exit_when_latched=exit_when_latched))  # type: ignore[arg-type]
     cfg = RuntimeConfig(session=sess, pace=pace,  # type: ignore[arg-type]
                         simulator=SimulatorBridgeConfig(faults=faults, **(sim or {})), **runtime)
     parts, plan = build_leg_parts(cfg)
-    clock = ManualClock()
+    clock = clock if clock is not None else ManualClock()
     bridges = make_bridges(cfg, plan, clock)
     assert all(isinstance(b, SimulatorBridge) for b in bridges)
     ring = SampleRing(ring_capacity * len(parts))
