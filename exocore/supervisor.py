@@ -401,9 +401,9 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     controller, frozen (``sensor_stuck`` on an ACL session with a knee ROM from 0°). The
     price: a reading frozen there is caught later (the ACL ankle frozen 14 s in).
 
-    *After a gap* (a missed deadline, or a period started ``u.dt`` or more late: the loop
-    was preempted, and the reading spans the gap while the observer took it as one
-    period's change), the
+    *After a gap* (a period started ``u.dt`` or more late, against the period that was due:
+    the loop was preempted, or skipped periods, and the reading spans the gap while the
+    observer took it as one period's change), the
     check judges nothing for :data:`FROZEN_GAP_WINDOWS` windows, and its next window starts
     then. Why: the observer's speed, which seeds each window, is off for about as long (a
     healthy gait knee, 19.7 ms preempted, read still for 36 ms while its joint, pushed ahead
@@ -436,9 +436,11 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
         list(_fit(s.rest_accel, n)), list(_fit(s.window_accel, n)))
     slowest = (2.0 * math.pi * limits.frozen_rest_frequency) ** 2  # [1/s²]
     frozen = -1
-    # A missed deadline, or a period started a whole period late (False for NaN: a stall
-    # fault, judged elsewhere).
-    gap = u.missed_deadline or u.lateness >= u.dt
+    # A period started a whole period or more late (False for NaN: a stall fault, judged
+    # elsewhere). Not a missed deadline alone: a period that ended a little late moves the
+    # next reading by less than a period, and holding after each of those (a loaded machine
+    # misses several a second) would leave the watch blind.
+    gap = u.lateness >= u.dt
     for j in range(n):
         if gap:
             since[j] = u.t + FROZEN_GAP_WINDOWS * limits.frozen_window

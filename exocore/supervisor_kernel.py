@@ -412,7 +412,7 @@ def frozen_watch_kernel(limits: np.ndarray, state_in: np.ndarray, u: np.ndarray,
     tissue = limits[L_FROZEN_TISSUE_STIFFNESS]
     window = limits[L_FROZEN_WINDOW]
     frozen = -1
-    gap = u[I_MISSED_DEADLINE] != 0.0 or u[I_LATENESS] >= dt
+    gap = u[I_LATENESS] >= dt
     for j in range(n):
         q = u[N_INPUT_SCALARS + I_Q * n + j]
         prev = state_in[N_STATE_SCALARS + S_Q_PREV * n + j]

@@ -16,14 +16,16 @@ def error_loc(field: str, nested: dict[str, dict[str, Any]] | None = None
               ) -> list[str | int]:
     """``patient.rom_min[0]`` → ``["body", "patient", "rom_min", 0]``; a field the request
     sent inside one of its ``nested`` dicts (``options``, ``gains``: the core names a gain
-    ``K[1]``) is put under that dict's name."""
+    ``K[1]``, the runtime an option ``session.plant``) is put under that dict's name."""
     parts: list[str | int] = []
     for name, index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", field):
         parts.append(int(index) if index else name)
+    # The runtime names a session setting from its own root (``session.plant``); the request
+    # sent it in ``options``.
+    inner = parts[1:] if len(parts) > 1 and parts[0] == "session" else parts
     for prefix, sent in (nested or {}).items():
-        if parts and parts[0] in sent:
-            parts.insert(0, prefix)
-            break
+        if inner and inner[0] in sent:
+            return ["body", prefix, *inner]
     return ["body", *parts]
 
 

@@ -94,10 +94,7 @@ def test_a_real_time_acl_session_on_the_can_knee_rig_finishes_without_a_fault() 
         # foot's weight by several degrees: the tracking stop is widened to 20° for it; the
         # knee, the joint under test, is held to 5° below.
         cfg = RuntimeConfig(session=session, bridge="emulated_rig", hardware=_rig_config(emu),
-                            # a loaded test machine delays a period by tens of ms now and
-                            # then (the emulators are Python threads in the loop process)
-                            limits=LimitOverrides(tracking_error=math.radians(20.0),
-                                                  stall_time=0.5, overrun_budget=50),
+                            limits=LimitOverrides(tracking_error=math.radians(20.0)),
                             loop=LoopConfig(exit_when_latched=True))
         chunks: list[np.ndarray] = []
         with SessionProcess(cfg, watchdog_timeout=0.5) as sp:
@@ -144,6 +141,9 @@ def test_a_frozen_link_encoder_on_the_rigs_knee_is_caught_by_its_drives_motor_en
     foot = model.I2 + model.m2 * model.lc2 ** 2
     with _WeightedFoot(model.g * model.m2 * model.lc2, model.alpha, foot) as emu:
         cfg = RuntimeConfig(session=session, bridge="emulated_rig", hardware=_rig_config(emu),
+                            # a loaded test machine delays a period by tens of ms now and
+                            # then: the emulators are Python threads in this, the loop's,
+                            # process (the session-process test above runs without room)
                             limits=LimitOverrides(tracking_error=math.radians(20.0),
                                                   stall_time=0.5, overrun_budget=50),
                             loop=LoopConfig(exit_when_latched=True))

@@ -52,8 +52,8 @@ def test_gaps_throughout_a_session_stop_nothing(routine: str) -> None:
 @pytest.mark.parametrize("routine,at", [("gait", 7.0), ("gait", 10.4), ("acl", 5.0)])
 def test_an_encoder_frozen_just_after_a_gap_is_still_caught(routine: str, at: float) -> None:
     # Preempted 20 ms, then the knee's encoder freezes 10 ms later: the watch holds for
-    # FROZEN_GAP_WINDOWS windows after the gap, then judges (a missed deadline follows
-    # the late period, so the hold runs from the period after the gap).
+    # FROZEN_GAP_WINDOWS windows after the gap, then judges (the period after the late one
+    # is late against its due time too, so the hold runs from there).
     freeze = at + 0.03
     r = run(clock=PreemptedClock([(at, 0.02)]), max_periods=30_000,
             faults=(FaultInjection(kind="encoder_freeze", start=freeze),), **_session(routine))

@@ -565,3 +565,20 @@ def test_progress_reports_the_rom_reached_per_session_joint_and_leg(
     old = r.json()["sessions"][0]["joints"]["left_knee"]
     assert old["rom_reached_rad"] is None
     assert old["tracking_rmse_deg"] == entry["joints"]["left_knee"]["tracking_rmse_deg"]
+
+
+def test_a_refused_option_is_named_where_the_request_sent_it(world: dict[str, Any]) -> None:
+    # The runtime names these from its own root (session.plant, session.sea.stiffness[0]);
+    # the request sent them in options, and the 422 says so. Nothing is created.
+    alice, h, pid = world["alice"], world["alice_h"], world["patient_a"]
+    before = _counts(world["db"])
+    for routine, options, loc in (
+            ("acl", {"plant": "sea"}, ["options", "plant"]),
+            ("gait", {"plant": "sea", "sea": {"stiffness": [20.0, 1719.0]}},
+             ["options", "sea", "stiffness", 0])):
+        for path in ("/api/v1/sessions/preview", "/api/v1/sessions"):
+            r = alice.post(path, json={"patient_id": pid, "routine": routine, "pace": "fast",
+                                       "duration_s": 2.0, "options": options}, headers=h)
+            assert r.status_code == 422, r.text
+            assert r.json()["detail"][0]["loc"] == ["body", *loc], r.text
+    assert _counts(world["db"]) == before
