@@ -217,6 +217,10 @@ TIMING_FAULTS = ("stall", "heartbeat", "overrun")
 #: finished before the 3D view's check on the loaded machine).
 LIVE_SESSION_S = 600.0
 START_ATTEMPTS = 4
+#: [s] a start counts once the session has run this long: the first real-time session of a
+#: fresh clone stalled 124 ms 0.3 s after reaching "running" (CI, the first e2e test), which
+#: is the start's timing, not the test's subject.
+START_SETTLE_S = 1.5
 #: [s] before a fresh session after a timing fault: on this shared machine the load comes
 #: in bursts of tens of seconds (CI, 22 Dec: three fresh sessions faulted within 23 s, the
 #: next ones ran), so a retry at once mostly meets the same burst.
@@ -254,7 +258,7 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         wait_state(page, ("running", "faulted"), 60.0)
         sid = int(page.url.split("/sessions/")[1].split("/")[0])
         STARTED.append(sid)
-        if page.text_content("#state") == "running":
+        if page.text_content("#state") == "running" and _runs_on(page, START_SETTLE_S):
             return sid
         row = json.loads(api(page, "GET", f"/sessions/{sid}")["body"])
         fault = (row.get("live") or {}).get("fault") or row.get("fault")
@@ -263,6 +267,17 @@ def start_running(page: Page, patient_id: int, legs: str) -> int:
         warnings.warn(f"session {sid} faulted on timing ({fault}); "
                       f"attempt {attempt + 1} of {START_ATTEMPTS}", stacklevel=2)
     machine_cannot_keep_time(f"no session kept its timing in {START_ATTEMPTS} attempts")
+
+
+def _runs_on(page: Page, seconds: float) -> bool:
+    """Whether the page's state stays "running" for ``seconds`` (False once it reads
+    anything else: the caller then asks the server why)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if page.text_content("#state") != "running":
+            return False
+        time.sleep(0.1)
+    return page.text_content("#state") == "running"
 
 
 def machine_cannot_keep_time(what: str) -> NoReturn:
