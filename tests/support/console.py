@@ -218,8 +218,8 @@ TIMING_FAULTS = ("stall", "heartbeat", "overrun")
 LIVE_SESSION_S = 600.0
 START_ATTEMPTS = 4
 #: [s] a start counts once the session has run this long: the first real-time session of a
-#: fresh clone stalled 124 ms 0.3 s after reaching "running" (CI, the first e2e test), which
-#: is the start's timing, not the test's subject.
+#: fresh clone can stall a period by 100 ms or more just after it reaches "running" — the
+#: start's timing, not what the test checks.
 START_SETTLE_S = 1.5
 #: [s] before a fresh session after a timing fault: on this shared machine the load comes
 #: in bursts of tens of seconds (CI, 22 Dec: three fresh sessions faulted within 23 s, the

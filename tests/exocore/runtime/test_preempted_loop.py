@@ -17,8 +17,8 @@ from exocore.session.config import Patient
 from exocore.supervisor import FROZEN_GAP_WINDOWS, SafetyLimits
 from tests.support.runtime import PreemptedClock, run, session
 
-#: The console's patient of the live e2e tests, whose healthy gait session stopped
-#: ``sensor_stuck`` (knee) after the loop was preempted 19.7 ms at 12.003 s.
+#: The console's patient of the live e2e tests: preempted 19.7 ms at 11.5 s or 11.7 s, its
+#: healthy gait session's knee reads still while the observer's speed is off.
 PATIENT = Patient(sex="female", height=1.68, body_mass=62.0)
 #: [s] the frozen-reading watch's window, as the runtime's default limits set it
 WINDOW = next(f.default for f in dataclasses.fields(SafetyLimits) if f.name == "frozen_window")
