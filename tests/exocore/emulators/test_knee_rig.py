@@ -173,7 +173,7 @@ def test_a_frozen_link_encoder_on_the_rigs_knee_is_caught_by_its_drives_motor_en
 
         bridge.read = observed  # type: ignore[method-assign]
         outcome = run_loop(loop)
-    assert frozen_at, "the session ended before the freeze"
+    assert frozen_at, f"the session ended before the freeze: {outcome.fault} {outcome.message}"
     assert outcome.fault is Fault.SENSOR_DISAGREE, outcome.message
     s = ring.drain()
     caught = float(s["t"][np.nonzero(s["fault"] != 0)[0][0]])
