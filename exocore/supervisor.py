@@ -410,7 +410,8 @@ def _frozen_watch(limits: SafetyLimits, s: SupervisorState, u: SupervisorInput
     of the reference by the gap, waited for it; the seed said 0.4 rad/s, and the check
     stopped the session ``sensor_stuck``). The hold is kept as a window start in the future
     (``changed_at`` > t). The price: a reading frozen within 0.1 s of a gap is judged up to
-    0.1 s later; a loop late that often faults ``overrun`` first.
+    0.1 s later, and a loop with a gap every 0.1 s leaves this check blind (its loop health
+    says poor; the tracking, speed and ROM rules still act).
 
     In both stages a reading still bit-identical while the travel exceeds ``frozen_travel``
     is frozen. Only joints with a single position sensor are watched: where a joint has a
