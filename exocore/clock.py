@@ -19,6 +19,12 @@ class Clock(Protocol):
     def sleep(self, seconds: float) -> None: ...  # [s] at least this long (may overshoot)
 
 
+#: [s] waits shorter than this spin instead of sleeping: the kernel's timer slack (50 µs by
+#: default) makes ``time.sleep`` of an encoder's 20 µs byte gap last 60–100 µs, several times
+#: over in every period of a device with eight encoders
+SPIN_BELOW = 2e-4
+
+
 class MonotonicClock:
     """The machine's monotonic clock (``time.perf_counter``: highest resolution, monotonic)."""
 
@@ -26,8 +32,12 @@ class MonotonicClock:
         return time.perf_counter()
 
     def sleep(self, seconds: float) -> None:
-        if seconds > 0.0:
+        if seconds >= SPIN_BELOW:
             time.sleep(seconds)
+        elif seconds > 0.0:
+            end = time.perf_counter() + seconds
+            while time.perf_counter() < end:
+                pass
 
 
 class ManualClock:

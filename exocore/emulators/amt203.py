@@ -80,7 +80,7 @@ class Amt203Emulator:
                  busy_polls: int = 1, zero_busy_polls: int = 3, min_gap: float = MIN_BYTE_GAP,
                  spi_hz: float = 500e3, model_byte_time: bool = True,
                  gap_violation: str = "garbage", corrupt_rate: float = 0.0,
-                 seed: int = 0) -> None:
+                 seed: int = 0, keep_log: bool = True) -> None:
         for field, value in (("busy_polls", busy_polls), ("zero_busy_polls", zero_busy_polls)):
             if not isinstance(value, int) or not 0 <= value <= 10000:
                 raise ConfigError(field, f"{field} must be an integer 0 to 10000, got {value!r}")
@@ -111,7 +111,8 @@ class Amt203Emulator:
         self.active_zero = 0  # [counts] the zero in use (EEPROM value at the last power-up)
         self.closed = False
         # introspection for tests
-        self.log: list[tuple[int, int]] = []  # (MOSI, MISO) per byte
+        self.log: list[tuple[int, int]] = []  # (MOSI, MISO) per byte, with keep_log
+        self.keep_log = keep_log  # False on a rig: a session's bytes would fill the memory
         self.gap_violations = 0
         self.min_gap_seen = math.inf  # [s] shortest gap the host left between bytes
         self.bytes_exchanged = 0
@@ -190,7 +191,8 @@ class Amt203Emulator:
             if self.model_byte_time:
                 self._clock.sleep(self.byte_time)
             self._last_end = self._clock.now()
-            self.log.append((mosi, miso))
+            if self.keep_log:
+                self.log.append((mosi, miso))
             self.bytes_exchanged += 1
             out.append(miso)
         return bytes(out)

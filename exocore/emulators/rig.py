@@ -98,7 +98,8 @@ class EmulatedCia402Knee(Cia402Joint):
                  clock: Clock) -> None:
         k = config.knee
         self.emulated = emulated
-        self.link_encoder = Amt203Emulator(clock, emulated.angle, spi_hz=k.encoder_config.spi_hz)
+        self.link_encoder = Amt203Emulator(clock, emulated.angle, spi_hz=k.encoder_config.spi_hz,
+                                           keep_log=False)
 
         def open_bus() -> can.BusABC:
             return open_can_bus("slcan", emulated.start(), k.bitrate)

@@ -23,6 +23,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from exocore.bridges.base import Bridge
+from exocore.bridges.gait_hip_knee import GaitHipKneeHardwareConfig, build_gait_hip_knee_bridges
 from exocore.bridges.harmonic_drive import FHA_14C_100
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig, build_knee_ankle_bridge
 from exocore.bridges.simulated import SimulatorBridge, SimulatorBridgeConfig
@@ -58,11 +59,19 @@ from exocore.supervisor import SafetyLimits
 from exocore.validation import ConfigError, check_range
 
 #: The bridge kinds: the simulated leg; the knee–ankle hardware; the emulated knee–ankle rig
-#: (the hardware bridge's protocols with an emulated knee, the MX-106 on ``hardware.ankle``).
-BridgeKind = Literal["simulator", "knee_ankle", "emulated_rig"]
+#: (the hardware bridge's protocols with an emulated knee, the MX-106 on ``hardware.ankle``);
+#: the hip–knee gait exoskeleton's hardware; its emulated rig (the hardware bridge's code
+#: with emulated drives and encoders).
+BridgeKind = Literal["simulator", "knee_ankle", "emulated_rig", "gait_hip_knee",
+                     "emulated_gait_rig"]
 BRIDGE_KINDS: tuple[str, ...] = get_args(BridgeKind)
 #: The kinds that drive the knee–ankle device (one leg, the ACL routine, real time).
 KNEE_ANKLE_BRIDGES = ("knee_ankle", "emulated_rig")
+#: The kinds that drive the hip–knee gait exoskeleton (either leg or both, the gait routine
+#: on paper 001's series elastic joints, real time).
+GAIT_BRIDGES = ("gait_hip_knee", "emulated_gait_rig")
+#: The kinds whose plant is the session's model, run in the loop process.
+MODEL_PLANT_BRIDGES = ("simulator", "emulated_gait_rig")
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +117,9 @@ class RuntimeConfig(Document):
     hardware: KneeAnkleHardwareConfig = param(factory=KneeAnkleHardwareConfig,
                                               doc="the knee–ankle device (bridge = knee_ankle "
                                                   "or emulated_rig)")
+    gait_hardware: GaitHipKneeHardwareConfig = param(
+        factory=GaitHipKneeHardwareConfig, doc="the hip–knee gait exoskeleton (bridge = "
+                                               "gait_hip_knee or emulated_gait_rig)")
     limits: LimitOverrides = param(factory=LimitOverrides, doc="per-patient safety limits")
     loop: LoopConfig = param(factory=LoopConfig, doc="the control loop")
     ring_seconds: float = param(10.0, 0.01, 600.0, "s",
@@ -174,7 +186,7 @@ def build_parts(config: RuntimeConfig) -> tuple[LoopParts, SessionPlan]:
 def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], SessionPlan]:
     """Every leg's loop parts (one, or two for ``legs = "both"``), checked before anything
     moves."""
-    if config.session.legs == "both" and config.bridge != "simulator":
+    if config.session.legs == "both" and config.bridge in KNEE_ANKLE_BRIDGES:
         raise OneLegDeviceError(config.bridge)
     if config.pace == "fast" and config.bridge != "simulator":
         raise ConfigError("pace", "the 'fast' pace runs only on the simulator")
@@ -182,15 +194,23 @@ def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], Sessi
         raise ConfigError("bridge", f"the {config.bridge} bridge is the knee–ankle device: "
                                     "its routine is 'acl'")
     sess = config.session
-    if config.bridge == "simulator":
+    if config.bridge in GAIT_BRIDGES:
+        if sess.routine != "gait":
+            raise ConfigError("bridge", f"the {config.bridge} bridge is the hip–knee gait "
+                                        "exoskeleton: its routine is 'gait'")
+        if sess.plant != "sea":
+            raise ConfigError("session.plant", f"session.plant = {sess.plant!r}: the "
+                                               f"{config.bridge} bridge's joints are series "
+                                               "elastic (paper 001); use 'sea'")
+    if config.bridge in MODEL_PLANT_BRIDGES:
         # The simulator bridge runs the rigid leg or series elastic joints (paper 001's
         # hip–knee exoskeleton); a coupled virtual user and a force reference are the
         # offline simulator's (exoconsole simulate), not yet the runtime's.
         for name, value, plain in (("session.user", sess.user, "none"),
                                    ("session.force_reference", sess.force_reference, "none")):
             if value != plain:
-                raise ConfigError(name, f"{name} = {value!r}: the runtime's simulator bridge "
-                                        f"runs without it ({plain!r}); use "
+                raise ConfigError(name, f"{name} = {value!r}: the runtime's {config.bridge} "
+                                        f"bridge runs without it ({plain!r}); use "
                                         "'exoconsole simulate' for the lab's plants")
         if sess.plant == "sea" and sess.routine != "gait":
             raise ConfigError("session.plant", "session.plant = 'sea' is the hip–knee gait "
@@ -200,7 +220,8 @@ def build_leg_parts(config: RuntimeConfig) -> tuple[tuple[LoopParts, ...], Sessi
             _check_springs(sess.sea or SeaParams(), sess.dt, config.simulator)
         if sess.effects != type(sess.effects)() or sess.delays != type(sess.delays)():
             raise ConfigError("session.effects", "friction, backlash and delays are not yet "
-                                                 "modelled by the runtime's simulator bridge")
+                                                 f"modelled by the runtime's {config.bridge} "
+                                                 "bridge")
     plan = build_session(sess)
     parts = tuple(
         LoopParts(controller=lp.controller, trajectory=lp.trajectory,
@@ -249,7 +270,34 @@ def make_bridges(config: RuntimeConfig, plan: SessionPlan, clock: Clock
     """One bridge per leg. Simulated legs share the clock; each gets the faults injected
     into it (``FaultInjection.leg``; the e-stop button is the device's, on every leg) and
     its own noise seed."""
+    if config.bridge in GAIT_BRIDGES:
+        return _gait_bridges(config, plan, clock)
     return tuple(_leg_bridge(config, plan, clock, i) for i in range(len(plan.legs)))
+
+
+def _session_legs(config: RuntimeConfig) -> tuple[str, ...]:
+    legs = config.session.legs
+    return ("left", "right") if legs == "both" else (legs,)
+
+
+def _gait_bridges(config: RuntimeConfig, plan: SessionPlan, clock: Clock
+                  ) -> tuple[Bridge, ...]:
+    """Both legs' (or one leg's) bridges of the gait exoskeleton, on one shared CAN bus."""
+    limits = plan.device.torque_limits
+    torque = (float(limits[0]), float(limits[1]))
+    spring = (config.session.sea or SeaParams()).stiffness
+    legs = _session_legs(config)
+    if config.bridge == "gait_hip_knee":
+        return build_gait_hip_knee_bridges(config.gait_hardware, legs, spring, torque, clock)
+    # Imported here: only a session on the rig loads emulator code.
+    from exocore.emulators.gait_rig import GaitLegPlant, build_emulated_gait_rig
+
+    plants = []
+    for lp in plan.legs:
+        assert lp.compiled is not None  # the gait bridges run series elastic joints only
+        plants.append(GaitLegPlant(lp.compiled.deriv, lp.compiled.params, np.asarray(lp.x0)))
+    return build_emulated_gait_rig(config.gait_hardware, legs, tuple(plants), spring, torque,
+                                   clock)
 
 
 def _leg_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock, i: int) -> Bridge:
@@ -304,7 +352,9 @@ def failsafe_for(config: RuntimeConfig) -> Callable[[], None] | None:
     if config.bridge in KNEE_ANKLE_BRIDGES:
         # the rig's knee drive is emulated in the loop process: only the ankle needs one
         return config.hardware.failsafe(with_knee=config.bridge == "knee_ankle")
-    return None
+    if config.bridge == "gait_hip_knee":
+        return config.gait_hardware.failsafe(_session_legs(config))
+    return None  # the emulated gait rig dies with the loop process, as the simulator does
 
 
 def make_loop(config: RuntimeConfig, parts: tuple[LoopParts, ...],

@@ -32,11 +32,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from exocore.bridges.gait_hip_knee import GaitHipKneeHardwareConfig
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
 from exocore.bridges.simulated import SimulatorBridgeConfig
 from exocore.catalogue import Catalogue
 from exocore.runtime.loop import LoopConfig
 from exocore.runtime.session_runtime import (
+    GAIT_BRIDGES,
     LimitOverrides,
     OneLegDeviceError,
     RuntimeConfig,
@@ -93,6 +95,9 @@ class SessionRequest:
     pace: Literal["realtime", "fast"] = "realtime"
     simulator: Mapping[str, Any] = field(default_factory=dict)
     hardware: Mapping[str, Any] | None = None
+    #: the hip–knee gait exoskeleton's configuration (bridge gait_hip_knee or
+    #: emulated_gait_rig)
+    gait_hardware: Mapping[str, Any] | None = None
     #: Leave the loop once latched (faulted, e-stopped): default at the fast pace, where
     #: nobody is there to acknowledge.
     exit_when_latched: bool | None = None
@@ -144,6 +149,9 @@ def session_document(request: SessionRequest, profile: PatientProfile | None) ->
             session["cycle_duration"] = profile.cycle_duration(routine)
             if routine == "gait":
                 session["amplitude"] = profile.gait_amplitude
+    if request.bridge in GAIT_BRIDGES:
+        # the gait exoskeleton's joints are series elastic: its model is paper 001's
+        session["plant"] = "sea"
     session.update(request.options)
     return session
 
@@ -174,6 +182,9 @@ def plan_runtime(request: SessionRequest, profile: PatientProfile | None = None,
                       if request.simulator else SimulatorBridgeConfig()),
         "hardware": (KneeAnkleHardwareConfig.from_dict(dict(request.hardware), path="hardware")
                      if request.hardware else KneeAnkleHardwareConfig()),
+        "gait_hardware": (GaitHipKneeHardwareConfig.from_dict(dict(request.gait_hardware),
+                                                              path="gait_hardware")
+                          if request.gait_hardware else GaitHipKneeHardwareConfig()),
     }
     runtime = RuntimeConfig(session=SessionConfig.from_dict(session, catalogue), **parts)
     legs_requested = runtime.session.legs

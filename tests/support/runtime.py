@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from exocore.bridges.simulated import FaultInjection, SimulatorBridge, SimulatorBridgeConfig
-from exocore.clock import ManualClock
+from exocore.clock import Clock, ManualClock
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.loop import ControlLoop, LoopConfig, LoopOutcome, run_loop
 from exocore.runtime.session_runtime import (
@@ -116,3 +116,17 @@ def run(schedule: list[tuple[float, str]] | None = None, *, faults: tuple[FaultI
     outcome = run_loop(loop, max_periods=max_periods)
     return Run(outcome, ring.drain(), loop, bridges[0], status, flight,  # type: ignore[arg-type]
                bridges=bridges)  # type: ignore[arg-type]
+
+
+class ConsoleBeats:
+    """The console's part for a loop run in the test's own process: start, then a
+    heartbeat every five periods."""
+
+    def __init__(self, clock: Clock) -> None:
+        self.clock, self.n = clock, 0
+
+    def poll(self) -> list[tuple[Command, float]]:
+        self.n += 1
+        if self.n == 1:
+            return [(Command.START, self.clock.now())]
+        return [(Command.HEARTBEAT, self.clock.now())] if self.n % 5 == 0 else []

@@ -88,8 +88,80 @@ class Cia402Reading:
     io_time: float  # [s] send + wait, on the clock
 
 
+def send_host_heartbeat(network: canopen.Network, host_id: int) -> None:
+    """The host's heartbeat (NMT operational), which every drive's 0x1016 watches."""
+    network.send_message(0x700 + host_id, bytes([_HEARTBEAT_OPERATIONAL]))
+
+
+def send_sync(network: canopen.Network) -> None:
+    """One SYNC: every drive on the bus applies its RPDOs and sends its TPDOs."""
+    network.send_message(_SYNC, b"")
+
+
+def collect(network: canopen.Network, clock: Clock, drives: tuple[Cia402Drive, ...],
+            deadline: float) -> None:
+    """Read frames (``bus.recv``) into ``network.notify`` until no drive of ``drives`` owes
+    a TPDO or ``deadline`` [s, on the clock] has passed (a receive that times out also ends
+    the wait, so a stopped clock cannot hang the loop)."""
+    bus = network.bus
+    assert bus is not None
+    while any(d.owes for d in drives):
+        remaining = deadline - clock.now()
+        msg = bus.recv(max(remaining, 0.0))
+        if msg is None:
+            return  # the window passed (or, on a stopped clock, one empty wait)
+        if not msg.is_error_frame and not msg.is_remote_frame:
+            network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+
+
+#: [periods] a drive has to reach OPERATION ENABLED after an enable
+ENABLE_PERIODS = 10
+
+
+def drive_fault(drive: Cia402Drive, reading: Cia402Reading) -> str | None:
+    """The drive's fault after a period, as text: an EMCY received since the last call (even
+    one the drive reset again within the period, such as a heartbeat loss the next host
+    heartbeat clears), else the reading's (the active EMCY or the statusword's fault bit)."""
+    emcys = drive.take_emcys()
+    return emcys[0] if emcys else reading.fault
+
+
+class EnableWatch:
+    """After an enable, the drive must show OPERATION ENABLED within :data:`ENABLE_PERIODS`
+    periods, and, once it has, never leave it while torque is meant to be on."""
+
+    def __init__(self, node_id: int) -> None:
+        self._node = node_id
+        self._armed = False
+        self._reached = False
+        self._deadline = 0  # drive period by which OPERATION ENABLED must show
+
+    def arm(self, periods: int) -> None:
+        """Torque on from drive period ``periods``."""
+        self._armed, self._reached = True, False
+        self._deadline = periods + ENABLE_PERIODS
+
+    def disarm(self) -> None:
+        self._armed = False
+
+    def check(self, reading: Cia402Reading, periods: int) -> str | None:
+        """What is wrong with the drive's state in this period's complete ``reading``, or
+        None."""
+        if not self._armed or not reading.complete:
+            return None
+        if reading.state == o.OPERATION_ENABLED:
+            self._reached = True
+            return None
+        if self._reached:
+            return f"drive {self._node} left OPERATION ENABLED: {reading.state}"
+        if periods > self._deadline:
+            return f"drive {self._node} did not enable: {reading.state}"
+        return None
+
+
 class Cia402Drive:
-    """One CiA 402 drive, stepped by :meth:`cycle` (module docstring)."""
+    """One CiA 402 drive, stepped by :meth:`cycle` (module docstring), or by a
+    :class:`~exocore.bridges.cia402.bus.Cia402Bus` with others on the same bus."""
 
     def __init__(self, network: canopen.Network, clock: Clock,
                  config: Cia402DriveConfig | None = None) -> None:
@@ -247,48 +319,53 @@ class Cia402Drive:
     def cycle(self, torque: float) -> Cia402Reading:
         """One period: command ``torque`` [N·m] at the output (applied from this SYNC on if
         the drive is enabled), SYNC, and collect this SYNC's TPDOs."""
+        t0 = self._clock.now()
+        heartbeat = self._periods % self.config.heartbeat_every == 0
+        try:
+            self.send_command(torque)
+            if heartbeat:
+                send_host_heartbeat(self._network, self.config.host_id)
+            send_sync(self._network)
+            collect(self._network, self._clock, (self,), t0 + self.config.reply_window)
+        except can.CanError as e:
+            raise BridgeError("link_lost", f"drive {self.config.node_id}: {e}") from e
+        return self.reading(self._clock.now() - t0)
+
+    def send_command(self, torque: float) -> None:
+        """This period's RPDO1 (controlword, ``torque`` [N·m] at the output), for the SYNC
+        the caller sends next; from then on the drive owes that SYNC's TPDOs. Raises
+        ``can.CanError`` when the bus is gone."""
         if not self._started:
             raise BridgeError("not_open", f"drive {self.config.node_id}: not started")
         cfg = self.config
         if not math.isfinite(torque) or abs(torque) > cfg.torque_limit:
             raise BridgeError("out_of_range", f"torque = {torque} N·m is outside ±"
                               f"{cfg.torque_limit} N·m")
-        t0 = self._clock.now()
         state = o.decode_statusword(self._statusword)
         cw = self._next_controlword(state)
         self._last_cw = cw
         # sent whatever the state: the drive applies no torque outside OPERATION ENABLED, and
         # the host's idea of the state may be a period old
         permille = cfg.drive.permille_for(torque)
-        try:
-            self._network.send_message(0x200 + cfg.node_id, struct.pack("<Hh", cw, permille))
-            if self._periods % cfg.heartbeat_every == 0:
-                self._network.send_message(0x700 + cfg.host_id, bytes([_HEARTBEAT_OPERATIONAL]))
-            self._periods += 1
-            # TPDOs still owed by earlier SYNCs come first; a late pair must not pass for
-            # this SYNC's (at most two periods of debt: a silent drive owes nothing forever)
-            self._owed = {k: min(n, 2) + 1 for k, n in self._owed.items()}
-            self._network.send_message(_SYNC, b"")
-            self._collect(t0 + cfg.reply_window)
-        except can.CanError as e:
-            raise BridgeError("link_lost", f"drive {cfg.node_id}: {e}") from e
-        drive = cfg.drive
+        self._network.send_message(0x200 + cfg.node_id, struct.pack("<Hh", cw, permille))
+        self._periods += 1
+        # TPDOs still owed by earlier SYNCs come first; a late pair must not pass for
+        # this SYNC's (at most two periods of debt: a silent drive owes nothing forever)
+        self._owed = {k: min(n, 2) + 1 for k, n in self._owed.items()}
+
+    @property
+    def owes(self) -> bool:
+        """TPDOs of a SYNC sent are still due."""
+        return any(self._owed.values())
+
+    def reading(self, io_time: float) -> Cia402Reading:
+        """What the TPDOs received so far say (complete: this SYNC's have all come)."""
+        drive = self.config.drive
         return Cia402Reading(
             state=o.decode_statusword(self._statusword), position=drive.position_for(self._counts),
             velocity=drive.velocity_for(self._velocity), torque=drive.torque_for(self._torque),
-            statusword=self._statusword, complete=not any(self._owed.values()), fault=self.fault,
-            io_time=self._clock.now() - t0)
-
-    def _collect(self, deadline: float) -> None:
-        bus = self._network.bus
-        assert bus is not None
-        while any(self._owed.values()):
-            remaining = deadline - self._clock.now()
-            msg = bus.recv(max(remaining, 0.0))
-            if msg is None:
-                return  # the window passed (or, on a stopped clock, one empty wait)
-            if not msg.is_error_frame and not msg.is_remote_frame:
-                self._network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+            statusword=self._statusword, complete=not self.owes, fault=self.fault,
+            io_time=io_time)
 
     # ------------------------------------------------------------------ receive
 

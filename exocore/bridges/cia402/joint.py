@@ -52,24 +52,23 @@ import canopen
 from exocore.bridges.amt203 import Amt203
 from exocore.bridges.base import ActuatorReading, BridgeError, JointActuator
 from exocore.bridges.cia402 import objects as o
-from exocore.bridges.cia402.drive import Cia402Drive, Cia402DriveConfig, Cia402Reading
+from exocore.bridges.cia402.bus import bus_period_time
+from exocore.bridges.cia402.drive import (
+    Cia402Drive,
+    Cia402DriveConfig,
+    Cia402Reading,
+    EnableWatch,
+    drive_fault,
+)
 from exocore.clock import Clock, MonotonicClock
 from exocore.validation import ConfigError, check_range
 
 log = logging.getLogger(__name__)
 
-#: data bytes of the frames one period puts on the bus: RPDO1, SYNC, TPDO1, TPDO2, heartbeat
-FRAMES_PER_PERIOD = (4, 0, 8, 4, 1)
-_FRAME_OVERHEAD_BITS = 47  # standard 11-bit frame: SOF … EOF + 3-bit interframe space
-_STUFFING = 1.2  # at most ~20 % stuff bits
-ENABLE_PERIODS = 10  # periods the drive has to reach OPERATION ENABLED after enable_torque
-
-
 def can_period_time(bitrate: int) -> float:
-    """[s] bus time of one period's frames (:data:`FRAMES_PER_PERIOD`) at ``bitrate``."""
-    check_range("bitrate", bitrate, 10_000, 1_000_000, "bit/s")
-    bits = sum(_STUFFING * (_FRAME_OVERHEAD_BITS + 8 * n) for n in FRAMES_PER_PERIOD)
-    return bits / bitrate
+    """[s] bus time of one period's frames at ``bitrate``: RPDO1, SYNC, TPDO1, TPDO2 and the
+    host heartbeat (:func:`~exocore.bridges.cia402.bus.bus_period_time` of one drive)."""
+    return bus_period_time(bitrate, 1)
 
 
 def joint_rate_hz(bitrate: int, safety_factor: float, encoder_time: float) -> float:
@@ -170,8 +169,7 @@ class Cia402Joint(JointActuator):
         self._network: canopen.Network | None = None
         self._drive: Cia402Drive | None = None
         self._enabled = False
-        self._enable_deadline = 0  # drive period by which OPERATION ENABLED must show
-        self._reached = False  # OPERATION ENABLED seen since enable_torque
+        self._watch = EnableWatch(drive.node_id)
         self._tau = 0.0  # [N·m] model torque for the next period
         self._missed = 0
         self._offset = 0.0  # [rad] link − sign · motor through the gear
@@ -298,8 +296,7 @@ class Cia402Joint(JointActuator):
         if math.isfinite(self._motor) and math.isfinite(self._link):
             self._offset = self._link - self._motor
         self._tau = 0.0
-        self._reached = False
-        self._enable_deadline = drive.periods + ENABLE_PERIODS
+        self._watch.arm(drive.periods)
         drive.enable()
         self._enabled = True
 
@@ -307,6 +304,7 @@ class Cia402Joint(JointActuator):
         """Disable voltage, sent with the next period's SYNC (within a period; :meth:`close`
         sends one last period). Never raises, idempotent."""
         self._enabled = False
+        self._watch.disarm()
         self._tau = 0.0
         if self._drive is not None:
             self._drive.disable()
@@ -322,11 +320,9 @@ class Cia402Joint(JointActuator):
         except BridgeError as exc:
             raise self._named(exc) from exc
         self.io_times.append(reading.io_time)
-        emcys = drive.take_emcys()
-        if emcys:
-            raise self._err("hardware_error", f"drive fault: {emcys[0]}")
-        if reading.fault is not None:
-            raise self._err("hardware_error", f"drive fault: {reading.fault}")
+        fault = drive_fault(drive, reading)
+        if fault is not None:
+            raise self._err("hardware_error", f"drive fault: {fault}")
         if reading.complete:
             self._missed = 0
             self._motor = sign * reading.position
@@ -337,22 +333,12 @@ class Cia402Joint(JointActuator):
                                 f"{self._missed} periods")
         return reading
 
-    def _check_enabled(self, reading: Cia402Reading, periods: int) -> None:
-        if not self._enabled or not reading.complete:
-            return
-        if reading.state == o.OPERATION_ENABLED:
-            self._reached = True
-        elif self._reached:
-            raise self._err("hardware_error", f"drive {self.drive_config.node_id} left "
-                            f"OPERATION ENABLED: {reading.state}")
-        elif periods > self._enable_deadline:
-            raise self._err("hardware_error", f"drive {self.drive_config.node_id} did not "
-                            f"enable: {reading.state}")
-
     def read(self) -> ActuatorReading:
         drive = self._require()
         reading = self._cycle()
-        self._check_enabled(reading, drive.periods)
+        wrong = self._watch.check(reading, drive.periods)
+        if wrong is not None:
+            raise self._err("hardware_error", wrong)
         if not reading.complete:
             return ActuatorReading(position=self._link)
         sign = self._cfg.motor_sign

@@ -23,6 +23,7 @@ from pydantic_core import CoreSchema
 from pydantic_core import core_schema as cs
 
 from exocore.anthropometry import BodyMeasurements
+from exocore.bridges.gait_hip_knee import GaitHipKneeHardwareConfig
 from exocore.bridges.knee_ankle import KneeAnkleHardwareConfig
 from exocore.bridges.simulated import SimulatorBridgeConfig
 from exocore.config import json_schema
@@ -276,6 +277,8 @@ SessionLimits = Annotated[dict[str, Any], core_section("LimitOverrides", {
                    "from the patient profile's torque_caps)"})]
 HardwareConfig = Annotated[dict[str, Any], core_section(
     "KneeAnkleHardwareConfig", json_schema(KneeAnkleHardwareConfig))]
+GaitHardwareConfig = Annotated[dict[str, Any], core_section(
+    "GaitHipKneeHardwareConfig", json_schema(GaitHipKneeHardwareConfig))]
 FaultInjection = Annotated[dict[str, Any], core_section("FaultInjection", _FAULT)]
 
 
@@ -297,9 +300,12 @@ class SessionIn(Strict):
     gains: dict[str, float | bool | list[float]] = Field(default_factory=dict)
     legs: Literal["left", "right", "both"] | None = Field(
         None, description="default: the patient's affected side")
-    device: Literal["sim", "knee_ankle", "emulated_rig"] = Field(
-        "sim", description="sim (the simulated leg), knee_ankle (the hardware) or "
-                           "emulated_rig (an emulated knee, the MX-106 on hardware.ankle.port)")
+    device: Literal["sim", "knee_ankle", "emulated_rig", "gait_hip_knee",
+                    "emulated_gait_rig"] = Field(
+        "sim", description="sim (the simulated leg), knee_ankle (the knee–ankle hardware), "
+                           "emulated_rig (an emulated knee, the MX-106 on hardware.ankle.port), "
+                           "gait_hip_knee (the hip–knee gait exoskeleton's hardware) or "
+                           "emulated_gait_rig (its emulated drives and encoders)")
     pace: Literal["realtime", "fast"] = "realtime"
     duration_s: float | None = Field(None, gt=0.0, le=36000.0,
                                      description="[s] routine duration (else repetitions)")
@@ -308,6 +314,8 @@ class SessionIn(Strict):
     hardware: HardwareConfig | None = Field(None, description="the knee_ankle or "
                                                               "emulated_rig bridge's "
                                                               "configuration")
+    gait_hardware: GaitHardwareConfig | None = Field(
+        None, description="the gait_hip_knee or emulated_gait_rig bridge's configuration")
     options: SessionOptions = Field(default_factory=dict,
                                     description="further SessionConfig fields (advanced)")
     limits: SessionLimits = Field(

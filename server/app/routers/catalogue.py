@@ -131,7 +131,14 @@ def devices(who: UserDep) -> dict[str, Any]:
                          "routines": ["acl"], "needs_passing_preview": True},
                         {"name": "emulated_rig", "kind": "emulated knee + MX-106",
                          "paces": ["realtime"], "routines": ["acl"],
-                         "needs_passing_preview": True}]}
+                         "needs_passing_preview": True},
+                        {"name": "gait_hip_knee", "kind": "hardware", "paces": ["realtime"],
+                         "routines": ["gait"], "legs": ["right", "left", "both"],
+                         "needs_passing_preview": True},
+                        {"name": "emulated_gait_rig",
+                         "kind": "emulated hip–knee gait exoskeleton",
+                         "paces": ["realtime"], "routines": ["gait"],
+                         "legs": ["right", "left", "both"], "needs_passing_preview": True}]}
 
 
 @router.get("/schema")

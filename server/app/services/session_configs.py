@@ -28,7 +28,8 @@ __all__ = ["MANAGED_FIELDS", "ROUTINE_JOINTS", "ROUTINE_LINKS", "PlannedSession"
            "plan_session"]
 
 #: The API's device names → the runtime's bridges.
-DEVICE_BRIDGES = {"sim": "simulator", "knee_ankle": "knee_ankle", "emulated_rig": "emulated_rig"}
+DEVICE_BRIDGES = {"sim": "simulator", "knee_ankle": "knee_ankle", "emulated_rig": "emulated_rig",
+                  "gait_hip_knee": "gait_hip_knee", "emulated_gait_rig": "emulated_gait_rig"}
 #: The stored profile's fields that set each routine's device links (``shank_m``…).
 ROUTINE_LINKS = {routine: tuple(f"{name}_m" for name in names)
                  for routine, names in _CORE_LINKS.items()}
@@ -91,7 +92,8 @@ def plan_session(profile: dict[str, Any], request: dict[str, Any],
         routine_table=None if custom is None else custom["angle_table"],
         options=request.get("options") or {}, limits=request.get("limits") or {},
         bridge=DEVICE_BRIDGES.get(device, device), pace=request.get("pace", "realtime"),
-        simulator=request.get("simulator") or {}, hardware=request.get("hardware"))
+        simulator=request.get("simulator") or {}, hardware=request.get("hardware"),
+        gait_hardware=request.get("gait_hardware"))
     plan = plan_runtime(wanted, PatientProfile.from_document(profile), catalogue)
     return PlannedSession(plan.runtime, plan.legs_requested, plan.legs_run, plan.note,
                           config_hash(plan.runtime))

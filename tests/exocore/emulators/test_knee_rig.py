@@ -27,9 +27,10 @@ from exocore.runtime.session_runtime import (
     make_bridges,
     make_loop,
 )
-from exocore.runtime.states import Command, Fault
+from exocore.runtime.states import Fault
 from exocore.session import SessionConfig
 from exocore.session.plan import build_session
+from tests.support.runtime import ConsoleBeats
 
 ANKLE_REST = math.radians(35.0)  # [rad] model ankle angle the emulated servo powers up at
 
@@ -115,20 +116,6 @@ def test_a_real_time_acl_session_on_the_can_knee_rig_finishes_without_a_fault() 
         assert np.ptp(samples["q"][on, 0]) > 0.5 * np.ptp(samples["q_ref"][on, 0])
 
 
-class _Beats:
-    """The console's part, in the loop's own process: start, then a heartbeat every five
-    periods."""
-
-    def __init__(self, clock: MonotonicClock) -> None:
-        self.clock, self.n = clock, 0
-
-    def poll(self) -> list[tuple[Command, float]]:
-        self.n += 1
-        if self.n == 1:
-            return [(Command.START, self.clock.now())]
-        return [(Command.HEARTBEAT, self.clock.now())] if self.n % 5 == 0 else []
-
-
 def test_a_frozen_link_encoder_on_the_rigs_knee_is_caught_by_its_drives_motor_encoder(
         ) -> None:
     # The knee has two position sensors, so the model-based frozen-reading watch leaves it
@@ -155,9 +142,10 @@ def test_a_frozen_link_encoder_on_the_rigs_knee_is_caught_by_its_drives_motor_en
         assert isinstance(knee, EmulatedCia402Knee)
         ring, status, flight = SampleRing(20_000), StatusBlock(), FlightRecorder(500)
         loop = make_loop(cfg, parts, (bridge,), clock, ring, LatestSample(), status, flight,
-                         _Beats(clock))
+                         ConsoleBeats(clock))
         assert isinstance(loop, ControlLoop)
-        true: list[tuple[float, float]] = []
+        # per period: (t, the knee's true angle, its link reading, its motor reading)
+        seen: list[tuple[float, float, float, float]] = []
         frozen_at: list[float] = []
         read = bridge.read
 
@@ -168,7 +156,8 @@ def test_a_frozen_link_encoder_on_the_rigs_knee_is_caught_by_its_drives_motor_en
                 frozen_at.append(t)
             reading = read()
             if knee.emulated.drive is not None:
-                true.append((t, knee.emulated.drive.position))
+                seen.append((t, knee.emulated.drive.position, float(reading.q[0]),
+                             float(reading.q_redundant[0])))
             return reading
 
         bridge.read = observed  # type: ignore[method-assign]
@@ -177,7 +166,21 @@ def test_a_frozen_link_encoder_on_the_rigs_knee_is_caught_by_its_drives_motor_en
     assert outcome.fault is Fault.SENSOR_DISAGREE, outcome.message
     s = ring.drain()
     caught = float(s["t"][np.nonzero(s["fault"] != 0)[0][0]])
-    path = np.array([q for t, q in true if frozen_at[0] <= t <= caught])
     tolerance = bridge.capabilities.redundancy_tolerance[0]
     assert tolerance == pytest.approx(0.015 + RIG_PERIOD * 58.0 * 2 * math.pi / 60.0)  # 58 r/min
-    assert float(np.abs(path - path[0]).max()) <= tolerance + math.radians(0.5)
+    t, q_true, link, motor = (np.array(c) for c in zip(*seen, strict=True))
+    after = t >= frozen_at[0]
+    # Caught at the first evidence: the first period after the freeze whose motor reading
+    # (finite: a period whose TPDOs came late has none, and is not evidence) parts from
+    # the frozen link reading by more than the tolerance.
+    evidence = after & np.isfinite(motor) & (np.abs(motor - link) > tolerance)
+    assert evidence.any()
+    first = int(np.nonzero(evidence)[0][0])
+    assert caught == pytest.approx(float(t[first]))
+    # Until then the knee went no further than the tolerance and one period's step (the
+    # motor reading that crossed it), plus the emulated link encoder's count and the homing
+    # offset's (the link's count at enable).
+    blind = q_true[int(np.argmax(after)): first + 1]  # the true knee, freeze to catch
+    step = float(np.abs(np.diff(blind)).max())
+    count = 2.0 * math.pi / 4096
+    assert float(np.abs(blind - blind[0]).max()) <= tolerance + step + 2.0 * count

@@ -420,8 +420,12 @@ def test_catalogue_publishes_defaults_units_and_ranges(world: dict[str, Any]) ->
     knee_ankle = next(d for d in devices if d["name"] == "knee_ankle")
     assert knee_ankle["joints"][1]["torque_limit_nm"] == pytest.approx(5.6)
     bridges = {b["name"]: b for b in alice.get("/api/v1/devices").json()["bridges"]}
-    assert set(bridges) == {"sim", "knee_ankle", "emulated_rig"}
+    assert set(bridges) == {"sim", "knee_ankle", "emulated_rig", "gait_hip_knee",
+                            "emulated_gait_rig"}
     assert bridges["emulated_rig"]["needs_passing_preview"] is True
+    # the gait exoskeleton drives either leg or both; its rig rehearses it
+    assert bridges["emulated_gait_rig"]["legs"] == ["right", "left", "both"]
+    assert bridges["emulated_gait_rig"]["routines"] == ["gait"]
     routines = alice.get("/api/v1/routines").json()["routines"]
     assert {r["name"] for r in routines} == {"acl", "gait"}
     schema = alice.get("/api/v1/schema").json()
