@@ -223,3 +223,30 @@ def test_the_gait_hardware_defaults_are_four_drives_and_eight_chip_selects() -> 
     assert RIG.failsafe(("left",)) is None  # SLCAN: the drives' own watchdogs
     pickle.dumps(cfg.failsafe(("left", "right")))  # it crosses to the watchdog process
     assert SeaParams().stiffness == PAPER_STIFFNESS
+
+
+def test_the_bus_io_time_per_period() -> None:
+    # Printed for the hardware notes (docs/hardware.md): both legs' period, the bus's send
+    # + wait for four drives' TPDOs, and the whole read with the eight encoders.
+    with _rig() as (bridges, clock):
+        for b in bridges:
+            b.enable()
+        bus = bridges[0].joints[0]._bus  # type: ignore[attr-defined]
+        first = len(bus.io_times)
+        reads = []
+        period = bridges[0].capabilities.period
+        for _ in range(300):
+            start = clock.now()
+            for b in bridges:
+                b.read()
+            reads.append(clock.now() - start)
+            for b in bridges:
+                for joint in b.joints:
+                    joint.command_torque(0.5)
+            clock.sleep(max(0.0, period - (clock.now() - start)))
+        io = np.array(list(bus.io_times)[first:])
+        assert io.size == 300 and np.isfinite(io).all()
+        whole = np.array(reads)
+        print(f"period {1e3 * period:.2f} ms; bus I/O p50 {1e3 * np.median(io):.2f} ms, p99 "
+              f"{1e3 * np.percentile(io, 99):.2f} ms; both legs' read p50 "
+              f"{1e3 * np.median(whole):.2f} ms, p99 {1e3 * np.percentile(whole, 99):.2f} ms")

@@ -17,6 +17,7 @@ from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, S
 from exocore.runtime.loop import ControlLoop, LoopConfig, run_loop
 from exocore.runtime.process import SessionProcess
 from exocore.runtime.session_runtime import (
+    LimitOverrides,
     RuntimeConfig,
     build_leg_parts,
     make_bridges,
@@ -101,7 +102,10 @@ def test_a_frozen_encoder_on_either_side_of_a_spring_is_caught_by_the_other(
     # moment of the gait that can take a while, but the shaft has not gone further than
     # the tolerance from its frozen reading until then.
     cfg = RuntimeConfig(session=_session("left", duration=at + 1.0), bridge="emulated_gait_rig",
-                        gait_hardware=RIG, loop=LoopConfig(exit_when_latched=True))
+                        gait_hardware=RIG, loop=LoopConfig(exit_when_latched=True),
+                        # the emulators are threads of this, the loop's, process, with the
+                        # test's own work besides (the session-process tests run without room)
+                        limits=LimitOverrides(stall_time=0.5, overrun_budget=50))
     parts, plan = build_leg_parts(cfg)
     clock = MonotonicClock()
     (bridge,) = make_bridges(cfg, plan, clock)
