@@ -344,3 +344,32 @@ def test_the_server_layer_check_catches_an_upward_import() -> None:
     assert _server_violations(graph) == [
         "server.app.core.console (app core) imports server.app.services.live_sessions "
         "(app services)"]
+
+
+def test_the_gait_hardware_bridge_loads_no_emulator_and_its_rig_is_its_own_kind() -> None:
+    """Building the gait exoskeleton's hardware bridges on this machine stops at the first
+    spidev link (there is none here), having loaded no emulator module; the emulated gait
+    rig is chosen only by its own kind."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from exocore.clock import ManualClock\n"
+            "from exocore.runtime.session_runtime import RuntimeConfig, build_leg_parts, "
+            "make_bridges\n"
+            "from exocore.bridges.base import BridgeError\n"
+            "from exocore.session import SessionConfig\n"
+            "s = SessionConfig(routine='gait', plant='sea', controller='antsmc', legs='both')\n"
+            "cfg = RuntimeConfig(session=s, bridge='gait_hip_knee')\n"
+            "_, plan = build_leg_parts(cfg)\n"
+            "try:\n"
+            "    make_bridges(cfg, plan, ManualClock())\n"
+            "except BridgeError as err:\n"
+            "    print(err.code, 'spidev' in str(err))\n"
+            "print(sorted(m for m in sys.modules if m.startswith('exocore.emulators')))\n"
+            "rig = RuntimeConfig(session=s, bridge='emulated_gait_rig')\n"
+            "bridges = make_bridges(rig, build_leg_parts(rig)[1], ManualClock())\n"
+            "print(len(bridges), 'exocore.emulators.gait_rig' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120, cwd=REPO)
+    assert out.stdout.split("\n")[:3] == ["not_open True", "[]", "2 True"], out
