@@ -145,7 +145,9 @@ class _SilenceableNetwork(canopen.Network):
         super().__init__(bus)
         self.silent = False
         self.booting = False
-        self.NOTIFIER_CYCLE = 0.05  # [s] the receive thread's wait: how long stop() takes
+        # [s] the receive thread's wait, so how long stop() takes: a rig stops four drives
+        # one after another while the watchdog still counts its periods (0.1 s)
+        self.NOTIFIER_CYCLE = 0.01
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if not (self.silent or self.booting):
