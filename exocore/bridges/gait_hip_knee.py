@@ -15,9 +15,10 @@ The motor-side encoder is the joint's second position sensor: the supervisor's
 ``sensor_disagree`` (category 0) when it parts from the link encoder by more than the spring
 winds at the actuator's peak torque plus both encoders' accuracy.
 
-Rate: 1 / (safety factor × (the bus time of one period with the session's drives + every
-joint's two encoder reads)) — :meth:`GaitHipKneeHardwareConfig.loop_period`; every drive's
-0x1006 is set to it.
+Rate: 1 / (safety factor × the longer of the bus time of one period with the session's drives
+and every joint's two encoder reads): a joint reads its encoders while the drives' TPDOs are
+on the wire (:mod:`exocore.bridges.cia402.bus`) —
+:meth:`GaitHipKneeHardwareConfig.loop_period`; every drive's 0x1006 is set to it.
 
 What is real and what needs hardware: as for the knee–ankle bridge (docs/hardware.md). The
 SPI links (Linux spidev) and a real bus are untested here; the rehearsal rig
@@ -162,11 +163,11 @@ class GaitHipKneeHardwareConfig(Section):
         return cfg
 
     def loop_period(self, legs: tuple[str, ...]) -> float:
-        """[s] 1 / (safety factor × (the bus time of ``legs``' drives + their encoder
-        reads, two a joint))."""
+        """[s] safety factor × the longer of the bus time of ``legs``' drives and their
+        encoder reads, two a joint (they overlap: module docstring)."""
         drives = 2 * len(legs)
         reads = 2 * drives * Amt203Config().transaction_time()
-        return self.safety_factor * (bus_period_time(self.bitrate, drives) + reads)
+        return self.safety_factor * max(bus_period_time(self.bitrate, drives), reads)
 
     def drive_config(self, node_id: int, period: float, torque_limit: float
                      ) -> Cia402DriveConfig:

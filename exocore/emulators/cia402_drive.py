@@ -283,6 +283,12 @@ class Cia402DriveEmulator:
     # ------------------------------------------------------------------ state for tests
 
     @property
+    def notify(self) -> Callable[[int, bytearray, float], None]:
+        """The drive's receive path (canopen's ``Network.notify``: COB-ID, data, timestamp),
+        for a wire that hands it frames itself (:mod:`exocore.emulators.can_wire`)."""
+        return self._network.notify
+
+    @property
     def state(self) -> str:
         with self._lock:
             return self._state

@@ -14,9 +14,10 @@ leg hangs in its harness, the motors holding nothing until the session's torque 
 
 The bus. Four drives and a Python SLCAN adapter on a pseudo-terminal take longer a period
 than the springs allow (the knee rig's one drive already takes 1.5–5.5 ms there), so the rig's
-bus is python-can's in-process ``virtual`` interface: the host side is python-can's and
-canopen's as on hardware, the frames are the same frames; the SLCAN transport itself is
-exercised by the knee rig. Why its own kind: the hardware bridge must never run an emulated
+bus is an in-process wire (:mod:`exocore.emulators.can_wire`) that hands each frame the host
+sends to the drives in the sender's thread: the host side is python-can's and canopen's as on
+hardware, the frames are the same frames; the SLCAN transport itself is exercised by the knee
+rig. Why its own kind: the hardware bridge must never run an emulated
 joint because of a default, and a hardware module imports no emulator.
 """
 
@@ -26,7 +27,6 @@ import logging
 import math
 import sys
 import threading
-import uuid
 from collections.abc import Callable
 
 import can
@@ -42,15 +42,18 @@ from exocore.bridges.gait_hip_knee import (
 from exocore.bridges.simulated_kernel import stepper_for
 from exocore.clock import Clock
 from exocore.emulators.amt203 import Amt203Emulator
+from exocore.emulators.can_wire import CanWire
 from exocore.emulators.cia402_drive import Cia402DriveEmulator, LoadParams
 from exocore.models.joint_effects import U_ACTUATOR, U_INPUT, U_JOINT
 from exocore.models.sea import MOTOR_OFFSET
 
 log = logging.getLogger(__name__)
 
-#: [s] the rig's period at the shortest: the Python drives and encoders of both legs take
-#: a few milliseconds a period in the loop's own process
-GAIT_RIG_PERIOD = 0.005
+#: [s] the rig's period at the shortest, by the legs it runs: its Python drives answer a
+#: SYNC in a few milliseconds (four drives' TPDOs: p50 2.9 ms, p99 4.0 ms on a quiet
+#: machine) in the loop's own process, where hardware's bus time is 1.4 ms; the reply
+#: window is half the period
+GAIT_RIG_PERIODS = {1: 0.004, 2: 0.006}
 #: [s] the plant's integration step
 PLANT_STEP = 5e-4
 #: [s] one encoder read's time-out on the rig (hardware: 2 ms): a read may wait for the
@@ -145,7 +148,6 @@ class EmulatedGaitRig:
         self.plants = dict(zip(legs, plants, strict=True))
         self.drives: dict[tuple[str, str], SeaDriveEmulator] = {}
         self.encoders: dict[tuple[int, int], Amt203Emulator] = {}
-        self._wire = f"gait-rig-{uuid.uuid4()}"
         self._poll_stop = threading.Event()
         self._poller: threading.Thread | None = None
         self._switch_interval: float | None = None  # [s] the interpreter's, while the rig runs
@@ -164,12 +166,14 @@ class EmulatedGaitRig:
     def open_bus(self) -> can.BusABC:
         """Start the drives (booting) and return the host's end of the bus."""
         self.stop()
-        host = can.Bus(interface="virtual", channel=self._wire, receive_own_messages=False)
+        wire = CanWire(self._clock)
+        host = wire.host_bus()
         for leg in self.legs:
             for i, name in enumerate(GAIT_JOINTS):
-                drive = SeaDriveEmulator(can.Bus(interface="virtual", channel=self._wire),
-                                         self._clock, self.config.joint(leg, name).node_id,
+                end = wire.device_bus()
+                drive = SeaDriveEmulator(end, self._clock, self.config.joint(leg, name).node_id,
                                          self.plants[leg], i)
+                end.bind(drive.notify)
                 drive.start(poll_interval=None)
                 self.drives[(leg, name)] = drive
         self._poll_stop.clear()
@@ -254,10 +258,10 @@ def build_emulated_gait_rig(config: GaitHipKneeHardwareConfig, legs: tuple[str, 
                             torque_limits: tuple[float, float], clock: Clock
                             ) -> tuple[ActuatorBridge, ...]:
     """One bridge per leg of ``legs`` on the emulated rig (nothing starts until the loop
-    opens the first joint), at the configured rate or :data:`GAIT_RIG_PERIOD`, whichever is
-    slower."""
+    opens the first joint), at the configured rate or :data:`GAIT_RIG_PERIODS`', whichever
+    is slower."""
     rig = EmulatedGaitRig(clock, config, legs, plants)
-    period = max(config.loop_period(legs), GAIT_RIG_PERIOD)
+    period = max(config.loop_period(legs), GAIT_RIG_PERIODS[len(legs)])
     bridges = gait_leg_bridges(config, legs, stiffness, torque_limits, clock, rig.open_bus,
                                rig.spi, period=period, encoder_timeout=RIG_ENCODER_TIMEOUT)
     open_legs: set[str] = set()

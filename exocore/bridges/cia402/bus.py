@@ -6,15 +6,18 @@ a leg), so the bus is shared: :class:`Cia402Bus` owns the network and the drives
 joint (:class:`~exocore.bridges.cia402.sea_joint.Cia402SeaJoint`) asks it for its drive's
 reading of the present period.
 
-One period (:meth:`Cia402Bus.cycle`): RPDO1 of every drive (its controlword and the torque of
-the joint's last command), the host heartbeat every ``heartbeat_every`` periods, one SYNC, and
-the TPDOs of every drive collected to ``reply_window`` on the clock (late ones of an earlier
-SYNC are counted and consumed first, per drive, as
-:class:`~exocore.bridges.cia402.drive.Cia402Drive` does alone). A period starts when a joint
-reads a second time: :meth:`Cia402Bus.reading` cycles the bus if the asking joint has already
-had the present period's reading, so the joints of both legs, read in any order once a period,
-share one SYNC. Bus time per period with four drives: four RPDO1 (4 bytes), SYNC (0), eight
-TPDOs (8 and 4 bytes) and the heartbeat (1) — :func:`bus_period_time`.
+One period is sent, then collected. :meth:`Cia402Bus.sync` sends RPDO1 of every drive (its
+controlword and the torque of the joint's last command), the host heartbeat every
+``heartbeat_every`` periods and one SYNC, and returns at once; :meth:`Cia402Bus.reading` then
+collects, to ``reply_window`` on the clock, only what the asking joint's drive still owes
+(the other drives' frames that come first are taken on the way; late ones of an earlier SYNC
+are counted and consumed first, per drive, as :class:`~exocore.bridges.cia402.drive.Cia402Drive`
+does alone). So a joint reads its two encoders while the drives' TPDOs are on the wire: the
+first joint's TPDOs arrive while it reads, the later joints' have arrived by then, and a
+period costs the bus time or the encoder reads, whichever is longer, not their sum. A period
+starts when a joint syncs a second time, so the joints of both legs, read in any order once a
+period, share one SYNC. Bus time per period with four drives: four RPDO1 (4 bytes), SYNC (0),
+eight TPDOs (8 and 4 bytes) and the heartbeat (1) — :func:`bus_period_time`.
 
 Opening: the first joint to open opens the network, configures every drive by SDO (with
 read-back, canopen's notifier running), then stops the notifier, sets each node OPERATIONAL
@@ -83,7 +86,10 @@ class Cia402Bus:
         self._drives: dict[int, Cia402Drive] = {}
         self._torque = {c.node_id: 0.0 for c in configs}
         self._readings: dict[int, Cia402Reading] = {}
-        self._taken: set[int] = set()  # node-IDs that have had the present period's reading
+        self._taken: set[int] = set()  # node-IDs that have synced in the present period
+        self._sent_at = 0.0  # [s] clock time the present period's first frame went
+        self._io = 0.0  # [s] the present period's time spent sending and collecting
+        self._collected = True  # every drive's reading of the present period is in
         self._users: set[int] = set()  # node-IDs of the joints open on the bus
         self._periods = 0
         self.io_times: list[float] = []  # [s] every period's send + wait
@@ -159,19 +165,34 @@ class Cia402Bus:
         """[N·m] at drive ``node_id``'s output, sent with the next period's SYNC."""
         self._torque[node_id] = float(torque)
 
-    def reading(self, node_id: int) -> Cia402Reading:
-        """Drive ``node_id``'s reading of the present period; cycles the bus first if that
-        joint has had it already (module docstring)."""
-        if node_id in self._taken or node_id not in self._readings:
-            self.cycle()
+    def sync(self, node_id: int) -> None:
+        """Drive ``node_id``'s joint starts its period: if it has synced in the present one
+        already, the present period ends (what is still owed is collected) and the next one
+        is sent (module docstring)."""
+        if node_id in self._taken or not self._readings:
+            self._send()
         self._taken.add(node_id)
+
+    def reading(self, node_id: int) -> Cia402Reading:
+        """Drive ``node_id``'s reading of the present period: what its drive still owes is
+        collected first, to the reply window."""
+        if not self._readings:
+            self._send()
+        if not self._collected:
+            self._collect(self.drive(node_id))
         return self._readings[node_id]
 
     def cycle(self) -> None:
-        """One period for every drive on the bus (module docstring)."""
+        """One whole period for every drive on the bus: sent, then collected."""
+        self._send()
+        self._collect(None)
+
+    def _send(self) -> None:
         network = self._network
         if network is None:
             raise BridgeError("not_open", "the CAN bus is not open")
+        if not self._collected:
+            self._collect(None)  # the period ending: its late frames are counted as late
         cfg = self.configs[0]
         drives = tuple(self._drives.values())
         t0 = self._clock.now()
@@ -182,10 +203,29 @@ class Cia402Bus:
                 send_host_heartbeat(network, cfg.host_id)
             self._periods += 1
             send_sync(network)
-            collect(network, self._clock, drives, t0 + cfg.reply_window)
         except can.CanError as e:
             raise BridgeError("link_lost", f"CAN adapter: {e}") from e
-        io_time = self._clock.now() - t0
-        self.io_times.append(io_time)
-        self._readings = {d.config.node_id: d.reading(io_time) for d in drives}
+        self._sent_at = t0
+        self._io = self._clock.now() - t0
+        self._collected = False
         self._taken = set()
+        self._readings = {d.config.node_id: d.reading(self._io) for d in drives}
+
+    def _collect(self, drive: Cia402Drive | None) -> None:
+        """What ``drive`` (None: every drive) still owes of the present period, to the reply
+        window; the readings updated."""
+        network = self._network
+        if network is None:
+            raise BridgeError("not_open", "the CAN bus is not open")
+        drives = tuple(self._drives.values())
+        wanted = drives if drive is None else (drive,)
+        t0 = self._clock.now()
+        try:
+            collect(network, self._clock, wanted, self._sent_at + self.configs[0].reply_window)
+        except can.CanError as e:
+            raise BridgeError("link_lost", f"CAN adapter: {e}") from e
+        self._io += self._clock.now() - t0
+        self._readings = {d.config.node_id: d.reading(self._io) for d in drives}
+        if not any(d.owes for d in drives) or drive is None:
+            self._collected = True
+            self.io_times.append(self._io)

@@ -8,9 +8,10 @@ The AMT20 series' SPI encoders (the AMT203 among them) share one protocol: 12 bi
 with busy polls; the host driver is :class:`~exocore.bridges.amt203.Amt203`, one per chip
 select.
 
-A period (:meth:`Cia402SeaJoint.read`): the drive's reading of the bus's present period (its
-statusword: faults, the enable state; the bus cycles once a period for every drive), then
-both encoders. The joint's reading is paper 001's (§2, §6.2):
+A period (:meth:`Cia402SeaJoint.read`): the joint syncs the bus (the first joint of a period
+sends every drive's command and the SYNC), reads both encoders while the drives' TPDOs travel,
+then takes its drive's reading of the period (its statusword: faults, the enable state). The
+joint's reading is paper 001's (§2, §6.2):
 
 * position q = the link encoder;
 * torque τ_s = K (θ − q), the spring's deflection between the motor-side encoder θ and the
@@ -213,10 +214,11 @@ class Cia402SeaJoint(JointActuator):
     def _cycle(self) -> None:
         node = self.drive_config.node_id
         try:
-            reading = self._bus.reading(node)
-            drive = self._bus.drive(node)
+            self._bus.sync(node)
             self._motor = self._motor_enc.read_position()
             self._link = self._link_enc.read_position()
+            reading = self._bus.reading(node)
+            drive = self._bus.drive(node)
         except BridgeError as exc:
             raise exc if exc.joint else self._err(exc.code, str(exc)) from exc
         fault = drive_fault(drive, reading)

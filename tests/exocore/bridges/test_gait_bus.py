@@ -217,8 +217,10 @@ def test_the_gait_hardware_defaults_are_four_drives_and_eight_chip_selects() -> 
     where = {(e.spi_bus, e.spi_device) for j in joints
              for e in (j.motor_encoder, j.link_encoder)}
     assert len(where) == 8
-    # both legs at 1 Mbit/s: the bus time of four drives + eight encoder reads, twice
-    assert 1.0 / cfg.loop_period(("left", "right")) == pytest.approx(123.0, rel=0.05)
+    # both legs at 1 Mbit/s: eight encoder reads (2.64 ms) hide the four drives' bus time
+    # (1.41 ms), twice
+    assert 1.0 / cfg.loop_period(("left", "right")) == pytest.approx(189.0, rel=0.05)
+    assert 1.0 / cfg.loop_period(("left",)) == pytest.approx(379.0, rel=0.05)
     assert cfg.failsafe(("left",)) is not None and len(cfg.failsafe(("left",)).actions) == 2
     assert RIG.failsafe(("left",)) is None  # SLCAN: the drives' own watchdogs
     pickle.dumps(cfg.failsafe(("left", "right")))  # it crosses to the watchdog process

@@ -13,6 +13,7 @@ import pytest
 from exocore.bridges.base import ActuatorBridge, BridgeReading
 from exocore.bridges.gait_hip_knee import GaitHipKneeHardwareConfig
 from exocore.clock import MonotonicClock
+from exocore.emulators.gait_rig import GAIT_RIG_PERIODS
 from exocore.runtime.channels import FlightRecorder, LatestSample, SampleRing, StatusBlock
 from exocore.runtime.loop import ControlLoop, LoopConfig, run_loop
 from exocore.runtime.process import SessionProcess
@@ -33,7 +34,7 @@ from tests.support.runtime import ConsoleBeats
 RIG = GaitHipKneeHardwareConfig(interface="slcan", channel="rig", heartbeat_timeout=0.3)
 
 
-def _session(legs: str, duration: float = 4.0) -> SessionConfig:
+def _session(legs: str, duration: float | None = 4.0) -> SessionConfig:
     return SessionConfig(routine="gait", plant="sea", controller="antsmc", legs=legs,
                          duration=duration)
 
@@ -41,13 +42,15 @@ def _session(legs: str, duration: float = 4.0) -> SessionConfig:
 @pytest.mark.parametrize("legs", ["both", "right"])
 def test_a_real_time_gait_session_on_the_emulated_rig_finishes_without_a_fault(legs: str
                                                                               ) -> None:
-    cfg = RuntimeConfig(session=_session(legs), bridge="emulated_gait_rig",
+    # The default session, whole (three gait cycles, the amplitude ramped up: 22 s): a
+    # slow bridge's error grows with the amplitude, and a 4 s session never reached it.
+    cfg = RuntimeConfig(session=_session(legs, duration=None), bridge="emulated_gait_rig",
                         gait_hardware=RIG, loop=LoopConfig(exit_when_latched=True))
     chunks: list[np.ndarray] = []
     with SessionProcess(cfg, watchdog_timeout=0.5) as sp:
         sp.start()
         sp.send("start")
-        result = sp.wait(timeout=60, on_samples=chunks.append)
+        result = sp.wait(timeout=120, on_samples=chunks.append)
     assert result is not None
     assert result["state"] == "finished", (result["fault"], result.get("message"))
     assert result["fault"] in (None, "none", ""), result
@@ -56,9 +59,10 @@ def test_a_real_time_gait_session_on_the_emulated_rig_finishes_without_a_fault(l
     on = samples["torque_on"] == 1
     assert on.any() and samples["torque_on"][-1] == 0
     # the loop ran at the bus's rate: both legs' drives and encoders at 1 Mbit/s, or the
-    # rig's 5 ms
+    # rig's floor for its legs
     period = float(np.median(np.diff(np.unique(samples["t"]))))
-    expected = max(RIG.loop_period(("left", "right") if legs == "both" else (legs,)), 0.005)
+    run = ("left", "right") if legs == "both" else (legs,)
+    expected = max(RIG.loop_period(run), GAIT_RIG_PERIODS[len(run)])
     assert period == pytest.approx(expected, rel=1e-6)
     error = np.abs(samples["q_ref"][on] - samples["q"][on])
     assert np.degrees(error.max()) < 8.0, np.degrees(error.max(axis=0))
