@@ -60,6 +60,16 @@ one is off at its default 0, so the paper's law is unchanged bit for bit):
   the adaptation learns the 20 % error. The layer is widened online to
   η_eff = max(η, ρ ‖A‖_F dt / κ), which keeps pole·dt ≤ κ whatever β̂ becomes: the adaptive
   bound then sets how far the saturated part reaches, not the gain near s = 0.
+* ``layer_period`` T and ``layer_pole_max`` κ_max. κ was tuned at 1 kHz (T = 1 ms): a
+  layer bandwidth κ/T = 65 rad/s. The gait exoskeleton's bridges run slower, at the rate
+  their bus and encoders allow (2.6 ms one leg, 5.3 ms both; the both-legs emulated rig
+  6 ms). Held to pole·dt ≤ κ there, the bandwidth fell as 1/dt and the tracking with it: on
+  the default gait session on the series elastic leg the hip's worst error was 3.7°, 13.5°
+  and 15.7° at those periods (MAE 1.2°, 4.5°, 6.1°), and the session faulted ``tracking``
+  about 15 s in. Above T the bound is pole·dt ≤ min(κ dt / T, κ_max): the tuned bandwidth,
+  until pole·dt reaches κ_max = 0.35, well short of the ringing near 1. The worst error is
+  then 1.6°, 4.5° and 5.2° (hip MAE 0.51°, 1.19°, 1.34°), for more chattering at 5–6 ms
+  (knee 613–669 N·m/s against 559–562). At T and faster nothing changes, bit for bit.
 * ``dead_zone`` ϵ. The paper's 0.06 rad (3.4°) stops adapting long before a 20 % model error
   is learnt (the residual s sits inside it). Scaled instead to the ESO's position error
   (std 2·10⁻⁴ rad): ϵ = 10⁻³ rad ≈ 5 σ, so noise alone does not drive the adaptation.
@@ -139,6 +149,13 @@ class AntsmcGains:
     beta_max: tuple[float, float, float] = gain((0.0, 0.0, 0.0), 0.0, 1e3, "N·m",
                                                 "projection of β̂ onto [0, beta_max] per "
                                                 "component (0: unbounded, the paper's)")
+    layer_period: float = gain(0.0, 0.0, 0.1, "s",
+                               "the period layer_pole was tuned at: at a longer period the "
+                               "layer's pole × dt may grow with dt (its bandwidth kept) up to "
+                               "layer_pole_max (0: pole × dt ≤ layer_pole at any period)")
+    layer_pole_max: float = gain(0.0, 0.0, 2.0, "",
+                                 "the ceiling on the layer's pole × dt above layer_period "
+                                 "(0: none)")
 
     def __post_init__(self) -> None:
         validate_gains(self)
@@ -156,7 +173,8 @@ EXPERIMENT_GAINS = AntsmcGains(K=(3.0, 1.0), eta=0.2, mu1=3.0)
 #: paper's conditions.
 CLINICAL_GAINS = AntsmcGains(K=(0.27, 0.09), eta=0.011, mu1=0.023, dead_zone=1e-3,
                              velocity_layer=0.06, layer_pole=0.065, leakage=0.02,
-                             layer_inertia=(2.3, 0.22))
+                             layer_inertia=(2.3, 0.22), layer_period=1e-3,
+                             layer_pole_max=0.35)
 SUMMARY = ("adaptive nonsingular terminal sliding mode (paper 001, eq. 10–20); outside the "
            "paper's conditions with an inertia-scaled velocity layer, a sampled-pole boundary "
            "layer, a noise-scaled dead zone and leakage")
@@ -165,7 +183,7 @@ SUMMARY = ("adaptive nonsingular terminal sliding mode (paper 001, eq. 10–20);
 def pack_gains(g: AntsmcGains) -> np.ndarray:
     return np.array([g.a, g.b, *g.K, g.eta, g.mu1, g.dead_zone, g.qd_floor,
                      g.velocity_layer, g.leakage, *g.beta_max, *g.beta0, g.layer_pole,
-                     *g.layer_inertia])
+                     *g.layer_inertia, g.layer_period, g.layer_pole_max])
 
 
 def make_state(g: AntsmcGains) -> np.ndarray:
@@ -248,7 +266,15 @@ def antsmc_kernel(t, dt, q, qd, qdd, ref, aux, gains, nominal, state, tau, inter
         # layer widens with ρ so that pole·dt ≤ layer_pole whatever β̂ becomes.
         c1, c2 = r * k1 * d1, r * k2 * d2
         na = math.sqrt((c1 * i11) ** 2 + (c1 * i12) ** 2 + (c2 * i12) ** 2 + (c2 * i22) ** 2)
-        eta = max(eta, rho * na * dt / gains[16])
+        kappa = gains[16]
+        if gains[19] > 0.0 and dt > gains[19]:
+            # Clinical, rate-aware: the bound was tuned at ``layer_period``; at a longer
+            # period (a slower bridge) pole·dt ≤ κ would cut the layer's bandwidth κ/dt with
+            # it, and with it the tracking. Keep the bandwidth, up to pole·dt ≤ κ_max.
+            kappa = kappa * dt / gains[19]
+            if gains[20] > 0.0:
+                kappa = min(kappa, gains[20])
+        eta = max(eta, rho * na * dt / kappa)
     if nw > 0.0:
         layer = 1.0 if ns > eta else ns / eta
         td1 = -w1 / nw * rho * layer

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from exocore.bridges.gait_hip_knee import GaitHipKneeHardwareConfig
 from exocore.controllers import antsmc
+from exocore.emulators.gait_rig import GAIT_RIG_PERIODS
 from exocore.session import SessionConfig, default_gains, paper_config, run_session
 from exocore.validation import ConfigError
 
@@ -106,3 +108,40 @@ def test_a_lighter_leg_keeps_the_tuned_layer_bit_for_bit() -> None:
     c = run_session(SessionConfig(**heavy)).results["right"]
     d = run_session(SessionConfig(**heavy, gains={"layer_inertia": (0.0, 0.0)})).results["right"]
     assert not np.array_equal(c.tau_cmd, d.tau_cmd)
+
+
+def _sea_gait(dt: float, **gains: float) -> np.ndarray:
+    """[°] the worst tracking error per joint of the default gait session on paper 001's
+    series elastic leg at control period ``dt``."""
+    res = run_session(SessionConfig(routine="gait", controller="antsmc", plant="sea",
+                                    legs="left", dt=dt, gains=gains)).results["left"]
+    return np.degrees(np.abs(res.error).max(axis=0))
+
+
+#: [s] the gait exoskeleton's loop periods: its hardware bridge's, one leg and both (the
+#: bus and the encoders at 1 Mbit/s), and the both-legs emulated rig's floor
+GAIT_BRIDGE_PERIODS = (GaitHipKneeHardwareConfig().loop_period(("left",)),
+                       GaitHipKneeHardwareConfig().loop_period(("left", "right")),
+                       GAIT_RIG_PERIODS[2])
+
+
+@pytest.mark.parametrize("dt", GAIT_BRIDGE_PERIODS)
+def test_the_layer_keeps_its_bandwidth_at_a_gait_bridges_period(dt: float) -> None:
+    # Held to pole·dt ≤ κ at these periods, the layer's bandwidth fell as 1/dt and the hip
+    # lagged past the supervisor's 10° at 5–6 ms (the session faulted `tracking` about 15 s
+    # in); with the bandwidth kept it tracks within 6°.
+    kept = _sea_gait(dt)
+    assert kept.max() < 6.0, kept
+    cut = _sea_gait(dt, layer_period=0.0)
+    assert cut.max() > 2.0 * kept.max(), (cut, kept)
+    if dt >= 0.005:
+        assert cut.max() > 10.0, cut
+
+
+def test_at_the_tuned_period_the_rate_aware_layer_changes_nothing() -> None:
+    a = run_session(SessionConfig(routine="gait", controller="antsmc", duration=6.0)
+                    ).results["right"]
+    b = run_session(SessionConfig(routine="gait", controller="antsmc", duration=6.0,
+                                  gains={"layer_period": 0.0, "layer_pole_max": 0.0})
+                    ).results["right"]
+    assert np.array_equal(a.tau_cmd, b.tau_cmd)
