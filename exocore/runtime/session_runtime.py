@@ -346,6 +346,40 @@ def _leg_bridge(config: RuntimeConfig, plan: SessionPlan, clock: Clock, i: int) 
     raise ConfigError("bridge", f"unknown bridge {config.bridge!r}")  # pragma: no cover
 
 
+def bridge_period(config: RuntimeConfig) -> float:
+    """[s] the period the session's loop will run at on its bridge, known before anything
+    opens: the session's ``dt`` on the simulator; on a hardware bridge the slower of ``dt``
+    and what its bus and encoders allow (the loop runs at the bridge's rate, never faster
+    than 1/dt); on an emulated rig, also its floor."""
+    dt = config.session.dt
+    bridge = config.bridge
+    if bridge == "simulator":
+        return dt
+    if bridge == "knee_ankle":
+        return max(config.hardware.loop_period(), dt)
+    if bridge == "emulated_rig":
+        # Imported here: only a session on the rig loads emulator code.
+        from exocore.emulators.rig import RIG_PERIOD
+
+        return max(config.hardware.loop_period(), RIG_PERIOD, dt)
+    legs = _session_legs(config)
+    if bridge == "gait_hip_knee":
+        return max(config.gait_hardware.loop_period(legs), dt)
+    from exocore.emulators.gait_rig import GAIT_RIG_PERIODS
+
+    return max(config.gait_hardware.loop_period(legs), GAIT_RIG_PERIODS[len(legs)], dt)
+
+
+def rehearsal_session(config: RuntimeConfig) -> SessionConfig:
+    """The session as its bridge will run it, for an offline rehearsal (the preview): at
+    :func:`bridge_period`. A controller that tracks at 1 kHz may not at a hardware bus's
+    rate — the gait exoskeleton's four drives and eight encoders allow 2.6 to 8.1 ms —,
+    and a rehearsal at the wrong rate would not show it."""
+    period = bridge_period(config)
+    return config.session if period == config.session.dt \
+        else replace(config.session, dt=period)
+
+
 def failsafe_for(config: RuntimeConfig) -> Callable[[], None] | None:
     """The action the watchdog runs from outside the loop process, built without opening
     anything (None: the device dies with the loop, as the simulator does)."""

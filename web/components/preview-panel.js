@@ -33,6 +33,13 @@ export function showPreviewRefused(out, err) {
 const range = (pair) => (pair || []).map(fmt).join(" … ");
 
 /** Show a preview's result (POST /sessions/preview) in the panel. */
+// The control rate the preview rehearsed: the bridge's, which a hardware bus and its
+// encoders may hold below the simulator's 1 kHz.
+export function rehearsedAt(periodS) {
+  const hz = 1 / periodS;
+  return `Rehearsed at ${fmt(periodS * 1000)} ms a period (${Math.round(hz)} Hz), the rate this device runs at.`;
+}
+
 export function renderPreview(out, res) {
   const rows = Object.entries(res.joints || {}).map(([joint, j]) => h("tr", {},
     h("th", { scope: "row" }, joint),
@@ -44,6 +51,7 @@ export function renderPreview(out, res) {
   out.replaceChildren(...[h("h2", {}, "Preview"),
     h("p", { class: res.passed ? "ok" : "error", id: "preview-result" }, res.passed ? "Passed: within the actuator and patient limits." : "Did not pass."),
     res.bilateral_note ? h("p", { class: "hint" }, res.bilateral_note) : null,
+    res.period_s ? h("p", { class: "hint", id: "preview-rate" }, rehearsedAt(res.period_s)) : null,
     h("table", { class: "list" }, h("thead", {}, h("tr", {}, ...["Joint", "Peak torque [N·m]", "Cap [N·m]", "Reached of usable ROM [°]", "Range of motion", "Tracking RMS [°]"].map((c) => h("th", { scope: "col" }, c)))),
       h("tbody", {}, ...rows)),
     res.violations && res.violations.length ? h("ul", { class: "violations" }, ...res.violations.map((v) => h("li", {}, v.message || JSON.stringify(v)))) : null].filter(Boolean));

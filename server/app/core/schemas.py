@@ -343,6 +343,9 @@ class PreviewOut(BaseModel):
                                      description="what the core's prediction leaves out")
     joints: dict[str, dict[str, Any]]
     duration_s: float
+    period_s: float = Field(description="[s] the control period rehearsed: the one the "
+                                        "session's bridge runs at (the simulator's dt, or "
+                                        "what a hardware bus and its encoders allow)")
     metrics: dict[str, Any]
 
 

@@ -11,18 +11,18 @@ Two sources, each for what it can know:
   reference's clearance from the ROM ends against the braking margin (``rom_margin``).
   Its warnings (within 90 % of a limit) are listed apart and do not fail the preview;
 * **the closed loop** — :func:`exocore.session.run_session` runs what the runtime would run
-  (controller and gains, sensor model, nominal-model error) and shows what only a closed
-  loop shows: the simulated commanded torque, the angles reached (clinical degrees) against
-  the effective ROM (device ∩ measured, ``effective_rom_deg``, as the patient page shows it)
-  and the usable ROM inside it (less the braking margin ``rom_margin_deg`` at each end,
-  ``usable_rom_deg``: what the routine is fitted into) and the share of the usable ROM
-  used, the tracking error (RMS and max) and the session's
-  metrics. It adds a violation where the runtime's supervisor
-  (:func:`exocore.runtime.session_runtime.safety_limits`) would stop the session and the
-  core's preview cannot say so: a tracking error beyond the supervisor's limit, motion
-  beyond the hard ROM ends. The core judges that same run too (its ``rehearsal``):
-  divergence and commanded saturation are its violations, and a miss of the clinical
-  targets (MAE above 0.5°, chattering above 250 N·m/s) its warning here.
+  (controller and gains, sensor model, nominal-model error, at the period the session's bridge
+  runs at: :func:`exocore.runtime.session_runtime.rehearsal_session`) and shows what only a
+  closed loop shows: the simulated commanded torque, the angles reached (clinical degrees)
+  against the effective ROM (device ∩ measured, ``effective_rom_deg``, as the patient page
+  shows it) and the usable ROM inside it (less the braking margin ``rom_margin_deg`` at each
+  end, ``usable_rom_deg``: what the routine is fitted into) and the share of the usable ROM
+  used, the tracking error (RMS and max) and the session's metrics. It adds a violation where
+  the runtime's supervisor (:func:`exocore.runtime.session_runtime.safety_limits`) would stop
+  the session and the core's preview cannot say so: a tracking error beyond the supervisor's
+  limit, motion beyond the hard ROM ends. The core judges that same run too (its
+  ``rehearsal``): divergence and commanded saturation are its violations, and a miss of the
+  clinical targets (MAE above 0.5°, chattering above 250 N·m/s) its warning here.
 
 Decision (README "Server and REST API"): torque and ROM-margin verdicts are the core's
 alone, so the server and ``exoconsole`` never disagree on them; the simulated commanded
@@ -42,7 +42,12 @@ import numpy as np
 
 from exocore.limits_preview import TARGET_KINDS, LimitViolation, PreviewResult, preview_limits
 from exocore.models.device import DeviceSpec
-from exocore.runtime.session_runtime import RuntimeConfig, safety_limits
+from exocore.runtime.session_runtime import (
+    RuntimeConfig,
+    bridge_period,
+    rehearsal_session,
+    safety_limits,
+)
 from exocore.session import SessionResult, run_session
 from exocore.validation import ConfigError
 
@@ -97,8 +102,8 @@ def core_limits(runtime: RuntimeConfig, rehearsal: SessionResult | None = None
     makes the configuration recognisable before it runs without refusing a
     hardware start the therapist may still want; safety limits stay violations."""
     caps = runtime.limits.torque_cap
-    result = preview_limits(runtime.session, caps, closed_loop=rehearsal is not None,
-                            rehearsal=rehearsal)
+    result = preview_limits(rehearsal_session(runtime), caps,
+                            closed_loop=rehearsal is not None, rehearsal=rehearsal)
     joints = result.joints
     violations: list[dict[str, Any]] = []
     warnings: list[dict[str, Any]] = []
@@ -114,12 +119,14 @@ def core_limits(runtime: RuntimeConfig, rehearsal: SessionResult | None = None
 
 def preview(runtime: RuntimeConfig) -> dict[str, Any]:
     try:
-        result: SessionResult | None = run_session(runtime.session)
+        # at the bridge's period: what the loop will run, not the session's nominal 1 kHz
+        result: SessionResult | None = run_session(rehearsal_session(runtime))
     except ConfigError:
         result = None  # the core reports the refusal, naming the field
     core, violations, warnings = core_limits(runtime, result)
     base: dict[str, Any] = {"warnings": warnings, "not_predicted": list(core.not_predicted),
-                            "joints": {}, "duration_s": 0.0, "metrics": {}}
+                            "joints": {}, "duration_s": 0.0, "metrics": {},
+                            "period_s": bridge_period(runtime)}
     if "refused" in core.kinds() or result is None:
         return {"passed": False, "violations": violations, **base}
     plan = result.plan

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from exocore.emulators.gait_rig import GAIT_RIG_PERIODS
 from server.app.services.exports import fetch_records
 from tests.support.server import PATIENT, console_with_patient, wait_ended
 
@@ -40,3 +41,26 @@ def test_a_scripted_gait_session_on_series_elastic_joints_runs_and_records(tmp_p
             "plant": "sea", "sea": {"stiffness": [20.0, 1719.0]}}}, headers=h)
         assert soft.status_code == 422, soft.text
         assert "sea.stiffness[0]" in soft.text
+
+
+def test_the_preview_rehearses_at_the_period_the_sessions_bridge_runs_at(tmp_path: Path
+                                                                        ) -> None:
+    # The gait rig runs both legs at 6 ms (its bus and encoders), not the session's 1 ms:
+    # the preview simulates that period, says so, and shows what it does to the tracking.
+    with console_with_patient(tmp_path) as console:
+        c, h = console.client, console.headers
+        r = c.post("/api/v1/patients", json={**PATIENT, "code": "SEA-2",
+                                             "affected_side": "both"}, headers=h)
+        assert r.status_code == 201, r.text
+        body = {"patient_id": r.json()["id"], "routine": "gait", "legs": "both",
+                "duration_s": 12.0, "options": {"plant": "sea"}}
+        sim = c.post("/api/v1/sessions/preview", json=body, headers=h)
+        rig = c.post("/api/v1/sessions/preview", json={**body, "device": "emulated_gait_rig"},
+                     headers=h)
+        assert sim.status_code == 200 and rig.status_code == 200, (sim.text, rig.text)
+        assert sim.json()["period_s"] == 0.001
+        assert rig.json()["period_s"] == GAIT_RIG_PERIODS[2]
+        worst = {name: (j["tracking_max_deg"], rig.json()["joints"][name]["tracking_max_deg"])
+                 for name, j in sim.json()["joints"].items()}
+        assert all(at_rig > at_1ms for at_1ms, at_rig in worst.values()), worst
+        assert rig.json()["passed"], rig.json()["violations"]
