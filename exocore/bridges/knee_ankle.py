@@ -47,6 +47,7 @@ from exocore.bridges.cia402.joint import (
     open_can_bus,
 )
 from exocore.bridges.dynamixel import Mx106Config, Mx106Failsafe, mx106_on_port
+from exocore.bridges.serial_spi import SerialSpiTransport
 from exocore.clock import Clock
 from exocore.config import Section, check_fields, param
 from exocore.validation import ConfigError
@@ -54,6 +55,12 @@ from exocore.validation import ConfigError
 #: CAN bit rates a CiA 402 drive and an SLCAN adapter both offer (SLCAN codes S0–S8)
 CAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 750_000,
                 1_000_000)
+
+
+#: [s] one byte's round trip through a USB–serial SPI bridge (``KneeConfig.spi_port``)
+SERIAL_SPI_BYTE_TIME = 1e-3
+#: [s] one AMT203 read's time-out behind such a bridge (five bytes and their busy polls)
+SERIAL_SPI_READ_TIMEOUT = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,6 +88,9 @@ class KneeConfig:
                                "link encoder: model angle at count 0 (from a calibration)")
     spi_bus: int = param(0, 0, 255, "", "Linux spidev bus")
     spi_device: int = param(0, 0, 255, "", "Linux spidev chip select")
+    spi_port: str = param("", doc="the link encoder behind a USB–serial SPI bridge on this "
+                                  "serial port instead of spidev (a bench without an SPI "
+                                  "controller; empty: spidev spi_bus / spi_device)")
     assume_homed: bool = param(True, doc="the encoder zero comes from an earlier calibration")
     redundancy_tolerance: float = param(0.015, 1e-4, 0.2, "rad",
                                         "how far the motor encoder through the gear may "
@@ -102,6 +112,12 @@ class KneeConfig:
 
     @property
     def encoder_config(self) -> Amt203Config:
+        if self.spi_port:
+            # Behind a USB–serial SPI bridge every byte waits out the USB latency (about
+            # 1 ms with a low-latency timer), and the rate and the read's time-out say so.
+            return Amt203Config(sign=float(self.link_sign), offset=self.link_offset,
+                                transfer_overhead=SERIAL_SPI_BYTE_TIME,
+                                timeout=SERIAL_SPI_READ_TIMEOUT)
         return Amt203Config(sign=float(self.link_sign), offset=self.link_offset)
 
     def rate_hz(self) -> float:
@@ -184,8 +200,9 @@ def cia402_knee(config: KneeAnkleHardwareConfig, clock: Clock, spi: SpiTransport
 
 def build_knee_ankle_bridge(config: KneeAnkleHardwareConfig, clock: Clock) -> ActuatorBridge:
     """The hardware bridge: the CiA 402 knee (its AMT203 on ``/dev/spidev<bus>.<device>``,
-    its drive on ``knee.interface`` / ``knee.channel``) and the MX-106 ankle."""
+    or behind the USB–serial SPI bridge on ``knee.spi_port``; its drive on
+    ``knee.interface`` / ``knee.channel``) and the MX-106 ankle."""
     k = config.knee
-    return knee_ankle_bridge(cia402_knee(config, clock, SpidevTransport(k.spi_bus,
-                                                                         k.spi_device)),
-                             config, clock)
+    spi: SpiTransport = (SerialSpiTransport(k.spi_port, reply_timeout=SERIAL_SPI_READ_TIMEOUT)
+                         if k.spi_port else SpidevTransport(k.spi_bus, k.spi_device))
+    return knee_ankle_bridge(cia402_knee(config, clock, spi), config, clock)

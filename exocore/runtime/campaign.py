@@ -13,7 +13,9 @@ hold that brakes but never gets still (a tremor during an e-stop), and a NaN spe
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -222,6 +224,37 @@ def run_fault(fault: FaultInjection, session: SessionConfig | None = None,
                     np.array(truth.rows) if truth is not None else None, parts[0].limits)
 
 
+def _run_with_torque(sp: Any, devices_on: Callable[[], bool], hold: float,
+                     chunks: list[np.ndarray]) -> None:
+    """Start the session of ``sp`` (a started-but-idle
+    :class:`~exocore.runtime.process.SessionProcess`), heartbeat and drain (into ``chunks``)
+    until the loop's torque is on and ``devices_on()``, then for ``hold`` [s] more. Raises
+    :class:`~exocore.runtime.signal_drill.RigStartError` when the rig's session does not
+    get that far (before anything under test happened)."""
+    import time
+
+    from exocore.runtime.channels import TORQUE_ON
+    from exocore.runtime.signal_drill import RigStartError
+
+    try:
+        sp.start()
+    except RuntimeError as exc:
+        raise RigStartError(str(exc)) from exc
+    sp.send("start")
+    deadline = time.monotonic() + 20.0
+    while not (sp.status[TORQUE_ON] == 1 and devices_on()) and time.monotonic() < deadline:
+        if not sp.alive() or sp.fault is not Fault.NONE:
+            raise RigStartError(f"the session ended before torque was on: {sp.fault.slug}")
+        sp.heartbeat()
+        chunks.append(sp.drain())
+        time.sleep(0.005)
+    end = time.monotonic() + hold
+    while time.monotonic() < end:
+        sp.heartbeat()
+        chunks.append(sp.drain())
+        time.sleep(0.005)
+
+
 def run_unplugged_adapter(protocol: int, unplug_after: float = 0.05) -> dict[str, Any]:
     """See :func:`_unplugged_adapter` (retried while the emulated rig fails to start)."""
     from exocore.runtime.signal_drill import with_rig_retries
@@ -237,7 +270,6 @@ def _unplugged_adapter(protocol: int, unplug_after: float) -> dict[str, Any]:
     import time
 
     from exocore.emulators.mx106 import Mx106Emulator
-    from exocore.runtime.channels import TORQUE_ON
     from exocore.runtime.process import SessionProcess
     from exocore.runtime.signal_drill import (
         DRILL_WATCHDOG_TIMEOUT,
@@ -251,24 +283,7 @@ def _unplugged_adapter(protocol: int, unplug_after: float) -> dict[str, Any]:
                             limits=base.limits, loop=LoopConfig(exit_when_latched=True))
         chunks: list[np.ndarray] = []
         with SessionProcess(cfg, watchdog_timeout=DRILL_WATCHDOG_TIMEOUT) as sp:
-            try:
-                sp.start()
-            except RuntimeError as exc:
-                raise RigStartError(str(exc)) from exc
-            sp.send("start")
-            deadline = time.monotonic() + 20.0
-            while sp.status[TORQUE_ON] != 1 and time.monotonic() < deadline:
-                if not sp.alive() or sp.fault is not Fault.NONE:
-                    raise RigStartError(f"the session ended before torque was on: "
-                                         f"{sp.fault.slug}")
-                sp.heartbeat()
-                chunks.append(sp.drain())
-                time.sleep(0.01)
-            end = time.monotonic() + unplug_after
-            while time.monotonic() < end:
-                sp.heartbeat()
-                chunks.append(sp.drain())
-                time.sleep(0.01)
+            _run_with_torque(sp, lambda: True, unplug_after, chunks)
             if sp.fault is not Fault.NONE:  # the unloaded emulated servo spun up first
                 raise RigStartError(f"{sp.fault.slug} latched before the unplug")
             t_unplug = time.monotonic()
@@ -296,6 +311,99 @@ def _unplugged_adapter(protocol: int, unplug_after: float) -> dict[str, Any]:
         "torque_on_at_end": int(s["torque_on"][-1]) if s.size else None,
         "samples": int(s.size),
     }
+
+
+#: The CiA 402 drive's faults on the emulated bench: its USB–CAN adapter pulled, an EMCY
+#: (continuous over-current), and its TPDOs lost for 0.2 s
+DRIVE_FAULTS = ("unplugged_adapter", "emcy", "lost_frames")
+#: [s] how long the drive's frames are lost in ``lost_frames``
+LOST_FRAMES_FOR = 0.2
+
+
+def run_drive_fault(kind: str, inject_after: float = 0.2) -> dict[str, Any]:
+    """See :func:`_drive_fault` (retried while the emulated bench fails to start)."""
+    from exocore.runtime.signal_drill import with_rig_retries
+
+    return with_rig_retries(_drive_fault, kind, inject_after)
+
+
+def _drive_fault(kind: str, inject_after: float) -> dict[str, Any]:
+    """The knee–ankle hardware bridge in real time (the loop in its own process) against the
+    emulated bench in this process (:class:`~exocore.emulators.knee_bench.KneeBench`), one
+    of :data:`DRIVE_FAULTS` ``inject_after`` [s] after both joints' torque came on: how it
+    was detected, how the session stopped, and when the drive left OPERATION ENABLED and the
+    servo's torque went off."""
+    import time
+
+    from exocore.emulators.knee_bench import KneeBench
+    from exocore.runtime.process import SessionProcess
+    from exocore.runtime.session_runtime import LimitOverrides
+    from exocore.runtime.signal_drill import DRILL_WATCHDOG_TIMEOUT, RigStartError
+
+    if kind not in DRIVE_FAULTS:
+        raise ValueError(f"kind {kind!r}: one of {', '.join(DRIVE_FAULTS)}")
+    chunks: list[np.ndarray] = []
+    with KneeBench(MonotonicClock()) as bench:
+        cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
+                            hardware=bench.hardware(),
+                            limits=LimitOverrides(overrun_budget=50, stall_time=0.25),
+                            loop=LoopConfig(exit_when_latched=True))
+        with SessionProcess(cfg, watchdog_timeout=DRILL_WATCHDOG_TIMEOUT) as sp:
+            _run_with_torque(sp, lambda: bench.drive_enabled and bench.servo_enabled,
+                             inject_after, chunks)
+            if sp.fault is not Fault.NONE or not bench.drive_enabled:
+                raise RigStartError(f"{sp.fault.slug} latched before the fault")
+            drive = bench.knee.drive
+            adapter = bench.knee.adapter
+            assert drive is not None and adapter is not None
+            t_fault = time.monotonic()
+            if kind == "unplugged_adapter":
+                adapter.unplug()
+            elif kind == "emcy":
+                drive.inject_emcy(0x2310)
+            else:
+                drive.silent = True
+            drive_off = servo_off = math.nan
+            restored = False
+            while sp.alive() and time.monotonic() - t_fault < 20.0:
+                now = time.monotonic()
+                if kind == "lost_frames" and not restored and now - t_fault >= LOST_FRAMES_FOR:
+                    drive.silent, restored = False, True
+                if math.isnan(drive_off) and not bench.drive_enabled:
+                    drive_off = now - t_fault
+                if math.isnan(servo_off) and not bench.servo_enabled:
+                    servo_off = now - t_fault
+                with contextlib.suppress(BrokenPipeError, OSError):  # the loop has exited
+                    sp.heartbeat()
+                chunks.append(sp.drain())
+                time.sleep(0.002)
+            result = sp.wait(timeout=20.0, on_samples=chunks.append)
+            watchdog = sp.watchdog_fired
+            if math.isnan(drive_off) and not bench.drive_enabled:
+                drive_off = time.monotonic() - t_fault  # off by the loop's close
+            drive_state = bench.drive_state
+    s = np.concatenate(chunks)
+    after = s["wall"] >= t_fault
+    marked = np.flatnonzero((s["fault"] != 0) & after)
+    first = int(marked[0]) if marked.size else -1
+    phases = set(s["stop_phase"][first:].tolist()) if first >= 0 else set()
+    row: dict[str, Any] = {
+        "fault": {"kind": f"drive_{kind}", "start": inject_after, "duration": None,
+                  "magnitude": 0.0, "joint": 0},
+        "device": "cia402_drive", "crashed": None if result else "no outcome",
+        "watchdog_fired": watchdog,
+        "detected_after_s": float(s["wall"][first] - t_fault) if first >= 0 else None,
+        "stop_category": ("0" if STOP_CUT in phases else "1" if STOP_HOLD in phases
+                          else "none"),
+        "drive_off_after_s": None if math.isnan(drive_off) else drive_off,
+        "servo_off_after_s": None if math.isnan(servo_off) else servo_off,
+        "torque_off_after_s": (None if math.isnan(drive_off) or math.isnan(servo_off)
+                               else max(drive_off, servo_off)),
+        "drive_state_at_end": drive_state, "samples": int(s.size)}
+    if result is None:
+        return row | {"state": "crashed", "latched": "none", "message": "the loop died"}
+    return row | {"state": result["state"], "latched": result["fault"],
+                  "message": result["message"]}
 
 
 def peak_speed_toward_rom_end(session: SessionConfig, joint: int = 0) -> float:
@@ -399,18 +507,26 @@ def bilateral_session(duration: float = 12.0) -> SessionConfig:
 def run_full_campaign(*, signals: bool = False, duration: float = 12.0
                       ) -> list[dict[str, Any]]:
     """Every row: each simulator fault (one leg, ACL), the bilateral rows, an unplugged
-    adapter against the emulated MX-106 (Protocol 1.0 and 2.0), and with ``signals`` the
-    signal drill (group SIGTERM/SIGHUP/SIGINT, SIGKILL of the loop, the watchdog, the
-    parent; Protocol 1.0 and 2.0) — slow (a real-time stop each), so off by default."""
-    from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_signal_drill
+    adapter against the emulated MX-106 (Protocol 1.0 and 2.0), the CiA 402 drive's faults
+    on the emulated bench (:data:`DRIVE_FAULTS`), and with ``signals`` the signal drill
+    (group SIGTERM/SIGHUP/SIGINT, SIGKILL of the loop, the watchdog, the parent; the MX-106
+    on Protocol 1.0 and 2.0, and the drive) — slow (a real-time stop each), so off by
+    default."""
+    from exocore.runtime.signal_drill import (
+        SIGNAL_ACTIONS,
+        run_drive_signal_drill,
+        run_signal_drill,
+    )
 
     one_leg = SessionConfig(duration=duration, lead_in=2.0, lead_out=2.0)
     rows = run_campaign(DEFAULT_FAULTS, one_leg) + run_supervisor_cases(one_leg)
     rows += [r | {"session": "bilateral gait"}
              for r in run_campaign(BILATERAL_FAULTS, bilateral_session(duration))]
     rows += [run_unplugged_adapter(p) for p in (1, 2)]
+    rows += [run_drive_fault(k) for k in DRIVE_FAULTS]
     if signals:
         rows += [run_signal_drill(a, p) for p in (1, 2) for a in SIGNAL_ACTIONS]
+        rows += [run_drive_signal_drill(a) for a in SIGNAL_ACTIONS]
     return rows
 
 
@@ -425,12 +541,17 @@ def campaign_table(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         if "action" in r:  # a signal drill row
             o = r.get("loop_outcome") or {}
-            name = f"{r['action']} (P{r['protocol']})"
+            drive = "drive_state_before" in r
+            name = f"{r['action']} ({'drive' if drive else 'P' + str(r['protocol'])})"
             stop = r["stop"].split(" (")[0]
+            tail = (f"drive {r['drive_state_before']} → {r['drive_state_at_end']} after "
+                    f"{_seconds(r['drive_off_after_s'])}; servo "
+                    f"{r['servo_torque_before']} → {r['servo_torque_at_end']}" if drive
+                    else f"Torque Enable {r['torque_enable_before']} → "
+                         f"{r['torque_enable_at_end']}")
             out.append(f"{name:<30}{o.get('state', '-'):<11}{o.get('fault', '-'):<16}"
                        f"{'-':>10}  {stop:<18}{_seconds(r['torque_off_after_s']):>11}"
-                       f"  Torque Enable {r['torque_enable_before']} → "
-                       f"{r['torque_enable_at_end']}\n")
+                       f"  {tail}\n")
             continue
         f = r["fault"]
         name = r.get("label") or f["kind"] + (f" {f['magnitude']:g}" if f["magnitude"] else "")
@@ -444,6 +565,10 @@ def campaign_table(rows: list[dict[str, Any]]) -> str:
             if past is not None:  # the true joints' worst excursion past a ROM end
                 tail += "; past ROM end " + ", ".join(f"{x:.2f}°" for x in past) + \
                     f" (margin {r['braking_margin_deg']:.0f}°)"
+        elif "drive_state_at_end" in r:
+            tail = (f"drive {r['drive_state_at_end']} after "
+                    f"{_seconds(r['drive_off_after_s'])}, servo off after "
+                    f"{_seconds(r['servo_off_after_s'])}")
         else:
             tail = f"torque on at end: {r['torque_on_at_end']}"
         out.append(f"{name:<30}{r['state']:<11}{r['latched']:<16}"

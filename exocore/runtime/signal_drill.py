@@ -13,6 +13,13 @@ Torque Enable register until it reads 0, and reads the loop's last words (its ou
 when nobody is left to receive it) to tell how it got there: through the category-1 sequence
 (hold, release, torque off) where the loop lived, or the watchdog's failsafe where it did not.
 
+The same drill runs against the CiA 402 drive (:func:`run_drive_signal_drill`): the parent
+runs the knee–ankle *hardware* bridge (``bridge = "knee_ankle"``) against the emulated bench
+in the drill's process (:class:`~exocore.emulators.knee_bench.KneeBench`: the drive behind
+its emulated SLCAN adapter, the AMT203 behind an emulated serial SPI bridge, the MX-106), so
+the drive outlives whatever is killed, as a real one does; the row times the drive leaving
+OPERATION ENABLED and the servo's torque going off.
+
 The drill is slow (a spawned loop, a real-time category-1 stop of up to
 ``hold_timeout + release_time``): it is ``exoconsole faults --signals`` and its own test.
 """
@@ -30,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from typing import Any
 
 from exocore.bridges.dynamixel import Mx106Config, P1Table, P2Table
@@ -159,21 +167,79 @@ def with_rig_retries(run: Any, *args: Any, **kw: Any) -> dict[str, Any]:
 
 
 def run_signal_drill(action: str, protocol: int, **kw: Any) -> dict[str, Any]:
-    """One drill (see the module docstring); a campaign row."""
+    """One drill against the emulated MX-106 (see the module docstring); a campaign row."""
     return with_rig_retries(_signal_drill, action, protocol, **kw)
+
+
+def run_drive_signal_drill(action: str, **kw: Any) -> dict[str, Any]:
+    """One drill against the knee–ankle hardware bridge on the emulated bench
+    (:class:`~exocore.emulators.knee_bench.KneeBench`: the CiA 402 drive behind its SLCAN
+    adapter, the AMT203 behind a serial SPI bridge, the MX-106, all in this process): the
+    same signals and kills, the drive watched leaving OPERATION ENABLED; a campaign row."""
+    return with_rig_retries(_drive_signal_drill, action, **kw)
 
 
 def _signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
                   off_timeout: float = 15.0) -> dict[str, Any]:
-    if action not in SIGNAL_ACTIONS:
-        raise ValueError(f"action {action!r}: one of {', '.join(SIGNAL_ACTIONS)}")
     if protocol not in (1, 2):
         raise ValueError(f"protocol {protocol!r}: 1 or 2")
+    _check_action(action)
     torque_enable = P1Table.TORQUE_ENABLE if protocol == 1 else P2Table.TORQUE_ENABLE
     row: dict[str, Any] = {"action": action, "protocol": protocol}
-    with Mx106Emulator(protocol, MonotonicClock()) as emu, \
-            tempfile.TemporaryFile("w+") as err:
+    with Mx106Emulator(protocol, MonotonicClock()) as emu:
         cfg = drill_config(emu.port, protocol, emu.params.initial_position)
+
+        def before() -> None:
+            row["torque_enable_before"] = emu.register(torque_enable)
+
+        def after() -> None:
+            row["torque_enable_at_end"] = emu.register(torque_enable)
+
+        log = _drill(action, cfg, {"servo": lambda: emu.torque_enabled}, before, after, row,
+                     start_timeout, off_timeout)
+    return _judged(row, log)
+
+
+def _drive_signal_drill(action: str, *, start_timeout: float = 120.0,
+                        off_timeout: float = 15.0) -> dict[str, Any]:
+    # Imported here: only this drill loads the bench's emulators.
+    from exocore.emulators.knee_bench import KneeBench
+
+    _check_action(action)
+    row: dict[str, Any] = {"action": action, "device": "cia402_drive"}
+    with KneeBench(MonotonicClock()) as bench:
+        cfg = RuntimeConfig(session=SessionConfig(duration=30.0), bridge="knee_ankle",
+                            hardware=bench.hardware(),
+                            limits=LimitOverrides(overrun_budget=50, stall_time=0.25))
+
+        def before() -> None:
+            row["drive_state_before"] = bench.drive_state
+            row["servo_torque_before"] = int(bench.servo_enabled)
+
+        def after() -> None:
+            row["drive_state_at_end"] = bench.drive_state
+            row["servo_torque_at_end"] = int(bench.servo_enabled)
+
+        # the drive's torque is on in OPERATION ENABLED only
+        log = _drill(action, cfg, {"drive": lambda: bench.drive_enabled,
+                                   "servo": lambda: bench.servo_enabled},
+                     before, after, row, start_timeout, off_timeout)
+    return _judged(row, log)
+
+
+def _check_action(action: str) -> None:
+    if action not in SIGNAL_ACTIONS:
+        raise ValueError(f"action {action!r}: one of {', '.join(SIGNAL_ACTIONS)}")
+
+
+def _drill(action: str, cfg: RuntimeConfig, actuators: dict[str, Callable[[], bool]],
+           before: Callable[[], None], after: Callable[[], None], row: dict[str, Any],
+           start_timeout: float, off_timeout: float) -> str:
+    """Start the parent program on ``cfg``, wait until every one of ``actuators`` (name →
+    its torque is on) is on, signal or kill, and time each one's torque going off
+    (``<name>_off_after_s``) and the last of them (``torque_off_after_s``); fills ``row``,
+    returns the parent's log."""
+    with tempfile.TemporaryFile("w+") as err:
         lifetime = start_timeout + off_timeout + 30.0
         proc = subprocess.Popen(
             [sys.executable, "-m", "exocore.runtime.signal_drill",
@@ -194,9 +260,10 @@ def _signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
             row["launcher_signals"] = announced.pop("inherited")
             pids = {k: int(v) for k, v in announced.items()}
             deadline = time.monotonic() + 5.0
-            while not emu.torque_enabled and time.monotonic() < deadline:
+            while not all(on() for on in actuators.values()) \
+                    and time.monotonic() < deadline:
                 time.sleep(0.002)
-            row["torque_enable_before"] = emu.register(torque_enable)
+            before()
             t0 = time.monotonic()
             if action.startswith("group_"):
                 sig = {"group_sigterm": signal.SIGTERM, "group_sighup": signal.SIGHUP,
@@ -204,19 +271,22 @@ def _signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
                 os.killpg(pids["parent"], sig)
             else:
                 os.kill(pids[action.removeprefix("kill_")], signal.SIGKILL)
-            off_at = math.nan
-            while time.monotonic() - t0 < off_timeout:
-                if not emu.torque_enabled:
-                    off_at = time.monotonic() - t0
-                    break
+            off: dict[str, float] = {}
+            while time.monotonic() - t0 < off_timeout and len(off) < len(actuators):
+                for name, on in actuators.items():
+                    if name not in off and not on():
+                        off[name] = time.monotonic() - t0
                 time.sleep(0.001)
-            row["torque_off_after_s"] = None if math.isnan(off_at) else off_at
+            for name in actuators:
+                row[f"{name}_off_after_s"] = off.get(name)
+            row["torque_off_after_s"] = (max(off.values()) if len(off) == len(actuators)
+                                         else None)
             # The loop exits after its stop; give it (and the others) time to finish.
             deadline = time.monotonic() + off_timeout
             while time.monotonic() < deadline and any(_alive(p) for p in pids.values()):
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     proc.wait(0.05)
-            row["torque_enable_at_end"] = emu.register(torque_enable)
+            after()
             row["processes_left"] = sorted(k for k, p in pids.items() if _alive(p))
         finally:
             for pid in (*pids.values(), proc.pid):  # only what this drill started
@@ -228,7 +298,12 @@ def _signal_drill(action: str, protocol: int, *, start_timeout: float = 120.0,
             if proc.stdout is not None:
                 proc.stdout.close()
         err.seek(0)
-        log = err.read()
+        return err.read()
+
+
+def _judged(row: dict[str, Any], log: str) -> dict[str, Any]:
+    """How the torque went off, from the parent's log: the loop's last words (its stop
+    phases) and whether the watchdog fired."""
     words = _last_words(log)
     row["loop_outcome"] = words
     row["watchdog_fired"] = "watchdog: the control loop" in log

@@ -248,9 +248,9 @@ def add_faults_parser(sub: Any) -> None:
     faults.add_argument("--legs", choices=("one", "both"), default="one",
                         help="with --fault: one leg (ACL) or both legs (gait)")
     faults.add_argument("--signals", action="store_true",
-                        help="also the signal drill against the emulated MX-106 (group "
-                             "SIGTERM/SIGHUP/SIGINT, SIGKILL of each process; P1 and P2): "
-                             "a few minutes")
+                        help="also the signal drill (group SIGTERM/SIGHUP/SIGINT, SIGKILL "
+                             "of each process) against the emulated MX-106 (P1 and P2) and "
+                             "the knee's CiA 402 drive on the emulated bench: a few minutes")
     faults.add_argument("--json", action="store_true")
     faults.set_defaults(func=cmd_faults)
 

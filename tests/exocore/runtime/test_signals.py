@@ -12,8 +12,10 @@ from typing import Any
 
 import pytest
 
+from exocore.bridges.cia402 import objects as o
+from exocore.emulators.knee_bench import BENCH_HEARTBEAT_TIMEOUT
 from exocore.runtime.process import TERMINATION_SIGNALS
-from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_signal_drill
+from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_drive_signal_drill, run_signal_drill
 
 #: Drills run again when the loop, alive, cut torque during its hold instead of finishing
 #: it. The rig is a Python emulator behind a pseudo-terminal in this test's process: on a
@@ -23,9 +25,12 @@ from exocore.runtime.signal_drill import SIGNAL_ACTIONS, run_signal_drill
 DRILL_ATTEMPTS = 3
 
 
-def _drill(action: str, protocol: int) -> dict[str, Any]:
+def _drill(action: str, protocol: int | None) -> dict[str, Any]:
+    """``protocol`` None: the CiA 402 drive's drill (the knee–ankle hardware bridge on the
+    emulated bench)."""
     for attempt in range(1, DRILL_ATTEMPTS + 1):
-        row = run_signal_drill(action, protocol)
+        row = (run_drive_signal_drill(action) if protocol is None
+               else run_signal_drill(action, protocol))
         # The death of the loop itself is cut by the watchdog's failsafe by design.
         if action == "kill_loop" or not row["stop"].startswith("category 0") \
                 or attempt == DRILL_ATTEMPTS:
@@ -68,3 +73,24 @@ def test_the_drill_holds_when_its_launcher_blocks_the_groups_signals() -> None:
     assert row["processes_left"] == [], row
     assert row["stop"].startswith("category 1"), row
     assert row["launcher_signals"]["blocked"] == ["SIGHUP", "SIGINT", "SIGTERM"], row
+
+
+@pytest.mark.parametrize("action", SIGNAL_ACTIONS)
+def test_the_knee_drive_leaves_operation_enabled_whatever_signal_ends_the_session(
+        action: str) -> None:
+    # The hardware bridge (knee_ankle) against the emulated bench in this process: the CiA
+    # 402 drive behind its SLCAN adapter, the AMT203 behind a serial SPI bridge, the MX-106.
+    row = _drill(action, None)
+    assert row["drive_state_before"] == o.OPERATION_ENABLED, row
+    assert row["servo_torque_before"] == 1, row
+    assert row["drive_off_after_s"] is not None and row["servo_off_after_s"] is not None, row
+    assert row["drive_state_at_end"] != o.OPERATION_ENABLED, row
+    assert row["servo_torque_at_end"] == 0, row
+    assert row["processes_left"] == [], row
+    if action == "kill_loop":
+        # Nobody left to disable it: the drive's own heartbeat consumer drops its torque.
+        assert row["watchdog_fired"] and row["watchdog_reason"] in ("died", "stalled"), row
+        assert row["drive_off_after_s"] < BENCH_HEARTBEAT_TIMEOUT + 0.5, row
+    else:
+        assert row["stop"].startswith("category 1"), row
+        assert row["watchdog_reason"] in (None, "stalled"), row
