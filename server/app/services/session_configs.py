@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from exocore.catalogue import Catalogue
-from exocore.runtime.session_runtime import RuntimeConfig
+from exocore.runtime.session_runtime import RuntimeConfig, bridge_period
 from exocore.service import MANAGED_FIELDS, SessionRequest, plan_runtime
 from exocore.session.patient import ROUTINE_JOINTS, PatientProfile
 from exocore.session.patient import ROUTINE_LINKS as _CORE_LINKS
@@ -49,10 +49,13 @@ class PlannedSession:
 
 
 def config_hash(runtime: RuntimeConfig) -> str:
-    """What a preview vouches for: the session (patient model, routine, controller, gains)
-    and the limits — not the bridge or the pace, which a preview on the simulator stands
-    in for."""
-    doc = {"session": runtime.session.to_dict(), "limits": runtime.limits.to_dict()}
+    """What a preview vouches for: the session (patient model, routine, controller, gains),
+    the limits and the control period the preview rehearsed it at (the bridge's:
+    :func:`exocore.runtime.session_runtime.bridge_period`) — not the bridge or the pace as
+    such. A preview at the simulator's 1 kHz does not vouch for the same session on a
+    bridge whose bus allows 6 ms: a controller's tracking can differ, and did."""
+    doc = {"session": runtime.session.to_dict(), "limits": runtime.limits.to_dict(),
+           "period": bridge_period(runtime)}
     text = json.dumps(doc, sort_keys=True, default=str, allow_nan=True)
     return hashlib.sha256(text.encode()).hexdigest()
 

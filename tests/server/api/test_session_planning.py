@@ -35,3 +35,14 @@ def test_the_api_plans_the_profile_the_core_reads() -> None:
     assert (s.repetitions, s.cycle_duration, s.legs) == (4, 14.0, "left")
     assert s.patient.link_lengths == (0.40, 0.26)
     assert planned.runtime.limits.torque_cap == (9.0, ROUTINE_DEVICES["acl"].torque_limits[1])
+
+
+def test_a_preview_vouches_for_the_period_it_rehearsed_not_the_bridge_or_the_pace() -> None:
+    gait = {"routine": "gait", "legs": "both", "options": {"plant": "sea"}}
+    sim = plan_session(STORED, gait)
+    fast = plan_session(STORED, {**gait, "pace": "fast"})
+    rig = plan_session(STORED, {**gait, "device": "emulated_gait_rig"})
+    hardware = plan_session(STORED, {**gait, "device": "gait_hip_knee"})
+    assert sim.config_hash == fast.config_hash  # the same session at the same 1 kHz
+    # the rig's 6 ms and the hardware's 5.3 ms are other rehearsals than the simulator's
+    assert len({sim.config_hash, rig.config_hash, hardware.config_hash}) == 3
