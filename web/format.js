@@ -381,3 +381,17 @@ export function relayedText({ station, station_url: url }) {
   const where = url ? `station ${station} (${url})` : `station ${station}`;
   return `Watching from here — this session runs on ${where}. Its controls, its E-STOP and its 3D view are on that station.`;
 }
+
+/** A device choice: its name, kind and state (GET /devices' bridge). */
+export function bridgeOption(b) {
+  return b.state && b.state !== "ready" ? `${b.name} (${b.kind}) — ${b.state}` : `${b.name} (${b.kind})`;
+}
+
+/** What a device opens, port by port, and whether each is there (GET /devices' bridge). */
+export function bridgePortsText(b) {
+  const ports = b.ports || [];
+  if (!ports.length) return b.state === "in use" ? "In use by a running session." : "";
+  const listed = ports.map((p) => `${p.role}: ${p.port} (${p.kind}) ${p.present ? "present" : "missing"}`).join("; ");
+  const state = b.state === "ready" ? "Ready" : b.state === "in use" ? "In use by a running session" : "Not connected";
+  return `${state}. ${listed}.`;
+}

@@ -2,7 +2,7 @@
 // start needs a passing preview of the exact configuration.
 import { ApiError, get, post } from "../api.js";
 import { clearFieldErrors, h, numberInput, resolveRef, showFieldErrors, specFromSchema } from "../dom.js";
-import { controllerChoice, fmt } from "../format.js";
+import { bridgeOption, bridgePortsText, controllerChoice, fmt } from "../format.js";
 import { startHeartbeat } from "../heartbeat.js";
 import { schemas } from "../schemas.js";
 import { collect } from "../components/collect.js";
@@ -39,7 +39,8 @@ export async function render(root, { patientId }) {
   };
   const legsSel = h("select", { name: "legs", "data-path": "legs" });
   const deviceSel = h("select", { name: "device", "data-path": "device" },
-    ...devices.bridges.map((b) => h("option", { value: b.name }, `${b.name} (${b.kind})`)));
+    ...devices.bridges.map((b) => h("option", { value: b.name }, bridgeOption(b))));
+  const deviceHint = h("p", { class: "hint", id: "device-ports" });
   // Only the legs the chosen device drives: both on the simulator, one on a one-leg
   // device (the knee–ankle hardware and the emulated rig); the patient's side by default.
   const bridgeOf = () => devices.bridges.find((b) => b.name === deviceSel.value);
@@ -85,7 +86,9 @@ export async function render(root, { patientId }) {
   // The legs the user chose stand when a device change takes "both" away and gives it back.
   let chosenLegs = null;
   legsSel.addEventListener("change", () => { chosenLegs = legsSel.value; });
-  deviceSel.addEventListener("change", () => syncLegs(chosenLegs || undefined));
+  const showDevicePorts = () => { deviceHint.textContent = bridgePortsText(bridgeOf() || {}); };
+  deviceSel.addEventListener("change", () => { syncLegs(chosenLegs || undefined); showDevicePorts(); });
+  showDevicePorts();
   controllerSel.addEventListener("change", () => { gains.show(controllerSel.value); showControllerSummary(); });
   const previewOut = previewPanel();
   const previewBtn = h("button", { type: "button", id: "preview-button" }, "Preview");
@@ -93,7 +96,7 @@ export async function render(root, { patientId }) {
   const form = h("form", { class: "card", id: "session-form" }, title(`New session for ${patient.code}`),
     h("div", { class: "grid fit-content" },
       labelled("Routine", routineSel), labelled("Legs", legsSel), withHint(labelled("Controller", controllerSel), controllerHint),
-      labelled("Device", deviceSel), labelled("Pace", paceSel),
+      withHint(labelled("Device", deviceSel), deviceHint), labelled("Pace", paceSel),
       labelled("Repetitions", reps, "cycles; or give a duration"), labelled("Duration [s]", duration, "overrides repetitions")),
     params, gains.element, box, h("div", { class: "actions" }, previewBtn, startSim));
   let passedHash = null;

@@ -137,3 +137,16 @@ test("uploadChoices reads the server's enums, keeping the known ones otherwise",
   assert.deepEqual(uploadChoices(null, known), known);
   assert.deepEqual(uploadChoices({ paths: {} }, known), known);
 });
+
+test("bridgeOption and bridgePortsText: a device's state and its ports", async () => {
+  const { bridgeOption, bridgePortsText } = await import("../format.js");
+  const ready = { name: "sim", kind: "simulator", state: "ready", ports: [] };
+  assert.equal(bridgeOption(ready), "sim (simulator)");
+  assert.equal(bridgePortsText(ready), "");
+  const knee = { name: "knee_ankle", kind: "hardware", state: "not connected", ports: [
+    { role: "knee drive", kind: "CAN (socketcan)", port: "can0", present: false },
+    { role: "ankle", kind: "MX-106 serial", port: "/dev/ttyUSB0", present: true }] };
+  assert.equal(bridgeOption(knee), "knee_ankle (hardware) — not connected");
+  assert.equal(bridgePortsText(knee), "Not connected. knee drive: can0 (CAN (socketcan)) missing; ankle: /dev/ttyUSB0 (MX-106 serial) present.");
+  assert.equal(bridgePortsText({ ...knee, state: "in use" }).split(".")[0], "In use by a running session");
+});

@@ -23,7 +23,8 @@ from server.app.access import ConsoleDep, UserDep
 from server.app.core.errors import answers
 from server.app.core.schemas import PatientIn, SessionIn
 from server.app.services.custom_routines import SIDES
-from server.app.services.session_configs import ROUTINE_JOINTS, ROUTINE_LINKS
+from server.app.services.device_ports import bridge_ports, bridge_state
+from server.app.services.session_configs import DEVICE_BRIDGES, ROUTINE_JOINTS, ROUTINE_LINKS
 
 router = APIRouter(prefix="/api/v1", tags=["catalogue"], responses=answers(401))
 
@@ -124,21 +125,33 @@ def controllers(who: UserDep, console: ConsoleDep) -> dict[str, Any]:
 
 
 @router.get("/devices")
-def devices(who: UserDep) -> dict[str, Any]:
+def devices(who: UserDep, console: ConsoleDep) -> dict[str, Any]:
+    """The devices, and the bridges a session can run on, each with the ports it opens by
+    default (present or not) and its state: ready, not connected, in use
+    (:mod:`server.app.services.device_ports`)."""
+    in_use = console.sessions.bridges_in_use()
+    out = []
+    for b in _BRIDGES:
+        runtime = DEVICE_BRIDGES[b["name"]]
+        ports = bridge_ports(runtime)
+        out.append(b | {"ports": ports, "state": bridge_state(runtime, ports, in_use)})
     return {"devices": [describe_device(d) for d in ROUTINE_DEVICES.values()],
-            "bridges": [{"name": "sim", "kind": "simulator", "paces": ["realtime", "fast"]},
-                        {"name": "knee_ankle", "kind": "hardware", "paces": ["realtime"],
-                         "routines": ["acl"], "needs_passing_preview": True},
-                        {"name": "emulated_rig", "kind": "emulated knee + MX-106",
-                         "paces": ["realtime"], "routines": ["acl"],
-                         "needs_passing_preview": True},
-                        {"name": "gait_hip_knee", "kind": "hardware", "paces": ["realtime"],
-                         "routines": ["gait"], "legs": ["right", "left", "both"],
-                         "needs_passing_preview": True},
-                        {"name": "emulated_gait_rig",
-                         "kind": "emulated hip–knee gait exoskeleton",
-                         "paces": ["realtime"], "routines": ["gait"],
-                         "legs": ["right", "left", "both"], "needs_passing_preview": True}]}
+            "bridges": out}
+
+
+#: The bridges a session can run on (the API's ``device`` names).
+_BRIDGES: tuple[dict[str, Any], ...] = (
+    {"name": "sim", "kind": "simulator", "paces": ["realtime", "fast"]},
+    {"name": "knee_ankle", "kind": "hardware", "paces": ["realtime"], "routines": ["acl"],
+     "needs_passing_preview": True},
+    {"name": "emulated_rig", "kind": "emulated knee + MX-106", "paces": ["realtime"],
+     "routines": ["acl"], "needs_passing_preview": True},
+    {"name": "gait_hip_knee", "kind": "hardware", "paces": ["realtime"], "routines": ["gait"],
+     "legs": ["right", "left", "both"], "needs_passing_preview": True},
+    {"name": "emulated_gait_rig", "kind": "emulated hip–knee gait exoskeleton",
+     "paces": ["realtime"], "routines": ["gait"], "legs": ["right", "left", "both"],
+     "needs_passing_preview": True},
+)
 
 
 @router.get("/schema")

@@ -934,6 +934,11 @@ class RunningSessions:
         with self._lock:
             return self._live.get(session_id)
 
+    def bridges_in_use(self) -> set[str]:
+        """The runtime bridges (``RuntimeConfig.bridge``) the running sessions drive."""
+        with self._lock:
+            return {live.config.bridge for live in self._live.values()}
+
     def launch(self, session_id: int, config: RuntimeConfig, leg: str) -> LiveSession:
         """Spawn the session's loop (blocks until it is ready; raises if it cannot start)."""
         live = LiveSession(session_id, config, leg, self.storage, self.flush_seconds,
