@@ -165,6 +165,10 @@ class Cia402Bus:
         """[N·m] at drive ``node_id``'s output, sent with the next period's SYNC."""
         self._torque[node_id] = float(torque)
 
+    def since_sync(self) -> float:
+        """[s] on the clock, since the present period's SYNC went (the drives' sample)."""
+        return self._clock.now() - self._sent_at
+
     def sync(self, node_id: int) -> None:
         """Drive ``node_id``'s joint starts its period: if it has synced in the present one
         already, the present period ends (what is still owed is collected) and the next one

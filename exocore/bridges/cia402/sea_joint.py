@@ -24,8 +24,15 @@ joint's reading is paper 001's (§2, §6.2):
 * no velocity: the loop's observer estimates it from q (the drive's own velocity is the
   motor's, not the link's).
 
-The drive's own motor encoder (0x6064) is not used for control: the motor-side AMT20 is
-absolute and reads the same shaft after the gear.
+The drive's own motor encoder (0x6064 through the gear) is not used for control: the
+motor-side AMT20 is absolute and reads the same shaft after the gear. It is the motor-side
+encoder's check instead (:meth:`Cia402SeaJoint.shaft_tolerance`): homed on the AMT20 at the
+first reading, the two read one shaft, so they may differ only by the gear's wind-up and both
+encoders' accuracy (:data:`SHAFT_ACCURACY`, the knee's figure for the same pair) plus how far
+the shaft turns between the SYNC and the AMT20's read. Beyond that the joint stops the leg
+(``hardware_error``, a category-0 cut): a frozen or slipping motor-side AMT20 is caught once
+the motor has turned 15 mrad, at any moment of the gait, where the spring's tolerance would
+wait for 30–50 mrad. A frozen *link* AMT20 is still caught across the spring only.
 """
 
 from __future__ import annotations
@@ -44,10 +51,24 @@ from exocore.bridges.base import (
     series_elastic_tolerance,
 )
 from exocore.bridges.cia402.bus import Cia402Bus
-from exocore.bridges.cia402.drive import Cia402DriveConfig, EnableWatch, drive_fault
+from exocore.bridges.cia402.drive import (
+    Cia402DriveConfig,
+    Cia402Reading,
+    EnableWatch,
+    drive_fault,
+)
 from exocore.validation import ConfigError, check_range
 
 log = logging.getLogger(__name__)
+
+#: [rad] the drive's motor encoder through the gear against the motor-side AMT20 (one
+#: shaft): the harmonic gear's wind-up at peak torque and both encoders' accuracy — the
+#: knee's ``redundancy_tolerance`` for the same pair of sensors
+SHAFT_ACCURACY = 0.015
+#: [rad/s²] the motor side's fastest acceleration, for the shaft's turn between the SYNC and
+#: the AMT20's read: the FHA-14C-100's 28 N·m peak on the 0.1 kg·m² reflected motor inertia
+#: of paper 001's actuators (exocore.models.sea.SeaParams), rounded up
+SHAFT_ACCELERATION = 300.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +115,8 @@ class Cia402SeaJoint(JointActuator):
         self._tau = 0.0  # [N·m] joint torque for the next period
         self._link = math.nan  # [rad]
         self._motor = math.nan  # [rad]
+        # [rad] motor-side AMT20 − the drive's motor encoder, homed at the first reading
+        self._drive_offset: float | None = None
 
     # --- declarations ---
 
@@ -165,6 +188,7 @@ class Cia402SeaJoint(JointActuator):
             self._link_enc.check_link()
             self._bus.open(node)
             self._open = True
+            self._drive_offset = None
             self._cycle()
         except BridgeError as exc:
             self.close()
@@ -216,6 +240,7 @@ class Cia402SeaJoint(JointActuator):
         try:
             self._bus.sync(node)
             self._motor = self._motor_enc.read_position()
+            skew = self._bus.since_sync()  # [s] the AMT20's read after the drive's sample
             self._link = self._link_enc.read_position()
             reading = self._bus.reading(node)
             drive = self._bus.drive(node)
@@ -234,6 +259,33 @@ class Cia402SeaJoint(JointActuator):
         wrong = self._watch.check(reading, drive.periods)
         if wrong is not None:
             raise self._err("hardware_error", wrong)
+        self._check_shaft(reading, skew)
+
+    def shaft_tolerance(self, speed: float, skew: float) -> float:
+        """[rad] how far the motor-side AMT20 may read from the drive's motor encoder through
+        the gear, ``skew`` [s] after the drive sampled the shaft turning at ``speed``
+        [rad/s]: :data:`SHAFT_ACCURACY` + |speed| skew + ½ :data:`SHAFT_ACCELERATION`
+        skew²."""
+        return SHAFT_ACCURACY + abs(speed) * skew + 0.5 * SHAFT_ACCELERATION * skew * skew
+
+    def _check_shaft(self, reading: Cia402Reading, skew: float) -> None:
+        if not reading.complete or not (math.isfinite(reading.position)
+                                        and math.isfinite(self._motor)):
+            return
+        drive_angle = self._cfg.motor_sign * reading.position
+        if self._drive_offset is None:  # homing: the drive's encoder is incremental
+            self._drive_offset = self._motor - drive_angle
+            return
+        apart = abs(math.remainder(self._motor - drive_angle - self._drive_offset,
+                                   2.0 * math.pi))
+        speed = reading.velocity if math.isfinite(reading.velocity) \
+            else self.drive_config.drive.max_speed
+        tol = self.shaft_tolerance(speed, skew)
+        if apart > tol:
+            raise self._err("hardware_error",
+                            f"the motor-side encoder and drive {self.drive_config.node_id}'s "
+                            f"motor encoder disagree by {1e3 * apart:.1f} mrad (allowed "
+                            f"{1e3 * tol:.1f} mrad): an encoder frozen or slipping")
 
     def read(self) -> ActuatorReading:
         if not self._open:

@@ -252,3 +252,26 @@ def test_the_bus_io_time_per_period() -> None:
         print(f"period {1e3 * period:.2f} ms; bus I/O p50 {1e3 * np.median(io):.2f} ms, p99 "
               f"{1e3 * np.percentile(io, 99):.2f} ms; both legs' read p50 "
               f"{1e3 * np.median(whole):.2f} ms, p99 {1e3 * np.percentile(whole, 99):.2f} ms")
+
+
+def test_a_frozen_motor_side_encoder_is_caught_by_the_drives_own_motor_encoder() -> None:
+    # One shaft, two encoders: the motor-side AMT20 and the drive's 0x6064 through the
+    # gear. Frozen, the AMT20 parts from the drive's reading as the motor turns, and the
+    # joint stops the leg once they differ by more than the shaft tolerance.
+    with _rig(("left",)) as (bridges, clock):
+        bridges[0].enable()
+        _periods(bridges, clock, 20, tau={(0, 1): 3.0})
+        rig = _rig_of(bridges)
+        rig.encoder("left", "knee", "motor").freeze()
+        frozen = rig.plants["left"].motor(1)
+        with pytest.raises(BridgeError) as err:
+            _periods(bridges, clock, 200, tau={(0, 1): 3.0})
+        assert err.value.code == "hardware_error" and err.value.joint == "knee"
+        assert "motor-side encoder and drive 2's motor encoder disagree" in str(err.value)
+        knee = bridges[0].joints[1]
+        period = bridges[0].capabilities.period
+        moved = abs(rig.plants["left"].motor(1) - frozen)
+        # caught within the shaft's tolerance at its present speed, one period's turn on
+        assert moved <= knee.shaft_tolerance(  # type: ignore[attr-defined]
+            rig.plants["left"].motor_speed(1), period) + abs(
+            rig.plants["left"].motor_speed(1)) * period + 2 * 2 * math.pi / 4096

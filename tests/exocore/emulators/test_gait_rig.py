@@ -138,14 +138,25 @@ def test_a_frozen_encoder_on_either_side_of_a_spring_is_caught_by_the_other(
     bridge.read = observed  # type: ignore[method-assign]
     outcome = run_loop(loop)
     assert frozen_at, f"the session ended before the freeze: {outcome.fault} {outcome.message}"
-    assert outcome.fault in (Fault.SENSOR_DISAGREE, Fault.NONE), outcome.message
+    if side == "motor":
+        # The drive's own motor encoder reads the same shaft: caught once the motor has
+        # turned past the shaft tolerance (15 mrad and the skew), a category-0 cut.
+        assert outcome.fault is Fault.BRIDGE, (outcome.fault, outcome.message)
+        assert "motor-side encoder" in outcome.message, outcome.message
+    else:
+        assert outcome.fault in (Fault.SENSOR_DISAGREE, Fault.NONE), outcome.message
     s = ring.drain()
     faulted = np.nonzero(s["fault"] != 0)[0]
     caught = float(s["t"][faulted[0]]) if faulted.size else math.inf
     t, q = (np.array(c) for c in zip(*seen, strict=True))
     blind = q[(t >= frozen_at[0]) & (t <= caught)]
-    tolerance = bridge.capabilities.redundancy_tolerance[1]
     step = float(np.abs(np.diff(q)).max())  # [rad] the most the shaft turned in a period
+    period = bridge.capabilities.period
+    # link: across the spring; motor: against the drive's encoder on the same shaft, at the
+    # fastest the shaft turned and a whole period's skew
+    tolerance = (bridge.capabilities.redundancy_tolerance[1] if side == "link"
+                 else bridge.joints[1].shaft_tolerance(  # type: ignore[attr-defined]
+                     step / period, period))
     count = 2.0 * math.pi / 4096
     travel = float(np.abs(blind - blind[0]).max())
     print(f"frozen {side} encoder at {frozen_at[0]:.3f} s: "
@@ -157,5 +168,7 @@ def test_a_frozen_encoder_on_either_side_of_a_spring_is_caught_by_the_other(
     # period in which the other encoder's reading crossed it: caught then, or, if it never
     # went that far, there was nothing yet to catch.
     assert travel <= tolerance + step + 2.0 * count
+    if side == "motor":
+        assert faulted.size, "a frozen motor-side encoder must be caught at any moment"
     if not faulted.size:
         assert travel <= tolerance + 2.0 * count
