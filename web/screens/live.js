@@ -97,9 +97,15 @@ export async function render(root, { id }) {
     showLatest();
   };
   const alarm = (text, error = true) => addEntry({ t: null, body: text, error });
-  const knowOrigin = (t) => {
-    if (origin !== null || t === null || t === undefined) return;
+  // The live state's move out of idle gives an estimate (the time of the view that showed
+  // it, up to a drain later than the Start); the recorded Start event, the report's own
+  // origin, replaces it once it is read, so both say the same time for the same event.
+  let originRecorded = false;
+  const knowOrigin = (t, recorded = false) => {
+    if (t === null || t === undefined || originRecorded) return;
+    if (origin !== null && !recorded) return;
     origin = t;
+    originRecorded = recorded;
     stampAll();
   };
   // Whether this page controls the session: null while it asks the server (then its
@@ -380,7 +386,7 @@ export async function render(root, { id }) {
   // live socket adds what happens from now on).
   const history = (events) => {
     for (const e of events) addEntry(alarmEntry(e, reloaded && e.kind === "fault" && (e.detail || {}).fault === "heartbeat"));
-    knowOrigin(sessionOrigin(events));
+    knowOrigin(sessionOrigin(events), true);
     // A stop in the history that is over by now: said as cleared.
     if (!LATCHED.includes(view.state) && latest && latest.error) { latestCleared = true; showLatest(); }
     redraw();
@@ -390,9 +396,9 @@ export async function render(root, { id }) {
   // (the new-session screen starts the session before this page asks): asked again.
   let originTries = 0;
   const originTimer = setInterval(() => {
-    if (origin !== null || view.ended || ++originTries > 10) { clearInterval(originTimer); return; }
+    if (originRecorded || view.ended || ++originTries > 10) { clearInterval(originTimer); return; }
     if (view.state === "idle") return;
-    get(`/sessions/${id}/events`).then((events) => { knowOrigin(sessionOrigin(events)); redraw(); }).catch(() => {});
+    get(`/sessions/${id}/events`).then((events) => { knowOrigin(sessionOrigin(events), true); redraw(); }).catch(() => {});
   }, 1000);
   if (view.ended) get(`/sessions/${id}/report`).then((r) => { endedDose = r.dose; showProgress(); }).catch(() => {});
   let worstLate = 0;
