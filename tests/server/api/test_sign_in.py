@@ -50,6 +50,12 @@ def _try(c: TestClient, user: str, password: str) -> int:
 
 def test_wrong_passwords_do_not_lock_the_account_for_others(clinic: dict[str, Any]) -> None:
     app = clinic["app"]
+    # Time stands still here: the growing delays are seconds, and on a loaded machine
+    # seven password checks (argon2) took longer than the delay they had earned.
+    console, clock = app.state.console, Clock()
+    s = console.settings
+    console.limiter = LoginThrottle(s.login_attempts, s.login_window_s, s.login_free_failures,
+                                    s.login_delay_s, clock=clock)
     attacker, owner = _client(app, "10.0.0.66"), _client(app, "10.0.0.7")
     codes = [_try(attacker, "boss", "guess") for _ in range(7)]
     # Three free failures, then the pair must wait (a growing delay): 429 from there on.
